@@ -1,0 +1,28 @@
+"""hybrid_hac: hierarchical active-compliance control for quadruped robots.
+
+A hybrid of HAC-LOCO's learned two-stage controller with a model-based
+momentum observer and an analytic admittance law (see ``docs/`` and the README).
+"""
+
+from hybrid_hac.errors import (
+    CheckpointError,
+    ConfigError,
+    HybridHacError,
+    InputError,
+    RobotModelError,
+)
+from hybrid_hac.robot import RobotModel, available_robots, load_robot
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "CheckpointError",
+    "ConfigError",
+    "HybridHacError",
+    "InputError",
+    "RobotModelError",
+    "RobotModel",
+    "available_robots",
+    "load_robot",
+]

@@ -1,0 +1,28 @@
+"""The console script: help and the robot summary."""
+
+from __future__ import annotations
+
+import pytest
+
+from hybrid_hac.cli import main
+
+
+def test_help_lists_robot(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "robot" in capsys.readouterr().out
+
+
+def test_robot_summary(capsys):
+    assert main(["robot", "--name", "go1"]) == 0
+    out = capsys.readouterr().out
+    assert "total mass 13.101 kg" in out
+    assert "FR_hip_joint" in out and "mujoco" in out and "pinocchio" in out
+
+
+def test_robot_unknown_name_is_an_argparse_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["robot", "--name", "spot"])
+    assert exc.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err

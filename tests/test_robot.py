@@ -1,0 +1,190 @@
+"""Robot description: Pinocchio vs MuJoCo on random states, conversions, bad input."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from hybrid_hac.errors import InputError, RobotModelError
+from hybrid_hac.robot import (
+    LEG_NAMES,
+    available_robots,
+    load_robot,
+    quat_to_rotmat_wxyz,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_wxyz,
+)
+
+ROBOT_NAMES = ["go1", "a1"]
+N_STATES = 50
+
+
+def _random_mj_state(robot, layout, rng):
+    qpos = np.zeros(19)
+    qpos[0:3] = rng.uniform(-1, 1, 3) + [0, 0, 0.5]
+    quat = rng.normal(size=4)
+    qpos[3:7] = quat / np.linalg.norm(quat)
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    qpos[layout.qpos_joints] = rng.uniform(lo, hi)
+    qvel = rng.normal(scale=2.0, size=18)
+    return qpos, qvel
+
+
+def _velocity_map(robot, layout, qpos):
+    """T with qvel_mujoco = T v_pinocchio."""
+    R = quat_to_rotmat_wxyz(qpos[3:7])
+    T = np.zeros((18, 18))
+    T[0:3, 0:3] = R
+    T[3:6, 3:6] = np.eye(3)
+    T[layout.qvel_joints, robot.pin_joint_v_index] = 1.0
+    return T
+
+
+@pytest.fixture(scope="module", params=ROBOT_NAMES)
+def robot(request):
+    return load_robot(request.param)
+
+
+def test_joint_order_canonical(robot):
+    assert robot.joint_names[:3] == ("FR_hip_joint", "FR_thigh_joint", "FR_calf_joint")
+    assert [n.split("_")[0] for n in robot.joint_names[::3]] == list(LEG_NAMES)
+    # Pinocchio orders legs FL, FR, RL, RR: canonical legs 1, 0, 3, 2.
+    assert robot.pin_leg_order.tolist() == [1, 0, 3, 2]
+    x = np.arange(12.0)
+    assert np.array_equal(robot.pin_to_canonical_joints(robot.canonical_to_pin_joints(x)), x)
+    pm = robot.pin_model
+    for i, name in enumerate(robot.joint_names):
+        assert pm.joints[pm.getJointId(name)].idx_v == robot.pin_joint_v_index[i]
+
+
+def test_pinocchio_vs_mujoco_dynamics(robot):
+    """Mass, M, C v + g, foot positions and Jacobians agree on random states."""
+    m = robot.mujoco_model(floor="none")
+    d = mujoco.MjData(m)
+    layout = robot.mujoco_layout
+    pm = robot.pin_model
+    pd = pm.createData()
+    assert abs(sum(m.body_mass) - robot.total_mass) < 1e-9
+    assert abs(pin.computeTotalMass(pm) - robot.total_mass) < 1e-12
+    rng = np.random.default_rng(0)
+    foot_sites = [m.site(f"{leg}_foot").id for leg in LEG_NAMES]
+    foot_frames = [pm.getFrameId(f) for f in robot.foot_names]
+    for _ in range(N_STATES):
+        qpos, qvel = _random_mj_state(robot, layout, rng)
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_forward(m, d)
+        q, v = robot.mujoco_to_pin_state(qpos, qvel)
+        T = _velocity_map(robot, layout, qpos)
+        M_mj = np.zeros((18, 18))
+        mujoco.mj_fullM(m, d, M_mj)
+        M_pin = pin.crba(pm, pd, q)
+        M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T
+        M_expect = T.T @ M_mj @ T
+        np.testing.assert_allclose(M_pin, M_expect, rtol=1e-6, atol=1e-6 * np.abs(M_expect).max())
+        # Bias: b_pin = T^T (b_mj + M_mj Tdot v), Tdot v = [R (w x v_lin_local), 0, 0].
+        R = T[0:3, 0:3]
+        Tdot_v = np.zeros(18)
+        Tdot_v[0:3] = R @ np.cross(v[3:6], v[0:3])
+        b_expect = T.T @ (d.qfrc_bias + M_mj @ Tdot_v)
+        b_pin = pin.nonLinearEffects(pm, pd, q, v)
+        np.testing.assert_allclose(b_pin, b_expect, rtol=1e-6, atol=1e-6 * np.abs(b_expect).max())
+        pin.computeJointJacobians(pm, pd, q)
+        pin.updateFramePlacements(pm, pd)
+        for site, frame in zip(foot_sites, foot_frames):
+            np.testing.assert_allclose(pd.oMf[frame].translation, d.site_xpos[site], atol=1e-9)
+            jacp = np.zeros((3, 18))
+            mujoco.mj_jacSite(m, d, jacp, None, site)
+            J_pin = pin.getFrameJacobian(pm, pd, frame, pin.LOCAL_WORLD_ALIGNED)[:3]
+            np.testing.assert_allclose(J_pin, jacp @ T, rtol=1e-6, atol=1e-9)
+
+
+def test_state_conversion_round_trip(robot):
+    rng = np.random.default_rng(1)
+    layout = robot.mujoco_layout
+    for _ in range(20):
+        qpos, qvel = _random_mj_state(robot, layout, rng)
+        q, v = robot.mujoco_to_pin_state(qpos, qvel)
+        # Pinocchio quaternion is (x, y, z, w); the linear velocity is in the trunk frame.
+        np.testing.assert_allclose(q[3:7], quat_wxyz_to_xyzw(qpos[3:7]))
+        R = quat_to_rotmat_wxyz(qpos[3:7])
+        np.testing.assert_allclose(R @ v[0:3], qvel[0:3], atol=1e-12)
+        qpos2, qvel2 = robot.pin_to_mujoco_state(q, v)
+        np.testing.assert_allclose(qpos2, qpos, atol=1e-12)
+        np.testing.assert_allclose(qvel2, qvel, atol=1e-12)
+    qq = rng.normal(size=(5, 4))
+    np.testing.assert_allclose(quat_xyzw_to_wxyz(quat_wxyz_to_xyzw(qq)), qq)
+
+
+def test_quaternion_matches_pinocchio():
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        R_pin = pin.Quaternion(*quat_wxyz_to_xyzw(quat)[[3, 0, 1, 2]]).toRotationMatrix()
+        np.testing.assert_allclose(quat_to_rotmat_wxyz(quat), R_pin, atol=1e-12)
+
+
+def test_standing_simulation_stays_up(robot):
+    """1 s under the PD actuators with small action noise: trunk above 0.2 m, no warning."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    rng = np.random.default_rng(3)
+    for _ in range(int(1.0 / m.opt.timestep)):
+        d.ctrl[:] = robot.default_joint_pos + rng.normal(scale=0.05, size=12)
+        mujoco.mj_step(m, d)
+        assert d.qpos[2] > 0.2
+    assert all(w.number == 0 for w in d.warning)
+    touch = d.sensordata[robot.mujoco_layout.sensors["foot_touch"]]
+    # All four feet carry the weight: the normal forces add up to m g (within 10 %).
+    assert abs(touch.sum() - robot.total_mass * 9.81) < 0.1 * robot.total_mass * 9.81
+
+
+def test_pd_actuator_law(robot):
+    """Actuator torque is kp (q* - q) - kd dq, clipped at the URDF effort."""
+    m = robot.mujoco_model(floor="none")
+    d = mujoco.MjData(m)
+    layout = robot.mujoco_layout
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.qvel[layout.qvel_joints] = np.linspace(-1, 1, 12)
+    target = robot.default_joint_pos + np.linspace(-0.3, 0.3, 12)
+    target[0] += 5.0  # saturates
+    d.ctrl[:] = target
+    mujoco.mj_forward(m, d)
+    tau = d.sensordata[layout.sensors["joint_torque"]]
+    expect = robot.kp * (target - robot.default_joint_pos) - robot.kd * np.linspace(-1, 1, 12)
+    expect = np.clip(expect, -robot.torque_limits, robot.torque_limits)
+    np.testing.assert_allclose(tau, expect, atol=1e-9)
+    assert tau[0] == pytest.approx(robot.torque_limits[0])
+
+
+def test_unknown_robot_lists_available():
+    with pytest.raises(RobotModelError, match="available robots: a1, go1"):
+        load_robot("spot")
+    assert set(available_robots()) >= {"go1", "a1"}
+
+
+def test_missing_example_robot_data(monkeypatch, tmp_path):
+    import importlib.metadata
+
+    from hybrid_hac import robot as robot_mod
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    with pytest.raises(RobotModelError, match="pip install example-robot-data"):
+        robot_mod.robots_dir()
+    monkeypatch.setenv("EXAMPLE_ROBOT_DATA_ROBOTS_DIR", str(tmp_path / "nope"))
+    with pytest.raises(RobotModelError, match="is not a folder"):
+        robot_mod.robots_dir()
+
+
+def test_wrong_joint_vector_length(robot):
+    with pytest.raises(InputError, match="expected 12 values in the order FR_hip_joint"):
+        robot.canonical_to_pin_joints(np.zeros(11))
+    with pytest.raises(InputError, match=r"qpos \(19,\)"):
+        robot.mujoco_to_pin_state(np.zeros(18), np.zeros(18))
