@@ -23,6 +23,42 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_toml(path: str | None) -> dict:
+    if path is None:
+        return {}
+    import tomllib
+
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def _cmd_train_low(args: argparse.Namespace) -> int:
+    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.rl.train import LowLevelConfig, train_low
+
+    cfg = from_dict(LowLevelConfig, _load_toml(args.config))
+    changes: dict = {}
+    if args.samples is not None:
+        changes["total_samples"] = args.samples
+    if args.ablation is not None:
+        changes["ablation"] = args.ablation
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.max_wall_time is not None:
+        changes["max_wall_time_s"] = args.max_wall_time
+    env_changes: dict = {}
+    if args.num_envs is not None:
+        env_changes["num_envs"] = args.num_envs
+    if args.backend is not None:
+        env_changes["backend"] = args.backend
+    if env_changes:
+        changes["env"] = replace(cfg.env, **env_changes)
+    cfg = replace(cfg, **changes)
+    path = train_low(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    log.info("checkpoint: %s", path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every working subcommand."""
     from hybrid_hac.robot import available_robots
@@ -37,6 +73,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("robot", help="print a robot model summary (masses, joints, limits)")
     p.add_argument("--name", default="go1", choices=available_robots())
     p.set_defaults(func=_cmd_robot)
+
+    train = sub.add_parser("train", help="train a policy stage")
+    tsub = train.add_subparsers(dest="stage", required=True)
+    p = tsub.add_parser("low", help="stage one: the low-level locomotion policy (PPO + L_sup)")
+    p.add_argument("--config", help="TOML file of LowLevelConfig fields (unknown keys are errors)")
+    p.add_argument("--samples", type=int, help="total robot-steps (default: the config's)")
+    p.add_argument("--num-envs", type=int, help="robots in parallel")
+    p.add_argument("--ablation", choices=["full", "no-vel", "no-force", "no-both"])
+    p.add_argument("--seed", type=int)
+    p.add_argument("--backend", choices=["mujoco", "warp"], help="physics engine")
+    p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
+    p.add_argument("--resume", help="checkpoint to continue from")
+    p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_low)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

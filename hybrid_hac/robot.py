@@ -516,9 +516,10 @@ class RobotModel:
 
         add("gyro", S.mjSENS_GYRO, O.mjOBJ_SITE, "imu")
         add("accel", S.mjSENS_ACCELEROMETER, O.mjOBJ_SITE, "imu")
-        add("trunk_quat", S.mjSENS_FRAMEQUAT, O.mjOBJ_BODY, self.trunk_name)
-        add("trunk_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_BODY, self.trunk_name)
-        add("trunk_linvel_world", S.mjSENS_FRAMELINVEL, O.mjOBJ_BODY, self.trunk_name)
+        # XBODY: the trunk's own frame (BODY would be its inertial frame).
+        add("trunk_quat", S.mjSENS_FRAMEQUAT, O.mjOBJ_XBODY, self.trunk_name)
+        add("trunk_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_XBODY, self.trunk_name)
+        add("trunk_linvel_world", S.mjSENS_FRAMELINVEL, O.mjOBJ_XBODY, self.trunk_name)
         for jname in self.joint_names:
             add(f"tau_{jname}", S.mjSENS_ACTUATORFRC, O.mjOBJ_ACTUATOR, jname.replace("_joint", ""))
         for leg in LEG_NAMES:
@@ -541,7 +542,13 @@ class RobotModel:
             if hfield_shape is None or hfield_size is None:
                 raise InputError("floor='hfield' needs hfield_shape and hfield_size")
             nrow, ncol = hfield_shape
-            spec.add_hfield(name="terrain", nrow=nrow, ncol=ncol, size=list(hfield_size))
+            spec.add_hfield(
+                name="terrain",
+                nrow=nrow,
+                ncol=ncol,
+                size=list(hfield_size),
+                userdata=[0.5] * (nrow * ncol),
+            )
             spec.worldbody.add_geom(
                 name="floor",
                 type=mujoco.mjtGeom.mjGEOM_HFIELD,

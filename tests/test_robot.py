@@ -188,3 +188,20 @@ def test_wrong_joint_vector_length(robot):
         robot.canonical_to_pin_joints(np.zeros(11))
     with pytest.raises(InputError, match=r"qpos \(19,\)"):
         robot.mujoco_to_pin_state(np.zeros(18), np.zeros(18))
+
+
+def test_trunk_sensors_report_the_trunk_frame(robot):
+    m = robot.mujoco_model(floor="none")
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(4)
+    qpos, qvel = _random_mj_state(robot, robot.mujoco_layout, rng)
+    d.qpos[:] = qpos
+    d.qvel[:] = qvel
+    mujoco.mj_forward(m, d)
+    s = robot.mujoco_layout.sensors
+    quat = d.sensordata[s["trunk_quat"]]
+    assert np.allclose(quat, qpos[3:7]) or np.allclose(quat, -qpos[3:7])
+    np.testing.assert_allclose(d.sensordata[s["trunk_pos"]], qpos[0:3], atol=1e-12)
+    np.testing.assert_allclose(d.sensordata[s["trunk_linvel_world"]], qvel[0:3], atol=1e-9)
+    # The gyro (IMU site, no rotation w.r.t. the trunk) reads the trunk-frame angular velocity.
+    np.testing.assert_allclose(d.sensordata[s["gyro"]], qvel[3:6], atol=1e-9)

@@ -1,0 +1,40 @@
+"""Estimation of the external force on the trunk: model-based observer and shared types.
+
+The model-based chain (no torch needed)::
+
+    from hybrid_hac.estimation import ExternalForceObserver
+    obs = ExternalForceObserver(robot, dt=0.005)
+    est = obs.update(sample)   # ForceEstimate: force_world (3,) [N], ...
+
+Parts, usable alone: :class:`MomentumObserver` (residual r (18,)),
+:class:`ContactWrenchQP` (r -> foot forces + trunk force), :class:`BaseVelocityKF`
+(trunk linear velocity, world frame).
+"""
+
+from hybrid_hac.estimation.base_velocity_kf import BaseVelocityKF
+from hybrid_hac.estimation.contact_qp import (
+    ContactKinematics,
+    ContactWrenchQP,
+    ContactWrenchSolution,
+    QPMatrices,
+    trunk_com_jacobian,
+)
+from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, sample_from_mujoco
+from hybrid_hac.estimation.momentum_observer import MomentumObserver, joint_friction_torque
+from hybrid_hac.estimation.types import Estimator, ForceEstimate, ProprioSample
+
+__all__ = [
+    "BaseVelocityKF",
+    "ContactKinematics",
+    "ContactWrenchQP",
+    "ContactWrenchSolution",
+    "Estimator",
+    "ExternalForceObserver",
+    "ForceEstimate",
+    "MomentumObserver",
+    "ProprioSample",
+    "QPMatrices",
+    "joint_friction_torque",
+    "sample_from_mujoco",
+    "trunk_com_jacobian",
+]

@@ -1,0 +1,426 @@
+"""Split the momentum-observer residual into foot forces and a force on the trunk.
+
+The residual ``r`` (18,) of :class:`~hybrid_hac.estimation.MomentumObserver`
+estimates the generalized external force. When the robot is touched only at its
+feet and on its trunk,
+
+    r = sum_i J_i^T f_i + J_trunk^T w_ext
+
+with ``J_i`` (3, 18) the Jacobian of the contact point of foot ``i`` (the bottom of
+the foot sphere, the material point of the sphere that touches flat ground: the foot
+frame origin minus ``foot_radius`` along world z), and ``J_trunk`` the Jacobian of the
+trunk's centre of mass. ``f_i`` are ground reaction forces in the WORLD frame [N].
+
+What ``w_ext`` is: by default (``trunk_wrench="force"``) a pure FORCE in the world
+frame [N] acting at the trunk centre of mass (3 unknowns), the quantity the
+compliance controller needs; then 15 unknowns fit 18 equations and the 3 spare
+equations absorb model error. ``trunk_wrench="wrench"`` adds a torque on the trunk
+(world frame [N m], 6 unknowns); the problem is then exactly determined for four
+stance feet, and any model error appears in the torque.
+
+The QP (all in the world frame)::
+
+    min_x  1/2 ||W^(1/2) (A x - r)||^2 + 1/2 lambda ||x||^2,   A = [J_1^T .. J_4^T  J_trunk^T]
+    s.t.   |f_ix| <= mu' f_iz,  |f_iy| <= mu' f_iz     (inner friction pyramid, mu' = mu / sqrt 2)
+           0 <= f_iz <= fz_max on stance feet,  f_iz = 0 (hence f_i = 0) on swing feet
+
+The constraint matrix ``C`` is constant; only ``H``, ``g`` and the upper bounds on
+``f_iz`` change from step to step, so one dense ProxQP problem is built once and
+warm-started with the previous result every step. The inner pyramid never admits a
+force outside the true cone; ground normals are world z (flat ground).
+
+ProxSuite 0.8.0 crashes (segmentation fault) when ``settings.initial_guess`` is set
+to ``WARM_START_WITH_PREVIOUS_RESULT`` after ``init()`` and before the first
+``solve()``; the settings are therefore written before ``init()``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import proxsuite
+
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.robot import RobotModel
+
+__all__ = [
+    "ContactWrenchQP",
+    "QPMatrices",
+    "ContactWrenchSolution",
+    "ContactKinematics",
+    "trunk_com_jacobian",
+]
+
+_INF = 1e20
+
+
+# --------------------------------------------------------------------------------------
+# Kinematics shared by the QP and the base-velocity filter
+# --------------------------------------------------------------------------------------
+
+
+def trunk_com_jacobian(
+    R_world_body: np.ndarray, com_body: np.ndarray, nv: int = 18, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Jacobian (3, nv) of the trunk centre of mass, world frame, Pinocchio's ``v``.
+
+    The COM velocity is ``R (v_lin + omega x c) = R v_lin - R [c]x omega``.
+
+    Args:
+        R_world_body: (3, 3) trunk orientation.
+        com_body: (3,) trunk COM in the trunk frame [m].
+        nv: size of Pinocchio's ``v``.
+        out: optional (3, nv) buffer (its joint columns must already be zero).
+    """
+    J = np.zeros((3, nv)) if out is None else out
+    cx, cy, cz = com_body
+    skew_c = np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])
+    J[:, 0:3] = R_world_body
+    J[:, 3:6] = -R_world_body @ skew_c
+    return J
+
+
+class ContactKinematics:
+    """Contact-point Jacobians of the four feet (canonical leg order), own Pinocchio data.
+
+    The contact point of a foot is the material point of its sphere at the bottom
+    (centre minus ``foot_radius`` along world z); its velocity is
+    ``v_centre + omega_calf x d`` with ``d = (0, 0, -radius)``, which is zero when the
+    sphere rolls without slipping on flat ground.
+
+    Args:
+        robot: the robot description.
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        self.model = robot.pin_model
+        self.data = self.model.createData()
+        self.frame_ids = [self.model.getFrameId(f) for f in robot.foot_names]
+        self.radius = float(robot.foot_radius)
+        self.jacobians = np.zeros((4, 3, self.model.nv))
+        """(4, 3, 18) contact-point Jacobians, world-aligned (after :meth:`compute`)."""
+        self._J6 = np.zeros((4, 6, self.model.nv))
+
+    def compute(self, q: np.ndarray) -> np.ndarray:
+        """Fill :attr:`jacobians` at ``q`` (19,) and return it (overwritten by the next call)."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        J6 = self._J6
+        for i, fid in enumerate(self.frame_ids):
+            J6[i] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        # v_c = v_o - [d]x omega with d = (0, 0, -rho): rows x, y pick up the rotation.
+        J = self.jacobians
+        np.multiply(J6[:, 4], -self.radius, out=J[:, 0])
+        J[:, 0] += J6[:, 0]
+        np.multiply(J6[:, 3], self.radius, out=J[:, 1])
+        J[:, 1] += J6[:, 1]
+        J[:, 2] = J6[:, 2]
+        return J
+
+    def contact_positions(self) -> np.ndarray:
+        """(4, 3) contact points in the world frame [m] at the last :meth:`compute`.
+
+        Relative to the trunk position in the ``q`` given (zero in the observer).
+        """
+        pin.updateFramePlacements(self.model, self.data)
+        out = np.array([self.data.oMf[fid].translation for fid in self.frame_ids])
+        out[:, 2] -= self.radius
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# The QP
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class QPMatrices:
+    """ProxQP's dense form ``min 1/2 x^T H x + g^T x``, ``A x = b``, ``l <= C x <= u``.
+
+    Attributes:
+        H: (n, n) Hessian.
+        g: (n,) linear term.
+        A: (0, n) equality matrix (none are used; swing feet are bounded instead).
+        b: (0,) equality right-hand side.
+        C: (20, n) inequality matrix (friction pyramid and normal force, per foot).
+        l: (20,) lower bounds.
+        u: (20,) upper bounds.
+    """
+
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContactWrenchSolution:
+    """Solution of :class:`ContactWrenchQP`.
+
+    Attributes:
+        foot_forces_world: (4, 3) ground reaction forces, canonical leg order [N].
+        trunk_force_world: (3,) external force at the trunk COM, world frame [N].
+        trunk_torque_world: (3,) external torque on the trunk, world frame [N m]
+            (zeros when ``trunk_wrench="force"``).
+        x: (n,) the QP's primal solution.
+        z: (20,) the inequality multipliers (ProxQP's sign: > 0 at an upper bound).
+        fit_residual: (18,) ``A x - r`` (what the model could not explain).
+        solved: whether ProxQP reported success.
+        iterations: ProxQP's iteration count.
+    """
+
+    foot_forces_world: np.ndarray
+    trunk_force_world: np.ndarray
+    trunk_torque_world: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    fit_residual: np.ndarray
+    solved: bool
+    iterations: int
+
+
+class ContactWrenchQP:
+    """Least-squares split of the residual into foot forces and a trunk force.
+
+    Args:
+        robot: the robot description.
+        mu: ground friction coefficient; the pyramid uses ``mu / sqrt(2)`` per axis.
+        fz_max: largest normal force per foot [N] (default: 4 times the robot's
+            weight).
+        regularization: ``lambda`` of the Tikhonov term [1] (keeps H positive
+            definite when a leg is singular).
+        residual_weights: (18,) weights ``W`` of the residual rows (default: 1).
+        trunk_wrench: ``"force"`` (3 unknowns at the COM) or ``"wrench"`` (6).
+        eps_abs: ProxQP's absolute tolerance.
+        max_iter: ProxQP's iteration limit.
+    """
+
+    n_in = 20
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        mu: float = 0.6,
+        fz_max: float | None = None,
+        regularization: float = 1e-8,
+        residual_weights: np.ndarray | None = None,
+        trunk_wrench: str = "force",
+        eps_abs: float = 1e-9,
+        max_iter: int = 200,
+    ) -> None:
+        if not mu > 0:
+            raise ConfigError(f"mu: expected a positive friction coefficient; got {mu!r}")
+        if trunk_wrench not in ("force", "wrench"):
+            raise ConfigError(f"trunk_wrench: expected 'force' or 'wrench'; got {trunk_wrench!r}")
+        if not regularization >= 0:
+            raise ConfigError(f"regularization: expected >= 0; got {regularization!r}")
+        self.robot = robot
+        self.mu = float(mu)
+        self.mu_pyramid = self.mu / np.sqrt(2.0)
+        self.fz_max = float(fz_max if fz_max is not None else 4.0 * robot.total_mass * 9.81)
+        self.regularization = float(regularization)
+        self.trunk_wrench = trunk_wrench
+        nv = robot.pin_model.nv
+        self.nv = nv
+        self.n = 12 + (3 if trunk_wrench == "force" else 6)
+        w = np.ones(nv) if residual_weights is None else np.asarray(residual_weights, float)
+        if w.shape != (nv,) or not np.all(w > 0):
+            raise ConfigError(f"residual_weights: expected ({nv},) positive values")
+        self.residual_weights = w
+        self._unit_weights = bool(np.all(w == 1.0))
+        self.com_body = np.asarray(robot.pin_model.inertias[1].lever, dtype=np.float64).copy()
+        # Constant inequality matrix: per foot i, rows
+        #   fx - mu' fz <= 0, fx + mu' fz >= 0, fy - mu' fz <= 0, fy + mu' fz >= 0, 0 <= fz <= umax
+        C = np.zeros((self.n_in, self.n))
+        l = np.zeros(self.n_in)
+        u = np.zeros(self.n_in)
+        m = self.mu_pyramid
+        for i in range(4):
+            c, k = 5 * i, 3 * i
+            C[c + 0, [k, k + 2]] = [1.0, -m]
+            l[c + 0], u[c + 0] = -_INF, 0.0
+            C[c + 1, [k, k + 2]] = [1.0, m]
+            l[c + 1], u[c + 1] = 0.0, _INF
+            C[c + 2, [k + 1, k + 2]] = [1.0, -m]
+            l[c + 2], u[c + 2] = -_INF, 0.0
+            C[c + 3, [k + 1, k + 2]] = [1.0, m]
+            l[c + 3], u[c + 3] = 0.0, _INF
+            C[c + 4, k + 2] = 1.0
+            l[c + 4], u[c + 4] = 0.0, self.fz_max
+        self._C = C
+        self._l = l
+        self._u = u
+        self._fz_rows = [5 * i + 4 for i in range(4)]
+        # Scratch.
+        self._A = np.zeros((nv, self.n))
+        self._WA = np.zeros((nv, self.n))
+        self._H = np.zeros((self.n, self.n))
+        self._g = np.zeros(self.n)
+        cx, cy, cz = self.com_body
+        self._skew_c = np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])
+        self._A_trunk_torque = np.zeros((3, 3))
+        self._u_changed = True
+        self._reg = self.regularization * np.eye(self.n)
+        self._empty_A = np.zeros((0, self.n))
+        self._empty_b = np.zeros(0)
+        # The solver, built once. Settings BEFORE init() (ProxSuite 0.8.0 trap).
+        qp = proxsuite.proxqp.dense.QP(self.n, 0, self.n_in)
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.settings.eps_abs = float(eps_abs)
+        qp.settings.eps_rel = 0.0
+        qp.settings.max_iter = int(max_iter)
+        qp.settings.verbose = False
+        self._eps_abs = float(eps_abs)
+        self._max_iter = int(max_iter)
+        self._qp = qp
+        self._qp_ready = False
+
+    # ------------------------------------------------------------- build
+    def build(
+        self,
+        residual: np.ndarray,
+        foot_jacobians: np.ndarray,
+        R_world_body: np.ndarray,
+        contacts: np.ndarray,
+    ) -> QPMatrices:
+        """Assemble the QP for one step (the arrays are copies).
+
+        Args:
+            residual: (18,) observer residual, Pinocchio's convention.
+            foot_jacobians: (4, 3, 18) world-aligned contact-point Jacobians,
+                canonical leg order (:class:`ContactKinematics`).
+            R_world_body: (3, 3) trunk orientation.
+            contacts: (4,) stance flags, canonical leg order.
+
+        Returns:
+            The matrices ``H, g, A, b, C, l, u`` (see :class:`QPMatrices`).
+        """
+        residual, foot_jacobians, R_world_body, contacts = self._check(
+            residual, foot_jacobians, R_world_body, contacts
+        )
+        self._assemble(residual, foot_jacobians, R_world_body, contacts)
+        return QPMatrices(
+            H=self._H.copy(),
+            g=self._g.copy(),
+            A=self._empty_A.copy(),
+            b=self._empty_b.copy(),
+            C=self._C.copy(),
+            l=self._l.copy(),
+            u=self._u.copy(),
+        )
+
+    def _check(self, residual, foot_jacobians, R_world_body, contacts):
+        residual = np.asarray(residual, dtype=np.float64)
+        foot_jacobians = np.asarray(foot_jacobians, dtype=np.float64)
+        R_world_body = np.asarray(R_world_body, dtype=np.float64)
+        contacts = np.asarray(contacts, dtype=bool)
+        for name, arr, shape in (
+            ("residual", residual, (self.nv,)),
+            ("foot_jacobians", foot_jacobians, (4, 3, self.nv)),
+            ("R_world_body", R_world_body, (3, 3)),
+            ("contacts", contacts, (4,)),
+        ):
+            if arr.shape != shape:
+                raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
+            if arr.dtype != bool and not np.all(np.isfinite(arr)):
+                raise InputError(f"{name}: holds NaN or inf")
+        return residual, foot_jacobians, R_world_body, contacts
+
+    def _assemble(self, residual, foot_jacobians, R_world_body, contacts) -> None:
+        A = self._A
+        # A = [J_1^T ... J_4^T, J_trunk^T (, torque columns)]; J_trunk = [R, -R [c]x, 0],
+        # so its transpose has R^T on the force rows and [c]x R^T on the torque rows.
+        A[:, 0:12] = foot_jacobians.reshape(12, self.nv).T
+        RT = R_world_body.T
+        A[0:3, 12:15] = RT
+        np.dot(self._skew_c, RT, out=self._A_trunk_torque)
+        A[3:6, 12:15] = self._A_trunk_torque
+        if self.trunk_wrench == "wrench":
+            # A torque tau_world on the trunk: generalized force [0; R^T tau; 0].
+            A[3:6, 15:18] = RT
+        if self._unit_weights:
+            np.dot(A.T, A, out=self._H)
+            np.dot(A.T, residual, out=self._g)
+        else:
+            np.multiply(A, self.residual_weights[:, None], out=self._WA)
+            np.dot(A.T, self._WA, out=self._H)
+            np.dot(self._WA.T, residual, out=self._g)
+        self._H += self._reg
+        np.negative(self._g, out=self._g)
+        changed = False
+        for i in range(4):
+            ui = self.fz_max if contacts[i] else 0.0
+            if self._u[self._fz_rows[i]] != ui:
+                self._u[self._fz_rows[i]] = ui
+                changed = True
+        self._u_changed = self._u_changed or changed
+
+    # ------------------------------------------------------------- solve
+    def solve(
+        self,
+        residual: np.ndarray,
+        foot_jacobians: np.ndarray,
+        R_world_body: np.ndarray,
+        contacts: np.ndarray,
+    ) -> ContactWrenchSolution:
+        """Build and solve the QP for one step (warm-started from the previous step).
+
+        Args: as :meth:`build`.
+
+        Returns:
+            The :class:`ContactWrenchSolution`.
+        """
+        residual, foot_jacobians, R_world_body, contacts = self._check(
+            residual, foot_jacobians, R_world_body, contacts
+        )
+        x = self.solve_unchecked(residual, foot_jacobians, R_world_body, contacts)
+        z = np.array(self._qp.results.z, copy=True)
+        torque = x[15:18].copy() if self.trunk_wrench == "wrench" else np.zeros(3)
+        return ContactWrenchSolution(
+            foot_forces_world=x[0:12].reshape(4, 3).copy(),
+            trunk_force_world=x[12:15].copy(),
+            trunk_torque_world=torque,
+            x=x.copy(),
+            z=z,
+            fit_residual=self._A @ x - residual,
+            solved=self.last_solved,
+            iterations=int(self._qp.results.info.iter),
+        )
+
+    def solve_unchecked(self, residual, foot_jacobians, R_world_body, contacts) -> np.ndarray:
+        """:meth:`solve` without input checks; returns ProxQP's primal ``x`` (n,) (no copy)."""
+        self._assemble(residual, foot_jacobians, R_world_body, contacts)
+        qp = self._qp
+        if not self._qp_ready:
+            qp.init(self._H, self._g, self._empty_A, self._empty_b, self._C, self._l, self._u)
+            self._qp_ready = True
+        elif self._u_changed:
+            qp.update(H=self._H, g=self._g, u=self._u)
+        else:
+            qp.update(H=self._H, g=self._g)
+        self._u_changed = False
+        qp.solve()
+        return qp.results.x
+
+    @property
+    def last_solved(self) -> bool:
+        """Whether the latest solve ended with ProxQP's ``PROXQP_SOLVED``."""
+        return bool(
+            self._qp_ready
+            and self._qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        )
+
+    @property
+    def qp(self):
+        """The ProxQP dense problem (for inspection; do not change its settings)."""
+        return self._qp
+
+    def reset(self) -> None:
+        """Drop the warm start (the next solve starts from ProxQP's ``init``)."""
+        self._qp_ready = False

@@ -1,0 +1,225 @@
+"""Discrete generalized-momentum observer on the floating-base Pinocchio model.
+
+The rigid-body dynamics of the robot, in Pinocchio's coordinates (``v`` (18,): trunk
+linear and angular velocity in the trunk frame, then the joints in Pinocchio's
+order), are
+
+    M(q) dv/dt + C(q, v) v + g(q) = S^T tau + tau_ext
+
+with ``S^T tau`` the joint torques placed on the joint rows and ``tau_ext`` every
+generalized force that is not modelled: ground reactions and the push on the trunk.
+With the generalized momentum ``p = M(q) v`` and ``dM/dt = C + C^T`` (Pinocchio's
+Coriolis matrix has that property), ``dp/dt = S^T tau + C^T v - g + tau_ext``. The
+observer (De Luca and Mattone, 2005)
+
+    r_k = K (p_k - p_0 - sum_{j=1..k} (S^T tau_j + C_j^T v_j - g_j + r_{j-1}) dt)
+
+then obeys ``r_k - r_{k-1} = K dt (tau_ext - r_{k-1})``: a first-order low-pass of
+``tau_ext`` with time constant ``1 / K`` (exactly ``r_k = tau_ext (1 - (1 - K dt)^k)``
+for a constant ``tau_ext`` and exact integration), independent of the sample rate
+as long as ``K dt`` is small. ``dt`` is a parameter; ``K dt < 1`` is required (the
+discrete response would oscillate above that).
+
+Optionally a joint friction model (Coulomb ``tau_c tanh(dq / eps)`` plus viscous
+``b dq``, with ``tau_c = robot.joint_friction`` and ``b = robot.joint_damping``) is
+subtracted from the measured joint torque, so that friction is not reported as an
+external force. Static friction (``dq = 0``) is not observable and stays in ``r``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.robot import RobotModel
+
+__all__ = ["MomentumObserver", "joint_friction_torque"]
+
+
+def joint_friction_torque(
+    joint_vel: np.ndarray, coulomb: np.ndarray, viscous: np.ndarray, eps: float
+) -> np.ndarray:
+    """Smooth joint friction model ``coulomb tanh(dq / eps) + viscous dq``.
+
+    Args:
+        joint_vel: (..., n) joint velocities [rad/s].
+        coulomb: (n,) Coulomb friction torque [N m].
+        viscous: (n,) viscous coefficient [N m s / rad].
+        eps: velocity scale of the smooth sign [rad/s].
+
+    Returns:
+        (..., n) friction torque [N m], opposing the motion (it is subtracted from the
+        motor torque to get the torque that drives the rigid-body dynamics).
+    """
+    joint_vel = np.asarray(joint_vel, dtype=np.float64)
+    return coulomb * np.tanh(joint_vel / eps) + viscous * joint_vel
+
+
+class MomentumObserver:
+    """Generalized-momentum observer of the external generalized force (18,).
+
+    Example::
+
+        obs = MomentumObserver(robot, gain=40.0, dt=0.005)
+        r = obs.update(q, v, tau)   # r (18,) converges to J^T f of all contacts
+
+    Args:
+        robot: the robot description (its ``pin_model`` is shared, not modified). Any
+            object with ``pin_model``, ``pin_joint_v_index`` (the ``v`` index of each
+            actuated joint, in the order of ``tau``), ``joint_friction`` and
+            ``joint_damping`` will do (the tests use a 1-DoF pendulum).
+        gain: observer gain ``K`` [1/s] (time constant ``1 / K``): a scalar, or (18,)
+            per Pinocchio velocity coordinate.
+        dt: sample period [s] (the time between two calls of :meth:`update`).
+        friction_model: subtract the joint friction model from ``tau``.
+        friction_eps: velocity scale of the smooth Coulomb sign [rad/s].
+
+    Raises:
+        ConfigError: ``dt <= 0``, ``gain <= 0``, or ``gain * dt >= 1``.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        gain: float | np.ndarray,
+        dt: float,
+        friction_model: bool = False,
+        friction_eps: float = 0.05,
+    ) -> None:
+        model = robot.pin_model
+        if not dt > 0:
+            raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
+        gain_v = np.broadcast_to(np.asarray(gain, dtype=np.float64), (model.nv,)).copy()
+        if not np.all(gain_v > 0):
+            raise ConfigError(f"gain: expected positive values [1/s]; got {gain!r}")
+        if np.any(gain_v * dt >= 1.0):
+            raise ConfigError(
+                f"gain * dt must be < 1 for a non-oscillating discrete observer; got "
+                f"gain {gain_v.max():g} 1/s, dt {dt:g} s (max gain {1.0 / dt:g} 1/s)"
+            )
+        if not friction_eps > 0:
+            raise ConfigError(
+                f"friction_eps: expected a positive velocity [rad/s]; got {friction_eps!r}"
+            )
+        self.robot = robot
+        self.model = model
+        self.data = model.createData()
+        self.gain = gain_v
+        self.dt = float(dt)
+        self.friction_model = bool(friction_model)
+        self.friction_eps = float(friction_eps)
+        self._idx_v = robot.pin_joint_v_index
+        self._coulomb = robot.joint_friction.astype(np.float64)
+        self._viscous = robot.joint_damping.astype(np.float64)
+        self._n_tau = len(self._idx_v)
+        self._inv_eps = 1.0 / self.friction_eps
+        self._tmp = np.zeros(self._n_tau)
+        # Scratch and state, allocated once.
+        self._p = np.zeros(model.nv)
+        self._p0 = np.zeros(model.nv)
+        self._integral = np.zeros(model.nv)
+        self._beta = np.zeros(model.nv)
+        self._r = np.zeros(model.nv)
+        self._initialized = False
+        # Some Pinocchio versions fill only the upper triangle of M in crba.
+        q0 = pin.neutral(model)
+        M0 = pin.crba(model, self.data, q0)
+        self._crba_full = bool(np.allclose(M0, M0.T))
+
+    # ---------------------------------------------------------------- state
+    @property
+    def residual(self) -> np.ndarray:
+        """(18,) the latest residual ``r`` (a copy), Pinocchio's convention."""
+        return self._r.copy()
+
+    @property
+    def initialized(self) -> bool:
+        """Whether ``p_0`` has been taken (the first :meth:`update` after a reset)."""
+        return self._initialized
+
+    def reset(self) -> None:
+        """Forget the history: the next :meth:`update` takes ``p_0`` and returns zeros."""
+        self._initialized = False
+        self._integral[:] = 0.0
+        self._r[:] = 0.0
+
+    # --------------------------------------------------------------- update
+    def update(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Consume one sample and return the residual.
+
+        Args:
+            q: (19,) Pinocchio configuration (position [m], quaternion x,y,z,w, joints
+                in Pinocchio's order [rad]).
+            v: (18,) Pinocchio velocity (trunk linear velocity in the TRUNK frame
+                [m/s], angular velocity in the trunk frame [rad/s], joints [rad/s]).
+            tau: (12,) measured joint torques, CANONICAL order (FR, FL, RR, RL) [N m]
+                (generally: the order of ``robot.pin_joint_v_index``).
+
+        Returns:
+            r: (18,) estimate of the external generalized force ``tau_ext`` in
+            Pinocchio's convention (a copy): rows 0:3 a force [N] and 3:6 a torque
+            [N m] on the trunk in the trunk frame, then joint torques [N m].
+
+        Raises:
+            InputError: wrong shape or a non-finite value (the state is not changed).
+        """
+        q = np.asarray(q, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        tau = np.asarray(tau, dtype=np.float64)
+        for name, arr, n in (
+            ("q", q, self.model.nq),
+            ("v", v, self.model.nv),
+            ("tau", tau, self._n_tau),
+        ):
+            if arr.shape != (n,):
+                raise InputError(f"{name}: expected shape ({n},), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"{name}: holds NaN or inf")
+        return self.step(q, v, tau).copy()
+
+    def step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float | None = None):
+        """:meth:`update` without input checks; returns the internal buffer (no copy).
+
+        Args:
+            q, v, tau: as in :meth:`update` (float64 arrays of the right shapes).
+            dt: the time since the previous sample [s] when it differs from the
+                nominal ``dt`` (a dropped sample); ``None`` for the nominal period.
+
+        Returns:
+            (18,) residual; the array is overwritten by the next call.
+        """
+        model, data = self.model, self.data
+        M = pin.crba(model, data, q)
+        if not self._crba_full:
+            M = np.triu(M) + np.triu(M, 1).T
+        np.dot(M, v, out=self._p)
+        if not self._initialized:
+            self._p0[:] = self._p
+            self._initialized = True
+            return self._r
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        beta = self._beta
+        np.dot(C.T, v, out=beta)
+        beta -= g
+        if self.friction_model:
+            dq = v[self._idx_v]  # canonical order
+            tmp = self._tmp
+            np.multiply(dq, self._inv_eps, out=tmp)
+            np.tanh(tmp, out=tmp)
+            tmp *= self._coulomb
+            dq *= self._viscous
+            tmp += dq
+            np.subtract(tau, tmp, out=tmp)
+            beta[self._idx_v] += tmp  # S^T (tau - friction), canonical -> Pinocchio
+        else:
+            beta[self._idx_v] += tau  # S^T tau, canonical -> Pinocchio
+        beta += self._r
+        beta *= self.dt if dt is None else dt
+        self._integral += beta
+        r = self._r
+        np.subtract(self._p, self._p0, out=r)
+        r -= self._integral
+        r *= self.gain
+        return r

@@ -1,0 +1,122 @@
+"""The records that every estimator and the controller exchange.
+
+``ProprioSample`` is one proprioception record, what a robot driver (or the simulator)
+hands over each control step. ``ForceEstimate`` is what an estimator returns; the
+learned estimator and the model-based observer return the same type so that the
+supervisor can compare them field by field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from hybrid_hac.errors import InputError
+
+__all__ = ["Estimator", "ForceEstimate", "ProprioSample"]
+
+_SHAPES: dict[str, tuple[int, ...]] = {
+    "joint_pos": (12,),
+    "joint_vel": (12,),
+    "joint_torque": (12,),
+    "gyro": (3,),
+    "accel": (3,),
+    "quat_wxyz": (4,),
+}
+
+
+@dataclass(frozen=True)
+class ProprioSample:
+    """One proprioception record; joint arrays in the canonical order (FR, FL, RR, RL).
+
+    Attributes:
+        joint_pos: (12,) joint positions [rad].
+        joint_vel: (12,) joint velocities [rad/s].
+        joint_torque: (12,) joint torques [N m] (measured, or the PD law's output).
+        gyro: (3,) trunk angular velocity in the trunk frame [rad/s].
+        accel: (3,) accelerometer, specific force in the trunk frame [m/s^2]
+            (reads +9.81 along z when standing still and level).
+        quat_wxyz: (4,) trunk orientation, world <- trunk, (w, x, y, z).
+        timestamp: sample time [s]; a sample whose timestamp does not advance is stale.
+        contacts: optional (4,) foot contact flags from foot sensors, leg order.
+    """
+
+    joint_pos: np.ndarray
+    joint_vel: np.ndarray
+    joint_torque: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    quat_wxyz: np.ndarray
+    timestamp: float = 0.0
+    contacts: np.ndarray | None = None
+
+    def problems(self, quat_tol: float = 1e-3) -> list[str]:
+        """What is wrong with this record (empty when it is usable).
+
+        Checks every field's shape, finiteness, and the quaternion's unit norm.
+        """
+        out: list[str] = []
+        for name, shape in _SHAPES.items():
+            arr = np.asarray(getattr(self, name))
+            if arr.shape != shape:
+                out.append(f"{name}: expected shape {shape}, got {arr.shape}")
+            elif not np.all(np.isfinite(arr)):
+                out.append(f"{name}: holds NaN or inf")
+        if not np.isfinite(self.timestamp):
+            out.append("timestamp: not finite")
+        quat = np.asarray(self.quat_wxyz)
+        if quat.shape == (4,) and np.all(np.isfinite(quat)):
+            norm = float(np.linalg.norm(quat))
+            if abs(norm - 1.0) > quat_tol:
+                out.append(f"quat_wxyz: expected unit norm, got {norm:.6f}")
+        if self.contacts is not None and np.asarray(self.contacts).shape != (4,):
+            out.append(f"contacts: expected shape (4,), got {np.asarray(self.contacts).shape}")
+        return out
+
+    def check(self) -> ProprioSample:
+        """Raise :class:`InputError` naming every bad field; return ``self`` otherwise."""
+        bad = self.problems()
+        if bad:
+            raise InputError("bad proprioception sample: " + "; ".join(bad))
+        return self
+
+
+@dataclass(frozen=True)
+class ForceEstimate:
+    """An estimate of the external force on the trunk, and what it rests on.
+
+    Attributes:
+        force_world: (3,) external force on the trunk, world frame [N].
+        force_body: (3,) the same force in the trunk frame [N].
+        healthy: False when the estimate must not be used (bad input, diverged).
+        foot_forces_world: (4, 3) ground reaction forces, leg order [N] (model-based
+            observer only; zeros otherwise).
+        contacts: (4,) contact flags used for the estimate.
+        base_velocity_world: (3,) trunk linear velocity, world frame [m/s].
+        residual: raw momentum-observer residual (18,) in Pinocchio's convention, or
+            an empty array.
+        source: ``"observer"`` or ``"learned"``.
+        problems: why ``healthy`` is False.
+    """
+
+    force_world: np.ndarray
+    force_body: np.ndarray
+    healthy: bool = True
+    foot_forces_world: np.ndarray = field(default_factory=lambda: np.zeros((4, 3)))
+    contacts: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
+    base_velocity_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    source: str = ""
+    problems: tuple[str, ...] = ()
+
+
+class Estimator(Protocol):
+    """What every external-force estimator offers."""
+
+    def reset(self) -> None:
+        """Forget the history (start of an episode)."""
+
+    def update(self, sample: ProprioSample) -> ForceEstimate:
+        """Consume one sample, return the current estimate."""

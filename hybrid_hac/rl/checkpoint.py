@@ -1,0 +1,119 @@
+"""Checkpoints: atomic writes, ``weights_only`` loading, layout signatures.
+
+A checkpoint is a plain dict of tensors and plain data (no pickled classes), written
+to a temporary file and renamed into place, so an interrupted write (even SIGKILL)
+leaves the previous checkpoint intact. Numpy arrays are stored as tensors and turned
+back on load. Every checkpoint carries its configuration and the signatures of the
+observation layouts it was trained with; :func:`check_layout` refuses a checkpoint
+whose layout differs from the code's, naming the difference.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hybrid_hac.errors import CheckpointError
+from hybrid_hac.sim.observations import layout_difference
+
+__all__ = [
+    "check_layout",
+    "code_version",
+    "from_storable",
+    "load_checkpoint",
+    "save_checkpoint",
+    "to_storable",
+]
+
+FORMAT_VERSION = 1
+
+
+def to_storable(x: Any) -> Any:
+    """Recursively turn numpy arrays into tensors and tuples into lists."""
+    if isinstance(x, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(x))
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, dict):
+        return {k: to_storable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [to_storable(v) for v in x]
+    return x
+
+
+def from_storable(x: Any) -> Any:
+    """Inverse of :func:`to_storable` for the parts that were numpy (tensors -> numpy)."""
+    if isinstance(x, torch.Tensor):
+        return x.numpy()
+    if isinstance(x, dict):
+        return {k: from_storable(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [from_storable(v) for v in x]
+    return x
+
+
+def save_checkpoint(obj: dict, path: str | os.PathLike) -> Path:
+    """Write ``obj`` atomically to ``path`` (temporary file, fsync, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    obj = {"format_version": FORMAT_VERSION, **obj}
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """Load a checkpoint with ``torch.load(weights_only=True)``."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # corrupt or foreign file
+        raise CheckpointError(f"checkpoint {path} cannot be read: {exc}") from exc
+    if not isinstance(ckpt, dict) or "format_version" not in ckpt:
+        raise CheckpointError(f"{path} is not a hybrid_hac checkpoint (no format_version)")
+    if ckpt["format_version"] > FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has format {ckpt['format_version']}; this code reads up to {FORMAT_VERSION}"
+        )
+    return ckpt
+
+
+def check_layout(ckpt: dict, key: str, expected_signature: str, path: str = "") -> None:
+    """Refuse a checkpoint whose layout ``key`` differs from ``expected_signature``."""
+    found = ckpt.get("layouts", {}).get(key)
+    if found is None:
+        raise CheckpointError(f"checkpoint {path} records no {key!r} observation layout")
+    diff = layout_difference(expected_signature, found)
+    if diff:
+        raise CheckpointError(
+            f"checkpoint {path} was trained with another {key!r} observation layout: {diff}"
+        )
+
+
+def code_version() -> str:
+    """Package version plus the git commit when run from a checkout."""
+    from hybrid_hac import __version__
+
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+            check=False,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"{__version__}+{rev}" if rev else __version__

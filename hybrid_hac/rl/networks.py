@@ -1,0 +1,466 @@
+"""Networks of the HAC-LOCO low-level policy (paper Sec. III-A): estimator, actor, critic.
+
+Data flow (``B`` = batch, ``H`` = ``history_len``, ``O`` = ``obs_dim``, ``A`` =
+``num_actions``, ``Z`` = ``latent_dim``)::
+
+    history [B, H, O] (raw) --obs normalizer--> [B, H, O] --flatten--> [B, H*O]
+        --encoder E (encoder_hidden, ELU)--> z [B, Z]
+    z --force head (head_hidden)-->    f_hat_scaled [B, 3]   (f_hat_body / force_scale)
+    z --velocity head (head_hidden)--> v_hat_body   [B, 3]   [m/s], trunk frame
+    l = [z, f_hat_scaled, v_hat_body]  [B, Z + 6]             (``latent_size``)
+    l --decoder D (decoder_hidden)--> o_hat_{t+1} [B, O]      (NORMALIZED obs space)
+    [normalized o_t, l] [B, O + Z + 6] --actor pi (actor_hidden)--> mean [B, A]
+        with a learnable, state-independent std = exp(log_std) [A]
+    critic_obs [B, C] (raw) --critic normalizer--> --critic (critic_hidden)--> value [B]
+
+``o_t`` is always the LAST element of the history (``history[:, -1]``), so every
+method that needs ``o_t`` takes it from the history unless it is passed explicitly.
+All inputs are RAW (unnormalized) observations; the module normalizes them with its
+own :class:`EmpiricalNormalizer` buffers, which live in ``state_dict()`` and are part
+of an exported graph (:meth:`HacActorCritic.forward` is :meth:`act_inference`).
+
+The latent ``l`` carries the force estimate in SCALED units (newtons divided by
+``force_scale``) so that all entries are O(1); :meth:`HacActorCritic.estimate`
+returns it in newtons. Gradients of the PPO loss flow through ``l`` into the heads
+and the encoder, as in the paper (``L = L_sup + L_PPO``); nothing is detached.
+
+Ablations (paper Sec. IV-B): ``use_force_head=False`` / ``use_velocity_head=False``
+replace that head's output by exact zeros wherever it is used (``l`` and
+:meth:`estimate`); the network shapes stay the same and PPO gives the head's loss a
+zero weight.
+
+With the default :class:`ActorCriticConfig` (``O`` = obs_dim, ``C`` = critic_obs_dim):
+encoder ``10*O -> 256 -> 128 -> 16``; heads ``16 -> 64 -> 3``; decoder
+``22 -> 64 -> 128 -> O``; actor ``O+22 -> 512 -> 256 -> 128 -> 12``; critic
+``C -> 512 -> 256 -> 128 -> 1``.
+
+Initialisation: orthogonal weights (gain sqrt(2) on hidden layers, 0.01 on the actor's
+mean output so the first policy is close to the default pose, 1.0 on every other
+output layer), zero biases.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from hybrid_hac.errors import ConfigError, InputError
+
+__all__ = [
+    "ACTIVATIONS",
+    "ActorCriticConfig",
+    "EmpiricalNormalizer",
+    "EstimatorOutput",
+    "HacActorCritic",
+    "build_mlp",
+]
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "elu": nn.ELU,
+    "relu": nn.ReLU,
+    "leaky_relu": nn.LeakyReLU,
+    "tanh": nn.Tanh,
+    "silu": nn.SiLU,
+    "gelu": nn.GELU,
+}
+"""Activation names accepted by :class:`ActorCriticConfig`."""
+
+
+# ----------------------------------------------------------------------------------
+# Normalizer
+# ----------------------------------------------------------------------------------
+
+
+class EmpiricalNormalizer(nn.Module):
+    """Running mean/variance normalizer with clipping, exported with the policy.
+
+    ``forward(x) = clamp((x - mean) / sqrt(var + eps), -clip, clip)``.
+
+    Statistics are accumulated in float64 (buffers ``count``, ``mean64``, ``var64``)
+    with Chan et al.'s parallel (batched Welford) update and copied into the float32
+    buffers ``mean`` and ``std`` that :meth:`forward` uses (so an exported graph holds
+    only float32 constants). ``var`` is the population variance (``ddof=0``). All
+    buffers are persistent: they are saved in ``state_dict()``.
+
+    :meth:`update` is a no-op in eval mode (``module.eval()``) and once ``count``
+    has reached ``until`` samples.
+
+    Args:
+        dim: size of the last axis of the inputs.
+        eps: added to the variance before the square root (guards constant
+            features; 1e-2 means a feature with variance << 1e-2 is divided by ~0.1).
+        until: stop updating after this many samples; ``None`` never stops.
+        clip: normalized values are clamped to ``[-clip, clip]``. 5.0 keeps a rare
+            outlier (a 5-sigma spike, e.g. an impulse disturbance) from saturating the
+            first layer while leaving ordinary values untouched.
+    """
+
+    def __init__(
+        self, dim: int, eps: float = 1e-2, until: int | None = None, clip: float = 5.0
+    ) -> None:
+        super().__init__()
+        if not isinstance(dim, int) or dim < 1:
+            raise ConfigError(f"EmpiricalNormalizer.dim must be a positive int, got {dim!r}")
+        if not eps > 0.0:
+            raise ConfigError(f"EmpiricalNormalizer.eps must be > 0, got {eps!r}")
+        if until is not None and until < 1:
+            raise ConfigError(f"EmpiricalNormalizer.until must be None or >= 1, got {until!r}")
+        if not clip > 0.0:
+            raise ConfigError(f"EmpiricalNormalizer.clip must be > 0, got {clip!r}")
+        self.dim = dim
+        self.eps = float(eps)
+        self.until = until
+        self.clip = float(clip)
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean64", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var64", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.full((dim,), math.sqrt(1.0 + self.eps)))
+
+    def _check(self, x: torch.Tensor) -> None:
+        if x.ndim < 1 or x.shape[-1] != self.dim:
+            raise InputError(
+                f"normalizer input must have last axis {self.dim}, got shape {tuple(x.shape)}"
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalize ``x`` ``[..., dim]`` (any leading shape); returns the same shape."""
+        self._check(x)
+        return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge the samples ``x`` ``[..., dim]`` (leading axes flattened) into the stats."""
+        self._check(x)
+        if not self.training:
+            return
+        if self.until is not None and self.count.item() >= self.until:
+            return
+        x64 = x.detach().reshape(-1, self.dim).to(torch.float64)
+        n_b = x64.shape[0]
+        if n_b == 0:
+            return
+        mean_b = x64.mean(dim=0)
+        var_b = x64.var(dim=0, unbiased=False)
+        n_a = self.count
+        n = n_a + n_b
+        delta = mean_b - self.mean64
+        new_mean = self.mean64 + delta * (n_b / n)
+        m2 = self.var64 * n_a + var_b * n_b + delta.square() * (n_a * n_b / n)
+        self.mean64.copy_(new_mean)
+        self.var64.copy_(m2 / n)
+        self.count.copy_(n)
+        self.mean.copy_(self.mean64.to(self.mean.dtype))
+        self.std.copy_(torch.sqrt(self.var64 + self.eps).to(self.std.dtype))
+
+    def extra_repr(self) -> str:
+        return f"dim={self.dim}, eps={self.eps}, until={self.until}, clip={self.clip}"
+
+
+# ----------------------------------------------------------------------------------
+# Config
+# ----------------------------------------------------------------------------------
+
+
+def _check_positive_int(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"ActorCriticConfig.{name} must be a positive int, got {value!r}")
+
+
+def _check_sizes(name: str, value: object, allow_empty: bool = True) -> None:
+    ok = isinstance(value, tuple) and all(
+        isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value
+    )
+    if not ok or (not allow_empty and len(value) == 0):
+        what = "a tuple" if allow_empty else "a non-empty tuple"
+        raise ConfigError(
+            f"ActorCriticConfig.{name} must be {what} of positive ints, got {value!r}"
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActorCriticConfig:
+    """Sizes and switches of :class:`HacActorCritic` (keyword-only)."""
+
+    obs_dim: int
+    """Size of one policy observation o_t (paper: [s_t, c_t, a_{t-1}])."""
+    critic_obs_dim: int
+    """Size of the privileged critic observation o_t^p = [o_t, v_t, d_t, f_t^H, h_t]."""
+    history_len: int = 10
+    """H, number of policy observations the encoder sees (paper: 10)."""
+    num_actions: int = 12
+    """Size of the action (joint position targets, canonical joint order)."""
+    encoder_hidden: tuple[int, ...] = (256, 128)
+    """Hidden layer widths of the encoder E."""
+    latent_dim: int = 16
+    """Size of the encoder feature z_t."""
+    head_hidden: tuple[int, ...] = (64,)
+    """Hidden layer widths of each of the force and velocity heads."""
+    decoder_hidden: tuple[int, ...] = (64, 128)
+    """Hidden layer widths of the decoder D (l_t -> o_hat_{t+1})."""
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    """Hidden layer widths of the actor pi(o_t, l_t)."""
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    """Hidden layer widths of the critic V(o_t^p)."""
+    activation: str = "elu"
+    """Activation of every hidden layer; one of ``ACTIVATIONS``."""
+    init_noise_std: float = 1.0
+    """Initial action standard deviation (in action units) of the Gaussian policy."""
+    use_velocity_head: bool = True
+    """Ablation switch: False feeds zeros instead of v_hat into l (and PPO gives w1 = 0)."""
+    use_force_head: bool = True
+    """Ablation switch: False feeds zeros instead of f_hat into l (and PPO gives w2 = 0)."""
+    force_scale: float = 20.0
+    """[N]; the force head works on force_body / force_scale, so its targets are O(1)."""
+
+    def __post_init__(self) -> None:
+        for name in ("obs_dim", "critic_obs_dim", "history_len", "num_actions", "latent_dim"):
+            _check_positive_int(name, getattr(self, name))
+        for name in ("encoder_hidden", "head_hidden", "decoder_hidden"):
+            _check_sizes(name, getattr(self, name))
+        for name in ("actor_hidden", "critic_hidden"):
+            _check_sizes(name, getattr(self, name), allow_empty=False)
+        if self.activation not in ACTIVATIONS:
+            raise ConfigError(
+                f"ActorCriticConfig.activation must be one of {sorted(ACTIVATIONS)}, "
+                f"got {self.activation!r}"
+            )
+        for name in ("init_noise_std", "force_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ConfigError(f"ActorCriticConfig.{name} must be a number > 0, got {value!r}")
+        for name in ("use_velocity_head", "use_force_head"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"ActorCriticConfig.{name} must be True or False, got {getattr(self, name)!r}"
+                )
+
+    @property
+    def latent_size(self) -> int:
+        """Size of l_t = [z (latent_dim), f_hat_scaled (3), v_hat_body (3)]."""
+        return self.latent_dim + 6
+
+
+# ----------------------------------------------------------------------------------
+# Modules
+# ----------------------------------------------------------------------------------
+
+
+def build_mlp(
+    in_dim: int,
+    hidden: Sequence[int],
+    out_dim: int,
+    activation: str = "elu",
+    output_gain: float = 1.0,
+) -> nn.Sequential:
+    """``Linear -> act`` per hidden width, then a linear output layer (no activation).
+
+    Weights orthogonal (gain sqrt(2) hidden, ``output_gain`` on the output), biases 0.
+    """
+    act = ACTIVATIONS[activation]
+    layers: list[nn.Module] = []
+    dims = [in_dim, *hidden]
+    for d_in, d_out in itertools.pairwise(dims):
+        linear = nn.Linear(d_in, d_out)
+        nn.init.orthogonal_(linear.weight, gain=math.sqrt(2.0))
+        nn.init.zeros_(linear.bias)
+        layers += [linear, act()]
+    out = nn.Linear(dims[-1], out_dim)
+    nn.init.orthogonal_(out.weight, gain=output_gain)
+    nn.init.zeros_(out.bias)
+    layers.append(out)
+    return nn.Sequential(*layers)
+
+
+class EstimatorOutput(NamedTuple):
+    """Everything the estimator computes from one history batch (``B`` = batch)."""
+
+    z: torch.Tensor
+    """[B, latent_dim] encoder feature."""
+    force_scaled: torch.Tensor
+    """[B, 3] force estimate in the trunk frame, divided by force_scale (zeros if ablated)."""
+    velocity_body: torch.Tensor
+    """[B, 3] trunk linear velocity estimate in the trunk frame [m/s] (zeros if ablated)."""
+    latent: torch.Tensor
+    """[B, latent_size] l = [z, force_scaled, velocity_body]."""
+
+
+class HacActorCritic(nn.Module):
+    """Estimator (E, heads, D), actor pi(o_t, l_t) and asymmetric critic of HAC-LOCO.
+
+    See the module docstring for the data flow and sizes. Shapes: ``history``
+    ``[B, H, obs_dim]``, ``obs`` ``[B, obs_dim]``, ``critic_obs`` ``[B, critic_obs_dim]``,
+    all raw (the module normalizes them).
+
+    Attributes:
+        config: the :class:`ActorCriticConfig`.
+        obs_normalizer: normalizer of policy observations (history entries, o_t, o_{t+1}).
+        critic_obs_normalizer: normalizer of critic observations.
+        log_std: ``[num_actions]`` learnable log standard deviation of the policy.
+    """
+
+    def __init__(self, config: ActorCriticConfig) -> None:
+        super().__init__()
+        if not isinstance(config, ActorCriticConfig):
+            raise ConfigError(f"HacActorCritic needs an ActorCriticConfig, got {type(config)}")
+        self.config = config
+        c = config
+        self.obs_normalizer = EmpiricalNormalizer(c.obs_dim)
+        self.critic_obs_normalizer = EmpiricalNormalizer(c.critic_obs_dim)
+        self.encoder = build_mlp(
+            c.history_len * c.obs_dim, c.encoder_hidden, c.latent_dim, c.activation
+        )
+        self.force_head = build_mlp(c.latent_dim, c.head_hidden, 3, c.activation)
+        self.velocity_head = build_mlp(c.latent_dim, c.head_hidden, 3, c.activation)
+        self.decoder = build_mlp(c.latent_size, c.decoder_hidden, c.obs_dim, c.activation)
+        self.actor = build_mlp(
+            c.obs_dim + c.latent_size, c.actor_hidden, c.num_actions, c.activation, output_gain=0.01
+        )
+        self.critic = build_mlp(c.critic_obs_dim, c.critic_hidden, 1, c.activation)
+        self.log_std = nn.Parameter(torch.full((c.num_actions,), math.log(c.init_noise_std)))
+
+    # -- sizes -----------------------------------------------------------------------
+
+    @property
+    def latent_size(self) -> int:
+        """Size of l_t: ``latent_dim + 3 (force, scaled) + 3 (velocity, m/s)``."""
+        return self.config.latent_size
+
+    @property
+    def history_shape(self) -> tuple[int, int]:
+        """``(history_len, obs_dim)``, the per-env shape of a history."""
+        return (self.config.history_len, self.config.obs_dim)
+
+    # -- input checks ----------------------------------------------------------------
+
+    def _check_history(self, history: torch.Tensor) -> None:
+        if history.ndim != 3 or tuple(history.shape[1:]) != self.history_shape:
+            raise InputError(
+                f"history must have shape [B, {self.history_shape[0]}, {self.history_shape[1]}], "
+                f"got {tuple(history.shape)}"
+            )
+
+    def _obs_from(self, history: torch.Tensor, obs: torch.Tensor | None) -> torch.Tensor:
+        if obs is None:
+            return history[:, -1]
+        if obs.ndim != 2 or obs.shape[-1] != self.config.obs_dim:
+            raise InputError(
+                f"obs must have shape [B, {self.config.obs_dim}], got {tuple(obs.shape)}"
+            )
+        return obs
+
+    # -- estimator -------------------------------------------------------------------
+
+    def estimator_forward(self, history: torch.Tensor) -> EstimatorOutput:
+        """Run E and both heads on raw ``history`` [B, H, obs_dim]; see :class:`EstimatorOutput`."""
+        self._check_history(history)
+        flat = self.obs_normalizer(history).flatten(start_dim=1)
+        z = self.encoder(flat)
+        if self.config.use_force_head:
+            force_scaled = self.force_head(z)
+        else:
+            force_scaled = torch.zeros(z.shape[0], 3, dtype=z.dtype, device=z.device)
+        if self.config.use_velocity_head:
+            velocity_body = self.velocity_head(z)
+        else:
+            velocity_body = torch.zeros(z.shape[0], 3, dtype=z.dtype, device=z.device)
+        latent = torch.cat([z, force_scaled, velocity_body], dim=-1)
+        return EstimatorOutput(z, force_scaled, velocity_body, latent)
+
+    def estimate(self, history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(z [B, latent_dim], f_hat_body [B, 3] [N], v_hat_body [B, 3] [m/s])``.
+
+        Both estimates are in the trunk frame; an ablated head returns zeros.
+        """
+        out = self.estimator_forward(history)
+        return out.z, out.force_scaled * self.config.force_scale, out.velocity_body
+
+    def latent(self, history: torch.Tensor) -> torch.Tensor:
+        """``l = [z, f_hat_body / force_scale, v_hat_body]`` [B, latent_size]."""
+        return self.estimator_forward(history).latent
+
+    def decode(self, latent: torch.Tensor) -> torch.Tensor:
+        """Predicted next observation o_hat_{t+1} [B, obs_dim] in NORMALIZED obs space."""
+        return self.decoder(latent)
+
+    # -- actor -----------------------------------------------------------------------
+
+    def action_mean(self, obs: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        """Mean action [B, num_actions] from raw ``obs`` [B, obs_dim] and ``latent``."""
+        return self.actor(torch.cat([self.obs_normalizer(obs), latent], dim=-1))
+
+    @property
+    def action_std(self) -> torch.Tensor:
+        """[num_actions] policy standard deviation (state independent)."""
+        return self.log_std.exp()
+
+    def distribution(self, obs: torch.Tensor, latent: torch.Tensor) -> Normal:
+        """Diagonal Gaussian pi(. | o_t, l_t), batch shape [B, num_actions]."""
+        mean = self.action_mean(obs, latent)
+        return Normal(mean, self.action_std.expand_as(mean))
+
+    def act(
+        self, history: torch.Tensor, obs: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample actions (uses torch's global RNG); call under ``torch.no_grad()`` in rollouts.
+
+        Args:
+            history: [B, H, obs_dim] raw policy observations, oldest first.
+            obs: [B, obs_dim] raw o_t; defaults to ``history[:, -1]``.
+
+        Returns:
+            ``(actions [B, A], log_prob [B] (summed over actions), mean [B, A],
+            std [B, A], latent [B, latent_size])``.
+        """
+        obs = self._obs_from(history, obs)
+        latent = self.latent(history)
+        dist = self.distribution(obs, latent)
+        actions = dist.sample()
+        return actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev, latent
+
+    def act_inference(self, history: torch.Tensor, obs: torch.Tensor | None = None) -> torch.Tensor:
+        """Deterministic mean action [B, num_actions] (for deployment and export)."""
+        obs = self._obs_from(history, obs)
+        return self.action_mean(obs, self.latent(history))
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        """Export entry point: ``act_inference(history)`` [B, num_actions]."""
+        return self.act_inference(history)
+
+    # -- critic ----------------------------------------------------------------------
+
+    def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Value estimate [B] of raw privileged ``critic_obs`` [B, critic_obs_dim]."""
+        if critic_obs.ndim != 2 or critic_obs.shape[-1] != self.config.critic_obs_dim:
+            raise InputError(
+                f"critic_obs must have shape [B, {self.config.critic_obs_dim}], "
+                f"got {tuple(critic_obs.shape)}"
+            )
+        return self.critic(self.critic_obs_normalizer(critic_obs)).squeeze(-1)
+
+    # -- normalizers -----------------------------------------------------------------
+
+    def update_normalizers(
+        self, history_or_obs: torch.Tensor, critic_obs: torch.Tensor | None = None
+    ) -> None:
+        """Update the running statistics (no-op in eval mode).
+
+        Args:
+            history_or_obs: [B, H, obs_dim] history (only its newest entry
+                ``[:, -1]`` is used, so each observation is counted once over a
+                rollout) or [B, obs_dim] observations.
+            critic_obs: [B, critic_obs_dim], or None to leave the critic's stats alone.
+        """
+        if history_or_obs.ndim == 3:
+            self._check_history(history_or_obs)
+            history_or_obs = history_or_obs[:, -1]
+        self.obs_normalizer.update(history_or_obs)
+        if critic_obs is not None:
+            self.critic_obs_normalizer.update(critic_obs)

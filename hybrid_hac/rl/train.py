@@ -1,0 +1,389 @@
+"""Stage one training: the HAC-LOCO low-level policy with PPO + the supervised loss.
+
+``train_low(config, out_dir, resume=...)`` runs rollouts of ``num_steps_per_env``
+policy steps on the :class:`~hybrid_hac.sim.LocomotionEnv`, then one PPO update, until
+``total_samples`` (robot-steps) are collected. Every ``checkpoint_interval_s`` it
+writes ``checkpoint.pt`` atomically, holding everything needed to continue the SAME
+run: network and normalizers, optimizer and learning rate, mini-batch RNG, torch RNG,
+the environment's per-robot state, curricula and RNG, and the last observation.
+``--resume`` continues from it; the continued run's next iteration is the one the
+uninterrupted run would have made (tested).
+
+Changes from the usual legged-robot PPO settings (clip 0.2, gamma 0.99, lambda 0.95,
+5 epochs, 4 mini-batches, 24 steps per robot, entropy 0.01, lr 1e-3, KL 0.01): the
+PPO settings are unchanged. The supervised weights are w1 = w2 = 1 (velocity in m/s,
+force in units of ``force_scale`` = 20 N) and w3 = 0.02 for the reconstruction term:
+|o_{t+1} - o_hat_{t+1}|^2 sums 71 normalized components and starts near 45, and with
+the global gradient-norm clip at 1.0 it would otherwise drown the PPO gradient;
+0.02 makes it about 1.4 x the per-component mean squared error. ``torch_threads``
+is 2 (the two cores alternate between MuJoCo's rollout threads and torch).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from hybrid_hac.config import from_dict, to_dict
+from hybrid_hac.errors import CheckpointError
+from hybrid_hac.rl.checkpoint import (
+    check_layout,
+    code_version,
+    from_storable,
+    load_checkpoint,
+    save_checkpoint,
+    to_storable,
+)
+from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
+from hybrid_hac.sim.config import EnvConfig
+from hybrid_hac.sim.env import LocomotionEnv
+
+__all__ = [
+    "ABLATIONS",
+    "LowLevelConfig",
+    "NetworkConfig",
+    "build_actor_critic",
+    "load_low_level_policy",
+    "train_low",
+]
+
+log = logging.getLogger(__name__)
+
+ABLATIONS: dict[str, tuple[bool, bool]] = {
+    "full": (True, True),
+    "no-vel": (False, True),
+    "no-force": (True, False),
+    "no-both": (False, False),
+}
+"""Ablation name -> (use velocity head, use force head), the paper's Fig. 5 variants."""
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes of the low-level networks (see :class:`~hybrid_hac.rl.networks.ActorCriticConfig`).
+
+    The actor and critic are half legged_gym's (512, 256, 128): on two CPU cores the
+    PPO update is then about as long as the rollout instead of twice as long.
+
+    Attributes:
+        encoder_hidden: encoder E hidden layers over the flattened H x 71 history.
+        latent_dim: size of z.
+        head_hidden: hidden layers of the force and velocity heads.
+        decoder_hidden: hidden layers of the decoder D(l) -> o_{t+1}.
+        actor_hidden: hidden layers of pi(o_t, l_t).
+        critic_hidden: hidden layers of the asymmetric critic.
+        activation: ``"elu"`` and the other names the networks module accepts.
+        init_noise_std: initial action standard deviation.
+        force_scale: [N] the force head works on f / force_scale.
+    """
+
+    encoder_hidden: tuple[int, ...] = (256, 128)
+    latent_dim: int = 16
+    head_hidden: tuple[int, ...] = (64,)
+    decoder_hidden: tuple[int, ...] = (64, 128)
+    actor_hidden: tuple[int, ...] = (256, 128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128, 64)
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+    force_scale: float = 20.0
+
+
+@dataclass(frozen=True)
+class LowLevelConfig:
+    """Stage one configuration.
+
+    Attributes:
+        env: the environment.
+        network: network sizes.
+        ppo: PPO and supervised-loss settings.
+        ablation: ``"full"``, ``"no-vel"``, ``"no-force"`` or ``"no-both"``.
+        num_steps_per_env: rollout length per iteration.
+        total_samples: stop after this many robot-steps.
+        seed: seed of the environment, torch and the mini-batch order.
+        checkpoint_interval_s: [s] wall time between checkpoints.
+        torch_threads: torch intra-op threads.
+        max_wall_time_s: stop (with a checkpoint) after this long; ``None`` = no limit.
+    """
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(w_reconstruction=0.02))
+    ablation: Literal["full", "no-vel", "no-force", "no-both"] = "full"
+    num_steps_per_env: int = 24
+    total_samples: int = 200_000_000
+    seed: int = 1
+    checkpoint_interval_s: float = 180.0
+    torch_threads: int = 2
+    max_wall_time_s: float | None = None
+
+
+def build_actor_critic(cfg: LowLevelConfig, env_or_dims) -> HacActorCritic:
+    """The policy for ``cfg`` and an env (or ``(obs_dim, critic_obs_dim, H, A)``)."""
+    if isinstance(env_or_dims, tuple):
+        obs_dim, critic_dim, hist, act = env_or_dims
+    else:
+        obs_dim = env_or_dims.obs_dim
+        critic_dim = env_or_dims.critic_obs_dim
+        hist = env_or_dims.history_length
+        act = env_or_dims.num_actions
+    use_vel, use_force = ABLATIONS[cfg.ablation]
+    n = cfg.network
+    ac_cfg = ActorCriticConfig(
+        obs_dim=obs_dim,
+        critic_obs_dim=critic_dim,
+        history_len=hist,
+        num_actions=act,
+        encoder_hidden=n.encoder_hidden,
+        latent_dim=n.latent_dim,
+        head_hidden=n.head_hidden,
+        decoder_hidden=n.decoder_hidden,
+        actor_hidden=n.actor_hidden,
+        critic_hidden=n.critic_hidden,
+        activation=n.activation,
+        init_noise_std=n.init_noise_std,
+        use_velocity_head=use_vel,
+        use_force_head=use_force,
+        force_scale=n.force_scale,
+    )
+    return HacActorCritic(ac_cfg)
+
+
+def _torch(x: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+
+
+class _Run:
+    """The state of one training run (so that checkpointing sees all of it)."""
+
+    def __init__(self, cfg: LowLevelConfig, out_dir: Path):
+        self.cfg = cfg
+        self.out_dir = out_dir
+        torch.manual_seed(cfg.seed)
+        self.env = LocomotionEnv(cfg.env, seed=cfg.seed)
+        self.ac = build_actor_critic(cfg, self.env)
+        self.ppo = PPO(self.ac, cfg.ppo)
+        self.storage = RolloutStorage(
+            cfg.num_steps_per_env,
+            self.env.num_envs,
+            (self.env.history_length, self.env.obs_dim),
+            self.env.critic_obs_dim,
+            self.env.num_actions,
+            seed=cfg.seed,
+        )
+        self.iteration = 0
+        self.samples = 0
+        self.wall_time = 0.0
+        self.obs = self.env.reset()
+        self.last_metrics: dict[str, float] = {}
+
+    # ---------------------------------------------------------------- checkpoint
+    def checkpoint(self) -> dict:
+        return {
+            "stage": "low",
+            "config": to_dict(self.cfg),
+            "layouts": {
+                "policy": self.env.obs_layout.signature(),
+                "critic": self.env.critic_obs_layout.signature(),
+            },
+            "model": self.ac.state_dict(),
+            "ppo": self.ppo.state_dict(),
+            "storage": self.storage.state_dict(),
+            "env": to_storable(self.env.state_dict()),
+            "obs": to_storable(self.obs),
+            "torch_rng": torch.get_rng_state(),
+            "iteration": self.iteration,
+            "samples": self.samples,
+            "wall_time_s": self.wall_time,
+            "code_version": code_version(),
+            "metrics": dict(self.last_metrics),
+        }
+
+    def restore(self, ckpt: dict, path: str) -> None:
+        check_layout(ckpt, "policy", self.env.obs_layout.signature(), path)
+        check_layout(ckpt, "critic", self.env.critic_obs_layout.signature(), path)
+        self.ac.load_state_dict(ckpt["model"])
+        self.ppo.load_state_dict(ckpt["ppo"])
+        self.storage.load_state_dict(ckpt["storage"])
+        self.env.load_state_dict(from_storable(ckpt["env"]))
+        self.obs = from_storable(ckpt["obs"])
+        self.env.history = self.obs["history"].copy()
+        self.obs["history"] = self.env.history
+        torch.set_rng_state(ckpt["torch_rng"])
+        self.iteration = int(ckpt["iteration"])
+        self.samples = int(ckpt["samples"])
+        self.wall_time = float(ckpt["wall_time_s"])
+        self.last_metrics = dict(ckpt.get("metrics", {}))
+
+    # ------------------------------------------------------------------ iteration
+    def iterate(self) -> dict[str, float]:
+        env, ac, st = self.env, self.ac, self.storage
+        t0 = time.perf_counter()
+        ep_infos: list[dict] = []
+        vel_err = []
+        force_err = []
+        terms: dict[str, float] = {}
+        sim_time = 0.0
+        ac.train()
+        for _ in range(self.cfg.num_steps_per_env):
+            hist = _torch(self.obs["history"])
+            critic = _torch(self.obs["critic"])
+            with torch.no_grad():
+                actions, logp, mean, std, latent = ac.act(hist)
+                values = ac.evaluate(critic)
+            z = ac.config.latent_dim
+            f_hat = latent[:, z : z + 3] * ac.config.force_scale
+            v_hat = latent[:, z + 3 : z + 6]
+            vel_t = _torch(self.obs["base_lin_vel_body"])
+            force_t = _torch(self.obs["force_body"])
+            vel_err.append(float(((v_hat - vel_t) ** 2).sum(-1).mean()))
+            force_err.append(float(((f_hat - force_t) ** 2).sum(-1).mean()))
+            ts = time.perf_counter()
+            obs, rew, done, info = env.step(actions.numpy())
+            sim_time += time.perf_counter() - ts
+            st.add(
+                history=hist,
+                critic_obs=critic,
+                actions=actions,
+                log_probs=logp,
+                values=values,
+                action_mean=mean,
+                action_std=std,
+                rewards=_torch(rew),
+                dones=torch.from_numpy(done),
+                time_outs=torch.from_numpy(info["time_outs"]),
+                base_lin_vel_body=vel_t,
+                force_body=force_t,
+                next_obs=_torch(obs["policy"]),
+                next_obs_valid=torch.from_numpy(info["next_obs_valid"]),
+            )
+            ac.update_normalizers(hist, critic)
+            if info["episode"]:
+                ep_infos.append(info["episode"])
+            for k, v in info["reward_terms"].items():
+                terms[k] = terms.get(k, 0.0) + v / self.cfg.num_steps_per_env
+            self.obs = obs
+        self.ppo.compute_returns(st, _torch(self.obs["critic"]))
+        t_roll = time.perf_counter() - t0
+        mean_reward = float(st.rewards.mean()) / env.dt
+        losses = self.ppo.update(st)
+        st.clear()
+        dt = time.perf_counter() - t0
+        n = self.cfg.num_steps_per_env * env.num_envs
+        self.iteration += 1
+        self.samples += n
+        self.wall_time += dt
+        metrics = {f"loss/{k}": float(v) for k, v in losses.items()}
+        metrics.update({f"reward_step/{k}": v / env.dt for k, v in terms.items()})
+        metrics["perf/samples_per_s"] = n / dt
+        metrics["perf/env_samples_per_s"] = n / max(sim_time, 1e-9)
+        metrics["perf/rollout_s"] = t_roll
+        metrics["perf/update_s"] = dt - t_roll
+        metrics["train/mean_reward_per_s"] = mean_reward
+        metrics["estimation/velocity_rmse"] = float(np.sqrt(np.mean(vel_err)))
+        metrics["estimation/force_rmse"] = float(np.sqrt(np.mean(force_err)))
+        metrics["train/action_std"] = float(ac.action_std.detach().mean())
+        if ep_infos:
+            keys = set().union(*ep_infos)
+            for k in keys:
+                vals = [e[k] for e in ep_infos if k in e]
+                metrics[f"episode/{k}"] = float(np.mean(vals))
+        self.last_metrics = metrics
+        return metrics
+
+
+def train_low(
+    cfg: LowLevelConfig,
+    out_dir: str | Path,
+    resume: str | Path | None = None,
+    progress: bool = True,
+) -> Path:
+    """Train (or continue) a low-level policy; returns the checkpoint path.
+
+    Args:
+        cfg: the configuration (ignored when resuming: the checkpoint's is used,
+            except ``total_samples`` and ``max_wall_time_s``, which extend the run).
+        out_dir: folder for ``checkpoint.pt`` and TensorBoard event files.
+        resume: a checkpoint to continue from.
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = None
+    if resume is not None:
+        ckpt = load_checkpoint(resume)
+        if ckpt.get("stage") != "low":
+            raise CheckpointError(f"{resume} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+        saved = from_dict(LowLevelConfig, ckpt["config"])
+        from hybrid_hac.config import replace
+
+        cfg = replace(saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s)
+    torch.set_num_threads(cfg.torch_threads)
+    run = _Run(cfg, out_dir)
+    if ckpt is not None:
+        run.restore(ckpt, str(resume))
+        log.info("resumed %s at iteration %d, %d samples", resume, run.iteration, run.samples)
+    path = out_dir / "checkpoint.pt"
+    writer = SummaryWriter(str(out_dir / "tb"))
+    bar = tqdm(
+        total=cfg.total_samples,
+        initial=min(run.samples, cfg.total_samples),
+        unit="sample",
+        unit_scale=True,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    last_ckpt = time.monotonic()
+    start = time.monotonic()
+    try:
+        while run.samples < cfg.total_samples:
+            m = run.iterate()
+            for k, v in m.items():
+                writer.add_scalar(k, v, run.samples)
+            bar.update(cfg.num_steps_per_env * run.env.num_envs)
+            bar.set_postfix(
+                sps=f"{m['perf/samples_per_s']:.0f}",
+                rew=f"{m['train/mean_reward_per_s']:.3f}",
+                terrain=f"{m.get('episode/terrain_level', float('nan')):.2f}",
+                vx=f"{m.get('episode/max_command_vx', float('nan')):.1f}",
+            )
+            if time.monotonic() - last_ckpt > cfg.checkpoint_interval_s:
+                save_checkpoint(run.checkpoint(), path)
+                last_ckpt = time.monotonic()
+            if cfg.max_wall_time_s is not None and time.monotonic() - start > cfg.max_wall_time_s:
+                log.info("wall-time limit reached")
+                break
+    finally:
+        save_checkpoint(run.checkpoint(), path)
+        bar.close()
+        writer.close()
+        run.env.close()
+    return path
+
+
+def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelConfig, dict]:
+    """Load a low-level checkpoint's policy (eval mode), its config and metadata."""
+    ckpt = load_checkpoint(path)
+    if ckpt.get("stage") != "low":
+        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+    cfg = from_dict(LowLevelConfig, ckpt["config"])
+    from hybrid_hac.sim.observations import critic_layout, policy_layout
+
+    pol = policy_layout()
+    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
+    crit = critic_layout(12, cfg.env.history_length, n_scan)
+    check_layout(ckpt, "policy", pol.signature(), str(path))
+    check_layout(ckpt, "critic", crit.signature(), str(path))
+    ac = build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12))
+    ac.load_state_dict(ckpt["model"])
+    ac.eval()
+    meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
+    return ac, cfg, meta

@@ -1,0 +1,226 @@
+"""Observation layouts and the functions that build them (paper Section III-A).
+
+Policy observation ``o_t = [s_t, c_t, a_{t-1}]`` with
+``s_t = [omega, g, q_t, dq_t, q_{t-1}, dq_{t-1}, sin(2 pi f t), cos(2 pi f t)]``
+(joint positions relative to the standing pose), 71 numbers for 12 joints; the policy
+sees the last ``H = 10`` of them. Privileged (critic) observation
+``o^p_t = [o_t, v_t, d_t, f^H_t, h_t]``.
+
+A :class:`ObsLayout` names every slice; networks, checkpoints and exporters refer to
+it, and :meth:`ObsLayout.signature` is the string a checkpoint stores so that a
+checkpoint built for another layout is refused with the difference named.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "PRIVILEGED_PARAMS",
+    "ObsLayout",
+    "build_critic_obs",
+    "build_policy_obs",
+    "critic_layout",
+    "layout_difference",
+    "policy_layout",
+]
+
+PRIVILEGED_PARAMS: tuple[str, ...] = (
+    "friction",
+    "restitution",
+    "trunk_mass_delta",
+    "com_x",
+    "com_y",
+    "com_z",
+    "inertia_scale",
+    "kp_factor",
+    "kd_factor",
+    "motor_strength",
+    "action_delay",
+)
+"""The environment properties d_t, in order (see :mod:`hybrid_hac.sim.randomization`)."""
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """Named, contiguous parts of a flat observation vector.
+
+    Attributes:
+        name: ``"policy"`` or ``"critic"`` (or a stage-specific name).
+        parts: ``((part name, size), ...)`` in order.
+    """
+
+    name: str
+    parts: tuple[tuple[str, int], ...]
+
+    @property
+    def size(self) -> int:
+        """Total length."""
+        return sum(n for _, n in self.parts)
+
+    def slice(self, part: str) -> slice:
+        """Slice of ``part`` in the flat vector."""
+        start = 0
+        for name, n in self.parts:
+            if name == part:
+                return slice(start, start + n)
+            start += n
+        raise KeyError(f"{self.name} layout has no part {part!r}; parts: {self.names}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Part names in order."""
+        return tuple(n for n, _ in self.parts)
+
+    def signature(self) -> str:
+        """A stable text description: ``name:part=size,...`` (stored in checkpoints)."""
+        return f"{self.name}:" + ",".join(f"{n}={s}" for n, s in self.parts)
+
+    def digest(self) -> str:
+        """Short hash of :meth:`signature`."""
+        return hashlib.sha1(self.signature().encode()).hexdigest()[:12]
+
+    def to_dict(self) -> dict:
+        """Plain form for JSON metadata."""
+        return {"name": self.name, "parts": [[n, s] for n, s in self.parts]}
+
+
+def layout_difference(expected: str, found: str) -> str:
+    """Human-readable difference between two :meth:`ObsLayout.signature` strings."""
+    if expected == found:
+        return ""
+
+    def parse(sig: str) -> tuple[str, list[tuple[str, int]]]:
+        name, _, rest = sig.partition(":")
+        parts = []
+        for item in filter(None, rest.split(",")):
+            n, _, s = item.partition("=")
+            parts.append((n, int(s)))
+        return name, parts
+
+    en, ep = parse(expected)
+    fn, fp = parse(found)
+    out = []
+    if en != fn:
+        out.append(f"layout name {fn!r} != {en!r}")
+    ed, fd = dict(ep), dict(fp)
+    for n, s in ep:
+        if n not in fd:
+            out.append(f"missing part {n!r} (size {s})")
+        elif fd[n] != s:
+            out.append(f"part {n!r} has size {fd[n]}, expected {s}")
+    for n, s in fp:
+        if n not in ed:
+            out.append(f"unexpected part {n!r} (size {s})")
+    if not out:
+        out.append(f"part order differs: {[n for n, _ in fp]} vs expected {[n for n, _ in ep]}")
+    return "; ".join(out)
+
+
+def policy_layout(num_joints: int = 12) -> ObsLayout:
+    """Layout of o_t (71 numbers for 12 joints)."""
+    j = num_joints
+    return ObsLayout(
+        "policy",
+        (
+            ("ang_vel", 3),
+            ("gravity", 3),
+            ("joint_pos", j),
+            ("joint_vel", j),
+            ("joint_pos_prev", j),
+            ("joint_vel_prev", j),
+            ("clock", 2),
+            ("command", 3),
+            ("last_action", j),
+        ),
+    )
+
+
+def critic_layout(
+    num_joints: int = 12, history_length: int = 10, num_height_samples: int = 77
+) -> ObsLayout:
+    """Layout of the privileged observation [o_t, v_t, d_t, f^H_t, h_t]."""
+    return ObsLayout(
+        "critic",
+        (
+            *policy_layout(num_joints).parts,
+            ("base_lin_vel", 3),
+            ("env_params", len(PRIVILEGED_PARAMS)),
+            ("force_history", 3 * history_length),
+            ("height_scan", num_height_samples),
+        ),
+    )
+
+
+def build_policy_obs(
+    ang_vel: np.ndarray,
+    gravity: np.ndarray,
+    joint_pos_rel: np.ndarray,
+    joint_vel: np.ndarray,
+    joint_pos_rel_prev: np.ndarray,
+    joint_vel_prev: np.ndarray,
+    phase_time: np.ndarray,
+    clock_frequency: float,
+    command: np.ndarray,
+    last_action: np.ndarray,
+) -> np.ndarray:
+    """o_t, ``[N, 71]`` (float32).
+
+    Args:
+        ang_vel: [N, 3] trunk angular velocity, trunk frame [rad/s].
+        gravity: [N, 3] unit gravity direction in the trunk frame.
+        joint_pos_rel: [N, 12] q - q_default [rad]; ``*_prev`` one policy step ago.
+        joint_vel: [N, 12] [rad/s].
+        phase_time: [N] time for the clock [s].
+        clock_frequency: f [Hz].
+        command: [N, 3] [vx, vy, wz].
+        last_action: [N, 12] a_{t-1}.
+    """
+    phase = 2 * np.pi * clock_frequency * phase_time
+    return np.concatenate(
+        [
+            ang_vel,
+            gravity,
+            joint_pos_rel,
+            joint_vel,
+            joint_pos_rel_prev,
+            joint_vel_prev,
+            np.sin(phase)[:, None],
+            np.cos(phase)[:, None],
+            command,
+            last_action,
+        ],
+        axis=-1,
+    ).astype(np.float32)
+
+
+def build_critic_obs(
+    policy_obs_clean: np.ndarray,
+    base_lin_vel_body: np.ndarray,
+    env_params: np.ndarray,
+    force_history_body: np.ndarray,
+    height_scan: np.ndarray,
+) -> np.ndarray:
+    """The privileged observation ``[N, 71 + 3 + 11 + 30 + 77]`` (float32).
+
+    Args:
+        policy_obs_clean: [N, 71] o_t without sensor noise.
+        base_lin_vel_body: [N, 3] v_t, trunk frame [m/s].
+        env_params: [N, 11] d_t in :data:`PRIVILEGED_PARAMS` order.
+        force_history_body: [N, H, 3] external force, trunk frame [N], oldest first.
+        height_scan: [N, K] trunk height minus terrain height at the scan points [m].
+    """
+    n = policy_obs_clean.shape[0]
+    return np.concatenate(
+        [
+            policy_obs_clean,
+            base_lin_vel_body,
+            env_params,
+            force_history_body.reshape(n, -1),
+            height_scan,
+        ],
+        axis=-1,
+    ).astype(np.float32)

@@ -1,0 +1,174 @@
+"""ExternalForceObserver against MuJoCo ground truth, and its handling of bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from hybrid_hac.errors import InputError
+from hybrid_hac.estimation import (
+    Estimator,
+    ExternalForceObserver,
+    ForceEstimate,
+    sample_from_mujoco,
+)
+from hybrid_hac.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("go1")
+
+
+def _run(robot, profile, T, every=1, bad_at=(), **kw):
+    """Standing Go1 under PD at the default pose, force profile(t) (world, trunk COM).
+
+    Returns times, estimates and the applied forces at the estimate times.
+    """
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    layout = robot.mujoco_layout
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    obs = ExternalForceObserver(robot, dt=m.opt.timestep * every, **kw)
+    ts, ests, applied = [], [], []
+    for k in range(round(T / m.opt.timestep)):
+        f = profile(d.time)
+        d.xfrc_applied[layout.trunk_body, :3] = f
+        mujoco.mj_step(m, d)
+        if k % every:
+            continue
+        s = sample_from_mujoco(robot, d)
+        if len(ests) in bad_at:
+            s = dataclasses.replace(s, joint_vel=np.full(12, np.nan))
+        ts.append(d.time)
+        ests.append(obs.update(s))
+        applied.append(f)
+    return np.array(ts), ests, np.array(applied), d
+
+
+def _steps(t):
+    if t < 1.0:
+        return np.zeros(3)
+    if t < 2.0:
+        return np.array([20.0, 0.0, 0.0])
+    return np.array([0.0, -15.0, 5.0])
+
+
+@pytest.mark.parametrize("every", [1, 4], ids=["200Hz", "50Hz"])
+def test_converges_to_applied_force(robot, every):
+    gain = 40.0 if every == 1 else 25.0
+    ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=gain)
+    fw = np.array([e.force_world for e in ests])
+    for t0, t1 in ((0.6, 1.0), (1.5, 2.0), (2.5, 3.0)):
+        sel = (ts > t0) & (ts <= t1)
+        err = np.abs(fw[sel] - applied[sel]).mean(axis=0)
+        assert np.all(err < 1.0), (t0, err)
+        assert all(ests[i].healthy for i in np.flatnonzero(sel))
+    # force_body is force_world in the trunk frame; the trunk is nearly level.
+    last = ests[-1]
+    assert np.linalg.norm(last.force_body) == pytest.approx(np.linalg.norm(last.force_world))
+    assert last.source == "observer" and last.residual.shape == (18,)
+
+
+def test_zero_force_feet_carry_the_weight(robot):
+    _ts, ests, _, d = _run(robot, lambda t: np.zeros(3), 1.0)
+    last = ests[-1]
+    assert np.abs(last.force_world).max() < 1.0
+    assert last.contacts.all()
+    weight = robot.total_mass * 9.81
+    assert last.foot_forces_world[:, 2].sum() == pytest.approx(weight, abs=2.0)
+    touch = d.sensordata[robot.mujoco_layout.sensors["foot_touch"]]
+    np.testing.assert_allclose(last.foot_forces_world[:, 2], touch, atol=2.0)
+    # The KF velocity (not ground truth) is what the observer used: near zero.
+    assert np.abs(last.base_velocity_world).max() < 0.02
+    # Unhealthy while settling after the reset, healthy afterwards.
+    assert not ests[0].healthy and "settling" in ests[0].problems[0]
+    assert ests[-1].healthy
+
+
+def test_given_contact_flags_are_used(robot):
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    obs = ExternalForceObserver(robot, dt=m.opt.timestep)
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+        s = dataclasses.replace(sample_from_mujoco(robot, d), contacts=np.array([1, 1, 1, 0]))
+        est = obs.update(s)
+    assert est.contacts.tolist() == [True, True, True, False]
+    assert np.abs(est.foot_forces_world[3]).max() < 1e-6
+    # The RL foot's load now shows up as a trunk force (about its 28 N, mostly up).
+    assert est.force_world[2] > 15.0
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("joint_vel", np.full(12, np.nan), "joint_vel: holds NaN"),
+        ("gyro", np.array([0.0, np.inf, 0.0]), "gyro: holds NaN or inf"),
+        ("quat_wxyz", np.array([1.0, 0.1, 0.0, 0.0]), "quat_wxyz: expected unit norm"),
+        ("joint_torque", np.zeros(11), r"joint_torque: expected shape \(12,\)"),
+        ("contacts", np.ones(3), r"contacts: expected shape \(4,\)"),
+    ],
+)
+def test_strict_raises_naming_the_field(robot, field, value, match):
+    obs = ExternalForceObserver(robot, dt=0.005)
+    good = _standing_sample(robot)
+    obs.update(good)
+    with pytest.raises(InputError, match=match):
+        obs.update(dataclasses.replace(good, **{field: value}))
+
+
+def _standing_sample(robot):
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    mujoco.mj_forward(m, d)
+    return sample_from_mujoco(robot, d)
+
+
+def test_non_strict_recovers_after_bad_samples(robot):
+    """A NaN sample: healthy=False, state untouched; the next good one is good again."""
+    profile = lambda t: np.array([0.0, 20.0, 0.0]) if t >= 0.5 else np.zeros(3)
+    bad = (200, 260, 261)
+    ts, ests, applied, _ = _run(robot, profile, 1.6, bad_at=bad, strict=False)
+    _, ref, _, _ = _run(robot, profile, 1.6)
+    for i in bad:
+        assert not ests[i].healthy and "joint_vel" in " ".join(ests[i].problems)
+        np.testing.assert_array_equal(ests[i].force_world, ests[i - 1].force_world)
+    for i in (201, 262):
+        assert ests[i].healthy and np.all(np.isfinite(ests[i].force_world))
+        assert np.abs(ests[i].force_world - ref[i].force_world).max() < 0.5
+    late = ts > 1.2
+    late[list(bad)] = False
+    fw = np.array([e.force_world for e in ests])[late]
+    assert np.abs(fw - applied[late]).mean(axis=0).max() < 1.0
+    assert all(e.healthy for e, keep in zip(ests, late) if keep), {
+        p for e in ests for p in e.problems
+    }
+
+
+def test_reset_and_protocol(robot):
+    obs = ExternalForceObserver(robot, dt=0.005)
+    est_protocol: Estimator = obs  # structural: update() and reset()
+    assert callable(est_protocol.update) and callable(est_protocol.reset)
+    est = obs.update(_standing_sample(robot))
+    assert isinstance(est, ForceEstimate) and not est.healthy
+    obs.reset()
+    assert not obs.observer.initialized
+
+
+def test_import_without_torch():
+    code = "import sys, hybrid_hac.estimation as e; print('torch' in sys.modules, len(e.__all__))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    has_torch, n = out.stdout.split()
+    assert has_torch == "False" and int(n) >= 10

@@ -1,0 +1,199 @@
+"""The locomotion environment: smoke over terrains and disturbance modes, delays,
+reproducibility, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hybrid_hac.config import from_dict
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.sim import (
+    DisturbanceConfig,
+    DisturbanceScript,
+    DomainRandConfig,
+    EnvConfig,
+    ForceSegment,
+    Impulse,
+    LocomotionEnv,
+    NoiseConfig,
+    TerrainConfig,
+)
+from hybrid_hac.sim.config import TERRAIN_TYPES
+
+
+def _cfg(**kw) -> EnvConfig:
+    base = dict(num_envs=4, num_threads=2)
+    base.update(kw)
+    return EnvConfig(**base)
+
+
+def _quiet(**kw) -> EnvConfig:
+    """No randomization, noise or disturbances, flat ground."""
+    base = dict(
+        terrain=TerrainConfig(types=("flat",), proportions=(1.0,)),
+        domain_rand=DomainRandConfig(enabled=False),
+        noise=NoiseConfig(enabled=False),
+        disturbances=DisturbanceConfig(mode="none"),
+    )
+    base.update(kw)
+    return _cfg(**base)
+
+
+@pytest.mark.parametrize("terrain", TERRAIN_TYPES)
+@pytest.mark.parametrize("mode", ["random", "scripted", "none"])
+def test_smoke_every_terrain_and_disturbance_mode(terrain, mode):
+    cfg = _cfg(
+        terrain=TerrainConfig(types=(terrain,), proportions=(1.0,), initial_max_level=9),
+        disturbances=DisturbanceConfig(mode=mode, curriculum=False),
+    )
+    env = LocomotionEnv(cfg, seed=3)
+    if mode == "scripted":
+        env.set_disturbance_script(
+            DisturbanceScript(
+                segments=(ForceSegment(0.5, 1.5, (20.0, 0.0, 0.0)),),
+                impulses=(Impulse(1.0, (0.5, 0.0, 0.0)),),
+            )
+        )
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    assert obs["policy"].shape == (4, env.obs_layout.size) == (4, 71)
+    assert obs["history"].shape == (4, 10, 71)
+    assert obs["critic"].shape == (4, env.critic_obs_layout.size)
+    forces = []
+    for _ in range(100):  # 2 s
+        obs, rew, _, info = env.step(rng.uniform(-1, 1, (4, 12)))
+        for k in ("policy", "history", "critic"):
+            assert np.isfinite(obs[k]).all()
+        assert np.isfinite(rew).all()
+        forces.append(info["truth"].force_world.copy())
+    for d in env.backend.datas:
+        assert all(w.number == 0 for w in d.warning), [w.number for w in d.warning]
+    assert env.num_nonfinite_resets == 0
+    forces = np.array(forces)
+    if mode == "none":
+        assert np.all(forces == 0)
+    elif mode == "scripted":
+        # 20 N along x between 0.5 s and 1.5 s of each episode
+        assert np.abs(forces[:, :, 0]).max() == pytest.approx(20.0)
+    env.close()
+
+
+def test_scripted_force_reaches_the_trunk_in_world_and_trunk_frames():
+    env = LocomotionEnv(_quiet(disturbances=DisturbanceConfig(mode="scripted")), seed=0)
+    env.set_disturbance_script(
+        DisturbanceScript(segments=(ForceSegment(0.0, 10.0, (0.0, 0.0, 5.0), frame="trunk"),))
+    )
+    env.reset()
+    _, _, _, info = env.step(np.zeros((4, 12)))
+    truth = info["truth"]
+    # A trunk-frame force is rotated into the world frame with the trunk's attitude.
+    np.testing.assert_allclose(np.linalg.norm(truth.force_world, axis=1), 5.0)
+    env.close()
+
+
+def test_action_delay_shows_up_k_physics_steps_later():
+    env = LocomotionEnv(_quiet(num_envs=5), seed=0)
+    env.reset()
+    env.delay[:] = np.arange(5)  # 0 .. 4 physics steps (0 .. 20 ms)
+    zero = np.zeros((5, 12))
+    for _ in range(25):
+        env.step(zero)
+    tau = env.layout.sensors["joint_torque"]
+    prev_last = env.backend._sens_out[:, -1, tau].copy()
+    env.step(np.ones((5, 12)))
+    sub = env.backend._sens_out[:, :, tau].copy()
+    env.step(np.ones((5, 12)))
+    nxt = env.backend._sens_out[:, :, tau].copy()
+    seq = np.concatenate([prev_last[:, None], sub, nxt], axis=1)  # [5, 9, 12]
+    jump = np.abs(np.diff(seq, axis=1)).max(axis=2)  # [5, 8]
+    # Target step of 0.25 rad -> 7.5 N m at Kp = 30 on some joint; dynamics alone move
+    # the torque by far less in 5 ms.
+    first = np.argmax(jump > 4.0, axis=1)
+    np.testing.assert_array_equal(first, np.arange(5))
+    env.close()
+
+
+def test_seeded_runs_are_reproducible():
+    def run(seed):
+        env = LocomotionEnv(_cfg(num_envs=3), seed=seed)
+        env.reset()
+        rng = np.random.default_rng(7)
+        for _ in range(30):
+            obs, rew, _, _ = env.step(rng.uniform(-1, 1, (3, 12)))
+        env.close()
+        return obs["critic"], rew
+
+    a, ra = run(5)
+    b, rb = run(5)
+    c, _ = run(6)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ra, rb)
+    assert not np.array_equal(a, c)
+
+
+def test_state_dict_round_trip_continues_identically():
+    env = LocomotionEnv(_cfg(num_envs=3), seed=1)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        env.step(rng.uniform(-1, 1, (3, 12)))
+    saved = env.state_dict()
+    acts = rng.uniform(-1, 1, (20, 3, 12))
+    ref = [env.step(a)[0]["critic"].copy() for a in acts]
+    env2 = LocomotionEnv(_cfg(num_envs=3), seed=1)  # same config, another history
+    env2.reset()
+    for _ in range(3):
+        env2.step(rng.uniform(-1, 1, (3, 12)))
+    env2.load_state_dict(saved)
+    out = [env2.step(a)[0]["critic"].copy() for a in acts]
+    np.testing.assert_array_equal(np.array(ref), np.array(out))
+    env.close()
+    env2.close()
+
+
+def test_bad_actions_name_the_robots():
+    env = LocomotionEnv(_quiet(), seed=0)
+    env.reset()
+    a = np.zeros((4, 12))
+    a[2, 3] = np.nan
+    a[3, 0] = np.inf
+    with pytest.raises(InputError, match=r"robot indices \[2, 3\]"):
+        env.step(a)
+    with pytest.raises(InputError, match=r"expected shape \(4, 12\)"):
+        env.step(np.zeros((4, 11)))
+    env.close()
+
+
+def test_unknown_terrain_and_config_key():
+    with pytest.raises(ConfigError, match="unknown terrain"):
+        TerrainConfig(types=("lava",), proportions=(1.0,))
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_dict(EnvConfig, {"num_envs": 4, "nmu_envs": 3})
+    with pytest.raises(ConfigError, match=r"terrain: unknown key"):
+        from_dict(EnvConfig, {"terrain": {"sise": 3.0}})
+    with pytest.raises(ConfigError, match="expected an integer"):
+        from_dict(EnvConfig, {"num_envs": "many"})
+
+
+def test_truth_and_observation_frames():
+    """The observation's gravity and velocity targets match the trunk's attitude."""
+    env = LocomotionEnv(_quiet(num_envs=2), seed=0)
+    obs = env.reset()
+    for _ in range(50):
+        obs, _, _, info = env.step(np.zeros((2, 12)))
+    lay = env.obs_layout
+    g = obs["policy"][:, lay.slice("gravity")]
+    # Standing still and level: gravity points down in the trunk frame.
+    np.testing.assert_allclose(g, [[0, 0, -1]] * 2, atol=0.05)
+    assert np.all(info["truth"].trunk_height > 0.2)
+    np.testing.assert_allclose(obs["base_lin_vel_body"], 0.0, atol=0.05)
+    env.close()
+
+
+def test_config_dataclasses_are_frozen():
+    cfg = EnvConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.num_envs = 3  # type: ignore[misc]

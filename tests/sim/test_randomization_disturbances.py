@@ -1,0 +1,193 @@
+"""Statistics of the domain randomization and the disturbance schedules; terrain grids."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from hybrid_hac.robot import load_robot
+from hybrid_hac.sim.config import CommandConfig, DisturbanceConfig, DomainRandConfig, TerrainConfig
+from hybrid_hac.sim.curriculum import TerrainCurriculum, VelocityCurriculum
+from hybrid_hac.sim.disturbances import RandomDisturbances
+from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
+from hybrid_hac.sim.randomization import (
+    ModelDefaults,
+    apply_params,
+    damping_ratio_for_restitution,
+    delay_steps,
+    sample_params,
+)
+from hybrid_hac.sim.terrain import TerrainBank, generate_tile
+
+RANGES = {
+    "friction": (0.2, 1.2),
+    "restitution": (0.0, 0.2),
+    "trunk_mass_delta": (-1.0, 3.0),
+    "com_x": (-0.03, 0.03),
+    "com_y": (-0.03, 0.03),
+    "com_z": (-0.03, 0.03),
+    "inertia_scale": (0.95, 1.05),
+    "kp_factor": (0.8, 1.2),
+    "kd_factor": (0.8, 1.2),
+    "motor_strength": (0.9, 1.1),
+    "action_delay": (0.0, 0.02),
+}
+
+
+def test_every_parameter_stays_in_and_covers_its_range():
+    p = sample_params(DomainRandConfig(), 20000, np.random.default_rng(0))
+    assert set(RANGES) == set(PRIVILEGED_PARAMS)
+    for i, name in enumerate(PRIVILEGED_PARAMS):
+        lo, hi = RANGES[name]
+        col = p[:, i]
+        assert col.min() >= lo and col.max() <= hi, name
+        span = hi - lo
+        assert col.min() < lo + 0.01 * span and col.max() > hi - 0.01 * span, name
+        # uniform: each tenth of the range holds about 10 % of the draws
+        hist, _ = np.histogram(col, bins=10, range=(lo, hi))
+        assert hist.min() > 0.08 * len(col), name
+    d = delay_steps(p, 0.005)
+    assert set(np.unique(d)) == {0, 1, 2, 3, 4}
+
+
+def test_parameters_are_written_into_the_model():
+    robot = load_robot("go1")
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    trunk = robot.mujoco_layout.trunk_body
+    defaults = ModelDefaults.from_model(m, trunk, robot.kp, robot.kd)
+    p = sample_params(DomainRandConfig(), 1, np.random.default_rng(1))[0]
+    apply_params(m, d, p, defaults)
+    idx = {n: i for i, n in enumerate(PRIVILEGED_PARAMS)}
+    assert m.body_mass[trunk] == pytest.approx(defaults.trunk_mass + p[idx["trunk_mass_delta"]])
+    np.testing.assert_allclose(
+        m.body_inertia[trunk], defaults.trunk_inertia * p[idx["inertia_scale"]]
+    )
+    assert np.all(m.geom_friction[:, 0] == p[idx["friction"]])
+    kp = robot.kp * p[idx["kp_factor"]] * p[idx["motor_strength"]]
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], kp)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 1], -kp)
+
+
+def test_restitution_mapping_hand_worked():
+    # e = exp(-zeta pi / sqrt(1 - zeta^2)) inverted: e = 0.2 -> zeta = 0.4559
+    assert damping_ratio_for_restitution(0.0) == pytest.approx(1.0)
+    zeta = float(damping_ratio_for_restitution(0.2))
+    assert zeta == pytest.approx(0.4559, abs=1e-4)
+    assert np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)) == pytest.approx(0.2)
+
+
+def test_persistent_forces_redrawn_every_4s_and_impulses_every_10s():
+    cfg = DisturbanceConfig(curriculum=False)
+    n = 64
+    dist = RandomDisturbances(cfg, n, np.random.default_rng(0))
+    dist.reset(np.arange(n))
+    dt = 0.02
+    last = np.zeros((n, 3))
+    redraws = [[] for _ in range(n)]
+    impulses = [[] for _ in range(n)]
+    for k in range(int(40 / dt)):
+        t = np.full(n, k * dt)
+        hit, dv, dw = dist.step(t)
+        changed = np.any(dist.force_world != last, axis=1)
+        last = dist.force_world.copy()
+        for i in np.flatnonzero(changed):
+            redraws[i].append(k * dt)
+        for i in np.flatnonzero(hit):
+            impulses[i].append(k * dt)
+            assert np.linalg.norm(dv[i]) <= cfg.impulse_lin_max + 1e-9
+            assert np.linalg.norm(dw[i]) <= cfg.impulse_ang_max + 1e-9
+    for i in range(n):
+        np.testing.assert_allclose(np.diff(redraws[i]), 4.0, atol=dt + 1e-9)
+        np.testing.assert_allclose(np.diff(impulses[i]), 10.0, atol=dt + 1e-9)
+        assert len(impulses[i]) == 4
+    assert np.linalg.norm(dist.force_world, axis=1).max() <= cfg.force_max + 1e-9
+    # The magnitude covers its range.
+    mags = np.linalg.norm(dist.force_world, axis=1)
+    assert mags.max() > 0.7 * cfg.force_max
+
+
+def test_terrain_tiles_and_height_lookup():
+    cfg = TerrainConfig(variants=1)
+    bank = TerrainBank(cfg, seed=0)
+    n = bank.n
+    assert bank.tiles.shape == (6, 10, 1, n, n)
+    # The spawn square is flat at zero for every type and level.
+    c = n // 2
+    assert np.all(bank.tiles[:, :, :, c - 4 : c + 5, c - 4 : c + 5] == 0.0)
+    # Harder stairs have higher steps: one tread out of the spawn square.
+    stairs = cfg.types.index("stairs_up")
+    h_easy = bank.tiles[stairs, 0, 0].max()
+    h_hard = bank.tiles[stairs, 9, 0].max()
+    assert h_hard > h_easy > 0
+    # Bilinear lookup reproduces grid values at grid points and interpolates midway.
+    idx = np.array([[stairs, 9, 0]])
+    x = np.array([[-4.0, -3.9, -3.95]])
+    y = np.array([[-4.0, -4.0, -4.0]])
+    h = bank.heights_at(idx, x, y)
+    tile = bank.tiles[stairs, 9, 0]
+    assert h[0, 0] == pytest.approx(tile[0, 0])
+    assert h[0, 1] == pytest.approx(tile[0, 1])
+    assert h[0, 2] == pytest.approx(0.5 * (tile[0, 0] + tile[0, 1]))
+    assert bank.heights_at(idx, np.array([[9.0]]), np.array([[0.0]]))[0, 0] == 0.0
+    with pytest.raises(Exception, match="unknown"):
+        generate_tile(cfg, "lava", 0, np.random.default_rng(0))
+
+
+def test_mujoco_collides_with_the_same_heights():
+    """A foot resting on a stair tread sits at the bank's height (one grid of truth)."""
+    from hybrid_hac.sim import EnvConfig, LocomotionEnv, NoiseConfig
+
+    cfg = EnvConfig(
+        num_envs=1,
+        terrain=TerrainConfig(types=("smooth_slope",), proportions=(1.0,), level=9),
+        noise=NoiseConfig(enabled=False),
+        disturbances=DisturbanceConfig(mode="none"),
+        domain_rand=DomainRandConfig(enabled=False),
+    )
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    m = env.models[0]
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    ray_from = np.array([2.0, 1.0, 2.0])
+    geomid = np.zeros(1, np.int32)
+    dist = mujoco.mj_ray(m, d, ray_from, np.array([0, 0, -1.0]), None, 1, -1, geomid)
+    z_mujoco = ray_from[2] - dist
+    z_bank = env.terrain.heights_at(env.tile_index, np.array([[2.0]]), np.array([[1.0]]))[0, 0]
+    assert z_mujoco == pytest.approx(z_bank, abs=0.01)
+    env.close()
+
+
+def test_velocity_curriculum_grows_from_good_bins():
+    cur = VelocityCurriculum(CommandConfig(), np.random.default_rng(0))
+    start = cur.coverage
+    cmd, bins = cur.sample(5000)
+    ok = bins[:, 0] >= 0
+    # Bins whose centre is within the initial +-1 are enabled (bin width 4/21).
+    half_bin = 2.0 / 21
+    assert np.abs(cmd[ok, 0]).max() <= 1.0 + half_bin
+    assert np.abs(cmd[ok, 2]).max() <= 1.0 + half_bin
+    assert np.mean(~ok) == pytest.approx(0.1, abs=0.02)  # standing commands
+    edge = bins[ok][np.argmax(cmd[ok, 0])]
+    cur.update(edge[None], np.array([0.9]), np.array([0.9]))
+    assert cur.coverage > start
+    cur.update(edge[None], np.array([0.5]), np.array([0.9]))  # poor tracking: no change
+    c2 = cur.coverage
+    cur.update(edge[None], np.array([0.5]), np.array([0.9]))
+    assert cur.coverage == c2
+
+
+def test_terrain_curriculum_promotes_and_demotes():
+    cfg = TerrainConfig(initial_max_level=0)
+    cur = TerrainCurriculum(cfg, 10, np.random.default_rng(0))
+    ids = np.arange(10)
+    cur.update(ids, np.full(10, 3.5), np.full(10, 10.0))
+    assert np.all(cur.levels == 1)
+    cur.update(ids, np.full(10, 1.0), np.full(10, 10.0))  # walked < 40 % of 10 m
+    assert np.all(cur.levels == 0)
+    # Proportions of types follow the config.
+    cur = TerrainCurriculum(cfg, 1000, np.random.default_rng(0))
+    share = np.bincount(cur.types, minlength=6) / 1000
+    np.testing.assert_allclose(share, np.array(cfg.proportions) / sum(cfg.proportions), atol=0.002)

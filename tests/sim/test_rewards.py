@@ -1,0 +1,126 @@
+"""Each reward term of Table I against a hand-worked number on a constructed state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_hac.sim import rewards as R
+from hybrid_hac.sim.config import RewardConfig
+
+
+def test_tracking_lin_vel():
+    # |(1.0, 0.5) - (0.8, 0.1)|^2 = 0.04 + 0.16 = 0.2 -> exp(-0.2 / 0.25) = exp(-0.8)
+    out = R.tracking_lin_vel(np.array([[1.0, 0.5]]), np.array([[0.8, 0.1]]), 0.25)
+    assert out[0] == pytest.approx(np.exp(-0.8))
+
+
+def test_tracking_ang_vel():
+    out = R.tracking_ang_vel(np.array([1.0]), np.array([0.5]), 0.25)
+    assert out[0] == pytest.approx(np.exp(-1.0))
+
+
+def test_high_level_tracking_uses_residual():
+    # v^d + a' - v = (1 + 0.3 - 1.2, 0 - 0.1 - 0) = (0.1, -0.1): exp(-4 * 0.02)
+    out = R.tracking_lin_vel_residual(
+        np.array([[1.0, 0.0]]), np.array([[0.3, -0.1]]), np.array([[1.2, 0.0]])
+    )
+    assert out[0] == pytest.approx(np.exp(-0.08))
+    out = R.tracking_ang_vel_residual(np.array([0.5]), np.array([0.2]), np.array([0.5]))
+    assert out[0] == pytest.approx(np.exp(-4 * 0.04))
+
+
+def test_simple_penalties():
+    v = np.array([[0.1, 0.2, 0.3]])
+    w = np.array([[0.5, -0.5, 2.0]])
+    g = np.array([[0.1, -0.2, -0.97]])
+    assert R.lin_vel_z(v)[0] == pytest.approx(0.09)
+    assert R.ang_vel_xy(w)[0] == pytest.approx(0.5)
+    assert R.orientation(g)[0] == pytest.approx(0.05)
+    assert R.base_height(np.array([0.25]), 0.30)[0] == pytest.approx(np.exp(-0.0025 / 0.01))
+
+
+def test_joint_terms():
+    dq_prev = np.zeros((1, 12))
+    dq = np.full((1, 12), 0.02)
+    # ((0 - 0.02) / 0.02)^2 = 1 per joint -> 12
+    assert R.joint_acc(dq_prev, dq, 0.02)[0] == pytest.approx(12.0)
+    assert R.joint_torque(np.full((1, 12), 4.0))[0] == pytest.approx(48.0)
+    t0 = np.zeros((1, 12))
+    t1 = np.full((1, 12), 0.1)
+    t2 = np.full((1, 12), 0.3)
+    assert R.action_rate_1(t1, t2)[0] == pytest.approx(12 * 0.04)
+    # t0 - 2 t1 + t2 = 0.1 per joint -> 12 * 0.01
+    assert R.action_rate_2(t0, t1, t2)[0] == pytest.approx(0.12)
+
+
+def test_power_distribution():
+    # Hips of the four legs draw 1, 2, 3, 4 W; thighs and calves are even.
+    p = np.zeros((1, 12))
+    p[0, [0, 3, 6, 9]] = [1, 2, 3, 4]
+    p[0, [1, 4, 7, 10]] = 5.0
+    # population variance of 1,2,3,4 = 1.25
+    assert R.power_distribution(p)[0] == pytest.approx(1.25)
+
+
+def test_collision_counts_links():
+    c = np.zeros((1, 8), bool)
+    c[0, [1, 6]] = True
+    assert R.collision(c)[0] == 2.0
+
+
+def test_feet_air_time():
+    air = np.array([[0.3, 0.5, 0.1, 0.0]])
+    first = np.array([[True, True, False, False]])
+    # min(0.3 - 0.4, 0) + min(0.5 - 0.4, 0) = -0.1
+    out = R.feet_air_time(air, first, np.array([1.0]), 0.4, 0.1)
+    assert out[0] == pytest.approx(-0.1)
+    assert R.feet_air_time(air, first, np.array([0.05]), 0.4, 0.1)[0] == 0.0
+
+
+def test_feet_swing_height():
+    h = np.array([[0.08, 0.0, 0.18, 0.08]])
+    contact = np.array([[False, False, False, True]])
+    expect = 1.0 + np.exp(-0.0064 / 0.02) + np.exp(-0.01 / 0.02)
+    assert R.feet_swing_height(h, contact, 0.08)[0] == pytest.approx(expect)
+
+
+def test_stable_stride():
+    assert R.stable_stride(np.array([[0.5, 0.5, 0.5, 0.5]]))[0] == pytest.approx(0.0)
+    beta = np.array([[0.4, 0.6, 0.4, 0.6]])
+    assert R.stable_stride(beta, eps=0.0)[0] == pytest.approx(0.01 / 0.5)
+
+
+def test_table_has_fifteen_terms_and_weights_sum():
+    assert len(R.LOW_LEVEL_TERMS) == 15
+    assert set(R.LOW_LEVEL_TERMS) == set(R.HIGH_LEVEL_TERMS)
+    cfg = RewardConfig()
+    n = 2
+    z12 = np.zeros((n, 12))
+    inputs = R.RewardInputs(
+        cmd=np.tile([1.0, 0.0, 0.0], (n, 1)),
+        residual=np.zeros((n, 3)),
+        v_body=np.tile([1.0, 0.0, 0.0], (n, 1)),
+        w_body=np.zeros((n, 3)),
+        gravity_body=np.tile([0.0, 0.0, -1.0], (n, 1)),
+        height=np.full(n, 0.30),
+        dq=z12,
+        dq_prev=z12,
+        tau_sq_mean=z12,
+        power=z12,
+        target=z12,
+        target_prev=z12,
+        target_prev2=z12,
+        undesired_contacts=np.zeros((n, 8), bool),
+        air_time=np.zeros((n, 4)),
+        first_contact=np.zeros((n, 4), bool),
+        in_contact=np.ones((n, 4), bool),
+        foot_height=np.zeros((n, 4)),
+        duty_factor=np.full((n, 4), 0.5),
+        dt=0.02,
+        base_height_target=0.30,
+    )
+    total, parts = R.compute_rewards(inputs, cfg)
+    # Perfect tracking, level, at height: (1.0 + 0.5 + 0.5) * dt; all penalties zero.
+    np.testing.assert_allclose(total, 2.0 * 0.02)
+    assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
