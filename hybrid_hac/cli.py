@@ -59,6 +59,28 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from hybrid_hac.compliance.controller import _resolve
+    from hybrid_hac.rl.export import export_high_level, export_low_level
+    from hybrid_hac.rl.train import load_low_level_policy
+    from hybrid_hac.robot import load_robot
+
+    low, cfg, _ = load_low_level_policy(_resolve(args.low))
+    robot = load_robot(cfg.env.robot)
+    paths = export_low_level(low, robot, args.out, action_scale=cfg.env.action_scale)
+    if args.high is not None:
+        from hybrid_hac.rl.high_level import high_level_layout, load_high_level_policy
+
+        high, meta = load_high_level_policy(_resolve(args.high))
+        lay = high_level_layout(low.latent_size, bool(meta.get("impedance_conditioned", False)))
+        paths.update(
+            {f"high_{k}": v for k, v in export_high_level(high, robot, lay, args.out).items()}
+        )
+    for k, v in paths.items():
+        sys.stdout.write(f"{k}: {v}\n")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every working subcommand."""
     from hybrid_hac.robot import available_robots
@@ -88,6 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_low)
+
+    p = sub.add_parser("export", help="export policies to ONNX and TorchScript (+ JSON layout)")
+    p.add_argument("--low", default="go1_low", help="low-level checkpoint (path or shipped name)")
+    p.add_argument("--high", help="high-level checkpoint (path or shipped name)")
+    p.add_argument("--out", default="exported", help="output folder")
+    p.set_defaults(func=_cmd_export)
 
     for register in _EXTRA_COMMANDS:
         register(sub)

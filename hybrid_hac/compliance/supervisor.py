@@ -18,8 +18,10 @@ residual policy's output, and chooses one :class:`Mode`, best first:
 Rules (``cfg`` is :class:`SupervisorConfig`):
 
 1. A bad sample (``sample_ok`` False) -> ``SAFE`` in the same step. A sample that is
-   not fresh (repeated, timestamp not advancing; see :class:`StreamMonitor`) is
-   tolerated until samples have been stale for ``cfg.stale_timeout``, then ``SAFE``.
+   not fresh (repeated, timestamp not advancing; see :class:`StreamMonitor`) leaves
+   the compliant modes at once (``NO_COMPLIANCE``: nothing is corrected on stale
+   data) and is tolerated so until samples have been stale for
+   ``cfg.stale_timeout``, then ``SAFE``.
 2. An estimate is *usable* when it is present, ``healthy``, finite, and its force
    norm is at most ``cfg.max_force``. The policy output is *usable* when present,
    of shape (3,), finite, ``|a'_xy| <= cfg.max_residual_xy`` and
@@ -32,7 +34,8 @@ Rules (``cfg`` is :class:`SupervisorConfig`):
    with a Schmitt trigger: it starts disagreeing above ``cfg.disagreement_tolerance``
    and stops only below ``cfg.agreement_tolerance``. Disagreeing continuously for
    ``cfg.disagreement_dwell`` forbids ``LEARNED`` (-> ``ANALYTIC`` on the
-   observer, the model-based estimate being trusted).
+   observer, the model-based estimate being trusted); a disagreement of
+   ``cfg.immediate_disagreement`` or more forbids it in the same step.
 5. Observer unusable, learned path usable: ``LEARNED`` stays allowed, flagged
    :attr:`Flag.NO_CROSS_CHECK`, unless ``cfg.require_cross_check``; without a policy
    (or with the check required) -> ``ANALYTIC`` on the learned force, flagged too.
@@ -128,6 +131,8 @@ class SupervisorConfig:
             ``"xyz"`` the full vector.
         disagreement_dwell: how long a disagreement must last before ``LEARNED`` is
             left for ``ANALYTIC`` [s].
+        immediate_disagreement: a disagreement this large leaves ``LEARNED`` in the
+            same step, without the dwell [N] (``>= disagreement_tolerance``).
         recovery_dwell: how long a better mode's conditions must hold continuously
             before the supervisor returns to it [s].
         max_force: physical bound on an estimate's force norm [N]; above it the
@@ -151,6 +156,7 @@ class SupervisorConfig:
     agreement_tolerance: float = 8.0
     disagreement_axes: Literal["xy", "xyz"] = "xy"
     disagreement_dwell: float = 0.1
+    immediate_disagreement: float = 20.0
     recovery_dwell: float = 0.5
     max_force: float = 300.0
     max_residual_xy: float = 2.0
@@ -178,6 +184,11 @@ class SupervisorConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 <= value < math.inf):
                 raise ConfigError(f"{name}: expected a finite duration >= 0 [s], got {value!r}")
+        if not self.immediate_disagreement >= self.disagreement_tolerance:
+            raise ConfigError(
+                "immediate_disagreement: expected >= disagreement_tolerance "
+                f"({self.disagreement_tolerance} N), got {self.immediate_disagreement}"
+            )
         if self.agreement_tolerance > self.disagreement_tolerance:
             raise ConfigError(
                 "agreement_tolerance: expected <= disagreement_tolerance "
@@ -401,6 +412,8 @@ class Supervisor:
         # --- which modes are allowed (to stay in) and clean (to climb to)
         if not proprio_allowed:
             why[Mode.ANALYTIC] = why[Mode.NO_COMPLIANCE]
+        elif not sample_fresh:
+            why[Mode.ANALYTIC] = "proprioception not fresh (no correction on stale data)"
         elif not (learned_ok or observer_ok):
             why[Mode.ANALYTIC] = (
                 f"both estimators unusable (learned: {learned_problem}; "
@@ -416,6 +429,10 @@ class Supervisor:
             why[Mode.LEARNED] = (
                 f"estimators disagree by {disagreement:.1f} N > "
                 f"{cfg.disagreement_tolerance} N for {t - self._disagree_since:.3f} s"
+            )
+        elif disagreement >= cfg.immediate_disagreement:
+            why[Mode.LEARNED] = (
+                f"estimators disagree by {disagreement:.1f} N >= {cfg.immediate_disagreement} N"
             )
         elif not observer_ok and cfg.require_cross_check:
             why[Mode.LEARNED] = f"no cross-check: observer estimate {observer_problem}"

@@ -183,6 +183,7 @@ class LocomotionEnv:
         self.ep_tracking = np.zeros((n, 2))
         self.control = np.zeros((n, cfg.decimation, self.sl.ncontrol))
         self._v_body_obs = np.zeros((n, 3))
+        self._proprio: dict[str, np.ndarray] = {}
         self.num_resets = 0
         self.num_nonfinite_resets = 0
 
@@ -264,9 +265,11 @@ class LocomotionEnv:
         xf[:, :, tb, 0:3] = self.force_world[:, None]
         ctrl[:, :, sl.xfrc] = xf.reshape(n, cfg.decimation, -1)
 
+        state_before = self.state.copy()
         states, sens = self.backend.step(self.state, ctrl)
         self.state = states[:, -1].copy()
         self.episode_step += 1
+        self._store_proprio(state_before, states, sens)
 
         # ---------------------------------------------------------- derived state
         qpos = self.state[:, sl.qpos]
@@ -391,6 +394,41 @@ class LocomotionEnv:
             "next_obs_valid": ~done,
         }
         return self._obs_dict(obs, critic), reward, done, info
+
+    def proprio(self) -> dict[str, np.ndarray]:
+        """What a robot's sensors read at each physics step of the last policy step.
+
+        Sample k is the state at the start of physics step k with the sensor values
+        MuJoCo computed there (the torque is the one that drives step k), as a robot
+        reads q, dq, tau, gyro and accelerometer at one instant. Noise-free; before
+        the resets of that step. Canonical joint order.
+
+        Returns:
+            ``joint_pos``, ``joint_vel``, ``joint_torque``: [N, dec, 12] [rad, rad/s,
+            N m]; ``gyro``: [N, dec, 3] trunk frame [rad/s]; ``accel``: [N, dec, 3]
+            specific force, trunk frame [m/s^2]; ``quat_wxyz``: [N, dec, 4];
+            ``time``: [N, dec] episode time at each sample [s]; ``foot_contacts``:
+            [N, dec, 4] bool.
+        """
+        return self._proprio
+
+    def _store_proprio(self, before: np.ndarray, states: np.ndarray, sens: np.ndarray) -> None:
+        sl, S, lay = self.sl, self.layout.sensors, self.layout
+        at = np.concatenate([before[:, None], states[:, :-1]], axis=1)
+        qpos = at[:, :, sl.qpos]
+        qvel = at[:, :, sl.qvel]
+        dec = states.shape[1]
+        t0 = (self.episode_step - 1) * self.dt
+        self._proprio = {
+            "joint_pos": qpos[:, :, lay.qpos_joints],
+            "joint_vel": qvel[:, :, lay.qvel_joints],
+            "joint_torque": sens[:, :, S["joint_torque"]].copy(),
+            "gyro": sens[:, :, S["gyro"]].copy(),
+            "accel": sens[:, :, S["accel"]].copy(),
+            "quat_wxyz": qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True),
+            "time": t0[:, None] + self.cfg.physics_dt * np.arange(dec)[None, :],
+            "foot_contacts": sens[:, :, S["foot_touch"]] > _CONTACT_THRESHOLD,
+        }
 
     # ------------------------------------------------------------- internals
     def _obs_dict(self, obs: np.ndarray, critic: np.ndarray) -> dict[str, np.ndarray]:

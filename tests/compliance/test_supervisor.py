@@ -104,19 +104,30 @@ def test_disagreement_switches_to_analytic_after_the_dwell_not_before():
     sup = make()
     for k in range(10):
         step(sup, k)
-    # From step 10 (t = 0.2 s) the learned estimate is 20 N off: (40, 0) vs (20, 0).
+    # From step 10 (t = 0.2 s) the learned estimate is 15 N off: (35, 0) vs (20, 0),
+    # above the tolerance (10 N) but below the immediate threshold (20 N).
     modes, flags = {}, {}
     for k in range(10, 20):
-        d = step(sup, k, learned=est(40.0))
+        d = step(sup, k, learned=est(35.0))
         modes[k], flags[k] = d.mode, d.flags
-        assert d.disagreement == pytest.approx(20.0)
+        assert d.disagreement == pytest.approx(15.0)
     # dwell 0.1 s = 5 steps: still LEARNED at steps 10..14 (flagged), ANALYTIC from 15.
     assert all(modes[k] is Mode.LEARNED and Flag.DISAGREEMENT in flags[k] for k in range(10, 15))
     assert all(modes[k] is Mode.ANALYTIC for k in range(15, 20))
     (tr,) = sup.transitions
     assert tr.t == pytest.approx(0.3)
-    assert tr.cause == "estimators disagree by 20.0 N > 10.0 N for 0.100 s"
-    assert step(sup, 20, learned=est(40.0)).force_source == "observer"  # trust the model
+    assert tr.cause == "estimators disagree by 15.0 N > 10.0 N for 0.100 s"
+    assert step(sup, 20, learned=est(35.0)).force_source == "observer"  # trust the model
+
+
+def test_large_disagreement_leaves_learned_in_the_same_step():
+    sup = make()
+    for k in range(10):
+        step(sup, k)
+    d = step(sup, 10, learned=est(40.0))  # 20 N off: >= immediate_disagreement
+    assert d.mode is Mode.ANALYTIC and d.changed
+    assert sup.transitions[-1].cause == "estimators disagree by 20.0 N >= 20.0 N"
+    assert d.force_source == "observer"
 
 
 def test_recovery_to_learned_only_after_the_recovery_dwell():
@@ -184,8 +195,9 @@ def test_stale_stream_goes_safe_after_the_timeout_bad_sample_at_once():
     for k in range(10):
         step(sup, k)
     modes = [step(sup, k, fresh=False).mode for k in range(10, 20)]
-    # Stale from t = 0.2 s; timeout 0.1 s: LEARNED for steps 10..14, SAFE from 15.
-    assert modes == [Mode.LEARNED] * 5 + [Mode.SAFE] * 5
+    # Stale from t = 0.2 s: no correction on stale data at once (NO_COMPLIANCE at
+    # steps 10..14), SAFE from step 15 (timeout 0.1 s).
+    assert modes == [Mode.NO_COMPLIANCE] * 5 + [Mode.SAFE] * 5
     assert sup.transitions[-1].cause == "proprioception stale for 0.100 s (timeout 0.1 s)"
     d = step(sup, 20, fresh=False)
     assert d.force_source is None and Flag.STALE_SAMPLE in d.flags

@@ -197,3 +197,37 @@ def test_config_dataclasses_are_frozen():
     cfg = EnvConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.num_envs = 3  # type: ignore[misc]
+
+
+def test_proprio_samples_are_consistent_instants():
+    """Sample k: the state at the start of physics step k and MuJoCo's sensors there."""
+    import mujoco
+
+    env = LocomotionEnv(_cfg(num_envs=2, disturbances=DisturbanceConfig(mode="none")), seed=2)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, (2, 12)))
+    before = env.state.copy()
+    ctrl = env.robot.default_joint_pos + 0.25 * np.clip(rng.uniform(-1, 1, (2, 12)), -10, 10)
+    env.delay[:] = 0
+    env.step((ctrl - env.robot.default_joint_pos) / 0.25)
+    p = env.proprio()
+    sl = env.sl
+    for i in range(2):
+        m = env.models[i]
+        d = mujoco.MjData(m)
+        d.qpos[:] = before[i, sl.qpos]
+        d.qvel[:] = before[i, sl.qvel]
+        d.ctrl[:] = ctrl[i]
+        mujoco.mj_forward(m, d)
+        s = env.layout.sensors
+        np.testing.assert_allclose(p["gyro"][i, 0], d.sensordata[s["gyro"]], atol=1e-9)
+        np.testing.assert_allclose(
+            p["joint_torque"][i, 0], d.sensordata[s["joint_torque"]], atol=1e-9
+        )
+        np.testing.assert_allclose(p["accel"][i, 0], d.sensordata[s["accel"]], atol=1e-6)
+        np.testing.assert_allclose(p["joint_pos"][i, 0], before[i, sl.qpos][env.layout.qpos_joints])
+    assert p["time"].shape == (2, 4)
+    np.testing.assert_allclose(np.diff(p["time"], axis=1), 0.005)
+    env.close()

@@ -1,0 +1,433 @@
+"""The deployable 50 Hz loop body: :class:`HybridController`.
+
+A robot driver calls :meth:`HybridController.step` once per control period with one
+:class:`~hybrid_hac.estimation.ProprioSample` and the user's velocity command
+``c = [vx, vy, wz]`` (trunk yaw frame); it returns the joint position targets (and
+the PD gains to apply) plus a record of what every part estimated and decided. The
+controller holds all history itself (observation history, last actions, the
+observer's state).
+
+One step, in order:
+
+1. check the sample: wrong shapes are programming errors and raise; NaN, inf, a
+   non-unit quaternion or a frozen stream are faults and are handled (never raise);
+2. the model-based observer (momentum observer + contact QP + velocity KF) updates;
+3. the learned estimate comes from the low-level encoder's latent of the previous
+   step ``l_{t-1}`` (the high level's input, paper eq. o'_t);
+4. the high-level residual policy, if any, proposes ``a'_t`` from ``o'_t``;
+5. the :class:`~hybrid_hac.compliance.supervisor.Supervisor` chooses the mode:
+   ``LEARNED`` (use a'_t), ``ANALYTIC`` (the admittance law on the observer's
+   force), ``NO_COMPLIANCE`` (a' = 0) or ``SAFE`` (hold the current pose with
+   high damping);
+6. ``c*_t = c_t + a'_t`` enters the low-level observation o_t; the low-level policy
+   gives a_t and the joint targets ``q* = q_default + action_scale * a_t``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from hybrid_hac.compliance.admittance import AdmittanceLaw
+from hybrid_hac.compliance.supervisor import (
+    Decision,
+    Mode,
+    StreamMonitor,
+    Supervisor,
+    SupervisorConfig,
+)
+from hybrid_hac.errors import CheckpointError, InputError
+from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
+from hybrid_hac.estimation.learned import LearnedEstimator
+from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
+from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
+from hybrid_hac.sim.observations import build_policy_obs, policy_layout
+
+__all__ = ["ControlOutput", "ControllerConfig", "HybridController"]
+
+log = logging.getLogger(__name__)
+
+_ASSETS = Path(__file__).resolve().parent.parent / "assets"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of the deployed controller.
+
+    Attributes:
+        alpha: force threshold of the admittance law [N].
+        beta: virtual impedance [N s/m]; the law's slope is 1/beta.
+        form: ``"paper"`` (jumps at the threshold) or ``"continuous"``.
+        max_correction: bound on |a'_xy| of the law [m/s] (``None``: unbounded).
+        dt: control period [s] (50 Hz).
+        action_scale: q* = q_default + action_scale * a [rad] (as in training).
+        clip_actions: actions are clipped to +-clip_actions.
+        clock_frequency: f of the clock signal [Hz] (as in training).
+        observer_gain: momentum-observer gain [1/s].
+        friction_coefficient: ground friction of the observer's contact QP.
+        safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
+        safe_kd: joint damping in SAFE mode [N m s/rad].
+        supervisor: the supervisor's thresholds.
+    """
+
+    alpha: float = 10.0
+    beta: float = 10.0
+    form: Literal["paper", "continuous"] = "paper"
+    max_correction: float | None = 1.5
+    dt: float = 0.02
+    action_scale: float = 0.25
+    clip_actions: float = 10.0
+    clock_frequency: float = 2.5
+    observer_gain: float = 20.0
+    friction_coefficient: float = 0.6
+    safe_kp: float = 10.0
+    safe_kd: float = 2.0
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """What one control step produced.
+
+    Attributes:
+        joint_targets: (12,) position targets [rad], canonical order.
+        kp, kd: (12,) PD gains to apply with them.
+        action: (12,) low-level policy action a_t (zeros in SAFE).
+        command: (3,) the user's command c_t.
+        residual: (3,) a'_t actually applied.
+        final_command: (3,) c*_t = c_t + a'_t.
+        learned: the learned estimate (from l_{t-1}), or None.
+        observer: the model-based estimate.
+        proposed_residual: (3,) the learned policy's proposal, or None.
+        mode: the supervisor's mode.
+        reason: why.
+        t: control time [s].
+    """
+
+    joint_targets: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    action: np.ndarray
+    command: np.ndarray
+    residual: np.ndarray
+    final_command: np.ndarray
+    learned: ForceEstimate | None
+    observer: ForceEstimate
+    proposed_residual: np.ndarray | None
+    mode: Mode
+    reason: str
+    t: float
+
+
+class HybridController:
+    """The supervised hybrid compliance controller (see the module docstring).
+
+    Args:
+        robot: the robot description.
+        low_policy: the low-level ``HacActorCritic`` (trained or randomly initialised
+            with the right layout).
+        high_policy: the high-level ``HighLevelActorCritic`` or None (then the best
+            mode is ANALYTIC).
+        config: the controller's settings.
+        impedance_conditioned: the high-level policy takes [alpha, beta] as inputs.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        low_policy,
+        high_policy=None,
+        config: ControllerConfig | None = None,
+        impedance_conditioned: bool = False,
+    ):
+        self.robot = robot
+        self.config = cfg = config or ControllerConfig()
+        self.low = low_policy.eval()
+        self.high = high_policy.eval() if high_policy is not None else None
+        self.conditioned = impedance_conditioned
+        self.layout = policy_layout(robot.num_joints)
+        hist_len, obs_dim = self.low.history_shape
+        if obs_dim != self.layout.size:
+            raise CheckpointError(
+                f"low-level policy expects {obs_dim} observation values; this code builds "
+                f"{self.layout.size} ({self.layout.signature()})"
+            )
+        self.history_length = hist_len
+        self.learned = LearnedEstimator(self.low)
+        self.observer = ExternalForceObserver(
+            robot, dt=cfg.dt, gain=cfg.observer_gain, mu=cfg.friction_coefficient, strict=False
+        )
+        self.supervisor = Supervisor(cfg.supervisor)
+        self.monitor = StreamMonitor.from_config(cfg.supervisor)
+        self.set_impedance(cfg.alpha, cfg.beta, cfg.form)
+        self.reset()
+
+    # ----------------------------------------------------------------- set-up
+    @classmethod
+    def from_pretrained(
+        cls,
+        low: str | Path = "go1_low",
+        high: str | Path | None = None,
+        config: ControllerConfig | None = None,
+        robot: str = "go1",
+    ) -> HybridController:
+        """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path."""
+        from hybrid_hac.rl.train import load_low_level_policy
+
+        low_path = _resolve(low)
+        low_policy, _, _ = load_low_level_policy(low_path)
+        high_policy = None
+        conditioned = False
+        if high is not None:
+            from hybrid_hac.rl.high_level import load_high_level_policy
+
+            high_policy, meta = load_high_level_policy(_resolve(high))
+            conditioned = bool(meta.get("impedance_conditioned", False))
+        return cls(load_robot(robot), low_policy, high_policy, config, conditioned)
+
+    def set_impedance(self, alpha: float, beta: float, form: str | None = None) -> None:
+        """Change (alpha, beta) live (the analytic law and a conditioned policy)."""
+        self.law = AdmittanceLaw(
+            alpha=alpha,
+            beta=beta,
+            form=form or self.config.form,
+            max_correction=self.config.max_correction,
+        )
+
+    def reset(self) -> None:
+        """Start over (a new episode): histories, estimators, supervisor."""
+        n = self.robot.num_joints
+        self.t = 0.0
+        self.steps = 0
+        self.history = np.zeros((self.history_length, self.layout.size), np.float32)
+        self.q_prev: np.ndarray | None = None
+        self.dq_prev = np.zeros(n)
+        self.last_action = np.zeros(n)
+        self.last_residual = np.zeros(3)
+        self.latent = np.zeros(self.low.latent_size, np.float32)
+        self.learned_estimate: ForceEstimate | None = None
+        self.last_good: ProprioSample | None = None
+        self.observer.reset()
+        self.learned.reset()
+        self.supervisor.reset()
+        self.monitor.reset()
+
+    # ------------------------------------------------------------------ step
+    def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
+        shapes = {
+            "joint_pos": (12,),
+            "joint_vel": (12,),
+            "joint_torque": (12,),
+            "gyro": (3,),
+            "accel": (3,),
+            "quat_wxyz": (4,),
+        }
+        bad = [
+            f"{k}: expected shape {v}, got {np.shape(getattr(sample, k))}"
+            for k, v in shapes.items()
+            if np.shape(getattr(sample, k)) != v
+        ]
+        if np.shape(command) != (3,):
+            bad.append(f"command: expected shape (3,) [vx, vy, wz], got {np.shape(command)}")
+        if bad:
+            raise InputError("HybridController.step: " + "; ".join(bad))
+
+    def step(self, sample: ProprioSample, command) -> ControlOutput:
+        """One 50 Hz control step (see the module docstring).
+
+        Raises:
+            InputError: only for wrong shapes (a programming error); bad values in the
+                sample are faults handled by the supervisor.
+        """
+        command = np.asarray(command, dtype=np.float64)
+        self._check_shapes(sample, command)
+        cfg = self.config
+        t = self.t
+        problems = sample.problems()
+        command_ok = bool(np.all(np.isfinite(command)))
+        if not command_ok:
+            command = np.zeros(3)
+        sample_ok = not problems
+        fresh = self.monitor.update(sample).fresh if sample_ok else False
+
+        observer_est = self.observer.update(sample)
+        learned_est = self.learned_estimate  # from l_{t-1}
+
+        proposal = None
+        if sample_ok:
+            s_t = self._proprio_features(sample)
+            if self.high is not None:
+                proposal = self._high_level(s_t, command)
+        decision: Decision = self.supervisor.step(
+            learned_est, observer_est, sample_ok, fresh, proposal, t
+        )
+        mode = decision.mode
+
+        residual = np.zeros(3)
+        if mode is Mode.LEARNED and proposal is not None:
+            residual = proposal
+        elif mode is Mode.ANALYTIC:
+            src = learned_est if decision.force_source == "learned" else observer_est
+            if src is not None and np.all(np.isfinite(src.force_body)):
+                residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
+        final_command = command + residual
+
+        kp = np.full(12, self.robot.kp)
+        kd = np.full(12, self.robot.kd)
+        action = np.zeros(12)
+        if mode is Mode.SAFE or not sample_ok:
+            hold = (
+                self.last_good.joint_pos
+                if self.last_good is not None
+                else self.robot.default_joint_pos
+            )
+            targets = np.asarray(hold, dtype=np.float64).copy()
+            kp[:] = cfg.safe_kp
+            kd[:] = cfg.safe_kd
+            reason = decision.reason
+        else:
+            obs = self._observation(s_t, final_command)
+            self.history = np.roll(self.history, -1, axis=0)
+            if self.steps == 0:
+                self.history[:] = obs
+            self.history[-1] = obs
+            action, latent, est = self._low_level(sample)
+            if not np.all(np.isfinite(action)):
+                # The low-level policy is the only gait generator: hold the pose.
+                targets = np.asarray(sample.joint_pos, dtype=np.float64).copy()
+                kp[:] = cfg.safe_kp
+                kd[:] = cfg.safe_kd
+                action = np.zeros(12)
+                mode = Mode.SAFE
+                reason = "low-level policy output is not finite"
+                log.warning("t=%.3f s: %s", t, reason)
+            else:
+                self.latent = latent
+                self.learned_estimate = est
+                targets = self.robot.default_joint_pos + cfg.action_scale * action
+                reason = decision.reason
+            self.q_prev = np.asarray(sample.joint_pos, dtype=np.float64)
+            self.dq_prev = np.asarray(sample.joint_vel, dtype=np.float64)
+            self.last_action = action
+            self.last_good = sample
+            self.steps += 1
+        self.last_residual = residual
+        if not command_ok:
+            reason = f"command not finite (zero used); {reason}"
+        self.t = t + cfg.dt
+        return ControlOutput(
+            joint_targets=targets,
+            kp=kp,
+            kd=kd,
+            action=action,
+            command=command,
+            residual=residual,
+            final_command=final_command,
+            learned=learned_est,
+            observer=observer_est,
+            proposed_residual=proposal,
+            mode=mode,
+            reason=reason,
+            t=t,
+        )
+
+    # ------------------------------------------------------------- internals
+    def _proprio_features(self, sample: ProprioSample) -> dict:
+        q = np.asarray(sample.joint_pos, dtype=np.float64)
+        dq = np.asarray(sample.joint_vel, dtype=np.float64)
+        R = quat_to_rotmat_wxyz(np.asarray(sample.quat_wxyz, dtype=np.float64))
+        q_prev = q if self.q_prev is None else self.q_prev
+        dq_prev = dq if self.q_prev is None else self.dq_prev
+        q0 = self.robot.default_joint_pos
+        return {
+            "ang_vel": np.asarray(sample.gyro, dtype=np.float64),
+            "gravity": -R[2, :],
+            "q_rel": q - q0,
+            "dq": dq,
+            "q_rel_prev": q_prev - q0,
+            "dq_prev": dq_prev,
+        }
+
+    def _observation(self, s: dict, command: np.ndarray) -> np.ndarray:
+        return build_policy_obs(
+            s["ang_vel"][None],
+            s["gravity"][None],
+            s["q_rel"][None],
+            s["dq"][None],
+            s["q_rel_prev"][None],
+            s["dq_prev"][None],
+            np.array([self.steps * self.config.dt]),
+            self.config.clock_frequency,
+            command[None],
+            self.last_action[None],
+        )[0]
+
+    @torch.inference_mode()
+    def _low_level(self, sample: ProprioSample):
+        h = torch.from_numpy(self.history)[None]
+        est_out = self.low.estimator_forward(h)
+        latent = est_out.latent
+        obs = h[:, -1]
+        action = self.low.action_mean(obs, latent)[0].numpy().astype(np.float64)
+        action = np.clip(action, -self.config.clip_actions, self.config.clip_actions)
+        cfg = self.low.config
+        f_body = est_out.force_scaled[0].numpy().astype(np.float64) * cfg.force_scale
+        v_body = est_out.velocity_body[0].numpy().astype(np.float64)
+        R = quat_to_rotmat_wxyz(np.asarray(sample.quat_wxyz, dtype=np.float64))
+        finite = bool(np.all(np.isfinite(f_body)) and np.all(np.isfinite(v_body)))
+        problems = () if finite else ("learned estimate holds NaN or inf",)
+        if finite and not cfg.use_force_head:
+            problems = ("policy trained without a force head",)
+        est = ForceEstimate(
+            force_world=R @ f_body,
+            force_body=f_body,
+            healthy=not problems,
+            base_velocity_world=R @ v_body,
+            source="learned",
+            problems=problems,
+        )
+        return action, latent[0].numpy(), est
+
+    @torch.inference_mode()
+    def _high_level(self, s: dict, command: np.ndarray) -> np.ndarray:
+        parts = [
+            s["ang_vel"],
+            s["gravity"],
+            s["q_rel"],
+            s["dq"],
+            s["q_rel_prev"],
+            s["dq_prev"],
+            np.array(
+                [
+                    np.sin(2 * np.pi * self.config.clock_frequency * self.steps * self.config.dt),
+                    np.cos(2 * np.pi * self.config.clock_frequency * self.steps * self.config.dt),
+                ]
+            ),
+            command,
+            self.latent.astype(np.float64),
+            self.last_residual,
+            self.last_action,
+        ]
+        if self.conditioned:
+            parts.append(np.array([self.law.alpha, self.law.beta]))
+        obs = torch.from_numpy(np.concatenate(parts).astype(np.float32))[None]
+        return self.high(obs)[0].numpy().astype(np.float64)
+
+
+def _resolve(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    shipped = _ASSETS / f"{name_or_path}.pt"
+    if shipped.is_file():
+        return shipped
+    available = sorted(x.stem for x in _ASSETS.glob("*.pt"))
+    raise CheckpointError(
+        f"no checkpoint {name_or_path!r}: not a file, and not a shipped name "
+        f"(shipped: {', '.join(available) or 'none yet'})"
+    )

@@ -1,0 +1,180 @@
+"""The high-level compliance policy (paper Section III-B): networks and observation.
+
+Observation ``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1}, a_{t-1}]`` (and, for the
+impedance-conditioned policy, ``[alpha, beta]``), action ``a'_t = [dvx, dvy, dwz]``,
+the residual added to the velocity command: ``c*_t = c_t + a'_t``. The critic is
+asymmetric: ``[o'_t, v_t, d_t, f^H_t, h_t]``.
+
+``s_t`` is the first 56 numbers of the low-level observation o_t (everything before
+the command), ``l`` the frozen low-level encoder's latent (z, f_hat / force_scale,
+v_hat).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
+from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
+
+__all__ = [
+    "HighLevelActorCritic",
+    "HighLevelConfig",
+    "high_level_critic_layout",
+    "high_level_layout",
+    "load_high_level_policy",
+    "proprio_part",
+]
+
+
+def proprio_part(num_joints: int = 12) -> slice:
+    """Slice of s_t inside o_t (everything before the command)."""
+    lay = policy_layout(num_joints)
+    return slice(0, lay.slice("command").start)
+
+
+def high_level_layout(
+    latent_size: int, conditioned: bool = False, num_joints: int = 12
+) -> ObsLayout:
+    """Layout of o'_t (plus ``impedance`` = [alpha, beta] when ``conditioned``)."""
+    parts = [
+        ("proprio", proprio_part(num_joints).stop),
+        ("command", 3),
+        ("latent_prev", latent_size),
+        ("residual_prev", 3),
+        ("last_action", num_joints),
+    ]
+    if conditioned:
+        parts.append(("impedance", 2))
+    return ObsLayout("high_level", tuple(parts))
+
+
+def high_level_critic_layout(
+    latent_size: int,
+    conditioned: bool = False,
+    num_joints: int = 12,
+    history_length: int = 10,
+    num_height_samples: int = 77,
+) -> ObsLayout:
+    """Layout of the high level's privileged observation."""
+    low_crit = critic_layout(num_joints, history_length, num_height_samples)
+    extra = [
+        p
+        for p in low_crit.parts
+        if p[0] in ("base_lin_vel", "env_params", "force_history", "height_scan")
+    ]
+    return ObsLayout(
+        "high_level_critic",
+        (*high_level_layout(latent_size, conditioned, num_joints).parts, *extra),
+    )
+
+
+@dataclass(frozen=True)
+class HighLevelConfig:
+    """Sizes of the high-level networks.
+
+    Attributes:
+        obs_dim: size of o'_t.
+        critic_obs_dim: size of the privileged observation.
+        actor_hidden: hidden layers of the residual policy (lightweight, as the paper).
+        critic_hidden: hidden layers of its critic.
+        init_noise_std: initial std of the residual [m/s, rad/s].
+        max_residual: the mean residual is bounded by max_residual * tanh(.) [m/s].
+    """
+
+    obs_dim: int
+    critic_obs_dim: int
+    actor_hidden: tuple[int, ...] = (128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128)
+    init_noise_std: float = 0.3
+    max_residual: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("obs_dim", "critic_obs_dim"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ConfigError(f"HighLevelConfig.{name}: expected a positive int, got {v!r}")
+        if not self.max_residual > 0:
+            raise ConfigError(
+                f"HighLevelConfig.max_residual: expected > 0, got {self.max_residual}"
+            )
+
+
+class HighLevelActorCritic(nn.Module):
+    """Residual-command policy pi'(o'_t) -> a'_t (Gaussian) and its asymmetric critic."""
+
+    def __init__(self, config: HighLevelConfig):
+        super().__init__()
+        self.config = config
+        self.obs_normalizer = EmpiricalNormalizer(config.obs_dim)
+        self.critic_obs_normalizer = EmpiricalNormalizer(config.critic_obs_dim)
+        self.actor = build_mlp(config.obs_dim, config.actor_hidden, 3, output_gain=0.01)
+        self.critic = build_mlp(config.critic_obs_dim, config.critic_hidden, 1)
+        self.log_std = nn.Parameter(
+            torch.full((3,), float(torch.log(torch.tensor(config.init_noise_std))))
+        )
+
+    def _check(self, obs: torch.Tensor, dim: int, name: str) -> None:
+        if obs.ndim != 2 or obs.shape[-1] != dim:
+            raise InputError(f"{name} must have shape [B, {dim}], got {tuple(obs.shape)}")
+
+    def action_mean(self, obs: torch.Tensor) -> torch.Tensor:
+        """Mean residual [B, 3] of raw o'_t [B, obs_dim]."""
+        self._check(obs, self.config.obs_dim, "high-level obs")
+        raw = self.actor(self.obs_normalizer(obs))
+        return self.config.max_residual * torch.tanh(raw / self.config.max_residual)
+
+    @property
+    def action_std(self) -> torch.Tensor:
+        """[3] standard deviation."""
+        return self.log_std.exp()
+
+    def distribution(self, obs: torch.Tensor) -> Normal:
+        mean = self.action_mean(obs)
+        return Normal(mean, self.action_std.expand_as(mean))
+
+    def act(
+        self, obs: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample: ``(a' [B,3], log_prob [B], mean [B,3], std [B,3])``."""
+        dist = self.distribution(obs)
+        a = dist.sample()
+        return a, dist.log_prob(a).sum(-1), dist.mean, dist.stddev
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic residual [B, 3] (deployment and export)."""
+        return self.action_mean(obs)
+
+    def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Value [B]."""
+        self._check(critic_obs, self.config.critic_obs_dim, "high-level critic obs")
+        return self.critic(self.critic_obs_normalizer(critic_obs)).squeeze(-1)
+
+    def update_normalizers(self, obs: torch.Tensor, critic_obs: torch.Tensor | None = None) -> None:
+        self.obs_normalizer.update(obs)
+        if critic_obs is not None:
+            self.critic_obs_normalizer.update(critic_obs)
+
+
+def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
+    """Load a stage-two checkpoint's residual policy (eval mode) and its metadata.
+
+    Metadata: ``impedance_conditioned``, ``alpha``, ``beta``, ``form``, ``layouts``.
+    """
+    from hybrid_hac.config import from_dict
+    from hybrid_hac.errors import CheckpointError
+    from hybrid_hac.rl.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    if ckpt.get("stage") != "high":
+        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not 'high'")
+    net = HighLevelActorCritic(from_dict(HighLevelConfig, ckpt["network"]))
+    net.load_state_dict(ckpt["model"])
+    net.eval()
+    meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
+    return net, meta

@@ -1,0 +1,214 @@
+"""HybridController: fault injection, fallback and recovery, shapes; export parity."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+from hybrid_hac.compliance.supervisor import Mode, SupervisorConfig
+from hybrid_hac.errors import CheckpointError, InputError
+from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
+from hybrid_hac.rl.high_level import HighLevelActorCritic, HighLevelConfig, high_level_layout
+from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
+from hybrid_hac.robot import load_robot
+
+DT = 0.02
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("go1")
+
+
+@pytest.fixture(scope="module")
+def stream(robot):
+    """4 s of samples at 50 Hz from the standing Go1 in MuJoCo (PD at the default pose)."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    out = []
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        d.ctrl[:] = robot.default_joint_pos + rng.normal(scale=0.01, size=12)
+        for _ in range(4):
+            mujoco.mj_step(m, d)
+        out.append(sample_from_mujoco(robot, d, timestamp=k * DT))
+    return out
+
+
+def _controller(robot, with_high=True):
+    torch.manual_seed(0)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    # The random force head reads zero, as the observer does for the standing robot.
+    with torch.no_grad():
+        last = [mod for mod in low.force_head.modules() if isinstance(mod, torch.nn.Linear)][-1]
+        last.weight.zero_()
+        last.bias.zero_()
+    high = None
+    if with_high:
+        lay = high_level_layout(low.latent_size)
+        high = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size, critic_obs_dim=10))
+    cfg = ControllerConfig(supervisor=SupervisorConfig(max_identical_samples=None))
+    return HybridController(robot, low, high, cfg)
+
+
+def _run(ctrl, samples, command=(0.5, 0.0, 0.0)):
+    return [ctrl.step(s, np.asarray(command)) for s in samples]
+
+
+def test_nominal_stream_reaches_learned_and_outputs_targets(robot, stream):
+    ctrl = _controller(robot)
+    outs = _run(ctrl, stream[:60])
+    assert outs[0].mode is Mode.NO_COMPLIANCE  # warm-up
+    assert outs[-1].mode is Mode.LEARNED
+    o = outs[-1]
+    assert o.joint_targets.shape == (12,) and np.all(np.isfinite(o.joint_targets))
+    np.testing.assert_allclose(o.final_command, o.command + o.residual)
+    np.testing.assert_allclose(o.joint_targets, robot.default_joint_pos + 0.25 * o.action)
+    # The model-based observer reads about zero on the standing robot.
+    assert np.linalg.norm(o.observer.force_world[:2]) < 5.0
+
+
+@pytest.mark.parametrize(
+    "field", ["joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_wxyz"]
+)
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, stream, field, bad):
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:60])
+    assert ctrl.supervisor.mode is Mode.LEARNED
+    s = stream[60]
+    arr = np.array(getattr(s, field), dtype=float)
+    arr[0] = bad
+    out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
+    assert out.mode is not Mode.LEARNED
+    assert out.mode is Mode.SAFE
+    assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] > robot.kd
+    # Recovery after the fault clears, only after the recovery dwell (0.5 s = 25 steps).
+    modes = [o.mode for o in _run(ctrl, stream[61:100])]
+    first = modes.index(Mode.LEARNED)
+    assert first == 25 or first == 24  # 0.5 s of clean samples (first clean sample counts)
+    assert all(m is not Mode.LEARNED for m in modes[:first])
+
+
+def test_frozen_stream_leaves_learned_within_one_step_then_safe(robot, stream):
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:60])
+    frozen = stream[59]
+    modes = [ctrl.step(frozen, np.array([0.5, 0, 0])).mode for _ in range(10)]
+    assert modes[0] is Mode.NO_COMPLIANCE
+    assert modes[-1] is Mode.SAFE
+    causes = [tr.cause for tr in ctrl.supervisor.transitions]
+    assert any("not fresh" in c for c in causes) and any("stale" in c for c in causes)
+
+
+def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:60])
+    original = ctrl.low.estimator_forward
+    drift = {"f": 0.0}
+
+    def drifting(history):
+        out = original(history)
+        offset = torch.tensor([drift["f"] / ctrl.low.config.force_scale, 0.0, 0.0])
+        return out._replace(force_scaled=out.force_scaled + offset)
+
+    ctrl.low.estimator_forward = drifting
+    modes = []
+    for k, s in enumerate(stream[60:100]):
+        drift["f"] = 1.0 * k  # 1 N per step: 20 N after 20 steps
+        modes.append(ctrl.step(s, np.array([0.5, 0, 0])).mode)
+    # The learned estimate used at step k comes from step k-1 (l_{t-1}); the dwell
+    # (0.1 s) after crossing 10 N or the 20 N immediate rule, whichever first.
+    first = modes.index(Mode.ANALYTIC)
+    assert first <= 21
+    assert all(m is Mode.LEARNED for m in modes[:10])
+    assert ctrl.supervisor.transitions[-1].cause.startswith("estimators disagree")
+    ctrl.low.estimator_forward = original
+
+
+def test_policy_output_nan_leaves_learned_in_the_same_step(robot, stream):
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:60])
+    ctrl.high.forward = lambda obs: torch.full((obs.shape[0], 3), float("nan"))
+    out = ctrl.step(stream[60], np.array([0.5, 0, 0]))
+    assert out.mode is Mode.ANALYTIC
+    assert np.all(np.isfinite(out.residual)) and np.all(np.isfinite(out.joint_targets))
+
+
+def test_analytic_mode_applies_the_law_to_the_observer_force(robot, stream):
+    ctrl = _controller(robot, with_high=False)  # no learned policy: ANALYTIC is the best
+    outs = _run(ctrl, stream[:60])
+    o = outs[-1]
+    assert o.mode is Mode.ANALYTIC
+    np.testing.assert_allclose(o.residual, ctrl.law.correction(o.observer.force_body))
+    ctrl.set_impedance(alpha=10.0, beta=30.0)
+    assert ctrl.law.slope == pytest.approx(1 / 30)
+
+
+def test_wrong_shapes_raise_at_start_up(robot, stream):
+    ctrl = _controller(robot)
+    with pytest.raises(InputError, match=r"joint_pos: expected shape \(12,\)"):
+        ctrl.step(dataclasses.replace(stream[0], joint_pos=np.zeros(11)), np.zeros(3))
+    with pytest.raises(InputError, match=r"command: expected shape \(3,\)"):
+        ctrl.step(stream[0], np.zeros(2))
+
+
+def test_non_finite_command_is_zeroed_not_raised(robot, stream):
+    ctrl = _controller(robot)
+    out = ctrl.step(stream[0], np.array([np.nan, 0, 0]))
+    np.testing.assert_allclose(out.command, 0.0)
+    assert "command not finite" in out.reason
+
+
+def test_from_pretrained_names_missing_checkpoint():
+    with pytest.raises(CheckpointError, match="no checkpoint 'nope'"):
+        HybridController.from_pretrained("nope")
+
+
+def test_onnx_export_matches_torch(robot, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    from hybrid_hac.rl.export import LowLevelExport, export_high_level, export_low_level
+
+    torch.manual_seed(1)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    # Non-trivial normalizer statistics, so normalization inside the graph is tested too.
+    low.train()
+    low.update_normalizers(torch.randn(512, 10, 71) * 3 + 1, torch.randn(512, 192))
+    paths = export_low_level(low, robot, tmp_path)
+    sess = ort.InferenceSession(str(paths["onnx"]))
+    x = np.random.default_rng(0).normal(size=(1000, 10, 71)).astype(np.float32)
+    got = sess.run(None, {"history": x})
+    with torch.no_grad():
+        ref = LowLevelExport(low)(torch.from_numpy(x))
+    names = ["actions", "force_body", "velocity_body", "latent"]
+    for name, g, r in zip(names, got, ref):
+        # force_body is the force head's output (same float32 precision as the latent)
+        # times force_scale = 20 N: its tolerance is 1e-5 in the head's units.
+        tol = 1e-5 * (low.config.force_scale if name == "force_body" else 1.0)
+        np.testing.assert_allclose(g, r.numpy(), atol=tol, rtol=0, err_msg=name)
+    ts = torch.jit.load(str(paths["torchscript"]))
+    with torch.no_grad():
+        np.testing.assert_allclose(
+            ts(torch.from_numpy(x[:5]))[0].numpy(), ref[0][:5].numpy(), atol=1e-6
+        )
+    lay = high_level_layout(low.latent_size)
+    high = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size, critic_obs_dim=10))
+    hp = export_high_level(high, robot, lay, tmp_path)
+    xs = np.random.default_rng(1).normal(size=(1000, lay.size)).astype(np.float32)
+    got = ort.InferenceSession(str(hp["onnx"])).run(None, {"obs": xs})[0]
+    with torch.no_grad():
+        np.testing.assert_allclose(got, high(torch.from_numpy(xs)).numpy(), atol=1e-5, rtol=0)
+    import json
+
+    meta = json.loads(paths["json"].read_text())
+    assert meta["observation_signature"].startswith("policy:ang_vel=3,gravity=3")
+    assert meta["joint_names"][0] == "FR_hip_joint"
