@@ -12,7 +12,18 @@ Profiles (5 s each after a 1 s settling period): x steps 15 N at 1 s then 30 N a
 3 s; a 20 N y step at 1 s; a 10 N 0.5 Hz sinusoid along x from 1 s. Per profile:
 RMSE per axis after a 0.3 s settling window following each step change, 90 % rise
 time, bias, and the median / p99 wall time of one ``update`` (observer + QP + KF),
-pinned to one core. Run at 200 Hz (every physics step) and at 50 Hz (every 4th).
+pinned to one core, with the median time of one ``pinocchio.crba`` call (a 1000-call
+loop measured in the same run) as a reference: ``update / crba`` is comparable across
+machines and loads. Run at 200 Hz (every physics step) and at 50 Hz (every 4th),
+with the SAME observer settings (the observer is rate independent).
+
+Sample k is taken as the simulator's ``LocomotionEnv.proprio()`` takes it: the state
+at the start of physics step k with the sensor values MuJoCo computes there
+(``mj_forward``), and its truth is the force applied during that step. (Right after
+``mj_step`` MuJoCo's ``sensordata`` still belongs to the previous state.) Per profile
+the table also says when the first foot left the ground (touch sensor 0) and the
+largest trunk pitch: the 30 N x push tips the standing PD robot at the end of its
+segment, which is physics, not an estimation error, and stays in the RMSE.
 
     python benchmarks/bench_observer.py --out bench_observer.json
 """
@@ -61,10 +72,9 @@ PROFILES = {
 }
 
 # Observer settings per rate (gain * dt < 1).
-SETTINGS = {
-    200: dict(gain=40.0, force_filter_tau=0.02),
-    50: dict(gain=25.0, force_filter_tau=0.02),
-}
+# Observer settings: the same at both rates (the discretization is exact).
+_COMMON = dict(gain=40.0, force_filter_tau=0.02, attitude_tau=0.5)
+SETTINGS = {200: dict(_COMMON), 50: dict(_COMMON)}
 
 
 def _rotvec_quat_wxyz(rv: np.ndarray) -> np.ndarray:
@@ -113,21 +123,28 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
     every = round(1.0 / (rate_hz * m.opt.timestep))
     obs = ExternalForceObserver(robot, dt=every * m.opt.timestep, **SETTINGS[rate_hz])
     ts, est, ref, wall = [], [], [], []
+    touch = layout.sensors["foot_touch"]
+    liftoff, max_pitch = float("nan"), 0.0
     n = round((SETTLE + DURATION) / m.opt.timestep)
     for k in range(n):
         t = d.time - SETTLE
         f = fn(t)
         d.xfrc_applied[layout.trunk_body, :3] = f
+        if k % every == 0:
+            mujoco.mj_forward(m, d)  # sensors of this state (as LocomotionEnv.proprio())
+            s = noisy(sample_from_mujoco(robot, d), rng, accel_noise)
+            t0 = time.perf_counter()
+            e = obs.update(s)
+            wall.append(time.perf_counter() - t0)
+            ts.append(t)
+            est.append(e.force_world)
+            ref.append(f)
+            if t >= 0.0:
+                w, x, y, z = d.qpos[3:7]
+                max_pitch = max(max_pitch, abs(np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))))
+                if np.isnan(liftoff) and np.any(d.sensordata[touch] <= 0.0):
+                    liftoff = t
         mujoco.mj_step(m, d)
-        if k % every:
-            continue
-        s = noisy(sample_from_mujoco(robot, d), rng, accel_noise)
-        t0 = time.perf_counter()
-        e = obs.update(s)
-        wall.append(time.perf_counter() - t0)
-        ts.append(d.time - SETTLE)
-        est.append(e.force_world)
-        ref.append(fn(d.time - SETTLE))
     ts, est, ref = np.array(ts), np.array(est), np.array(ref)
     err = est - ref
     settled = np.zeros(len(ts), dtype=bool)
@@ -155,8 +172,27 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
         "rise_time_90_s": rise,
         "update_median_us": float(np.median(wall_us)),
         "update_p99_us": float(np.percentile(wall_us, 99)),
+        "first_liftoff_s": liftoff,
+        "max_pitch_rad": max_pitch,
         "settings": SETTINGS[rate_hz],
     }
+
+
+def crba_reference_us(robot, n: int = 1000, repeats: int = 5) -> float:
+    """Median over ``repeats`` of the mean time of one ``pin.crba`` in an n-call loop [us]."""
+    import pinocchio as pin
+
+    model = robot.pin_model
+    data = model.createData()
+    q = pin.neutral(model)
+    q[robot.pin_joint_q_index] = robot.default_joint_pos
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            pin.crba(model, data, q)
+        out.append((time.perf_counter() - t0) / n * 1e6)
+    return float(np.median(out))
 
 
 def main() -> None:
@@ -173,10 +209,15 @@ def main() -> None:
     results = []
     for rate in args.rates:
         for name in PROFILES:
-            results.append(run_profile(robot, name, rate, rng, args.accel_noise))
+            ref_before = crba_reference_us(robot)
+            r = run_profile(robot, name, rate, rng, args.accel_noise)
+            r["crba_reference_us"] = 0.5 * (ref_before + crba_reference_us(robot))
+            r["update_over_crba"] = r["update_median_us"] / r["crba_reference_us"]
+            results.append(r)
     header = (
         f"{'profile':18s} {'rate':>5s} {'RMSE x/y/z [N]':>20s} {'bias x/y/z [N]':>20s} "
-        f"{'rise90 [ms]':>12s} {'med [us]':>9s} {'p99 [us]':>9s}"
+        f"{'rise90 [ms]':>12s} {'med [us]':>9s} {'p99 [us]':>9s} {'crba [us]':>9s} "
+        f"{'med/crba':>8s} {'lift-off':>8s} {'pitch':>6s}"
     )
     print(header)
     print("-" * len(header))
@@ -186,7 +227,9 @@ def main() -> None:
             f"{r['profile']:18s} {r['rate_hz']:5d} "
             f"{'/'.join(f'{x:.2f}' for x in r['rmse_N']):>20s} "
             f"{'/'.join(f'{x:+.2f}' for x in r['bias_N']):>20s} {rise:>12s} "
-            f"{r['update_median_us']:9.1f} {r['update_p99_us']:9.1f}"
+            f"{r['update_median_us']:9.1f} {r['update_p99_us']:9.1f} "
+            f"{r['crba_reference_us']:9.2f} {r['update_over_crba']:8.1f} "
+            f"{r['first_liftoff_s']:8.2f} {r['max_pitch_rad']:6.3f}"
         )
     meta = {
         "machine": platform.platform(),

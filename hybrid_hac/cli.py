@@ -54,7 +54,10 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     if env_changes:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
-    path = train_low(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    ppo = {"num_learning_epochs": args.epochs} if args.epochs is not None else None
+    path = train_low(
+        cfg, args.out, resume=args.resume, progress=not args.no_progress, ppo_overrides=ppo
+    )
     log.info("checkpoint: %s", path)
     return 0
 
@@ -106,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int)
     p.add_argument("--backend", choices=["mujoco", "warp"], help="physics engine")
     p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
+    p.add_argument("--epochs", type=int, help="PPO learning epochs (also on --resume)")
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -122,8 +126,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Subcommand registrars added by other modules (train, eval, demo, export).
+# Subcommand registrars added by other modules (eval, demo).
 _EXTRA_COMMANDS: list = []
+from hybrid_hac.eval.cli import register as _register_eval  # noqa: E402
+
+_EXTRA_COMMANDS.append(_register_eval)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -241,7 +241,10 @@ class MujocoLayout:
         qvel_joints: qvel addresses of the 12 joints in canonical order.
         actuators: actuator ids in canonical order.
         trunk_body: body id of the trunk.
-        foot_geoms: geom ids of the foot spheres, canonical leg order.
+        foot_geoms: geom ids of the foot spheres, canonical leg order, in the model the
+            layout was made from (ids shift with the floor option; use
+            :func:`mujoco_layout` on the model at hand, or the geom names
+            ``<leg>_foot_sphere``).
         sensors: sensor name -> slice into ``data.sensordata``.
     """
 
@@ -487,6 +490,7 @@ class RobotModel:
         for g in spec.geoms:
             if g.parent.name in self.foot_names:
                 g.rgba = [0.1, 0.1, 0.1, 1.0]
+                g.name = f"{g.parent.name}_sphere"
         tbox = [g for g in trunk.geoms if g.type == mujoco.mjtGeom.mjGEOM_BOX][0]
         trunk.add_site(
             name="trunk_touch",
@@ -626,16 +630,10 @@ def mujoco_layout(robot: RobotModel, model: mujoco.MjModel) -> MujocoLayout:
     sensors["calf_touch"] = group([f"touch_{leg}_calf" for leg in LEG_NAMES])
     feet = []
     for foot in robot.foot_names:
-        # The foot link is fused into the calf body: the foot sphere is the calf's sphere.
-        calf = model.body(foot.replace("_foot", "_calf")).id
-        sph = [
-            g
-            for g in range(model.ngeom)
-            if model.geom_bodyid[g] == calf and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
-        ]
-        if len(sph) != 1:
-            raise RobotModelError(f"expected one foot sphere on {foot}; found {len(sph)}")
-        feet.append(sph[0])
+        try:
+            feet.append(model.geom(f"{foot}_sphere").id)
+        except KeyError as exc:
+            raise RobotModelError(f"model has no foot sphere geom {foot}_sphere") from exc
     return MujocoLayout(
         qpos_joints=qpos,
         qvel_joints=qvel,

@@ -205,3 +205,14 @@ def test_trunk_sensors_report_the_trunk_frame(robot):
     np.testing.assert_allclose(d.sensordata[s["trunk_linvel_world"]], qvel[0:3], atol=1e-9)
     # The gyro (IMU site, no rotation w.r.t. the trunk) reads the trunk-frame angular velocity.
     np.testing.assert_allclose(d.sensordata[s["gyro"]], qvel[3:6], atol=1e-9)
+
+
+def test_foot_geoms_are_found_in_models_with_and_without_floor(robot):
+    from hybrid_hac.robot import mujoco_layout
+
+    for floor in ("none", "plane"):
+        m = robot.mujoco_model(floor=floor)
+        lay = mujoco_layout(robot, m)
+        for g in lay.foot_geoms:
+            assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+            assert m.geom_size[g][0] == pytest.approx(robot.foot_radius)

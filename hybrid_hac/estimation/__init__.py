@@ -19,11 +19,18 @@ from hybrid_hac.estimation.contact_qp import (
     QPMatrices,
     trunk_com_jacobian,
 )
-from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, sample_from_mujoco
+from hybrid_hac.estimation.external_force_observer import (
+    AttitudeFilter,
+    ExternalForceObserver,
+    env_proprio_samples,
+    sample_from_mujoco,
+    samples_from_env_proprio,
+)
 from hybrid_hac.estimation.momentum_observer import MomentumObserver, joint_friction_torque
 from hybrid_hac.estimation.types import Estimator, ForceEstimate, ProprioSample
 
 __all__ = [
+    "AttitudeFilter",
     "BaseVelocityKF",
     "ContactKinematics",
     "ContactWrenchQP",
@@ -35,6 +42,8 @@ __all__ = [
     "ProprioSample",
     "QPMatrices",
     "joint_friction_torque",
+    "env_proprio_samples",
     "sample_from_mujoco",
+    "samples_from_env_proprio",
     "trunk_com_jacobian",
 ]

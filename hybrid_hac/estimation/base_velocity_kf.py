@@ -17,11 +17,19 @@ frame, held in a :class:`filterpy.kalman.KalmanFilter` (``x`` (3, 1), ``P``, ``Q
   multiplied by ``transition_noise_scale`` for ``transition_time`` seconds after a
   touch-down (a leg near lift-off has a confidence near 0, hence a large noise).
 
+The accelerometer is integrated with the trapezoidal rule (the mean of the previous
+and the current sample's world acceleration; the current one alone for the first
+step after a reset).
+
 The stacked update with ``H_i = I`` and a block-diagonal ``R`` equals one update with
 the information-weighted mean ``z = sum w_i z_i / sum w_i`` and ``R = I / sum w_i``
-(``w_i = 1 / sigma_i^2``); :meth:`BaseVelocityKF.update` applies that closed form with
-preallocated 3x3 arithmetic. ``fast=False`` calls filterpy's generic
-``predict``/``update`` instead (same numbers, slower; a test compares them).
+(``w_i = 1 / sigma_i^2``). Every matrix of the filter is then a multiple of the
+identity (``F = H = I``, ``Q``, ``R`` and the initial ``P`` are isotropic), so ``P``
+stays ``p I`` (the fast path reads ``p = P[0, 0]``: set only isotropic ``P``) and the
+update is scalar: ``k = p / (p + r)``, ``x += k (z - x)``,
+``p <- (1 - k) p``. ``fast=True`` (default) applies that closed form (``kf.P`` is kept
+equal to ``p I``); ``fast=False`` calls filterpy's generic ``predict``/``update``
+(same numbers, slower; a test compares them).
 """
 
 from __future__ import annotations
@@ -34,21 +42,6 @@ from hybrid_hac.estimation.contact_qp import ContactKinematics
 from hybrid_hac.robot import RobotModel, quat_to_rotmat_wxyz, quat_wxyz_to_xyzw
 
 __all__ = ["BaseVelocityKF", "GRAVITY_WORLD"]
-
-
-def _inv3(S: np.ndarray) -> np.ndarray:
-    """Inverse of a 3x3 matrix by cofactors (no LAPACK call for a tiny matrix)."""
-    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
-    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * A + b * B + c * C
-    inv = 1.0 / det
-    return np.array(
-        [
-            [A * inv, (c * h - b * i) * inv, (b * f - c * e) * inv],
-            [B * inv, (a * i - c * g) * inv, (c * d - a * f) * inv],
-            [C * inv, (b * g - a * h) * inv, (a * e - b * d) * inv],
-        ]
-    )
 
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
@@ -115,6 +108,9 @@ class BaseVelocityKF:
         self._v = np.zeros(robot.pin_model.nv)
         self._leg_v = np.zeros((4, 3))
         self._acc_world = np.zeros(3)
+        self._acc_prev = np.zeros(3)
+        self._acc_mean = np.zeros(3)
+        self._have_acc = False
         self._since_touchdown = np.full(4, np.inf)
         self._was_stance = [False] * 4
         self._w = np.zeros(4)
@@ -144,10 +140,11 @@ class BaseVelocityKF:
         self._since_touchdown[:] = np.inf
         self._was_stance[:] = [False] * 4
         self.leg_std[:] = np.inf
+        self._have_acc = False
 
     # ---------------------------------------------------------------- steps
     def predict(self, R_world_body: np.ndarray, accel_body: np.ndarray, dt: float | None = None):
-        """Propagate with the accelerometer.
+        """Propagate with the accelerometer (trapezoidal rule over the interval).
 
         Args:
             R_world_body: (3, 3) trunk orientation.
@@ -158,15 +155,24 @@ class BaseVelocityKF:
         acc = self._acc_world
         np.dot(R_world_body, accel_body, out=acc)
         acc += GRAVITY_WORLD
+        mean = self._acc_mean
+        if self._have_acc:
+            np.add(acc, self._acc_prev, out=mean)
+            mean *= 0.5
+        else:
+            mean[:] = acc
+            self._have_acc = True
+        self._acc_prev[:] = acc
         kf = self.kf
         if self.fast:
-            acc *= dt
-            kf.x[:, 0] += acc
-            kf.P += (self.accel_noise_density**2 * dt) * self._I3
+            mean *= dt
+            kf.x[:, 0] += mean
+            P = kf.P
+            np.multiply(self._I3, P[0, 0] + self.accel_noise_density**2 * dt, out=P)
         else:
             kf.B = np.eye(3) * dt
             kf.Q = np.eye(3) * self.accel_noise_density**2 * dt
-            kf.predict(u=acc.reshape(3, 1))
+            kf.predict(u=mean.reshape(3, 1))
         self._since_touchdown += dt
 
     def leg_measurements(
@@ -230,13 +236,13 @@ class BaseVelocityKF:
         kf = self.kf
         if self.fast:
             P = kf.P
-            S = P + r_var * self._I3
-            K = P @ _inv3(S)
+            p = P[0, 0]
+            k = p / (p + r_var)
             x = kf.x[:, 0]
             z -= x
-            x += K @ z
-            I_K = self._I3 - K
-            kf.P = I_K @ P @ I_K.T + r_var * (K @ K.T)
+            z *= k
+            x += z
+            np.multiply(self._I3, (1.0 - k) * p, out=P)
         else:
             kf.update(z.reshape(3, 1), R=r_var * np.eye(3))
 

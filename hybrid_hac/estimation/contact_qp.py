@@ -21,13 +21,25 @@ stance feet, and any model error appears in the torque.
 The QP (all in the world frame)::
 
     min_x  1/2 ||W^(1/2) (A x - r)||^2 + 1/2 lambda ||x||^2,   A = [J_1^T .. J_4^T  J_trunk^T]
-    s.t.   |f_ix| <= mu' f_iz,  |f_iy| <= mu' f_iz     (inner friction pyramid, mu' = mu / sqrt 2)
+    s.t.   |f_ix| <= mu' f_iz,  |f_iy| <= mu' f_iz     (friction pyramid)
            0 <= f_iz <= fz_max on stance feet,  f_iz = 0 (hence f_i = 0) on swing feet
+
+The pyramid is a plausibility bound, not a prior: ``mu`` must be an UPPER bound of
+the real ground friction. A foot that slides sits on the boundary of the true cone;
+a pyramid inside it (a too small ``mu``, or the inner pyramid ``mu' = mu / sqrt 2``)
+clips that foot's tangential force, and the clipped part of the residual is then
+explained by the trunk force: a bias in exactly the situations (a strong push, an
+unloaded foot) where the estimate matters. By default the OUTER pyramid
+``mu' = mu`` of the cone ``mu = 1`` (MuJoCo's default friction) is used;
+``pyramid="inner"`` keeps the inner one (``mu' = mu / sqrt 2``).
 
 The constraint matrix ``C`` is constant; only ``H``, ``g`` and the upper bounds on
 ``f_iz`` change from step to step, so one dense ProxQP problem is built once and
-warm-started with the previous result every step. The inner pyramid never admits a
-force outside the true cone; ground normals are world z (flat ground).
+warm-started with the previous result every step; ground normals are world z (flat
+ground). Fast path (``fast_path=True``): the equality-constrained least-squares
+solution (swing feet fixed at zero, one 15x15 linear solve) is computed first; when it
+satisfies every inequality it IS the QP's optimum (KKT with zero multipliers) and
+ProxQP is not called. Otherwise ProxQP solves the QP.
 
 ProxSuite 0.8.0 crashes (segmentation fault) when ``settings.initial_guess`` is set
 to ``WARM_START_WITH_PREVIOUS_RESULT`` after ``init()`` and before the first
@@ -41,6 +53,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 import proxsuite
+
+try:  # LAPACK's Cholesky solve without numpy.linalg's per-call overhead (scipy comes
+    # with filterpy); numpy's solver otherwise.
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover
+    _dposv = None
 
 from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.robot import RobotModel
@@ -190,7 +208,10 @@ class ContactWrenchQP:
 
     Args:
         robot: the robot description.
-        mu: ground friction coefficient; the pyramid uses ``mu / sqrt(2)`` per axis.
+        mu: upper bound of the ground friction coefficient (see the module
+            docstring: a too small value biases the trunk force).
+        pyramid: ``"outer"`` (``|f_x|, |f_y| <= mu f_z``, contains the cone) or
+            ``"inner"`` (``mu / sqrt 2`` per axis, inside the cone).
         fz_max: largest normal force per foot [N] (default: 4 times the robot's
             weight).
         regularization: ``lambda`` of the Tikhonov term [1] (keeps H positive
@@ -199,6 +220,7 @@ class ContactWrenchQP:
         trunk_wrench: ``"force"`` (3 unknowns at the COM) or ``"wrench"`` (6).
         eps_abs: ProxQP's absolute tolerance.
         max_iter: ProxQP's iteration limit.
+        fast_path: try the closed-form equality-constrained solution first.
     """
 
     n_in = 20
@@ -206,23 +228,30 @@ class ContactWrenchQP:
     def __init__(
         self,
         robot: RobotModel,
-        mu: float = 0.6,
+        mu: float = 1.0,
         fz_max: float | None = None,
         regularization: float = 1e-8,
         residual_weights: np.ndarray | None = None,
         trunk_wrench: str = "force",
         eps_abs: float = 1e-9,
         max_iter: int = 200,
+        pyramid: str = "outer",
+        fast_path: bool = True,
     ) -> None:
         if not mu > 0:
             raise ConfigError(f"mu: expected a positive friction coefficient; got {mu!r}")
         if trunk_wrench not in ("force", "wrench"):
             raise ConfigError(f"trunk_wrench: expected 'force' or 'wrench'; got {trunk_wrench!r}")
+        if pyramid not in ("outer", "inner"):
+            raise ConfigError(f"pyramid: expected 'outer' or 'inner'; got {pyramid!r}")
         if not regularization >= 0:
             raise ConfigError(f"regularization: expected >= 0; got {regularization!r}")
         self.robot = robot
         self.mu = float(mu)
-        self.mu_pyramid = self.mu / np.sqrt(2.0)
+        self.pyramid = pyramid
+        self.mu_pyramid = self.mu if pyramid == "outer" else self.mu / np.sqrt(2.0)
+        """The per-axis bound ``mu'``: ``|f_x|, |f_y| <= mu' f_z``."""
+        self.fast_path = bool(fast_path)
         self.fz_max = float(fz_max if fz_max is not None else 4.0 * robot.total_mass * 9.81)
         self.regularization = float(regularization)
         self.trunk_wrench = trunk_wrench
@@ -269,6 +298,13 @@ class ContactWrenchQP:
         self._reg = self.regularization * np.eye(self.n)
         self._empty_A = np.zeros((0, self.n))
         self._empty_b = np.zeros(0)
+        self._H_eq = np.zeros((self.n, self.n))
+        self._g_eq = np.zeros(self.n)
+        self._x = np.zeros(self.n)
+        self._z0 = np.zeros(self.n_in)
+        self._swing_idx: list[int] = []
+        self._last_fast = False
+        self._eye_n = np.eye(self.n)
         # The solver, built once. Settings BEFORE init() (ProxSuite 0.8.0 trap).
         qp = proxsuite.proxqp.dense.QP(self.n, 0, self.n_in)
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -354,7 +390,11 @@ class ContactWrenchQP:
         self._H += self._reg
         np.negative(self._g, out=self._g)
         changed = False
+        swing = self._swing_idx
+        swing.clear()
         for i in range(4):
+            if not contacts[i]:
+                swing.extend((3 * i, 3 * i + 1, 3 * i + 2))
             ui = self.fz_max if contacts[i] else 0.0
             if self._u[self._fz_rows[i]] != ui:
                 self._u[self._fz_rows[i]] = ui
@@ -380,7 +420,7 @@ class ContactWrenchQP:
             residual, foot_jacobians, R_world_body, contacts
         )
         x = self.solve_unchecked(residual, foot_jacobians, R_world_body, contacts)
-        z = np.array(self._qp.results.z, copy=True)
+        z = self._z0.copy() if self._last_fast else np.array(self._qp.results.z, copy=True)
         torque = x[15:18].copy() if self.trunk_wrench == "wrench" else np.zeros(3)
         return ContactWrenchSolution(
             foot_forces_world=x[0:12].reshape(4, 3).copy(),
@@ -390,12 +430,18 @@ class ContactWrenchQP:
             z=z,
             fit_residual=self._A @ x - residual,
             solved=self.last_solved,
-            iterations=int(self._qp.results.info.iter),
+            iterations=0 if self._last_fast else int(self._qp.results.info.iter),
         )
 
     def solve_unchecked(self, residual, foot_jacobians, R_world_body, contacts) -> np.ndarray:
-        """:meth:`solve` without input checks; returns ProxQP's primal ``x`` (n,) (no copy)."""
+        """:meth:`solve` without input checks; returns the primal ``x`` (n,) (no copy)."""
         self._assemble(residual, foot_jacobians, R_world_body, contacts)
+        if self.fast_path:
+            x = self._solve_equality()
+            if x is not None:
+                self._last_fast = True
+                return x
+        self._last_fast = False
         qp = self._qp
         if not self._qp_ready:
             qp.init(self._H, self._g, self._empty_A, self._empty_b, self._C, self._l, self._u)
@@ -408,9 +454,40 @@ class ContactWrenchQP:
         qp.solve()
         return qp.results.x
 
+    def _solve_equality(self) -> np.ndarray | None:
+        """Minimizer with the swing feet at zero and no inequality; ``None`` if infeasible."""
+        H, g = self._H_eq, self._g_eq
+        H[:] = self._H
+        np.negative(self._g, out=g)
+        for j in self._swing_idx:
+            H[j, :] = 0.0
+            H[:, j] = 0.0
+            H[j, j] = 1.0
+            g[j] = 0.0
+        if _dposv is not None:
+            _, x, info = _dposv(H, g)
+            if info != 0:
+                return None
+        else:  # pragma: no cover
+            try:
+                x = np.linalg.solve(H, g)
+            except np.linalg.LinAlgError:
+                return None
+        f = x[0:12].reshape(4, 3)
+        fz = f[:, 2]
+        # Feasible: 0 <= fz <= fz_max and |fx|, |fy| <= mu' fz (swing feet are exactly 0).
+        slack = np.abs(f[:, 0:2]).max(axis=1)
+        slack -= self.mu_pyramid * fz
+        if slack.max() > 0.0 or fz.min() < 0.0 or fz.max() > self.fz_max:
+            return None
+        self._x[:] = x
+        return self._x
+
     @property
     def last_solved(self) -> bool:
-        """Whether the latest solve ended with ProxQP's ``PROXQP_SOLVED``."""
+        """Whether the latest solve succeeded (closed form, or ProxQP's ``PROXQP_SOLVED``)."""
+        if self._last_fast:
+            return True
         return bool(
             self._qp_ready
             and self._qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -424,3 +501,4 @@ class ContactWrenchQP:
     def reset(self) -> None:
         """Drop the warm start (the next solve starts from ProxQP's ``init``)."""
         self._qp_ready = False
+        self._last_fast = False

@@ -3,19 +3,22 @@
 One :meth:`ExternalForceObserver.update` per proprioception sample:
 
 1. check the sample (shapes, NaN/inf, unit quaternion, contact flags);
-2. contact-point Jacobians at the measured ``q`` (trunk position is irrelevant to the
+2. :class:`AttitudeFilter`: the trunk orientation from the gyro and the measured
+   quaternion (a per-sample orientation error of 0.03 rad tilts the 125 N the feet
+   carry by 3.7 N, which would read as a horizontal push);
+3. contact-point Jacobians at the measured ``q`` (trunk position is irrelevant to the
    dynamics and set to zero);
-3. :class:`BaseVelocityKF`: predict with the accelerometer, correct with the legs that
+4. :class:`BaseVelocityKF`: predict with the accelerometer, correct with the legs that
    were in stance at the previous step (the contact state needs the residual, which
    needs the velocity: a one-sample lag);
-4. :class:`MomentumObserver` on ``v = (R^T v_world, gyro, dq)``;
-5. per-leg foot forces from the leg's joint rows alone (``f_i = J_leg,i^-T r_leg,i``,
+5. :class:`MomentumObserver` on ``v = (R^T v_world, gyro, dq)``;
+6. per-leg foot forces from the leg's joint rows alone (``f_i = J_leg,i^-T r_leg,i``,
    which holds when nothing but the ground touches the legs) give the vertical force
    used for the contact state (hysteresis between ``contact_force_off`` and
    ``contact_force_on``), unless the sample carries contact flags;
-6. :class:`ContactWrenchQP` splits the residual into foot forces and the trunk force
+7. :class:`ContactWrenchQP` splits the residual into foot forces and the trunk force
    (world frame, at the trunk centre of mass);
-7. optionally a first-order low-pass on the trunk force (``force_filter_tau``).
+8. optionally a first-order low-pass on the trunk force (``force_filter_tau``).
 
 The estimate is ``healthy=False`` during the first ``settle_time`` after a reset (the
 observer starts at ``r = 0`` while the feet already carry the weight), on bad input
@@ -25,6 +28,7 @@ observer starts at ``r = 0`` while the feet already carry the weight), on bad in
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -35,7 +39,13 @@ from hybrid_hac.estimation.momentum_observer import MomentumObserver
 from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
 from hybrid_hac.robot import RobotModel
 
-__all__ = ["ExternalForceObserver", "sample_from_mujoco"]
+__all__ = [
+    "AttitudeFilter",
+    "ExternalForceObserver",
+    "env_proprio_samples",
+    "sample_from_mujoco",
+    "samples_from_env_proprio",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -49,18 +59,100 @@ _FIELDS: tuple[tuple[str, int], ...] = (
 )
 
 
+class AttitudeFilter:
+    """Complementary filter of the trunk orientation (w, x, y, z): gyro + measured quaternion.
+
+    Per sample: rotate the estimate by the mean gyro rate of the interval (trunk
+    frame), then move it a fraction ``alpha = 1 - exp(-h / tau)`` of the way to the
+    measured orientation (along the error rotation). The measured quaternion's noise
+    (white per sample) is averaged over about ``tau``; the gyro's noise enters only
+    integrated; a gyro bias ``b`` gives an error of about ``b tau``. ``tau = 0`` passes
+    the measurement through.
+
+    Args:
+        tau: time constant of the correction [s] (>= 0).
+    """
+
+    def __init__(self, tau: float) -> None:
+        if not tau >= 0:
+            raise ConfigError(f"attitude_tau: expected >= 0 [s]; got {tau!r}")
+        self.tau = float(tau)
+        self._alpha_cache: tuple[float, float] = (-1.0, 1.0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate (the next sample is taken as it is)."""
+        self._q: tuple[float, float, float, float] | None = None
+        self._gyro = (0.0, 0.0, 0.0)
+
+    def step(self, quat_wxyz, gyro, h: float) -> tuple[float, float, float, float]:
+        """One sample: ``quat_wxyz`` (4 floats, unit), ``gyro`` (3 floats) [rad/s], ``h`` [s].
+
+        Returns:
+            The filtered unit quaternion (w, x, y, z), world <- trunk.
+        """
+        mw, mx, my, mz = quat_wxyz
+        gx, gy, gz = gyro
+        prev = self._q
+        if prev is None or self.tau == 0.0:
+            self._q = (mw, mx, my, mz)
+            self._gyro = (gx, gy, gz)
+            return self._q
+        pgx, pgy, pgz = self._gyro
+        self._gyro = (gx, gy, gz)
+        # Propagate: q <- q * exp(omega_mean h / 2).
+        rx, ry, rz = 0.5 * (gx + pgx) * h, 0.5 * (gy + pgy) * h, 0.5 * (gz + pgz) * h
+        w, x, y, z = _quat_mul_exp(prev, rx, ry, rz)
+        # Error rotation e = conj(q) * q_meas (trunk frame), as a rotation vector.
+        ew = w * mw + x * mx + y * my + z * mz
+        ex = w * mx - x * mw - y * mz + z * my
+        ey = w * my + x * mz - y * mw - z * mx
+        ez = w * mz - x * my + y * mx - z * mw
+        if ew < 0.0:
+            ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+        scale = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
+        if self._alpha_cache[0] != h:
+            self._alpha_cache = (h, 1.0 - math.exp(-h / self.tau))
+        scale *= self._alpha_cache[1]
+        w, x, y, z = _quat_mul_exp((w, x, y, z), ex * scale, ey * scale, ez * scale)
+        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        self._q = (w * n, x * n, y * n, z * n)
+        return self._q
+
+
+def _quat_mul_exp(q, rx: float, ry: float, rz: float):
+    """``q * exp(r)`` for a rotation vector ``r`` (trunk frame) [rad], floats (w, x, y, z)."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle > 1e-12:
+        s = math.sin(0.5 * angle) / angle
+        dw = math.cos(0.5 * angle)
+    else:
+        s, dw = 0.5, 1.0
+    dx, dy, dz = rx * s, ry * s, rz * s
+    w, x, y, z = q
+    return (
+        w * dw - x * dx - y * dy - z * dz,
+        w * dx + x * dw + y * dz - z * dy,
+        w * dy - x * dz + y * dw + z * dx,
+        w * dz + x * dy - y * dx + z * dw,
+    )
+
+
 class ExternalForceObserver:
     """Model-based estimate of the external force on the trunk (an :class:`Estimator`).
 
     Args:
         robot: the robot description.
-        dt: sample period [s] (0.005 at the 200 Hz physics rate, 0.02 at the 50 Hz
-            policy rate).
-        gain: momentum-observer gain [1/s] (``gain * dt < 1``).
-        mu: ground friction coefficient of the contact QP.
+        dt: nominal sample period [s] (0.005 at the 200 Hz physics rate, 0.02 at the
+            50 Hz policy rate). The same settings give the same response at any rate.
+        gain: momentum-observer gain [1/s] (time constant ``1 / gain``; any value > 0).
+        mu: upper bound of the ground friction coefficient of the contact QP (a value
+            below the real friction biases the estimate when a foot slides).
         strict: raise :class:`InputError` on a bad sample (True) or return an
             unhealthy estimate and leave the state untouched (False).
         friction_model: subtract the joint friction model in the observer.
+        friction_eps: velocity scale of the model's smooth Coulomb sign [rad/s].
         force_filter_tau: time constant of the low-pass on the trunk force [s]
             (0: none).
         contact_force_on: vertical foot force above which a foot enters stance [N].
@@ -72,6 +164,10 @@ class ExternalForceObserver:
         trunk_wrench: ``"force"`` or ``"wrench"`` (see :class:`ContactWrenchQP`).
         kf_options: keyword arguments of :class:`BaseVelocityKF`.
         quat_tol: tolerance on the quaternion's unit norm.
+        attitude_tau: time constant of the complementary attitude filter [s]
+            (:class:`AttitudeFilter`; 0: use the measured quaternion as it is).
+        max_gap: a gap between two good samples longer than this restarts the
+            observer [s].
     """
 
     def __init__(
@@ -79,9 +175,10 @@ class ExternalForceObserver:
         robot: RobotModel,
         dt: float,
         gain: float = 40.0,
-        mu: float = 0.6,
+        mu: float = 1.0,
         strict: bool = True,
         friction_model: bool = True,
+        friction_eps: float = 0.05,
         force_filter_tau: float = 0.02,
         contact_force_on: float = 6.0,
         contact_force_off: float = 2.0,
@@ -90,7 +187,11 @@ class ExternalForceObserver:
         trunk_wrench: str = "force",
         kf_options: dict | None = None,
         quat_tol: float = 1e-3,
+        attitude_tau: float = 0.5,
+        max_gap: float = 0.1,
     ) -> None:
+        if not dt > 0:
+            raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
         if not contact_force_on > contact_force_off >= 0:
             raise ConfigError(
                 "contact_force_on > contact_force_off >= 0 required; got "
@@ -98,13 +199,18 @@ class ExternalForceObserver:
             )
         if not force_filter_tau >= 0:
             raise ConfigError(f"force_filter_tau: expected >= 0 [s]; got {force_filter_tau!r}")
+        if not max_gap > 0:
+            raise ConfigError(f"max_gap: expected > 0 [s]; got {max_gap!r}")
         self.robot = robot
         self.dt = float(dt)
         self.strict = bool(strict)
-        self.observer = MomentumObserver(robot, gain, dt, friction_model=friction_model)
+        self.observer = MomentumObserver(
+            robot, gain, dt, friction_model=friction_model, friction_eps=friction_eps
+        )
         self.qp = ContactWrenchQP(robot, mu=mu, trunk_wrench=trunk_wrench)
         self.kf = BaseVelocityKF(robot, dt, **(kf_options or {}))
         self.kinematics = ContactKinematics(robot)
+        self.attitude = AttitudeFilter(attitude_tau)
         self.gain = float(np.max(self.observer.gain))
         self.force_filter_tau = float(force_filter_tau)
         self.contact_force_on = float(contact_force_on)
@@ -112,6 +218,7 @@ class ExternalForceObserver:
         self.settle_time = 3.0 / self.gain if settle_time is None else float(settle_time)
         self.max_force = 5.0 * robot.total_mass * 9.81 if max_force is None else float(max_force)
         self.quat_tol = float(quat_tol)
+        self.max_gap = float(max_gap)
         nq, nv = robot.pin_model.nq, robot.pin_model.nv
         self._idx_q = robot.pin_joint_q_index
         self._idx_v = robot.pin_joint_v_index
@@ -123,15 +230,21 @@ class ExternalForceObserver:
         self._dq_pin = np.zeros(12)
         self._R = np.eye(3)
         self._buf = np.zeros(46)
-        # J (4, 3, nv) flat index of M[i, b, a] = J[i, a, leg_cols[i, b]].
+        # J (4, 3, nv) flat index of M[i, b, a] = J[i, a, leg_cols[i, b]] (M_i = J_leg,i^T).
         leg = np.arange(4)[:, None, None]
         a = np.arange(3)[None, None, :]
         self._leg_JT_index = (leg * 3 * nv + a * nv + self._leg_cols[:, :, None]).astype(np.intp)
-        self._roll1 = np.array([1, 2, 0])
-        self._roll2 = np.array([2, 0, 1])
+        self._leg_JT = np.zeros((4, 3, 3))
         # dq in Pinocchio's joint order from the sample buffer (joint_vel at 12:24).
         self._dq_pin_from_buf = 12 + np.argsort(self._idx_v)
+        self._f_filter_a = self._filter_coefficient(self.dt)
         self.reset()
+
+    def _filter_coefficient(self, h: float) -> float:
+        """Exact discretization of the output low-pass over ``h`` [s]."""
+        if self.force_filter_tau == 0.0:
+            return 1.0
+        return 1.0 - math.exp(-h / self.force_filter_tau)
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
@@ -139,12 +252,13 @@ class ExternalForceObserver:
         self.observer.reset()
         self.qp.reset()
         self.kf.reset()
+        self.attitude.reset()
         self._contacts = np.zeros(4, dtype=bool)
         self._confidence = [0.0] * 4
         self._force_world = np.zeros(3)
-        self._foot_forces = np.zeros((4, 3))
         self._time = 0.0
         self._missed = 0
+        self._started = False
         self._last: ForceEstimate | None = None
 
     # ---------------------------------------------------------- validation
@@ -152,18 +266,26 @@ class ExternalForceObserver:
         """Fast check; the slow :meth:`ProprioSample.problems` only names what failed."""
         buf = self._buf
         try:
-            k = 0
-            for name, n in _FIELDS:
-                a = getattr(sample, name)
-                if a.shape != (n,):
-                    return sample.problems(self.quat_tol)
-                buf[k : k + n] = a
-                k += n
-            qn = buf[42] * buf[42] + buf[43] * buf[43] + buf[44] * buf[44] + buf[45] * buf[45]
-            ok = bool(np.isfinite(buf).all()) and abs(np.sqrt(qn) - 1.0) <= self.quat_tol
-            ok = ok and np.isfinite(sample.timestamp)
-            if sample.contacts is not None and np.shape(sample.contacts) != (4,):
-                ok = False
+            jp, jv, jt = sample.joint_pos, sample.joint_vel, sample.joint_torque
+            gy, ac, qu = sample.gyro, sample.accel, sample.quat_wxyz
+            ok = (
+                jp.shape == (12,)
+                and jv.shape == (12,)
+                and jt.shape == (12,)
+                and gy.shape == (3,)
+                and ac.shape == (3,)
+                and qu.shape == (4,)
+            )
+            if ok:
+                np.concatenate((jp, jv, jt, gy, ac, qu), out=buf)
+                w, x, y, z = buf[42:46].tolist()
+                qn = w * w + x * x + y * y + z * z
+                ok = (
+                    math.isfinite(float(buf.sum()))
+                    and abs(math.sqrt(qn) - 1.0) <= self.quat_tol
+                    and math.isfinite(sample.timestamp)
+                    and (sample.contacts is None or np.shape(sample.contacts) == (4,))
+                )
         except (AttributeError, TypeError, ValueError):
             ok = False
         if ok:
@@ -201,7 +323,8 @@ class ExternalForceObserver:
         """Consume one sample and return the current estimate.
 
         Args:
-            sample: one :class:`ProprioSample` (canonical joint order).
+            sample: one :class:`ProprioSample` (canonical joint order); all its values
+                are taken at one instant (as :func:`samples_from_env_proprio` gives).
 
         Returns:
             :class:`ForceEstimate` with ``force_world`` / ``force_body`` (3,) [N] at the
@@ -221,21 +344,21 @@ class ExternalForceObserver:
             self._missed += 1
             return self._unhealthy(problems)
         buf = self._buf
-        dt_eff = self.dt * (self._missed + 1)
-        if self.gain * dt_eff >= 1.0:
-            # A gap too long for the discrete observer: restart it (and stay unhealthy
-            # while it settles).
+        h = self.dt * (self._missed + 1)
+        if h > self.max_gap + 1e-12:
+            # A gap too long for the interval means: restart (and stay unhealthy while
+            # the observer settles).
             logger.warning("observer restarted after %d missed samples", self._missed)
             self.observer.reset()
+            self.attitude.reset()
             self._time = 0.0
-            dt_eff = self.dt
-        step_dt = None if self._missed == 0 else dt_eff
+            self._started = False
+            h = self.dt
+        step_dt = None if self._missed == 0 else h
         self._missed = 0
 
-        # --- configuration (Pinocchio's convention) and orientation
-        w, x, y, z = buf[42:46].tolist()
-        inv = 1.0 / (w * w + x * x + y * y + z * z) ** 0.5
-        w, x, y, z = w * inv, x * inv, y * inv, z * inv
+        # --- orientation (filtered) and configuration (Pinocchio's convention)
+        w, x, y, z = self.attitude.step(buf[42:46].tolist(), buf[36:39].tolist(), h)
         q = self._q
         q[3:7] = (x, y, z, w)
         q[self._idx_q] = buf[0:12]
@@ -247,7 +370,7 @@ class ExternalForceObserver:
         )
         gyro = buf[36:39]
         dq_pin = self._dq_pin
-        dq_pin[:] = buf[self._dq_pin_from_buf]
+        np.take(buf, self._dq_pin_from_buf, out=dq_pin)
 
         # --- kinematics and base velocity
         J = self.kinematics.compute(q)
@@ -265,7 +388,6 @@ class ExternalForceObserver:
         r = self.observer.step(q, v, buf[24:36], step_dt)
 
         # --- contact state from the legs' own rows (or the given flags)
-        fz = self._leg_normal_forces(J, r)
         contacts = self._contacts
         confidence = self._confidence
         if sample.contacts is not None:
@@ -274,6 +396,7 @@ class ExternalForceObserver:
                 contacts[i] = c
                 confidence[i] = 1.0 if c else 0.0
         else:
+            fz = self._leg_normal_forces(J, r)
             f_on, f_off = self.contact_force_on, self.contact_force_off
             span = f_on - f_off
             for i in range(4):
@@ -287,14 +410,15 @@ class ExternalForceObserver:
         solved = self.qp.last_solved
         force_qp = sol[12:15]
 
-        # --- output filter
-        h = self.dt if step_dt is None else step_dt
+        # --- output filter (exact discretization of the first-order low-pass)
         self._time += h
         fw = self._force_world
-        if self.force_filter_tau > 0.0 and self._time > 1.5 * self.dt:
-            fw += (h / (self.force_filter_tau + h)) * (force_qp - fw)
+        if self._started:
+            a = self._f_filter_a if step_dt is None else self._filter_coefficient(h)
+            fw += a * (force_qp - fw)
         else:
             fw[:] = force_qp
+            self._started = self.observer.initialized and self._time > 1.5 * self.dt
 
         problems_out: list[str] = []
         if self._time < self.settle_time:
@@ -304,11 +428,13 @@ class ExternalForceObserver:
         fmax = float(np.abs(fw).max())
         if not fmax <= self.max_force:
             problems_out.append("force estimate diverged")
-            if not np.isfinite(fmax):
+            if not math.isfinite(fmax):
                 fw[:] = 0.0
                 self.observer.reset()
                 self.kf.reset()
+                self.attitude.reset()
                 self._time = 0.0
+                self._started = False
         est = ForceEstimate(
             force_world=fw.copy(),
             force_body=fw @ R,
@@ -323,24 +449,19 @@ class ExternalForceObserver:
         self._last = est
         return est
 
-    def _leg_normal_forces(self, J: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """(4,) vertical foot forces [N] from each leg's joint rows: ``J_leg^T f = r_leg``.
-
-        Cramer's rule on the four 3x3 systems at once (rows m_b of ``M = J_leg^T``:
-        ``f_z = sum_b (m_{b+1} x m_{b+2})_z r_b / det M``).
-        """
-        M = J.reshape(-1)[self._leg_JT_index]  # (4, 3, 3): M[i] = J_leg,i^T
-        rr = r[self._leg_cols]  # (4, 3)
-        U = M[:, self._roll1]
-        V = M[:, self._roll2]
-        Cr = U[..., self._roll1] * V[..., self._roll2]
-        Cr -= U[..., self._roll2] * V[..., self._roll1]
-        det = np.einsum("ij,ij->i", M[:, 0], Cr[:, 0])
-        fz = np.einsum("ij,ij->i", Cr[:, :, 2], rr)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fz /= det
-        fz[~np.isfinite(fz)] = 0.0
-        return fz.tolist()
+    def _leg_normal_forces(self, J: np.ndarray, r: np.ndarray) -> list[float]:
+        """(4,) vertical foot forces [N] from each leg's joint rows: ``J_leg^T f = r_leg``."""
+        M = self._leg_JT
+        np.take(J, self._leg_JT_index, out=M)  # (4, 3, 3): M[i] = J_leg,i^T
+        out = []
+        # Cramer's rule for f_z of M_i f = r_leg,i (plain floats: four 3x3 systems).
+        for ((a, b, c), (d, e, f), (g, h, k)), (r0, r1, r2) in zip(
+            M.tolist(), r[self._leg_cols].tolist()
+        ):
+            det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g)
+            num = a * (e * r2 - r1 * h) - b * (d * r2 - r1 * g) + r0 * (d * h - e * g)
+            out.append(num / det if det != 0.0 and math.isfinite(det) else 0.0)
+        return out
 
 
 def sample_from_mujoco(robot: RobotModel, data, timestamp: float | None = None) -> ProprioSample:
@@ -352,6 +473,11 @@ def sample_from_mujoco(robot: RobotModel, data, timestamp: float | None = None) 
     sensors. The orientation is the free joint's quaternion (w, x, y, z): the
     ``trunk_quat`` sensor is a MuJoCo ``body`` frame sensor, which reports the
     orientation of the trunk's INERTIA frame, not of the trunk frame.
+
+    MuJoCo computes ``sensordata`` at the START of ``mj_step`` and then advances
+    ``qpos``/``qvel``: right after ``mj_step`` the two belong to different instants.
+    Call this after ``mj_forward`` (sensors and state of one instant, as the
+    simulator's :meth:`LocomotionEnv.proprio` gives them), not right after ``mj_step``.
 
     Args:
         robot: the robot description.
@@ -370,3 +496,75 @@ def sample_from_mujoco(robot: RobotModel, data, timestamp: float | None = None) 
         quat_wxyz=data.qpos[3:7].copy(),
         timestamp=float(data.time if timestamp is None else timestamp),
     )
+
+
+_PROPRIO_KEYS = ("joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_wxyz", "time")
+
+
+def samples_from_env_proprio(
+    proprio: dict[str, np.ndarray], i: int, k: int, with_contacts: bool = False
+) -> ProprioSample:
+    """One :class:`ProprioSample` from the batched simulator's ``LocomotionEnv.proprio()``.
+
+    Sample ``k`` of a policy step is the state at the start of physics step ``k``
+    with the sensor values MuJoCo computed there; every field is of that instant.
+    Feed an observer with ``dt = physics_dt`` every sample (``k = 0 .. dec - 1``,
+    200 Hz), or with ``dt = dec * physics_dt`` the last one (``k = dec - 1``,
+    50 Hz); :func:`env_proprio_samples` does either for one robot.
+
+    Args:
+        proprio: ``LocomotionEnv.proprio()``: ``joint_pos``, ``joint_vel``,
+            ``joint_torque`` [N, dec, 12] (canonical order), ``gyro``, ``accel``
+            [N, dec, 3] (trunk frame), ``quat_wxyz`` [N, dec, 4], ``time`` [N, dec],
+            ``foot_contacts`` [N, dec, 4] (bool).
+        i: robot index in ``[0, N)``.
+        k: physics-step index in ``[0, dec)`` (negative counts from the end).
+        with_contacts: pass the simulator's foot-contact flags as ``contacts`` (the
+            observer then uses them instead of its own force-based detection; off by
+            default: they are ground truth that a Go1 without foot sensors lacks).
+
+    Raises:
+        InputError: a missing key, or a field of another shape.
+    """
+    missing = [key for key in _PROPRIO_KEYS if key not in proprio]
+    if with_contacts and "foot_contacts" not in proprio:
+        missing.append("foot_contacts")
+    if missing:
+        raise InputError(f"proprio: missing keys {missing} (expected LocomotionEnv.proprio())")
+    t = np.asarray(proprio["time"])
+    if t.ndim != 2:
+        raise InputError(f"proprio['time']: expected shape [N, dec], got {t.shape}")
+    n, dec = t.shape
+    if not (-n <= i < n and -dec <= k < dec):
+        raise InputError(f"proprio: index (i={i}, k={k}) outside [N={n}, dec={dec}]")
+    vals = {}
+    for key, size in _FIELDS:
+        arr = np.asarray(proprio[key])
+        if arr.shape != (n, dec, size):
+            raise InputError(
+                f"proprio[{key!r}]: expected shape ({n}, {dec}, {size}), got {arr.shape}"
+            )
+        vals[key] = np.array(arr[i, k], dtype=np.float64)
+    contacts = None
+    if with_contacts:
+        contacts = np.array(proprio["foot_contacts"][i, k], dtype=bool)
+    return ProprioSample(timestamp=float(t[i, k]), contacts=contacts, **vals)
+
+
+def env_proprio_samples(
+    proprio: dict[str, np.ndarray], i: int, rate: str = "physics", with_contacts: bool = False
+) -> list[ProprioSample]:
+    """The samples of one policy step for robot ``i``, oldest first.
+
+    Args:
+        proprio: ``LocomotionEnv.proprio()`` (see :func:`samples_from_env_proprio`).
+        i: robot index.
+        rate: ``"physics"``: all ``dec`` samples (an observer with ``dt =
+            physics_dt``); ``"policy"``: the last one only (``dt = dec physics_dt``).
+        with_contacts: see :func:`samples_from_env_proprio`.
+    """
+    if rate not in ("physics", "policy"):
+        raise InputError(f"rate: expected 'physics' or 'policy'; got {rate!r}")
+    dec = np.shape(proprio["time"])[1] if "time" in proprio else 0
+    ks = range(dec) if rate == "physics" else [dec - 1]
+    return [samples_from_env_proprio(proprio, i, k, with_contacts) for k in ks]

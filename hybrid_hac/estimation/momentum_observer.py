@@ -8,17 +8,38 @@ order), are
 
 with ``S^T tau`` the joint torques placed on the joint rows and ``tau_ext`` every
 generalized force that is not modelled: ground reactions and the push on the trunk.
-With the generalized momentum ``p = M(q) v`` and ``dM/dt = C + C^T`` (Pinocchio's
-Coriolis matrix has that property), ``dp/dt = S^T tau + C^T v - g + tau_ext``. The
-observer (De Luca and Mattone, 2005)
+With the generalized momentum ``p = M(q) v`` and ``dM/dt = C + C^T``,
+``dp/dt = S^T tau + C^T v - g + tau_ext``. The observer (De Luca and Mattone, 2005)
+is the continuous first-order filter
 
-    r_k = K (p_k - p_0 - sum_{j=1..k} (S^T tau_j + C_j^T v_j - g_j + r_{j-1}) dt)
+    dr/dt = K (tau_ext - r),   r = K (p - p_0 - int (S^T tau + C^T v - g + r) dt),
 
-then obeys ``r_k - r_{k-1} = K dt (tau_ext - r_{k-1})``: a first-order low-pass of
-``tau_ext`` with time constant ``1 / K`` (exactly ``r_k = tau_ext (1 - (1 - K dt)^k)``
-for a constant ``tau_ext`` and exact integration), independent of the sample rate
-as long as ``K dt`` is small. ``dt`` is a parameter; ``K dt < 1`` is required (the
-discrete response would oscillate above that).
+a low-pass of ``tau_ext`` with time constant ``1 / K``.
+
+Discretization (rate independent). Over one sample interval ``[t_{k-1}, t_k]`` of
+length ``h`` the momentum balance gives the interval mean of ``tau_ext``:
+
+    tau_ext_k = (p_k - p_{k-1}) / h - mean(S^T tau + C^T v - g).
+
+``C^T v`` needs the Coriolis matrix; it is not computed. Since ``C^T v - g =
+dM/dt v - (C v + g) = dM/dt v - nle``, and the trapezoidal rule applied to both
+``dM/dt v`` (``int dM/dt v dt ~ (M_k - M_{k-1}) (v_k + v_{k-1}) / 2``) and ``nle``
+and ``S^T tau`` gives
+
+    tau_ext_k = (M_k + M_{k-1}) / 2 (v_k - v_{k-1}) / h + (b_k + b_{k-1}) / 2,
+    b = nle(q, v) - S^T tau,
+
+second-order accurate in ``h``, with one ``crba`` and one ``nonLinearEffects`` per
+sample. (The momentum form and this one are the same sum, rearranged:
+``M_k v_k - M_{k-1} v_{k-1} - (M_k - M_{k-1}) (v_k + v_{k-1}) / 2 = (M_k + M_{k-1})
+(v_k - v_{k-1}) / 2``; a test checks it against the Coriolis-matrix form.) The filter
+is then discretized exactly for a piecewise-constant input:
+
+    r_k = a r_{k-1} + (1 - a) tau_ext_k,   a = exp(-K h),
+
+so that ``r_k = tau_ext (1 - exp(-K t_k))`` for a constant ``tau_ext`` at ANY sample
+rate (the textbook rectangle-rule form has ``a = 1 - K h`` and needs ``K h < 1``;
+its response depends on the rate). Any ``K > 0`` is allowed.
 
 Optionally a joint friction model (Coulomb ``tau_c tanh(dq / eps)`` plus viscous
 ``b dq``, with ``tau_c = robot.joint_friction`` and ``b = robot.joint_damping``) is
@@ -27,6 +48,8 @@ external force. Static friction (``dq = 0``) is not observable and stays in ``r`
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -69,14 +92,14 @@ class MomentumObserver:
             object with ``pin_model``, ``pin_joint_v_index`` (the ``v`` index of each
             actuated joint, in the order of ``tau``), ``joint_friction`` and
             ``joint_damping`` will do (the tests use a 1-DoF pendulum).
-        gain: observer gain ``K`` [1/s] (time constant ``1 / K``): a scalar, or (18,)
+        gain: observer gain ``K`` [1/s] (time constant ``1 / K``): a scalar, or (nv,)
             per Pinocchio velocity coordinate.
-        dt: sample period [s] (the time between two calls of :meth:`update`).
+        dt: nominal sample period [s] (the time between two calls of :meth:`update`).
         friction_model: subtract the joint friction model from ``tau``.
         friction_eps: velocity scale of the smooth Coulomb sign [rad/s].
 
     Raises:
-        ConfigError: ``dt <= 0``, ``gain <= 0``, or ``gain * dt >= 1``.
+        ConfigError: ``dt <= 0`` or ``gain <= 0``.
     """
 
     def __init__(
@@ -93,11 +116,6 @@ class MomentumObserver:
         gain_v = np.broadcast_to(np.asarray(gain, dtype=np.float64), (model.nv,)).copy()
         if not np.all(gain_v > 0):
             raise ConfigError(f"gain: expected positive values [1/s]; got {gain!r}")
-        if np.any(gain_v * dt >= 1.0):
-            raise ConfigError(
-                f"gain * dt must be < 1 for a non-oscillating discrete observer; got "
-                f"gain {gain_v.max():g} 1/s, dt {dt:g} s (max gain {1.0 / dt:g} 1/s)"
-            )
         if not friction_eps > 0:
             raise ConfigError(
                 f"friction_eps: expected a positive velocity [rad/s]; got {friction_eps!r}"
@@ -114,13 +132,20 @@ class MomentumObserver:
         self._viscous = robot.joint_damping.astype(np.float64)
         self._n_tau = len(self._idx_v)
         self._inv_eps = 1.0 / self.friction_eps
-        self._tmp = np.zeros(self._n_tau)
+        nv = model.nv
+        # Filter coefficients for the nominal period (others are computed on demand).
+        self._a_nom = np.exp(-gain_v * self.dt)
+        self._scalar_gain = bool(np.all(gain_v == gain_v[0]))
         # Scratch and state, allocated once.
-        self._p = np.zeros(model.nv)
-        self._p0 = np.zeros(model.nv)
-        self._integral = np.zeros(model.nv)
-        self._beta = np.zeros(model.nv)
-        self._r = np.zeros(model.nv)
+        self._tmp = np.zeros(self._n_tau)
+        self._M_prev = np.zeros((nv, nv))
+        self._M_sum = np.zeros((nv, nv))
+        self._v_prev = np.zeros(nv)
+        self._dv = np.zeros(nv)
+        self._b = np.zeros(nv)
+        self._b_prev = np.zeros(nv)
+        self._ext = np.zeros(nv)
+        self._r = np.zeros(nv)
         self._initialized = False
         # Some Pinocchio versions fill only the upper triangle of M in crba.
         q0 = pin.neutral(model)
@@ -130,19 +155,24 @@ class MomentumObserver:
     # ---------------------------------------------------------------- state
     @property
     def residual(self) -> np.ndarray:
-        """(18,) the latest residual ``r`` (a copy), Pinocchio's convention."""
+        """(nv,) the latest residual ``r`` (a copy), Pinocchio's convention."""
         return self._r.copy()
 
     @property
+    def external_force_mean(self) -> np.ndarray:
+        """(nv,) the unfiltered interval mean ``tau_ext_k`` of the last step (a copy)."""
+        return self._ext.copy()
+
+    @property
     def initialized(self) -> bool:
-        """Whether ``p_0`` has been taken (the first :meth:`update` after a reset)."""
+        """Whether the first sample after a reset has been taken."""
         return self._initialized
 
     def reset(self) -> None:
-        """Forget the history: the next :meth:`update` takes ``p_0`` and returns zeros."""
+        """Forget the history: the next :meth:`update` starts the filter and returns zeros."""
         self._initialized = False
-        self._integral[:] = 0.0
         self._r[:] = 0.0
+        self._ext[:] = 0.0
 
     # --------------------------------------------------------------- update
     def update(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -187,39 +217,50 @@ class MomentumObserver:
                 nominal ``dt`` (a dropped sample); ``None`` for the nominal period.
 
         Returns:
-            (18,) residual; the array is overwritten by the next call.
+            (nv,) residual; the array is overwritten by the next call.
         """
         model, data = self.model, self.data
         M = pin.crba(model, data, q)
         if not self._crba_full:
             M = np.triu(M) + np.triu(M, 1).T
-        np.dot(M, v, out=self._p)
-        if not self._initialized:
-            self._p0[:] = self._p
-            self._initialized = True
-            return self._r
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        g = pin.computeGeneralizedGravity(model, data, q)
-        beta = self._beta
-        np.dot(C.T, v, out=beta)
-        beta -= g
+        b = self._b
+        np.negative(pin.nonLinearEffects(model, data, q, v), out=b)  # b = -nle for now
         if self.friction_model:
-            dq = v[self._idx_v]  # canonical order
             tmp = self._tmp
+            dq = v[self._idx_v]  # canonical order (a copy)
             np.multiply(dq, self._inv_eps, out=tmp)
             np.tanh(tmp, out=tmp)
             tmp *= self._coulomb
             dq *= self._viscous
             tmp += dq
             np.subtract(tau, tmp, out=tmp)
-            beta[self._idx_v] += tmp  # S^T (tau - friction), canonical -> Pinocchio
+            b[self._idx_v] += tmp  # S^T (tau - friction), canonical -> Pinocchio
         else:
-            beta[self._idx_v] += tau  # S^T tau, canonical -> Pinocchio
-        beta += self._r
-        beta *= self.dt if dt is None else dt
-        self._integral += beta
-        r = self._r
-        np.subtract(self._p, self._p0, out=r)
-        r -= self._integral
-        r *= self.gain
-        return r
+            b[self._idx_v] += tau  # S^T tau, canonical -> Pinocchio
+        np.negative(b, out=b)  # b = nle - S^T tau_eff
+        if self._initialized:
+            h = self.dt if dt is None else float(dt)
+            ext = self._ext
+            np.add(M, self._M_prev, out=self._M_sum)
+            np.subtract(v, self._v_prev, out=self._dv)
+            np.dot(self._M_sum, self._dv, out=ext)
+            ext *= 0.5 / h
+            ext += 0.5 * b
+            ext += 0.5 * self._b_prev
+            r = self._r
+            if dt is None:
+                a = self._a_nom
+            elif self._scalar_gain:
+                a = math.exp(-self.gain[0] * h)
+            else:
+                a = np.exp(-self.gain * h)
+            # r <- a r + (1 - a) ext = ext + a (r - ext)
+            r -= ext
+            r *= a
+            r += ext
+        else:
+            self._initialized = True
+        self._M_prev[:] = M
+        self._v_prev[:] = v
+        self._b, self._b_prev = self._b_prev, b
+        return self._r

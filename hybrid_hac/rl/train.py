@@ -10,10 +10,14 @@ the environment's per-robot state, curricula and RNG, and the last observation.
 uninterrupted run would have made (tested).
 
 Changes from the usual legged-robot PPO settings (clip 0.2, gamma 0.99, lambda 0.95,
-5 epochs, 4 mini-batches, 24 steps per robot, entropy 0.01, lr 1e-3, KL 0.01): the
-PPO settings are unchanged. The supervised weights are w1 = w2 = 1 (velocity in m/s,
-force in units of ``force_scale`` = 20 N) and w3 = 0.02 for the reconstruction term:
-|o_{t+1} - o_hat_{t+1}|^2 sums 71 normalized components and starts near 45, and with
+5 epochs, 4 mini-batches, 24 steps per robot, entropy 0.01, lr 1e-3, KL 0.01): 3
+learning epochs instead of 5. On two CPU cores the physics caps the rollout at about
+8 300 samples/s with 1024 robots, and the 5-epoch update took 2.7 s per 24 576-sample
+iteration against 2.9 s of rollout; 3 epochs take 1.4 s, which raises end-to-end
+throughput by about 1.5x for a small loss of sample efficiency (the adaptive KL
+schedule keeps the step size in check either way). The supervised weights are
+w1 = w2 = 1 (velocity in m/s, force in units of ``force_scale`` = 20 N) and
+w3 = 0.02 for the reconstruction term: |o_{t+1} - o_hat_{t+1}|^2 sums 71 normalized components and starts near 45, and with
 the global gradient-norm clip at 1.0 it would otherwise drown the PPO gradient;
 0.02 makes it about 1.4 x the per-component mean squared error. ``torch_threads``
 is 2 (the two cores alternate between MuJoCo's rollout threads and torch).
@@ -115,7 +119,9 @@ class LowLevelConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
-    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(w_reconstruction=0.02))
+    ppo: PPOConfig = field(
+        default_factory=lambda: PPOConfig(num_learning_epochs=3, w_reconstruction=0.02)
+    )
     ablation: Literal["full", "no-vel", "no-force", "no-both"] = "full"
     num_steps_per_env: int = 24
     total_samples: int = 200_000_000
@@ -304,12 +310,15 @@ def train_low(
     out_dir: str | Path,
     resume: str | Path | None = None,
     progress: bool = True,
+    ppo_overrides: dict | None = None,
 ) -> Path:
     """Train (or continue) a low-level policy; returns the checkpoint path.
 
     Args:
         cfg: the configuration (ignored when resuming: the checkpoint's is used,
             except ``total_samples`` and ``max_wall_time_s``, which extend the run).
+        ppo_overrides: PPOConfig fields to change, also on resume (a schedule change
+            such as fewer epochs; the network is fixed by the checkpoint).
         out_dir: folder for ``checkpoint.pt`` and TensorBoard event files.
         resume: a checkpoint to continue from.
     """
@@ -326,6 +335,10 @@ def train_low(
         from hybrid_hac.config import replace
 
         cfg = replace(saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s)
+    if ppo_overrides:
+        from hybrid_hac.config import replace as _replace
+
+        cfg = _replace(cfg, ppo=_replace(cfg.ppo, **ppo_overrides))
     torch.set_num_threads(cfg.torch_threads)
     run = _Run(cfg, out_dir)
     if ckpt is not None:
@@ -343,8 +356,9 @@ def train_low(
     )
     last_ckpt = time.monotonic()
     start = time.monotonic()
+    stop = _StopFlag()
     try:
-        while run.samples < cfg.total_samples:
+        while run.samples < cfg.total_samples and not stop.requested:
             m = run.iterate()
             for k, v in m.items():
                 writer.add_scalar(k, v, run.samples)
@@ -363,10 +377,42 @@ def train_low(
                 break
     finally:
         save_checkpoint(run.checkpoint(), path)
+        stop.restore()
         bar.close()
         writer.close()
         run.env.close()
+    if stop.requested:
+        log.info("stopped by signal at %d samples; checkpoint %s", run.samples, path)
     return path
+
+
+class _StopFlag:
+    """SIGTERM/SIGINT ask the loop to stop after the current iteration (and checkpoint).
+
+    A background job started with ``&`` ignores SIGINT, so SIGTERM is the way to stop
+    it cleanly: ``kill <pid>``.
+    """
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.requested = False
+        self._old = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        log.warning("signal %d: stopping after this iteration", signum)
+        self.requested = True
+
+    def restore(self) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelConfig, dict]:
@@ -374,6 +420,8 @@ def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelCon
     ckpt = load_checkpoint(path)
     if ckpt.get("stage") != "low":
         raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+    if "config" not in ckpt or "model" not in ckpt:
+        raise CheckpointError(f"{path} lacks its config or model weights")
     cfg = from_dict(LowLevelConfig, ckpt["config"])
     from hybrid_hac.sim.observations import critic_layout, policy_layout
 

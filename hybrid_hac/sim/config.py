@@ -298,6 +298,9 @@ class EnvConfig:
         backend: physics engine: ``"mujoco"`` (CPU) or ``"warp"``.
         warp_device: ``"cuda"`` or ``"cpu"`` for the warp backend.
         terrain, commands, domain_rand, noise, disturbances, rewards: see each class.
+        initial_yaw: heading of every robot at reset [rad]; ``None`` draws it uniformly
+            (training); evaluation fixes it so that world-frame forces have a meaning
+            relative to the robot.
         height_scan_x: sample offsets along the trunk's heading [m].
         height_scan_y: sample offsets sideways [m].
     """
@@ -322,6 +325,7 @@ class EnvConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
+    initial_yaw: float | None = None
     height_scan_x: tuple[float, ...] = (-0.5, -0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
     height_scan_y: tuple[float, ...] = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)
 

@@ -61,6 +61,7 @@ class StepTruth:
         force_body: [N, 3] the same in the trunk frame at the end of the step [N].
         base_lin_vel_body: [N, 3] trunk linear velocity, trunk frame [m/s].
         base_lin_vel_world: [N, 3] [m/s].
+        base_ang_vel_body: [N, 3] trunk angular velocity, trunk frame [rad/s].
         foot_contacts: [N, 4] bool, canonical leg order.
         joint_torque: [N, 12] at the last physics step [N m].
         terrain_level: [N] curriculum level of each robot's tile.
@@ -73,6 +74,7 @@ class StepTruth:
     force_body: np.ndarray
     base_lin_vel_body: np.ndarray
     base_lin_vel_world: np.ndarray
+    base_ang_vel_body: np.ndarray
     foot_contacts: np.ndarray
     joint_torque: np.ndarray
     terrain_level: np.ndarray
@@ -99,6 +101,9 @@ class LocomotionEnv:
         self.cfg = cfg
         self.seed = seed
         self.rng = np.random.default_rng(seed)
+        # Sensor noise has its own stream, so that what a controller does (and when
+        # robots reset) does not change the noise another controller sees.
+        self.noise_rng = np.random.default_rng([seed, 1])
         self.robot = load_robot(cfg.robot)
         r = self.robot
         n = cfg.num_envs
@@ -353,6 +358,7 @@ class LocomotionEnv:
             force_body=force_body,
             base_lin_vel_body=v_body,
             base_lin_vel_world=v_world.copy(),
+            base_ang_vel_body=w_body.copy(),
             foot_contacts=in_contact.copy(),
             joint_torque=tau_sub[:, -1].copy(),
             terrain_level=self.terrain_curriculum.levels.copy(),
@@ -533,7 +539,10 @@ class LocomotionEnv:
             apply_params(m, self._scratch, self.params[i], self._defaults)
 
         state = np.zeros((k, sl.nstate))
-        yaw = self.rng.uniform(-np.pi, np.pi, k)
+        if cfg.initial_yaw is None:
+            yaw = self.rng.uniform(-np.pi, np.pi, k)
+        else:
+            yaw = np.full(k, float(cfg.initial_yaw))
         qpos = np.zeros((k, 19))
         ground = self._terrain_heights(np.zeros((self.num_envs, 1)), np.zeros((self.num_envs, 1)))[
             ids, 0
@@ -605,7 +614,7 @@ class LocomotionEnv:
 
         nz = cfg.noise
         if nz.enabled:
-            u = lambda s, shape: self.rng.uniform(-s, s, shape)
+            u = lambda s, shape: self.noise_rng.uniform(-s, s, shape)
             w_n = w_body + u(nz.ang_vel, (n, 3))
             g_n = gravity + u(nz.gravity, (n, 3))
             q_n = q_rel + u(nz.joint_pos, (n, 12))
@@ -668,6 +677,7 @@ class LocomotionEnv:
             "terrain_curriculum": self.terrain_curriculum.state_dict(),
             "disturbances": self.disturbances.state_dict(),
             "rng": self.rng.bit_generator.state,
+            "noise_rng": self.noise_rng.bit_generator.state,
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -680,6 +690,8 @@ class LocomotionEnv:
         self.terrain_curriculum.load_state_dict(s["terrain_curriculum"])
         self.disturbances.load_state_dict(s["disturbances"])
         self.rng.bit_generator.state = s["rng"]
+        if "noise_rng" in s:
+            self.noise_rng.bit_generator.state = s["noise_rng"]
         for i in range(self.num_envs):
             m = self.models[i]
             if self.use_hfield:

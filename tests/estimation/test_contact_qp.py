@@ -231,3 +231,28 @@ def test_bad_input_and_config(robot):
         ContactWrenchQP(robot, mu=0.0)
     with pytest.raises(ConfigError, match="trunk_wrench"):
         ContactWrenchQP(robot, trunk_wrench="torque")
+
+
+def test_sliding_foot_is_not_clipped_and_fast_path_matches_proxqp(robot):
+    """A foot at |f_t| = 0.9 f_z (sliding on mu = 1 ground): the default outer pyramid
+    of mu = 1 keeps it, so the trunk force is exact; the inner pyramid of mu = 0.6
+    clips it and pushes the difference into the trunk force (the old bias)."""
+    rng = np.random.default_rng(5)
+    contacts = np.ones(4, bool)
+    _, R, J = _stance_state(robot, rng)
+    f = np.array([[-8.0, 0.0, 56.0], [-8.0, 0.0, 57.0], [-6.3, 0.0, 7.0], [-6.5, 0.0, 7.2]])
+    f_ext = np.array([30.0, 0.0, 0.0])
+    J_t = trunk_com_jacobian(R, np.asarray(robot.pin_model.inertias[1].lever))
+    r = np.einsum("kij,ki->j", J, f) + J_t.T @ f_ext
+    fast = ContactWrenchQP(robot).solve(r, J, R, contacts)
+    slow = ContactWrenchQP(robot, fast_path=False).solve(r, J, R, contacts)
+    np.testing.assert_allclose(fast.trunk_force_world, f_ext, atol=1e-3)  # lambda = 1e-8
+    np.testing.assert_allclose(fast.x, slow.x, atol=1e-5)
+    assert fast.iterations == 0 and slow.iterations > 0
+    tight = ContactWrenchQP(robot, mu=0.6, pyramid="inner").solve(r, J, R, contacts)
+    assert np.abs(tight.trunk_force_world - f_ext).max() > 3.0
+    # An infeasible unconstrained optimum falls back to ProxQP: same answer both ways.
+    r2 = r + rng.normal(size=18) * 20.0
+    a = ContactWrenchQP(robot, mu=0.3).solve(r2, J, R, contacts)
+    b = ContactWrenchQP(robot, mu=0.3, fast_path=False).solve(r2, J, R, contacts)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-5)

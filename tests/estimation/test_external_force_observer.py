@@ -40,15 +40,15 @@ def _run(robot, profile, T, every=1, bad_at=(), **kw):
     for k in range(round(T / m.opt.timestep)):
         f = profile(d.time)
         d.xfrc_applied[layout.trunk_body, :3] = f
+        if k % every == 0:
+            mujoco.mj_forward(m, d)  # state and sensors of one instant
+            s = sample_from_mujoco(robot, d)
+            if len(ests) in bad_at:
+                s = dataclasses.replace(s, joint_vel=np.full(12, np.nan))
+            ts.append(d.time)
+            ests.append(obs.update(s))
+            applied.append(f)
         mujoco.mj_step(m, d)
-        if k % every:
-            continue
-        s = sample_from_mujoco(robot, d)
-        if len(ests) in bad_at:
-            s = dataclasses.replace(s, joint_vel=np.full(12, np.nan))
-        ts.append(d.time)
-        ests.append(obs.update(s))
-        applied.append(f)
     return np.array(ts), ests, np.array(applied), d
 
 
@@ -62,8 +62,8 @@ def _steps(t):
 
 @pytest.mark.parametrize("every", [1, 4], ids=["200Hz", "50Hz"])
 def test_converges_to_applied_force(robot, every):
-    gain = 40.0 if every == 1 else 25.0
-    ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=gain)
+    """Same settings at both rates (the observer is rate independent)."""
+    ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=40.0)
     fw = np.array([e.force_world for e in ests])
     for t0, t1 in ((0.6, 1.0), (1.5, 2.0), (2.5, 3.0)):
         sel = (ts > t0) & (ts <= t1)
@@ -172,3 +172,89 @@ def test_import_without_torch():
     assert out.returncode == 0, out.stderr
     has_torch, n = out.stdout.split()
     assert has_torch == "False" and int(n) >= 10
+
+
+def test_samples_from_env_proprio_match_sample_from_mujoco():
+    """Sample k of LocomotionEnv.proprio() equals sample_from_mujoco on that state."""
+    from hybrid_hac.estimation import env_proprio_samples, samples_from_env_proprio
+    from hybrid_hac.sim import (
+        DisturbanceConfig,
+        DomainRandConfig,
+        EnvConfig,
+        LocomotionEnv,
+        NoiseConfig,
+        TerrainConfig,
+    )
+
+    cfg = EnvConfig(
+        num_envs=2,
+        num_threads=1,
+        terrain=TerrainConfig(types=("flat",), proportions=(1.0,)),
+        domain_rand=DomainRandConfig(enabled=False),
+        noise=NoiseConfig(enabled=False),
+        disturbances=DisturbanceConfig(mode="none"),
+    )
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        env.step(rng.uniform(-0.3, 0.3, (2, 12)))
+    before = env.state.copy()
+    env.delay[:] = 0
+    action = rng.uniform(-0.3, 0.3, (2, 12))
+    env.step(action)
+    p = env.proprio()
+    robot = env.robot
+    sl = env.sl
+    for i in range(2):
+        m = env.models[i]
+        d = mujoco.MjData(m)
+        d.qpos[:] = before[i, sl.qpos]
+        d.qvel[:] = before[i, sl.qvel]
+        d.ctrl[:] = robot.default_joint_pos + 0.25 * action[i]
+        mujoco.mj_forward(m, d)
+        ref = sample_from_mujoco(robot, d, timestamp=float(p["time"][i, 0]))
+        got = samples_from_env_proprio(p, i, 0)
+        for name in ("joint_pos", "joint_vel", "joint_torque", "gyro", "quat_wxyz"):
+            np.testing.assert_allclose(getattr(got, name), getattr(ref, name), atol=1e-9)
+        np.testing.assert_allclose(got.accel, ref.accel, atol=1e-6)
+        assert got.timestamp == ref.timestamp and got.contacts is None
+        assert got.check() is got
+    with_c = samples_from_env_proprio(p, 1, -1, with_contacts=True)
+    assert with_c.contacts.dtype == bool and with_c.contacts.shape == (4,)
+    dec = p["time"].shape[1]
+    assert len(env_proprio_samples(p, 0)) == dec
+    (last,) = env_proprio_samples(p, 0, rate="policy")
+    np.testing.assert_array_equal(last.joint_pos, p["joint_pos"][0, -1])
+    with pytest.raises(InputError, match="index"):
+        samples_from_env_proprio(p, 5, 0)
+    with pytest.raises(InputError, match="missing keys"):
+        samples_from_env_proprio({"time": p["time"]}, 0, 0)
+    env.close()
+
+
+def test_attitude_filter_follows_rotation_and_averages_noise():
+    from hybrid_hac.estimation import AttitudeFilter
+
+    rng = np.random.default_rng(0)
+    dt, omega = 0.005, np.array([0.0, 0.4, 0.0])  # pitching at 0.4 rad/s
+    filt = AttitudeFilter(tau=0.5)
+    errs, raw = [], []
+    for k in range(400):
+        ang = 0.4 * k * dt
+        true = np.array([np.cos(ang / 2), 0.0, np.sin(ang / 2), 0.0])
+        noise = np.array([1.0, *rng.uniform(-0.025, 0.025, 2), 0.0])
+        meas = np.array(
+            [
+                true[0] * noise[0] - true[2] * noise[2],
+                true[0] * noise[1] + true[2] * noise[3],
+                true[0] * noise[2] + true[2] * noise[0],
+                true[0] * noise[3] - true[2] * noise[1],
+            ]
+        )
+        meas /= np.linalg.norm(meas)
+        est = np.array(filt.step(meas.tolist(), omega.tolist(), dt))
+        if k > 100:
+            errs.append(2 * np.arccos(min(1.0, abs(est @ true))))
+            raw.append(2 * np.arccos(min(1.0, abs(meas @ true))))
+    assert np.sqrt(np.mean(np.square(errs))) < 0.25 * np.sqrt(np.mean(np.square(raw)))

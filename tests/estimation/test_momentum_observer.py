@@ -82,7 +82,7 @@ def test_pendulum_model_matches_hand_numbers():
 
 @pytest.mark.parametrize("rate_hz", [200.0, 50.0])
 def test_pendulum_held_still_exact_discrete_response(rate_hz):
-    """Held at rest by tau = g(q) - tau_ext: r_k = tau_ext (1 - (1 - K dt)^k) exactly."""
+    """Held at rest by tau = g(q) - tau_ext: r_k = tau_ext (1 - exp(-K k dt)) exactly."""
     dt, K, tau_ext = 1.0 / rate_hz, 10.0, 0.7
     obs = _PendulumObserver(K, dt)
     q, v = np.array([0.4]), np.zeros(1)
@@ -91,11 +91,24 @@ def test_pendulum_held_still_exact_discrete_response(rate_hz):
     for _ in range(int(1.0 / dt)):
         r.append(obs.update(q, v, tau)[0])
     k = np.arange(len(r))
-    np.testing.assert_allclose(r, tau_ext * (1 - (1 - K * dt) ** k), atol=1e-12)
-    # ... and the continuous first-order response within the discretisation error.
-    t = k * dt
-    cont = tau_ext * (1 - np.exp(-K * t))
-    assert np.max(np.abs(np.array(r) - cont)) < 0.25 * K * dt * tau_ext
+    # The exact discretization: the continuous first-order response on the sample grid.
+    np.testing.assert_allclose(r, tau_ext * (1 - np.exp(-K * k * dt)), atol=1e-12)
+
+
+def test_same_response_at_200_and_50_hz():
+    """Rate independence: the same gain gives the same r(t) at both rates."""
+    K, tau_ext = 40.0, 0.7
+    q, v = np.array([0.4]), np.zeros(1)
+    tau = np.array([MGL * np.sin(0.4) - tau_ext])
+    out = {}
+    for dt in (0.005, 0.02):
+        obs = _PendulumObserver(K, dt)
+        out[dt] = np.array([obs.update(q, v, tau)[0] for _ in range(int(0.4 / dt) + 1)])
+    np.testing.assert_allclose(out[0.005][::4], out[0.02], atol=1e-12)
+    # A gain far above 1/dt is allowed: one sample gives almost the full value.
+    obs = _PendulumObserver(1000.0, 0.02)
+    obs.update(q, v, tau)
+    assert obs.update(q, v, tau)[0] == pytest.approx(tau_ext * (1 - np.exp(-20.0)))
 
 
 @pytest.mark.parametrize("rate_hz", [200.0, 50.0])
@@ -110,9 +123,9 @@ def test_pendulum_swinging_follows_exponential(rate_hz):
     k_on = np.searchsorted(t, t_on - 1e-9)
     n = np.clip(np.arange(len(t)) - k_on + 1, 0, None)
     expect = tau_ext * (1 - np.exp(-K * (t - t_on)).clip(max=1.0))
-    discrete = tau_ext * (1 - (1 - K * dt) ** n)
-    # Error bound: rectangle rule on beta = -m g l sin q (|d beta/dt| <= m g l |qdot|max)
-    # plus the discrete-vs-exponential gap.
+    discrete = tau_ext * (1 - np.exp(-K * dt * n))
+    # Error bound (loose: the trapezoidal rule does much better): a rectangle rule on
+    # beta = -m g l sin q (|d beta/dt| <= m g l |qdot|max) plus the sampling of the step.
     beta_dot = MGL * np.abs(traj[:, 2]).max()
     tol = 0.75 * dt * beta_dot + np.abs(discrete - expect).max() + 1e-3
     assert np.max(np.abs(r - expect)) < tol
@@ -140,6 +153,26 @@ def test_mass_matrix_derivative_is_c_plus_ct_go1():
         dM = (Mp - Mm) / (2 * h)
         C = pin.computeCoriolisMatrix(model, data, q, v)
         np.testing.assert_allclose(dM, C + C.T, atol=1e-6 * max(1.0, np.abs(dM).max()))
+
+
+def test_coriolis_free_identity_go1():
+    """C^T v - g = dM/dt v - nle (what lets the observer skip the Coriolis matrix)."""
+    robot = load_robot("go1")
+    model = robot.pin_model
+    data = model.createData()
+    rng = np.random.default_rng(1)
+    h = 1e-6
+    for _ in range(5):
+        q = pin.randomConfiguration(model, -np.ones(19), np.ones(19))
+        v = rng.normal(size=18)
+        dM = (
+            pin.crba(model, data, pin.integrate(model, q, h * v)).copy()
+            - pin.crba(model, data, pin.integrate(model, q, -h * v)).copy()
+        ) / (2 * h)
+        lhs = pin.computeCoriolisMatrix(model, data, q, v).T @ v
+        lhs -= pin.computeGeneralizedGravity(model, data, q)
+        rhs = dM @ v - pin.nonLinearEffects(model, data, q, v)
+        np.testing.assert_allclose(lhs, rhs, atol=1e-5 * max(1.0, np.abs(lhs).max()))
 
 
 def test_go1_free_flight_recovers_generalized_force():
@@ -176,9 +209,10 @@ def test_go1_free_flight_recovers_generalized_force():
             q = pin.integrate(model, q, h * v)
         rs.append(obs.update(q, v, tau_motor))
     rs = np.array(rs)
-    # After 20 time constants r equals tau_ext up to the rectangle-rule error
-    # (dt / 2) |d/dt (C^T v - g)| (the trunk falls and turns slowly): < 0.15 N (N m).
-    np.testing.assert_allclose(rs[-1], tau_ext, atol=0.15)
+    # After 20 time constants r equals tau_ext up to the trapezoidal rule's error
+    # (second order in dt; the PD torque is held over each interval while the rule
+    # averages its two ends): well below 0.05 N (N m).
+    np.testing.assert_allclose(rs[-1], tau_ext, atol=0.05)
     # Half way up after ln 2 / K (within a sample or two).
     k_half = np.argmax(np.abs(rs[:, 2]) > 0.5 * abs(tau_ext[2]))
     assert abs(k_half * dt - np.log(2) / K) < 2.5 * dt
@@ -204,15 +238,16 @@ def test_friction_model_is_subtracted():
         obs.update(q, v, tau)
     ra, rb = a.update(q, v, tau), b.update(q, v, tau)
     fric = 0.2 * np.tanh(2.0 / 0.05) + 0.01 * 2.0
-    # One step: r = -K dt (S^T tau_eff + ...); the friction enters with gain K dt = 0.1.
+    # One step at constant v: r = (1 - exp(-K dt)) (nle - S^T tau_eff); friction enters
+    # with the factor 1 - exp(-0.1).
     i = robot.pin_joint_v_index[0]
-    assert rb[i] - ra[i] == pytest.approx(0.1 * fric, rel=1e-9)
+    assert rb[i] - ra[i] == pytest.approx((1 - np.exp(-0.1)) * fric, rel=1e-9)
 
 
 def test_config_and_input_errors():
     robot = load_robot("go1")
-    with pytest.raises(ConfigError, match="gain \\* dt must be < 1"):
-        MomentumObserver(robot, gain=60.0, dt=0.02)
+    with pytest.raises(ConfigError, match="gain"):
+        MomentumObserver(robot, gain=0.0, dt=0.02)
     with pytest.raises(ConfigError, match="dt"):
         MomentumObserver(robot, gain=10.0, dt=0.0)
     obs = MomentumObserver(robot, gain=10.0, dt=0.005)

@@ -1,0 +1,148 @@
+"""The ``eval`` and ``demo`` subcommands of ``hybrid-hac``.
+
+Hook: ``hybrid_hac.cli._EXTRA_COMMANDS.append(hybrid_hac.eval.cli.register)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from hybrid_hac.errors import ConfigError
+
+__all__ = ["register"]
+
+log = logging.getLogger(__name__)
+
+
+def _out(text: str) -> None:
+    sys.stdout.write(text + ("" if text.endswith("\n") else "\n"))
+
+
+def _random_policy(scenario, seed: int = 0):
+    """A randomly initialised low-level policy of the default layout (smoke tests)."""
+    import torch
+
+    from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
+    from hybrid_hac.sim.observations import critic_layout, policy_layout
+
+    torch.manual_seed(seed)
+    cfg = LowLevelConfig()
+    pol = policy_layout()
+    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
+    crit = critic_layout(12, cfg.env.history_length, n_scan)
+    return build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12)).eval()
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from hybrid_hac.config import replace
+    from hybrid_hac.eval.runner import run_scenario
+    from hybrid_hac.eval.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.num_threads is not None:
+        scenario = replace(scenario, num_threads=args.num_threads)
+    names = args.controllers or list(scenario.controllers)
+    controllers: list = names
+    if args.random_init:
+        from hybrid_hac.eval.controllers import make_controller
+
+        pol = _random_policy(scenario)
+        controllers = [make_controller(c, scenario, high=args.high, policy=pol) for c in names]
+    out = Path(args.out or f"runs/eval/{scenario.name}")
+    t0 = time.perf_counter()
+    report = run_scenario(
+        scenario,
+        controllers,
+        out,
+        num_envs=args.num_envs,
+        low=args.low,
+        high=args.high,
+        plots=not args.no_plots,
+    )
+    _out(Path(report["files"]["table"]).read_text())
+    _out(f"metrics: {report['files']['metrics']}")
+    plots = sorted(v for k, v in report["files"].items() if k.startswith("plot_"))
+    if plots:
+        _out(f"plots: {Path(plots[0]).parent}/ ({len(plots)} files)")
+    _out(f"took {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hybrid_hac.errors import CheckpointError
+    from hybrid_hac.eval.controllers import make_controller
+    from hybrid_hac.eval.runner import run_scenario
+    from hybrid_hac.eval.scenario import load_scenario
+
+    t0 = time.perf_counter()
+    scenario = load_scenario("cable-pulley")
+    policy = _random_policy(scenario) if args.random_init else None
+    try:
+        low_ctrl = make_controller("hac-low", scenario, low=args.low, policy=policy)
+    except CheckpointError as exc:
+        raise CheckpointError(
+            f"{exc}. The demo needs a trained low-level policy (hybrid-hac train low, then "
+            "--low runs/low/checkpoint.pt), or --random-init to run an untrained one (it falls)"
+        ) from exc
+    policy = low_ctrl.policy
+    try:
+        second = make_controller("hac-hybrid", scenario, high=args.high, policy=policy)
+    except ConfigError as exc:
+        _out(f"hac-hybrid is not available ({exc}); showing hac-analytic instead")
+        second = make_controller("hac-analytic", scenario, policy=policy)
+    out = Path(args.out)
+    report = run_scenario(scenario, [low_ctrl, second], out, num_envs=args.num_envs)
+    _out(Path(report["files"]["table"]).read_text())
+    plots = sorted(v for k, v in report["files"].items() if k.startswith("plot_"))
+    _out(f"plots written to {out / 'plots'}/: " + ", ".join(Path(p).name for p in plots))
+    _out(f"metrics: {report['files']['metrics']}")
+    if args.no_video:
+        _out("video: skipped (--no-video)")
+    else:
+        from hybrid_hac.eval.video import render_video
+
+        for c in (low_ctrl, second):
+            path, msg = render_video(report["files"][f"series_{c.name}"], out / f"video_{c.name}")
+            _out(f"video {c.name}: {path} ({msg})" if path else f"video {c.name}: {msg}")
+    _out(f"demo took {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``eval`` and ``demo`` to the ``hybrid-hac`` subparsers."""
+    from hybrid_hac.eval.scenario import CONTROLLER_NAMES, available_scenarios
+
+    p = subparsers.add_parser(
+        "eval",
+        help="run an evaluation scenario (a shipped name or a TOML file)",
+        description="Shipped scenarios: " + ", ".join(available_scenarios()),
+    )
+    p.add_argument("scenario", help="shipped scenario name or path to a TOML file")
+    p.add_argument(
+        "--controllers", nargs="+", choices=CONTROLLER_NAMES, help="default: the scenario's"
+    )
+    p.add_argument("--num-envs", type=int, help="robots (default: the scenario's)")
+    p.add_argument("--out", help="output folder (default runs/eval/<scenario>)")
+    p.add_argument("--low", help="low-level checkpoint (path or shipped name)")
+    p.add_argument("--high", help="high-level checkpoint (path or shipped name)")
+    p.add_argument("--num-threads", type=int, help="MuJoCo threads (0 = all cores)")
+    p.add_argument(
+        "--random-init", action="store_true", help="untrained low-level policy (smoke test)"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_cmd_eval)
+
+    p = subparsers.add_parser(
+        "demo", help="cable-pulley: hac-hybrid beside hac-low, table, plots and a video"
+    )
+    p.add_argument("--num-envs", type=int, default=2, help="robots (default 2)")
+    p.add_argument("--out", default="runs/demo", help="output folder")
+    p.add_argument("--low", help="low-level checkpoint (default: shipped go1_low)")
+    p.add_argument("--high", help="high-level checkpoint (default: shipped go1_high if any)")
+    p.add_argument("--random-init", action="store_true", help="untrained low-level policy")
+    p.add_argument("--no-video", action="store_true", help="do not render a video")
+    p.set_defaults(func=_cmd_demo)

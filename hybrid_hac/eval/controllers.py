@@ -1,0 +1,461 @@
+"""Controllers under evaluation, by name, behind one small protocol.
+
+A controller drives all N robots of a :class:`~hybrid_hac.sim.LocomotionEnv`:
+
+* ``reset(env)`` after ``env.reset()``;
+* ``act(obs, env) -> (actions [N, 12], record)`` once per policy step, before
+  ``env.step(actions)``. It may write ``env.command_offset`` (the residual a').
+
+``record`` maps names to per-robot arrays of that step (all optional):
+``force_learned_body`` [N, 3] [N], ``velocity_learned_body`` [N, 3] [m/s],
+``force_observer_body`` [N, 3] [N], ``velocity_observer_body`` [N, 3] [m/s]
+(``nan`` where there is no estimate), ``residual`` [N, 3] (a' computed, fed back or
+not), ``mode`` [N] int (index into the controller's ``modes``). Estimates made at
+step t describe the previous policy step, the one whose truth is in ``obs``
+(``obs["force_body"]``, ``obs["base_lin_vel_body"]``).
+
+Registered names (:data:`CONTROLLERS`): ``hac-low`` (the low-level policy alone),
+``hac-analytic`` (low level + :class:`~hybrid_hac.compliance.AdmittanceLaw` on the
+model-based observer's force), ``hac`` (low level + learned high level; needs a
+trained high-level checkpoint) and ``hac-hybrid`` (the supervised
+``HybridController``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from hybrid_hac.errors import CheckpointError, ConfigError
+from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_HIGH",
+    "DEFAULT_LOW",
+    "Controller",
+    "HacAnalyticController",
+    "HacHybridController",
+    "HacLowController",
+    "make_controller",
+    "resolve_checkpoint",
+]
+
+log = logging.getLogger(__name__)
+
+_ASSETS = Path(__file__).resolve().parent.parent / "assets"
+DEFAULT_LOW = "go1_low"
+"""Shipped low-level checkpoint name (``hybrid_hac/assets/go1_low.pt``)."""
+DEFAULT_HIGH = "go1_high"
+"""Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high.pt``)."""
+
+
+class Controller(Protocol):
+    """What the runner needs from a controller (see the module docstring).
+
+    Attributes:
+        name: registry name, used as the column title of the report.
+        modes: names of the ``record["mode"]`` codes (empty: no modes).
+    """
+
+    name: str
+    modes: tuple[str, ...]
+
+    def reset(self, env) -> None:
+        """Start of the run (after ``env.reset()``)."""
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Actions ``[N, 12]`` for ``obs`` and the step's record."""
+
+
+def resolve_checkpoint(name_or_path: str | Path | None, default: str, what: str) -> Path:
+    """A checkpoint path from a path or a shipped name (``hybrid_hac/assets/<name>.pt``).
+
+    Raises:
+        CheckpointError: neither a file nor a shipped checkpoint (names the path tried).
+    """
+    ref = default if name_or_path is None else name_or_path
+    p = Path(ref)
+    if p.is_file():
+        return p
+    shipped = _ASSETS / f"{ref}.pt"
+    if shipped.is_file():
+        return shipped
+    have = sorted(x.stem for x in _ASSETS.glob("*.pt")) if _ASSETS.is_dir() else []
+    raise CheckpointError(
+        f"{what} checkpoint {str(ref)!r} not found: not a file and no {shipped} "
+        f"(shipped: {', '.join(have) or 'none yet'}); pass a path"
+    )
+
+
+def _low_step(policy, history: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One forward pass: ``(actions [N, 12], f_hat_body [N, 3] [N], v_hat_body [N, 3])``."""
+    with torch.inference_mode():
+        h = torch.from_numpy(np.ascontiguousarray(history, dtype=np.float32))
+        out = policy.estimator_forward(h)
+        actions = policy.action_mean(h[:, -1], out.latent)
+        f = out.force_scaled * policy.config.force_scale
+        v = out.velocity_body
+    return (
+        actions.numpy().astype(np.float64),
+        f.numpy().astype(np.float64),
+        v.numpy().astype(np.float64),
+    )
+
+
+def _check_policy(policy, env) -> None:
+    hist, obs_dim = policy.history_shape
+    if (hist, obs_dim) != (env.history_length, env.obs_dim):
+        raise CheckpointError(
+            f"low-level policy expects a history of {hist} x {obs_dim} observations; "
+            f"the environment gives {env.history_length} x {env.obs_dim}"
+        )
+
+
+class HacLowController:
+    """The low-level policy alone (HAC-Low): command as scheduled, no residual.
+
+    Args:
+        policy: a ``HacActorCritic`` (eval mode is set here).
+        name: registry name.
+    """
+
+    modes: tuple[str, ...] = ()
+
+    def __init__(self, policy, name: str = "hac-low"):
+        self.policy = policy.eval()
+        self.name = name
+
+    def reset(self, env) -> None:
+        _check_policy(self.policy, env)
+        env.command_offset[:] = 0.0
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        actions, f, v = _low_step(self.policy, obs["history"])
+        return actions, {
+            "force_learned_body": f,
+            "velocity_learned_body": v,
+            "residual": np.zeros((env.num_envs, 3)),
+        }
+
+
+def _sample(proprio: dict, i: int, k: int, use_contacts: bool):
+    """Robot ``i``'s physics sample ``k`` of ``env.proprio()`` as a ProprioSample."""
+    from hybrid_hac import estimation
+
+    conv = getattr(estimation, "samples_from_env_proprio", None)
+    if conv is not None:
+        return conv(proprio, i, k, with_contacts=use_contacts)
+    from hybrid_hac.estimation.types import ProprioSample
+
+    return ProprioSample(
+        joint_pos=proprio["joint_pos"][i, k],
+        joint_vel=proprio["joint_vel"][i, k],
+        joint_torque=proprio["joint_torque"][i, k],
+        gyro=proprio["gyro"][i, k],
+        accel=proprio["accel"][i, k],
+        quat_wxyz=proprio["quat_wxyz"][i, k],
+        timestamp=float(proprio["time"][i, k]),
+        contacts=proprio["foot_contacts"][i, k] if use_contacts else None,
+    )
+
+
+class HacAnalyticController:
+    """Low level + the admittance law on the model-based observer's force.
+
+    One :class:`~hybrid_hac.estimation.ExternalForceObserver` per robot is fed every
+    physics sample of ``env.proprio()`` (200 Hz); its trunk-frame force goes through
+    the :class:`~hybrid_hac.compliance.AdmittanceLaw`, and the correction is written to
+    ``env.command_offset`` before the step (``feed_back=True``) or only recorded. The
+    low level sees the offset in the next observation (one policy step later, as the
+    environment adds the offset when it builds the observation). While the observer is
+    unhealthy (settling after a reset, QP failure) the correction is zero (mode
+    ``no_compliance``).
+
+    Args:
+        policy: the low-level ``HacActorCritic``.
+        law: the admittance law.
+        feed_back: apply the correction (True) or only record it.
+        observer_options: keyword arguments of ``ExternalForceObserver``.
+        use_contact_flags: give the observer the simulator's foot-contact flags (a
+            robot with foot sensors) instead of its own contact detection.
+        name: registry name.
+    """
+
+    modes: tuple[str, ...] = ("analytic", "no_compliance")
+
+    def __init__(
+        self,
+        policy,
+        law,
+        feed_back: bool = True,
+        observer_options: dict | None = None,
+        use_contact_flags: bool = False,
+        name: str = "hac-analytic",
+    ):
+        self.policy = policy.eval()
+        self.law = law
+        self.feed_back = bool(feed_back)
+        self.observer_options = dict(observer_options or {})
+        self.use_contact_flags = bool(use_contact_flags)
+        self.name = name
+        self.observers: list = []
+
+    def reset(self, env) -> None:
+        from hybrid_hac.estimation import ExternalForceObserver
+
+        _check_policy(self.policy, env)
+        opts = {"strict": False, **self.observer_options}
+        self.observers = [
+            ExternalForceObserver(env.robot, dt=env.cfg.physics_dt, **opts)
+            for _ in range(env.num_envs)
+        ]
+        env.command_offset[:] = 0.0
+
+    def _observe(self, env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = env.num_envs
+        f_body = np.full((n, 3), np.nan)
+        v_body = np.full((n, 3), np.nan)
+        healthy = np.zeros(n, bool)
+        proprio = env.proprio()
+        if not proprio:
+            return f_body, v_body, healthy
+        dec = proprio["time"].shape[1]
+        for i, ob in enumerate(self.observers):
+            if env.episode_step[i] == 0:  # reset in the last step: those samples are old
+                ob.reset()
+                continue
+            est = None
+            for k in range(dec):
+                est = ob.update(_sample(proprio, i, k, self.use_contact_flags))
+            if est is None:
+                continue
+            healthy[i] = est.healthy
+            f_body[i] = est.force_body
+            q = proprio["quat_wxyz"][i, -1]
+            v_body[i] = _rotmat_wxyz(q).T @ est.base_velocity_world
+        return f_body, v_body, healthy
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        f_obs, v_obs, healthy = self._observe(env)
+        residual = np.zeros((env.num_envs, 3))
+        if healthy.any():
+            residual[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
+        env.command_offset[:] = residual if self.feed_back else 0.0
+        actions, f, v = _low_step(self.policy, obs["history"])
+        return actions, {
+            "force_learned_body": f,
+            "velocity_learned_body": v,
+            "force_observer_body": f_obs,
+            "velocity_observer_body": v_obs,
+            "residual": residual,
+            "mode": np.where(healthy, 0, 1),
+        }
+
+
+def _rotmat_wxyz(q: np.ndarray) -> np.ndarray:
+    from hybrid_hac.robot import quat_to_rotmat_wxyz
+
+    return quat_to_rotmat_wxyz(np.asarray(q, float))
+
+
+class HacHybridController:
+    """The supervised ``HybridController`` (one per robot) driving the environment.
+
+    Each robot's controller gets the last physics sample of the previous policy step
+    (5 ms before the observation instant; at the first step a sample built from the
+    reset state with zero torque) and the scheduled command; its joint targets are
+    turned back into env actions ``(q* - q_default) / action_scale``. It builds its
+    own (noise-free) observation history. Limitation: the environment's PD gains are
+    fixed, so the SAFE mode's softer gains are not applied in simulation (the hold
+    targets are).
+
+    Args:
+        factory: ``() -> HybridController`` (a fresh one per robot).
+        name: registry name.
+    """
+
+    modes: tuple[str, ...] = ("learned", "analytic", "no_compliance", "safe")
+
+    def __init__(self, factory: Callable[[], Any], name: str = "hac-hybrid"):
+        self.factory = factory
+        self.name = name
+        self.controllers: list = []
+
+    def reset(self, env) -> None:
+        self.controllers = [self.factory() for _ in range(env.num_envs)]
+        env.command_offset[:] = 0.0
+
+    def _first_sample(self, env, i: int):
+        from hybrid_hac.estimation.types import ProprioSample
+
+        sl, lay = env.sl, env.layout
+        qpos = env.state[i, sl.qpos]
+        qvel = env.state[i, sl.qvel]
+        quat = qpos[3:7] / np.linalg.norm(qpos[3:7])
+        R = _rotmat_wxyz(quat)
+        return ProprioSample(
+            joint_pos=qpos[lay.qpos_joints].copy(),
+            joint_vel=qvel[lay.qvel_joints].copy(),
+            joint_torque=np.zeros(12),
+            gyro=qvel[3:6].copy(),
+            accel=R.T @ np.array([0.0, 0.0, 9.81]),
+            quat_wxyz=quat,
+            timestamp=0.0,
+        )
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        n = env.num_envs
+        proprio = env.proprio()
+        actions = np.zeros((n, 12))
+        f_l = np.full((n, 3), np.nan)
+        v_l = np.full((n, 3), np.nan)
+        f_o = np.full((n, 3), np.nan)
+        v_o = np.full((n, 3), np.nan)
+        residual = np.zeros((n, 3))
+        mode = np.full(n, -1)
+        q0 = env.robot.default_joint_pos
+        scale = env.cfg.action_scale
+        for i, c in enumerate(self.controllers):
+            if env.episode_step[i] == 0 or not proprio:
+                c.reset()
+                sample = self._first_sample(env, i)
+            else:
+                sample = _sample(proprio, i, proprio["time"].shape[1] - 1, False)
+            out = c.step(sample, env.commands[i])
+            actions[i] = (np.asarray(out.joint_targets) - q0) / scale
+            residual[i] = out.residual
+            mode[i] = self.modes.index(str(out.mode)) if str(out.mode) in self.modes else -1
+            if out.learned is not None:
+                f_l[i] = out.learned.force_body
+                R = _rotmat_wxyz(sample.quat_wxyz)
+                v_l[i] = R.T @ out.learned.base_velocity_world
+            f_o[i] = out.observer.force_body
+            R = _rotmat_wxyz(sample.quat_wxyz)
+            v_o[i] = R.T @ out.observer.base_velocity_world
+        return actions, {
+            "force_learned_body": f_l,
+            "velocity_learned_body": v_l,
+            "force_observer_body": f_o,
+            "velocity_observer_body": v_o,
+            "residual": residual,
+            "mode": mode,
+        }
+
+
+# --------------------------------------------------------------------- registry
+def _law(h: HighLevelSpec):
+    from hybrid_hac.compliance import AdmittanceLaw
+
+    return AdmittanceLaw(alpha=h.alpha, beta=h.beta, form=h.form, max_correction=h.max_correction)
+
+
+def _load_low(scenario: Scenario, low: str | Path | None, policy):
+    if policy is not None:
+        return policy
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    path = resolve_checkpoint(low or scenario.low_checkpoint, DEFAULT_LOW, "low-level")
+    pol, _, _ = load_low_level_policy(path)
+    return pol
+
+
+def _make_low(scenario, low, high, policy):
+    return HacLowController(_load_low(scenario, low, policy))
+
+
+def _make_analytic(scenario, low, high, policy):
+    return HacAnalyticController(
+        _load_low(scenario, low, policy), _law(scenario.high_level), scenario.high_level.feed_back
+    )
+
+
+def _make_hac(scenario, low, high, policy):
+    ref = high or scenario.high_checkpoint
+    try:
+        path = resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
+    except CheckpointError as exc:
+        raise CheckpointError(
+            f"controller 'hac' needs a trained high-level policy: {exc} "
+            "(stage two is not trained yet; train it and pass --high)"
+        ) from exc
+    raise ConfigError(
+        f"controller 'hac': evaluating the learned high level alone ({path}) is not wired "
+        "yet; use 'hac-hybrid' with that checkpoint"
+    )
+
+
+def _make_hybrid(scenario, low, high, policy):
+    try:
+        from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+    except ImportError as exc:
+        raise ConfigError(
+            "controller 'hac-hybrid' needs hybrid_hac.compliance.controller.HybridController, "
+            f"which cannot be imported: {exc}"
+        ) from exc
+    from hybrid_hac.rl.high_level import load_high_level_policy
+    from hybrid_hac.robot import load_robot
+
+    low_policy = _load_low(scenario, low, policy)
+    high_policy, conditioned = None, False
+    ref = high or scenario.high_checkpoint
+    if ref is not None:  # an explicit high level must exist; the default may be absent
+        high_policy, meta = load_high_level_policy(
+            resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
+        )
+        conditioned = bool(meta.get("impedance_conditioned", False))
+    elif (_ASSETS / f"{DEFAULT_HIGH}.pt").is_file():
+        high_policy, meta = load_high_level_policy(_ASSETS / f"{DEFAULT_HIGH}.pt")
+        conditioned = bool(meta.get("impedance_conditioned", False))
+    else:
+        log.info("hac-hybrid: no high-level checkpoint; the best mode is ANALYTIC")
+    h = scenario.high_level
+    cfg = ControllerConfig(alpha=h.alpha, beta=h.beta, form=h.form, max_correction=h.max_correction)
+    robot = load_robot("go1")
+
+    def factory():
+        return HybridController(robot, low_policy, high_policy, cfg, conditioned)
+
+    return HacHybridController(factory)
+
+
+CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "hac-low": _make_low,
+    "hac-analytic": _make_analytic,
+    "hac": _make_hac,
+    "hac-hybrid": _make_hybrid,
+}
+"""name -> factory ``(scenario, low, high, policy) -> Controller``."""
+assert tuple(CONTROLLERS) == CONTROLLER_NAMES
+
+
+def make_controller(
+    name: str,
+    scenario: Scenario,
+    low: str | Path | None = None,
+    high: str | Path | None = None,
+    policy=None,
+) -> Controller:
+    """Build a registered controller.
+
+    Args:
+        name: one of :data:`CONTROLLERS`.
+        scenario: supplies the high-level settings and default checkpoints.
+        low: low-level checkpoint (path or shipped name); default the scenario's, then
+            ``go1_low``.
+        high: high-level checkpoint, likewise (``go1_high``).
+        policy: an already built low-level ``HacActorCritic`` (e.g. randomly
+            initialised for tests); overrides ``low``.
+
+    Raises:
+        ConfigError: unknown name, or a controller that cannot be built yet.
+        CheckpointError: a checkpoint that is missing or does not fit.
+    """
+    if name not in CONTROLLERS:
+        raise ConfigError(f"controller: unknown {name!r}; expected one of {list(CONTROLLERS)}")
+    return CONTROLLERS[name](scenario, low, high, policy)

@@ -1,0 +1,505 @@
+"""Evaluation scenarios: typed, validated descriptions of the paper's experiments.
+
+A scenario is a TOML file (read with :mod:`tomllib`) whose keys are the fields of
+:class:`Scenario`; :func:`load_scenario` takes a shipped name (``table2-instant``,
+``compliance``, ...; see :func:`available_scenarios`) or a path. Unknown keys, wrong
+types and inconsistent times are :class:`~hybrid_hac.errors.ConfigError` naming the
+key (``disturbances.segments[1].end``).
+
+Example::
+
+    name = "push"
+    episode_length = 6.0
+    num_envs = 4
+    controllers = ["hac-low", "hac-analytic"]
+
+    [[commands]]
+    start = 0.0
+    command = [1.0, 0.0, 0.0]
+
+    [[disturbances.segments]]
+    start = 2.0
+    end = 4.0
+    force = [0.0, 30.0, 0.0]
+    frame = "world"
+
+Times are episode times [s]; every robot's episode starts at t = 0 (the runner
+tracks only the first episode of each robot).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from hybrid_hac.config import from_dict
+from hybrid_hac.errors import ConfigError
+from hybrid_hac.sim.config import (
+    TERRAIN_TYPES,
+    CommandConfig,
+    DisturbanceConfig,
+    DomainRandConfig,
+    EnvConfig,
+    NoiseConfig,
+    TerrainConfig,
+)
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "CommandPhase",
+    "DisturbanceSpec",
+    "ForceSegmentSpec",
+    "HighLevelSpec",
+    "ImpulseSpec",
+    "RandomCommandSpec",
+    "RandomProtocol",
+    "Scenario",
+    "TerrainSpec",
+    "available_scenarios",
+    "load_scenario",
+    "scenario_env_config",
+    "scenario_from_dict",
+]
+
+CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid")
+"""Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
+
+Frame = Literal["world", "trunk"]
+
+
+@dataclass(frozen=True)
+class CommandPhase:
+    """One piece of the piecewise-constant velocity command.
+
+    Attributes:
+        start: episode time the command starts [s]; it holds until the next phase.
+        command: ``[vx, vy, wz]`` in the trunk yaw frame [m/s, m/s, rad/s].
+    """
+
+    start: float = 0.0
+    command: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RandomCommandSpec:
+    """Per-robot random commands (the training sampler, uniform, no curriculum).
+
+    Attributes:
+        vx_range: [m/s].
+        vy_range: [m/s].
+        wz_range: [rad/s].
+        resample_time: a new command is drawn this often [s].
+        zero_command_prob: share of standing (zero) commands.
+    """
+
+    vx_range: tuple[float, float] = (-1.0, 1.0)
+    vy_range: tuple[float, float] = (-0.5, 0.5)
+    wz_range: tuple[float, float] = (-1.0, 1.0)
+    resample_time: float = 10.0
+    zero_command_prob: float = 0.1
+
+
+@dataclass(frozen=True)
+class ForceSegmentSpec:
+    """A constant force on the trunk centre of mass.
+
+    Attributes:
+        start: [s].
+        end: [s], after ``start``; ``inf`` (the default) lasts to the end.
+        force: ``(3,)`` [N].
+        frame: ``"world"`` or ``"trunk"``.
+    """
+
+    start: float = 0.0
+    end: float = math.inf
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frame: Frame = "world"
+
+
+@dataclass(frozen=True)
+class ImpulseSpec:
+    """An instantaneous change of the trunk velocity.
+
+    Attributes:
+        time: [s].
+        lin_vel: ``(3,)`` velocity change [m/s].
+        ang_vel: ``(3,)`` angular-velocity change [rad/s].
+        frame: ``"world"`` or ``"trunk"``.
+    """
+
+    time: float = 0.0
+    lin_vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ang_vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frame: Frame = "world"
+
+
+@dataclass(frozen=True)
+class RandomProtocol:
+    """Per-robot random disturbances at a fixed period (the paper's Table II protocols).
+
+    Events come at ``start, start + period, ...``. ``kind = "impulse"``: each event is a
+    velocity impulse of uniform magnitude in [0, ``impulse_lin_max``] (direction with a
+    vertical part up to 0.3 of it) and an angular one in [0, ``impulse_ang_max``]
+    (uniform direction), world frame, as in training. ``kind = "force"``: each event
+    re-draws a sustained world-frame force of uniform magnitude in [0, ``force_max``]
+    (vertical part up to ``force_vertical_ratio``), held until the next event. Draws
+    are per robot, from the scenario seed, and identical for every controller.
+
+    Attributes:
+        kind: ``"impulse"`` or ``"force"``.
+        period: time between events [s] (paper: 3).
+        start: time of the first event [s].
+        force_max: [N] (training: 50).
+        force_vertical_ratio: bound of the vertical share of the force direction.
+        impulse_lin_max: [m/s] (training: 1.5).
+        impulse_ang_max: [rad/s] (training: 1.5).
+    """
+
+    kind: Literal["impulse", "force"] = "impulse"
+    period: float = 3.0
+    start: float = 3.0
+    force_max: float = 50.0
+    force_vertical_ratio: float = 0.3
+    impulse_lin_max: float = 1.5
+    impulse_ang_max: float = 1.5
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """Scripted disturbances (same for every robot) and an optional random protocol.
+
+    Attributes:
+        segments: sustained forces; overlapping segments add up.
+        impulses: velocity impulses.
+        random: a per-robot random protocol added to the scripted part, or ``None``.
+    """
+
+    segments: tuple[ForceSegmentSpec, ...] = ()
+    impulses: tuple[ImpulseSpec, ...] = ()
+    random: RandomProtocol | None = None
+
+    @property
+    def empty(self) -> bool:
+        """No disturbance at all."""
+        return not self.segments and not self.impulses and self.random is None
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """The ground (see :class:`~hybrid_hac.sim.config.TerrainConfig`).
+
+    Attributes:
+        types: terrain types, shared equally among the robots; ``["flat"]`` is a plane
+            (no tile border).
+        level: difficulty level of every tile, or ``None`` to draw one per robot in
+            ``[0, max_level]``.
+        max_level: see ``level``.
+        num_levels: levels of the type's difficulty scale.
+        size: tile side [m]; a robot that walks past its tile's border (0.3 m inside)
+            times out (counted as survived, its episode ends there).
+        slope_max: slope of the hardest slope [rise/run] (0 makes ``rough_slope`` a
+            rough flat ground).
+        rough_noise: (easiest, hardest) amplitude of the roughness [m].
+        variants: random tiles per (type, level).
+    """
+
+    types: tuple[str, ...] = ("flat",)
+    level: int | None = 0
+    max_level: int = 4
+    num_levels: int = 10
+    size: float = 8.0
+    slope_max: float = 0.4
+    rough_noise: tuple[float, float] = (0.02, 0.08)
+    variants: int = 2
+
+
+@dataclass(frozen=True)
+class HighLevelSpec:
+    """The compliance layer's settings (``hac-analytic``, ``hac``, ``hac-hybrid``).
+
+    Attributes:
+        alpha: force threshold of the admittance law [N].
+        beta: virtual impedance [N s/m]; slope 1/beta [(m/s)/N].
+        form: ``"paper"`` (jumps to 2 alpha/beta at the threshold) or ``"continuous"``.
+        max_correction: bound on |a'_xy| [m/s], or ``None``.
+        feed_back: write the correction into the command the low level sees; False
+            only records it (the paper's compliance-characteristic experiment).
+    """
+
+    alpha: float = 10.0
+    beta: float = 10.0
+    form: Literal["paper", "continuous"] = "paper"
+    max_correction: float | None = 1.5
+    feed_back: bool = True
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One evaluation experiment.
+
+    Attributes:
+        name: short identifier (file stem for shipped scenarios).
+        description: what it reproduces.
+        num_envs: robots in parallel (the CLI's ``--num-envs`` overrides it).
+        episode_length: [s]; every robot runs one episode of this length.
+        seed: seed of the environment and of the random disturbance draws.
+        terrain: the ground.
+        commands: piecewise-constant command, phases by increasing ``start``, the
+            first at 0.
+        random_commands: per-robot random commands instead of ``commands``.
+        disturbances: forces and impulses on the trunk.
+        noise: sensor noise on the policy observation (training's levels).
+        randomization: domain randomization (training's ranges).
+        controllers: names from :data:`CONTROLLER_NAMES`, run one after the other on
+            the same seeds.
+        high_level: compliance-layer settings.
+        low_checkpoint: low-level policy checkpoint (path or shipped name);
+            ``None`` = the shipped ``go1_low``.
+        high_checkpoint: high-level checkpoint (path or shipped name) for ``hac`` /
+            ``hac-hybrid``; ``None`` = the shipped ``go1_high``.
+        num_threads: threads stepping MuJoCo (0 = all cores).
+    """
+
+    name: str = ""
+    description: str = ""
+    num_envs: int = 16
+    episode_length: float = 20.0
+    seed: int = 0
+    terrain: TerrainSpec = field(default_factory=TerrainSpec)
+    commands: tuple[CommandPhase, ...] = (CommandPhase(),)
+    random_commands: RandomCommandSpec | None = None
+    disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    noise: bool = True
+    randomization: bool = True
+    controllers: tuple[str, ...] = ("hac-low",)
+    high_level: HighLevelSpec = field(default_factory=HighLevelSpec)
+    low_checkpoint: str | None = None
+    high_checkpoint: str | None = None
+    num_threads: int = 0
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def command_at(self, t: float) -> tuple[float, float, float]:
+        """The scheduled command at episode time ``t`` [s]."""
+        cmd = self.commands[0].command
+        for ph in self.commands:
+            if t + 1e-9 >= ph.start:
+                cmd = ph.command
+        return cmd
+
+    def phase_bounds(self) -> list[tuple[float, float]]:
+        """Phases for per-phase metrics: ``[(start, end), ...]`` [s] split at every
+        command change and every scripted disturbance start, end and impulse."""
+        cuts = {0.0, self.episode_length}
+        if self.random_commands is None:
+            cuts.update(ph.start for ph in self.commands)
+        for s in self.disturbances.segments:
+            cuts.update((s.start, s.end))
+        cuts.update(i.time for i in self.disturbances.impulses)
+        pts = sorted(c for c in cuts if 0.0 <= c <= self.episode_length)
+        return [(a, b) for a, b in itertools.pairwise(pts) if b - a > 1e-9]
+
+
+def _err(key: str, msg: str) -> ConfigError:
+    return ConfigError(f"{key}: {msg}")
+
+
+def _validate(s: Scenario) -> None:
+    if not s.name:
+        raise _err("name", "expected a non-empty string")
+    if s.num_envs < 1:
+        raise _err("num_envs", f"expected >= 1, got {s.num_envs}")
+    if not s.episode_length > 0:
+        raise _err("episode_length", f"expected > 0 [s], got {s.episode_length}")
+    if s.num_threads < 0:
+        raise _err("num_threads", f"expected >= 0, got {s.num_threads}")
+    if not s.commands:
+        raise _err("commands", "expected at least one phase")
+    if s.commands[0].start != 0.0:
+        raise _err(
+            "commands[0].start", f"the first phase must start at 0, got {s.commands[0].start}"
+        )
+    for i in range(1, len(s.commands)):
+        a, b = s.commands[i - 1].start, s.commands[i].start
+        if not b > a:
+            raise _err(f"commands[{i}].start", f"expected after the previous phase's {a}, got {b}")
+    if s.random_commands is not None:
+        rc = s.random_commands
+        for k in ("vx_range", "vy_range", "wz_range"):
+            lo, hi = getattr(rc, k)
+            if lo > hi:
+                raise _err(f"random_commands.{k}", f"expected [low, high], got [{lo}, {hi}]")
+        if not rc.resample_time > 0:
+            raise _err("random_commands.resample_time", f"expected > 0 [s], got {rc.resample_time}")
+        if not 0.0 <= rc.zero_command_prob <= 1.0:
+            raise _err("random_commands.zero_command_prob", "expected in [0, 1]")
+    d = s.disturbances
+    for i, seg in enumerate(d.segments):
+        if seg.start < 0:
+            raise _err(f"disturbances.segments[{i}].start", f"expected >= 0 [s], got {seg.start}")
+        if not seg.end > seg.start:
+            raise _err(
+                f"disturbances.segments[{i}].end",
+                f"must be after start ({seg.start} s), got {seg.end} s",
+            )
+    for i, imp in enumerate(d.impulses):
+        if imp.time < 0:
+            raise _err(f"disturbances.impulses[{i}].time", f"expected >= 0 [s], got {imp.time}")
+    if d.random is not None:
+        r = d.random
+        if not r.period > 0:
+            raise _err("disturbances.random.period", f"expected > 0 [s], got {r.period}")
+        if r.start < 0:
+            raise _err("disturbances.random.start", f"expected >= 0 [s], got {r.start}")
+        for k in ("force_max", "impulse_lin_max", "impulse_ang_max"):
+            if getattr(r, k) < 0:
+                raise _err(f"disturbances.random.{k}", f"expected >= 0, got {getattr(r, k)}")
+        if not 0.0 <= r.force_vertical_ratio <= 1.0:
+            raise _err("disturbances.random.force_vertical_ratio", "expected in [0, 1]")
+    t = s.terrain
+    unknown = [x for x in t.types if x not in TERRAIN_TYPES]
+    if unknown or not t.types:
+        raise _err("terrain.types", f"unknown {unknown}; expected some of {list(TERRAIN_TYPES)}")
+    if t.num_levels < 1:
+        raise _err("terrain.num_levels", f"expected >= 1, got {t.num_levels}")
+    if t.level is not None and not 0 <= t.level < t.num_levels:
+        raise _err("terrain.level", f"expected 0..{t.num_levels - 1} or absent, got {t.level}")
+    if not 0 <= t.max_level < t.num_levels:
+        raise _err("terrain.max_level", f"expected 0..{t.num_levels - 1}, got {t.max_level}")
+    if not t.size > 1.0:
+        raise _err("terrain.size", f"expected > 1 [m], got {t.size}")
+    if t.variants < 1:
+        raise _err("terrain.variants", f"expected >= 1, got {t.variants}")
+    if not s.controllers:
+        raise _err("controllers", f"expected at least one of {list(CONTROLLER_NAMES)}")
+    for i, c in enumerate(s.controllers):
+        if c not in CONTROLLER_NAMES:
+            raise _err(
+                f"controllers[{i}]", f"unknown {c!r}; expected one of {list(CONTROLLER_NAMES)}"
+            )
+    h = s.high_level
+    if h.alpha < 0:
+        raise _err("high_level.alpha", f"expected >= 0 [N], got {h.alpha}")
+    if not h.beta > 0:
+        raise _err("high_level.beta", f"expected > 0 [N s/m], got {h.beta}")
+    if h.max_correction is not None and not h.max_correction > 0:
+        raise _err(
+            "high_level.max_correction", f"expected > 0 [m/s] or absent, got {h.max_correction}"
+        )
+
+
+def scenario_from_dict(data: dict, default_name: str = "") -> Scenario:
+    """A :class:`Scenario` from a mapping (a parsed TOML file).
+
+    Raises:
+        ConfigError: unknown key, wrong type or inconsistent value; the message names
+            the key.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"scenario: expected a table, got {data!r}")
+    if "name" not in data and default_name:
+        data = {**data, "name": default_name}
+    try:
+        return from_dict(Scenario, data)
+    except TypeError as exc:  # a dataclass refused its arguments
+        raise ConfigError(f"scenario: {exc}") from exc
+
+
+def _shipped_dir():
+    return resources.files("hybrid_hac.eval") / "scenarios"
+
+
+def available_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(
+        p.name[: -len(".toml")] for p in _shipped_dir().iterdir() if p.name.endswith(".toml")
+    )
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a shipped scenario by name, or a TOML file by path.
+
+    Raises:
+        ConfigError: unknown name (the message lists the shipped ones), a file that is
+            not valid TOML, or an invalid scenario.
+    """
+    p = Path(name_or_path)
+    if p.is_file():
+        text = p.read_bytes()
+        stem, where = p.stem, str(p)
+    else:
+        f = _shipped_dir() / f"{name_or_path}.toml"
+        if not f.is_file():
+            raise ConfigError(
+                f"scenario {str(name_or_path)!r}: not a file and not a shipped scenario "
+                f"(shipped: {', '.join(available_scenarios())})"
+            )
+        text = f.read_bytes()
+        stem, where = str(name_or_path), f"shipped scenario {name_or_path}"
+    try:
+        data = tomllib.loads(text.decode())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+    try:
+        return scenario_from_dict(data, default_name=stem)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
+def scenario_env_config(s: Scenario, num_envs: int | None = None) -> EnvConfig:
+    """The :class:`~hybrid_hac.sim.config.EnvConfig` of a scenario.
+
+    Commands come from the schedule (the runner writes them every step; the sampler is
+    fixed to the first phase) or from the uniform sampler of ``random_commands``;
+    terrain curriculum off; disturbance mode ``"scripted"`` (the runner installs the
+    script) or ``"none"``.
+    """
+    t = s.terrain
+    n_types = len(t.types)
+    terrain = TerrainConfig(
+        types=tuple(t.types),
+        proportions=tuple([1.0 / n_types] * n_types),
+        num_levels=t.num_levels,
+        size=t.size,
+        variants=t.variants,
+        curriculum=False,
+        initial_max_level=t.max_level,
+        level=t.level,
+        slope_max=t.slope_max,
+        rough_noise=tuple(t.rough_noise),
+    )
+    if s.random_commands is None:
+        commands = CommandConfig(
+            curriculum=False,
+            fixed=tuple(s.commands[0].command),
+            resample_time=s.episode_length + 1.0,
+            zero_command_prob=0.0,
+        )
+    else:
+        rc = s.random_commands
+        commands = CommandConfig(
+            vx_range=tuple(rc.vx_range),
+            vy_range=tuple(rc.vy_range),
+            wz_range=tuple(rc.wz_range),
+            curriculum=False,
+            resample_time=rc.resample_time,
+            zero_command_prob=rc.zero_command_prob,
+        )
+    return EnvConfig(
+        num_envs=num_envs or s.num_envs,
+        episode_length=s.episode_length,
+        num_threads=s.num_threads,
+        terrain=terrain,
+        commands=commands,
+        domain_rand=DomainRandConfig(enabled=s.randomization),
+        noise=NoiseConfig(enabled=s.noise),
+        disturbances=DisturbanceConfig(
+            mode="none" if s.disturbances.empty else "scripted", curriculum=False
+        ),
+    )

@@ -1,0 +1,96 @@
+"""Metrics on constructed trajectories with hand-worked answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hybrid_hac.eval import metrics as M
+
+
+def test_first_episode_mask_and_survival():
+    # robot 0 fails at step 1 (then reset), robot 1 times out at the end, robot 2 fails last.
+    done = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 1]], bool)
+    failures = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 1]], bool)
+    valid = M.first_episode_mask(done)
+    np.testing.assert_array_equal(valid[:, 0], [True, True, False, False])
+    assert valid[:, 1].all() and valid[:, 2].all()
+    assert M.survival_rate(failures, valid) == pytest.approx(1 / 3)
+    # a failure in a later (unscored) episode does not count
+    failures2 = failures.copy()
+    failures2[3, 0] = True
+    assert M.survival_rate(failures2, valid) == pytest.approx(1 / 3)
+
+
+def test_torque_power_attitude_tracking_hand_worked():
+    # T = 2 steps, N = 2 robots, J = 2 joints; robot 1 invalid at step 1.
+    valid = np.array([[True, True], [True, False]])
+    tau_mean = np.array([[[1.0, 3.0], [2.0, 2.0]], [[5.0, 1.0], [100.0, 100.0]]])
+    tau_max = tau_mean + 1.0
+    t = M.torque_metrics(tau_mean, tau_max, valid)
+    # valid samples: (1,3), (2,2), (5,1)
+    assert t["mean_joint_torque"] == pytest.approx((1 + 3 + 2 + 2 + 5 + 1) / 6)
+    assert t["mean_max_joint_torque"] == pytest.approx((3 + 2 + 5) / 3)
+    assert t["mean_total_joint_torque"] == pytest.approx((4 + 4 + 6) / 3)
+    assert t["peak_joint_torque"] == pytest.approx(6.0)
+    assert t["mean_peak_joint_torque"] == pytest.approx((6 + 3) / 2)
+
+    power = np.array([[10.0, 20.0], [30.0, 1e6]])
+    p = M.power_metrics(power, power / 2, valid)
+    assert p["mean_power"] == pytest.approx(20.0)
+    assert p["mean_positive_power"] == pytest.approx(10.0)
+    assert p["peak_power"] == pytest.approx(30.0)
+
+    # roll of 30 deg about x, pitch of 10 deg about y
+    r30 = [math.cos(math.radians(15)), math.sin(math.radians(15)), 0, 0]
+    p10 = [math.cos(math.radians(5)), 0, math.sin(math.radians(5)), 0]
+    quat = np.array([[r30, p10], [[1, 0, 0, 0], r30]])
+    a = M.attitude_metrics(quat, valid)
+    assert a["max_abs_roll_deg"] == pytest.approx(30.0)
+    assert a["mean_abs_roll_deg"] == pytest.approx(10.0)
+    assert a["max_abs_pitch_deg"] == pytest.approx(10.0)
+
+    v = np.array([[[1.0, 0, 0], [0.0, 0, 0]], [[0.5, 0.5, 0], [9, 9, 9]]])
+    wz = np.array([[0.5, 0.0], [0.0, 9.0]])
+    cmd = np.tile([1.0, 0.0, 0.5], (2, 2, 1))
+    tr = M.tracking_rmse(v, wz, cmd, valid)
+    # squared errors: 0, 1, 0.25 + 0.25  -> mean 0.5
+    assert tr["lin_vel_rmse"] == pytest.approx(math.sqrt(0.5))
+    # yaw: 0, 0.25, 0.25 -> mean 1/6
+    assert tr["yaw_rate_rmse"] == pytest.approx(math.sqrt(1 / 6))
+
+
+def test_estimation_residual_modes_hand_worked():
+    valid = np.array([[True, True], [True, False]])
+    truth = np.zeros((2, 2, 3))
+    est = np.array([[[3.0, 4.0, 0.0], [np.nan] * 3], [[0.0, 0.0, 2.0], [50.0, 0, 0]]])
+    e = M.estimation_rmse(est, truth, valid)
+    # two usable samples: |e|^2 = 25 and 4
+    assert e["rmse"] == pytest.approx(math.sqrt(14.5))
+    assert e["rmse_xy"] == pytest.approx(math.sqrt(12.5))
+    assert e["coverage"] == pytest.approx(2 / 3)
+
+    res = np.array([[[0.3, 0.4, 0.0], [0, 0, 0]], [[1.0, 0, 0.1], [7, 7, 7]]])
+    r = M.residual_metrics(res, valid)
+    assert r["mean_abs_xy"] == pytest.approx(0.5)
+    assert r["max_abs_xy"] == pytest.approx(1.0)
+    assert r["active_share"] == pytest.approx(2 / 3)
+    assert r["mean_dwz"] == pytest.approx(0.1 / 3)
+
+    f = np.array([[[10.0, 0, 0], [0, 20.0, 0]], [[20.0, 0, 0], [1, 1, 1]]])
+    a = np.array([[[1.0, 0, 0], [0, 2.0, 0]], [[2.0, 0, 0], [5, 5, 5]]])
+    assert M.compliance_gain(a, f, valid) == pytest.approx(0.1)
+
+    mode = np.array([[0, 1], [1, 0]])
+    s = M.mode_shares(mode, ("analytic", "no_compliance"), valid)
+    assert s == {"analytic": pytest.approx(1 / 3), "no_compliance": pytest.approx(2 / 3)}
+
+
+def test_empty_masks_give_nan():
+    valid = np.zeros((2, 2), bool)
+    assert math.isnan(
+        M.torque_metrics(np.ones((2, 2, 3)), np.ones((2, 2, 3)), valid)["peak_joint_torque"]
+    )
+    assert math.isnan(M.power_metrics(np.ones((2, 2)), np.ones((2, 2)), valid)["mean_power"])

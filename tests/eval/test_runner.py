@@ -1,0 +1,168 @@
+"""End to end: a user-written scenario file through the runner and the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_hac.config import to_dict
+from hybrid_hac.errors import CheckpointError, ConfigError
+from hybrid_hac.eval import load_scenario, make_controller, run_scenario
+from hybrid_hac.rl.checkpoint import save_checkpoint
+from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
+from hybrid_hac.sim.observations import critic_layout, policy_layout
+
+SCENARIO = """
+name = "tiny-push"
+description = "user scenario: walk, push, pull"
+num_envs = 4
+episode_length = 1.0
+seed = 5
+noise = false
+randomization = false
+controllers = ["hac-low", "hac-analytic"]
+num_threads = 1
+
+[terrain]
+types = ["flat"]
+
+[[commands]]
+start = 0.0
+command = [0.0, 0.0, 0.0]
+
+[[commands]]
+start = 0.5
+command = [0.5, 0.0, 0.0]
+
+[[disturbances.impulses]]
+time = 0.2
+lin_vel = [0.0, 0.3, 0.0]
+
+[[disturbances.segments]]
+start = 0.4
+force = [0.0, 30.0, 0.0]
+frame = "trunk"
+
+[high_level]
+alpha = 5.0
+beta = 20.0
+form = "continuous"
+feed_back = true
+"""
+
+
+def _random_checkpoint(path):
+    torch.manual_seed(0)
+    cfg = LowLevelConfig()
+    pol = policy_layout()
+    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
+    crit = critic_layout(12, cfg.env.history_length, n_scan)
+    ac = build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12))
+    with torch.no_grad():  # a quiet random policy: stands a little longer
+        ac.actor[-1].weight.mul_(0.01)
+    save_checkpoint(
+        {
+            "stage": "low",
+            "config": to_dict(cfg),
+            "layouts": {"policy": pol.signature(), "critic": crit.signature()},
+            "model": ac.state_dict(),
+        },
+        path,
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("eval")
+    (tmp / "tiny.toml").write_text(SCENARIO)
+    ckpt = _random_checkpoint(tmp / "low.pt")
+    scenario = load_scenario(tmp / "tiny.toml")
+    report = run_scenario(scenario, None, tmp / "out", num_envs=2, low=ckpt)
+    return tmp, report
+
+
+def test_report_contents(run):
+    tmp, report = run
+    on_disk = json.loads((tmp / "out" / "metrics.json").read_text())
+    assert on_disk == report
+    assert report["scenario"]["name"] == "tiny-push"
+    assert report["num_envs"] == 2
+    ctrl = report["controllers"]
+    assert set(ctrl) == {"hac-low", "hac-analytic"}
+    for m in ctrl.values():
+        assert m["num_robots"] == 2
+        assert 0.0 <= m["survival_rate"] <= 1.0
+        assert m["mean_joint_torque"] > 0 and m["mean_power"] > 0
+        assert m["mean_max_joint_torque"] >= m["mean_joint_torque"]
+        assert m["mean_total_joint_torque"] == pytest.approx(12 * m["mean_joint_torque"])
+        assert m["peak_joint_torque"] <= 40.0  # within the Go1's torque limits
+        assert m["max_abs_roll_deg"] >= m["mean_abs_roll_deg"] >= 0
+        assert [(p["start"], p["end"]) for p in m["phases"]] == [
+            (0.0, 0.2), (0.2, 0.4), (0.4, 0.5), (0.5, 1.0)
+        ]  # fmt: skip
+        assert m["phases"][3]["command"] == [0.5, 0.0, 0.0]
+        assert m["estimation"]["learned"]["force"]["coverage"] == 1.0
+    low, ana = ctrl["hac-low"], ctrl["hac-analytic"]
+    assert "observer" not in low["estimation"] and "mode_shares" not in low
+    assert low["residual"]["max_abs_xy"] == 0.0
+    obs = ana["estimation"]["observer"]
+    assert obs["force"]["coverage"] > 0.9  # every step but the first
+    assert obs["force"]["rmse"] < 60.0 and obs["velocity"]["rmse"] < 1.0
+    shares = ana["mode_shares"]
+    assert shares["analytic"] + shares["no_compliance"] == pytest.approx(1.0)
+    assert shares["analytic"] > 0.3  # healthy after the observer settles
+    # with the 30 N pull the analytic law commands a sideways correction
+    assert ana["residual"]["max_abs_xy"] > 0.0
+    assert ana["residual"]["max_abs_xy"] <= 1.5 + 1e-9  # max_correction default
+
+
+def test_report_files(run):
+    tmp, _ = run
+    out = tmp / "out"
+    table = (out / "table.md").read_text()
+    assert "| Metrics | hac-low | hac-analytic |" in table
+    assert "Survival rate (%)" in table and "Force est. RMSE, observer (N)" in table
+    for name in ("force_hac-low", "force_hac-analytic", "tracking", "torque_power"):
+        png = out / "plots" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    series = np.load(out / "series_hac-analytic.npz")
+    assert series["tau_abs_mean"].shape[1:] == (2, 12)
+    assert series["est_force_observer_body"].shape[1:] == (2, 3)
+    # the scheduled command switches at 0.5 s
+    np.testing.assert_allclose(series["command"][0, 0], [0, 0, 0])
+    if series["valid"][30, 0]:
+        np.testing.assert_allclose(series["command"][30, 0], [0.5, 0, 0])
+
+
+def test_missing_checkpoints_are_clear_errors(tmp_path):
+    s = load_scenario("cable-pulley")
+    with pytest.raises(CheckpointError, match=r"low-level checkpoint .*not found"):
+        make_controller("hac-low", s, low=tmp_path / "nope.pt")
+    with pytest.raises(CheckpointError, match=r"controller 'hac' needs a trained high-level"):
+        make_controller("hac", s, high=tmp_path / "nope_high.pt")
+    with pytest.raises(ConfigError, match="unknown 'pid'"):
+        make_controller("pid", s)
+
+
+def test_cli_eval_with_a_user_file(tmp_path, capsys):
+    import argparse
+
+    from hybrid_hac.eval.cli import register
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(SCENARIO.replace("episode_length = 1.0", "episode_length = 0.3"))
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(
+        ["eval", str(path), "--controllers", "hac-low", "--num-envs", "1", "--random-init",
+         "--no-plots", "--out", str(tmp_path / "o")]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "| Metrics | hac-low |" in out
+    report = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert list(report["controllers"]) == ["hac-low"]

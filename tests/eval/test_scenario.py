@@ -1,0 +1,151 @@
+"""Scenario files: validation errors name the key; every shipped scenario parses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_hac.errors import ConfigError
+from hybrid_hac.eval.disturbance import PerRobotScript, build_script
+from hybrid_hac.eval.scenario import (
+    available_scenarios,
+    load_scenario,
+    scenario_env_config,
+    scenario_from_dict,
+)
+from hybrid_hac.sim.disturbances import DisturbanceScript
+
+SHIPPED = ("table2-instant", "table2-constant", "tracking-ablation", "compliance", "cable-pulley")
+
+
+def test_shipped_scenarios_are_registered():
+    assert set(SHIPPED) <= set(available_scenarios())
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_scenario_parses_and_builds_an_env_config(name):
+    s = load_scenario(name)
+    assert s.name == name
+    cfg = scenario_env_config(s, num_envs=3)
+    assert cfg.num_envs == 3
+    assert cfg.episode_length == s.episode_length
+    assert cfg.terrain.curriculum is False
+    assert s.phase_bounds()[0][0] == 0.0 and s.phase_bounds()[-1][1] == s.episode_length
+
+
+def test_paper_numbers_in_the_shipped_scenarios():
+    cp = load_scenario("cable-pulley")
+    assert cp.commands[0].command == (0.0, 0.0, 0.0)
+    assert cp.disturbances.segments[0].force[1] == pytest.approx(4.5 * 9.81, abs=0.05)
+    assert cp.episode_length == 10.0
+    comp = load_scenario("compliance")
+    assert comp.high_level.feed_back is False
+    assert [g.force[0] for g in comp.disturbances.segments] == [15.0, 30.0]
+    assert comp.commands[0].command == (1.0, 0.0, 0.5)
+    tr = load_scenario("tracking-ablation")
+    assert tr.disturbances.impulses[0].time == 2.0
+    assert tr.disturbances.impulses[0].lin_vel[0] == 2.5
+    seg = tr.disturbances.segments[0]
+    assert (seg.start, seg.end, seg.force[0]) == (5.0, 8.0, -30.0)
+    for name, kind in (("table2-instant", "impulse"), ("table2-constant", "force")):
+        s = load_scenario(name)
+        assert s.episode_length == 20.0 and s.disturbances.random.kind == kind
+        assert s.disturbances.random.period == 3.0
+
+
+def test_bad_type_names_the_key():
+    with pytest.raises(ConfigError, match=r"num_envs: expected an integer"):
+        scenario_from_dict({"name": "x", "num_envs": "many"})
+    with pytest.raises(ConfigError, match=r"disturbances\.segments\[0\]\.force"):
+        scenario_from_dict({"name": "x", "disturbances": {"segments": [{"force": "big"}]}})
+
+
+def test_unknown_key_names_the_key():
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['episode_len'\]"):
+        scenario_from_dict({"name": "x", "episode_len": 3.0})
+    with pytest.raises(ConfigError, match=r"terrain: unknown key\(s\) \['kind'\]"):
+        scenario_from_dict({"name": "x", "terrain": {"kind": "flat"}})
+
+
+def test_end_before_start_names_the_key():
+    bad = {"name": "x", "disturbances": {"segments": [{"start": 5.0, "end": 3.0}]}}
+    with pytest.raises(ConfigError, match=r"disturbances\.segments\[0\]\.end: must be after"):
+        scenario_from_dict(bad)
+
+
+def test_other_inconsistencies_name_the_key():
+    with pytest.raises(ConfigError, match=r"commands\[2\]\.start: expected after"):
+        scenario_from_dict(
+            {"name": "x", "commands": [{"start": 0.0}, {"start": 2.0}, {"start": 1.0}]}
+        )
+    with pytest.raises(ConfigError, match=r"commands\[0\]\.start"):
+        scenario_from_dict({"name": "x", "commands": [{"start": 1.0}]})
+    with pytest.raises(ConfigError, match=r"controllers\[0\]: unknown 'pid'"):
+        scenario_from_dict({"name": "x", "controllers": ["pid"]})
+    with pytest.raises(ConfigError, match=r"high_level\.beta"):
+        scenario_from_dict({"name": "x", "high_level": {"beta": 0.0}})
+
+
+def test_file_errors_name_the_file_and_key(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('num_envs = 2\n[[disturbances.impulses]]\ntime = "soon"\n')
+    with pytest.raises(ConfigError, match=r"mine\.toml: disturbances\.impulses\[0\]\.time"):
+        load_scenario(p)
+    with pytest.raises(ConfigError, match="shipped: "):
+        load_scenario("no-such-scenario")
+
+
+def test_command_schedule_is_piecewise_constant():
+    s = scenario_from_dict(
+        {
+            "name": "x",
+            "commands": [
+                {"start": 0.0, "command": [0.5, 0, 0]},
+                {"start": 1.0, "command": [1.0, 0, 0.2]},
+            ],
+        }
+    )
+    assert s.command_at(0.0) == (0.5, 0.0, 0.0)
+    assert s.command_at(0.98) == (0.5, 0.0, 0.0)
+    assert s.command_at(1.0) == (1.0, 0.0, 0.2)
+
+
+def test_per_robot_random_protocols():
+    base = {"name": "x", "episode_length": 10.0, "num_envs": 5}
+    forces = scenario_from_dict(
+        {**base, "disturbances": {"random": {"kind": "force", "period": 3.0, "start": 1.0}}}
+    )
+    script = build_script(forces, 5)
+    assert isinstance(script, PerRobotScript)
+    np.testing.assert_allclose(script.event_times, [1.0, 4.0, 7.0])
+    mags = np.linalg.norm(script.forces_world, axis=-1)
+    assert mags.max() <= 50.0 and np.ptp(mags[:, 0]) > 0  # per robot, bounded
+    t = np.array([0.5, 1.0, 3.9, 4.0, 9.9])
+    fw, ft = script.force_at(t)
+    np.testing.assert_allclose(fw[0], 0.0)
+    np.testing.assert_allclose(fw[1], script.forces_world[1, 0])
+    np.testing.assert_allclose(fw[2], script.forces_world[2, 0])
+    np.testing.assert_allclose(fw[3], script.forces_world[3, 1])
+    np.testing.assert_allclose(fw[4], script.forces_world[4, 2])
+    np.testing.assert_allclose(ft, 0.0)
+
+    imp = scenario_from_dict({**base, "disturbances": {"random": {"kind": "impulse"}}})
+    script = build_script(imp, 5)
+    t0 = np.array([2.98, 3.0, 5.0, 2.99, 0.0])
+    pairs = script.impulses_between(t0, t0 + 0.02)
+    hit = sorted(int(np.flatnonzero(m)[0]) for m, _ in pairs)
+    assert hit == [1, 3]
+    for m, i in pairs:
+        r = int(np.flatnonzero(m)[0])
+        np.testing.assert_allclose(i.lin_vel, script.impulse_lin_world[r, 0])
+        assert np.linalg.norm(i.lin_vel) <= 1.5 and np.linalg.norm(i.ang_vel) <= 1.5
+    # same seed, same draws (every controller meets the same disturbances)
+    np.testing.assert_array_equal(build_script(imp, 5).impulse_lin_world, script.impulse_lin_world)
+
+
+def test_scripted_only_gives_a_shared_script():
+    s = load_scenario("cable-pulley")
+    script = build_script(s, 3)
+    assert isinstance(script, DisturbanceScript)
+    _, ft = script.force_at(np.array([1.0, 2.5, 9.0]))
+    np.testing.assert_allclose(ft[:, 1], [0.0, 44.1, 44.1])

@@ -1,0 +1,102 @@
+"""The trainer: resume continues the same run; checkpoints survive SIGKILL; layouts."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from hybrid_hac.errors import CheckpointError
+from hybrid_hac.rl.checkpoint import check_layout, load_checkpoint, save_checkpoint
+from hybrid_hac.rl.train import LowLevelConfig, NetworkConfig, load_low_level_policy, train_low
+from hybrid_hac.sim import EnvConfig
+
+
+def _tiny(samples: int) -> LowLevelConfig:
+    return LowLevelConfig(
+        env=EnvConfig(num_envs=8, num_threads=1),
+        network=NetworkConfig(
+            encoder_hidden=(32,), actor_hidden=(32,), critic_hidden=(32,), decoder_hidden=(16,)
+        ),
+        num_steps_per_env=8,
+        total_samples=samples,
+        seed=3,
+        torch_threads=1,
+        checkpoint_interval_s=1e9,
+    )
+
+
+def test_resume_gives_the_same_next_iteration(tmp_path):
+    per_iter = 8 * 8
+    straight = train_low(_tiny(3 * per_iter), tmp_path / "a", progress=False)
+    first = train_low(_tiny(2 * per_iter), tmp_path / "b", progress=False)
+    resumed = train_low(_tiny(3 * per_iter), tmp_path / "b2", resume=first, progress=False)
+    a = load_checkpoint(straight)
+    b = load_checkpoint(resumed)
+    assert a["iteration"] == b["iteration"] == 3
+    assert a["samples"] == b["samples"] == 3 * per_iter
+    for k, v in a["model"].items():
+        torch.testing.assert_close(b["model"][k], v, rtol=0, atol=0, msg=k)
+    assert a["metrics"]["loss/surrogate"] == b["metrics"]["loss/surrogate"]
+    # and the environment continued from the same state
+    torch.testing.assert_close(b["env"]["arrays"]["state"], a["env"]["arrays"]["state"])
+
+
+def test_sigkill_mid_checkpoint_leaves_the_previous_one_loadable(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint({"stage": "low", "marker": 1, "blob": torch.zeros(10)}, path)
+    code = (
+        "import sys, torch\n"
+        "from hybrid_hac.rl.checkpoint import save_checkpoint\n"
+        "blob = torch.ones(20_000_000)\n"
+        "print('ready', flush=True)\n"
+        "i = 2\n"
+        "while True:\n"
+        f"    save_checkpoint({{'stage': 'low', 'marker': i, 'blob': blob}}, {str(path)!r})\n"
+        "    i += 1\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.4)  # mid-way through writing an 80 MB checkpoint
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ckpt = load_checkpoint(path)  # whatever was last complete
+    assert ckpt["stage"] == "low" and ckpt["marker"] >= 1
+    n = ckpt["blob"].numel()
+    assert n in (10, 20_000_000)
+
+
+def test_checkpoint_with_another_layout_is_refused(tmp_path):
+    from hybrid_hac.config import to_dict
+    from hybrid_hac.sim.observations import policy_layout
+
+    path = tmp_path / "c.pt"
+    sig = policy_layout().signature().replace("joint_pos=12", "joint_pos=11")
+    save_checkpoint(
+        {
+            "stage": "low",
+            "config": to_dict(LowLevelConfig()),
+            "model": {},
+            "layouts": {"policy": sig + ",foot_forces=12"},
+        },
+        path,
+    )
+    ckpt = load_checkpoint(path)
+    with pytest.raises(CheckpointError, match=r"part 'joint_pos' has size 11, expected 12"):
+        check_layout(ckpt, "policy", policy_layout().signature(), str(path))
+    with pytest.raises(CheckpointError, match=r"unexpected part 'foot_forces'"):
+        load_low_level_policy(path)
+
+
+def test_not_a_checkpoint(tmp_path):
+    bad = tmp_path / "x.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(bad)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
