@@ -19,8 +19,9 @@ schedule keeps the step size in check either way). The supervised weights are
 w1 = w2 = 1 (velocity in m/s, force in units of ``force_scale`` = 20 N) and
 w3 = 0.02 for the reconstruction term: |o_{t+1} - o_hat_{t+1}|^2 sums 71
 normalized components and starts near 45, and with the global gradient-norm clip
-at 1.0 it would otherwise drown the PPO gradient; 0.02 makes it about 1.4 x the per-component mean squared error. ``torch_threads``
-is 2 (the two cores alternate between MuJoCo's rollout threads and torch).
+at 1.0 it would otherwise drown the PPO gradient; 0.02 makes it about 1.4 x the
+per-component mean squared error. ``torch_threads`` is 2 (the two cores alternate
+between MuJoCo's rollout threads and torch).
 """
 
 from __future__ import annotations
