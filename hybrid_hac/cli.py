@@ -84,6 +84,33 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_high(args: argparse.Namespace) -> int:
+    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.rl.high_level_train import HighLevelTrainConfig, train_high
+
+    cfg = from_dict(HighLevelTrainConfig, _load_toml(args.config))
+    changes: dict = {}
+    for key, val in (
+        ("low_checkpoint", args.low),
+        ("alpha", args.alpha),
+        ("beta", args.beta),
+        ("form", args.form),
+        ("total_samples", args.samples),
+        ("seed", args.seed),
+        ("max_wall_time_s", args.max_wall_time),
+    ):
+        if val is not None:
+            changes[key] = val
+    if args.conditioned:
+        changes["conditioned"] = True
+    if args.num_envs is not None:
+        changes["env"] = replace(cfg.env, num_envs=args.num_envs)
+    cfg = replace(cfg, **changes)
+    path = train_high(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    log.info("checkpoint: %s", path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every working subcommand."""
     from hybrid_hac.robot import available_robots
@@ -114,6 +141,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_low)
+
+    p = tsub.add_parser("high", help="stage two: the residual-command compliance policy")
+    p.add_argument("--config", help="TOML file of HighLevelTrainConfig fields")
+    p.add_argument("--low", help="frozen low-level checkpoint (path or shipped name)")
+    p.add_argument("--alpha", type=float, help="force threshold [N]")
+    p.add_argument("--beta", type=float, help="virtual impedance [N s/m]")
+    p.add_argument("--form", choices=["paper", "continuous"], help="admittance-law form")
+    p.add_argument("--conditioned", action="store_true", help="(alpha, beta) in the observation")
+    p.add_argument("--samples", type=int, help="total robot-steps")
+    p.add_argument("--num-envs", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--max-wall-time", type=float)
+    p.add_argument("--resume", help="checkpoint to continue from")
+    p.add_argument("--out", default="runs/high", help="output folder")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_train_high)
 
     p = sub.add_parser("export", help="export policies to ONNX and TorchScript (+ JSON layout)")
     p.add_argument("--low", default="go1_low", help="low-level checkpoint (path or shipped name)")

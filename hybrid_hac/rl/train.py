@@ -57,6 +57,7 @@ __all__ = [
     "NetworkConfig",
     "build_actor_critic",
     "load_low_level_policy",
+    "policy_checkpoint",
     "train_low",
 ]
 
@@ -436,3 +437,15 @@ def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelCon
     ac.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
     return ac, cfg, meta
+
+
+def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = None) -> Path:
+    """Write the deployable part of a training checkpoint (weights, config, layouts,
+    provenance and last metrics; no optimizer or simulator state) to ``dst``."""
+    ckpt = load_checkpoint(src)
+    keep = ("stage", "config", "layouts", "model", "iteration", "samples", "wall_time_s")
+    out = {k: ckpt[k] for k in keep if k in ckpt}
+    out["code_version"] = ckpt.get("code_version", "")
+    out["metrics"] = ckpt.get("metrics", {})
+    out.update(extra or {})
+    return save_checkpoint(out, dst)

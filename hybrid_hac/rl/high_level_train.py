@@ -1,0 +1,510 @@
+"""Stage two: the high-level residual-command policy against the admittance target.
+
+The low-level policy is frozen and part of the environment (:class:`HighLevelEnv`):
+each 50 Hz step the residual policy sees ``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1},
+a_{t-1}]`` (plus ``[alpha, beta]`` when impedance-conditioned), outputs ``a'_t``, the
+low level tracks ``c*_t = c_t + a'_t`` (its deterministic action), and the reward is
+the low-level table with the paper's modified tracking terms
+(:data:`~hybrid_hac.sim.rewards.HIGH_LEVEL_TERMS`) plus ``w_comp * r_comp`` from
+:func:`hybrid_hac.compliance.compliance_reward` on the TRUE trunk-frame force (the
+admittance law is the target). Disturbances stay at the curriculum maximum.
+
+The impedance-conditioned policy draws (alpha, beta) per robot and episode from
+``alpha_range`` x ``beta_range`` and sees them in its observation, so one checkpoint
+serves any setting at run time.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from hybrid_hac.compliance.admittance import compliance_reward
+from hybrid_hac.config import from_dict, replace, to_dict
+from hybrid_hac.errors import CheckpointError
+from hybrid_hac.rl.checkpoint import (
+    code_version,
+    from_storable,
+    load_checkpoint,
+    save_checkpoint,
+    to_storable,
+)
+from hybrid_hac.rl.high_level import (
+    HighLevelActorCritic,
+    HighLevelConfig,
+    high_level_critic_layout,
+    high_level_layout,
+    proprio_part,
+)
+from hybrid_hac.rl.ppo import (
+    PPOConfig,
+    adapt_learning_rate,
+    bootstrap_time_outs,
+    compute_gae,
+    gaussian_kl,
+    surrogate_loss,
+    value_loss,
+)
+from hybrid_hac.sim.config import DisturbanceConfig, EnvConfig
+from hybrid_hac.sim.env import LocomotionEnv
+from hybrid_hac.sim.rewards import HIGH_LEVEL_TERMS
+
+__all__ = ["HighLevelEnv", "HighLevelPPO", "HighLevelTrainConfig", "train_high"]
+
+log = logging.getLogger(__name__)
+
+
+def _default_env() -> EnvConfig:
+    return EnvConfig(disturbances=DisturbanceConfig(curriculum=False))
+
+
+@dataclass(frozen=True)
+class HighLevelTrainConfig:
+    """Stage two configuration.
+
+    Attributes:
+        env: the environment (disturbances at their maxima: ``curriculum=False``).
+        low_checkpoint: the frozen low-level policy (path or shipped name).
+        alpha: force threshold [N] (fixed-impedance policy).
+        beta: virtual impedance [N s/m] (fixed-impedance policy).
+        form: the admittance law's form, ``"paper"`` or ``"continuous"``.
+        threshold_on: ``"xy"`` (|f_xy| against alpha) or ``"xyz"`` (the paper's |f|).
+        conditioned: draw (alpha, beta) per episode and observe them.
+        alpha_range: [N] draw range of the conditioned policy.
+        beta_range: [N s/m] draw range of the conditioned policy.
+        actor_hidden: residual-policy hidden layers.
+        critic_hidden: critic hidden layers.
+        init_noise_std: initial residual std [m/s].
+        max_residual: bound of the mean residual [m/s].
+        ppo: PPO settings (the supervised weights are unused here).
+        num_steps_per_env: rollout length per iteration.
+        total_samples: stop after this many robot-steps (paper: about 2 M).
+        seed: seed of everything.
+        checkpoint_interval_s: [s] between checkpoints.
+        torch_threads: torch intra-op threads.
+        max_wall_time_s: stop after this long; ``None`` = no limit.
+    """
+
+    env: EnvConfig = field(default_factory=_default_env)
+    low_checkpoint: str = "go1_low"
+    alpha: float = 10.0
+    beta: float = 10.0
+    form: Literal["paper", "continuous"] = "paper"
+    threshold_on: Literal["xy", "xyz"] = "xy"
+    conditioned: bool = False
+    alpha_range: tuple[float, float] = (5.0, 30.0)
+    beta_range: tuple[float, float] = (5.0, 50.0)
+    actor_hidden: tuple[int, ...] = (128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128)
+    init_noise_std: float = 0.3
+    max_residual: float = 2.0
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(entropy_coef=0.005))
+    num_steps_per_env: int = 24
+    total_samples: int = 2_000_000
+    seed: int = 1
+    checkpoint_interval_s: float = 180.0
+    torch_threads: int = 2
+    max_wall_time_s: float | None = None
+
+
+class HighLevelEnv:
+    """The locomotion environment with the frozen low-level policy inside.
+
+    ``reset() -> (obs' [N, D], critic' [N, C])``; ``step(a' [N, 3]) -> (obs', critic',
+    reward [N], done [N], info)`` with ``info["compliance_reward"]`` [N] and the
+    low-level env's info.
+    """
+
+    def __init__(self, cfg: HighLevelTrainConfig, low_policy, seed: int | None = None):
+        self.cfg = cfg
+        self.env = LocomotionEnv(cfg.env, seed=cfg.seed if seed is None else seed)
+        self.env.reward_terms = HIGH_LEVEL_TERMS
+        self.low = low_policy.eval()
+        for p in self.low.parameters():
+            p.requires_grad_(False)
+        n = self.env.num_envs
+        self.num_envs = n
+        lat = self.low.latent_size
+        self.obs_layout = high_level_layout(lat, cfg.conditioned)
+        n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
+        self.critic_layout = high_level_critic_layout(
+            lat, cfg.conditioned, 12, cfg.env.history_length, n_scan
+        )
+        self._s = proprio_part()
+        self._cmd = self.env.obs_layout.slice("command")
+        crit = self.env.critic_obs_layout
+        self._priv = slice(crit.slice("base_lin_vel").start, crit.size)
+        self.rng = np.random.default_rng([cfg.seed, 2])
+        self.latent = np.zeros((n, lat), np.float32)
+        self.residual = np.zeros((n, 3))
+        self.alpha = np.full(n, cfg.alpha)
+        self.beta = np.full(n, cfg.beta)
+        self._obs: dict | None = None
+
+    # ------------------------------------------------------------------ API
+    def reset(self) -> tuple[np.ndarray, np.ndarray]:
+        self._obs = self.env.reset()
+        ids = np.arange(self.num_envs)
+        self._new_episodes(ids)
+        return self.observe()
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """o'_t and the privileged observation from the current state."""
+        env, o = self.env, self._obs
+        parts = [
+            o["policy"][:, self._s],
+            env.commands,
+            self.latent,
+            self.residual,
+            env.actions,
+        ]
+        if self.cfg.conditioned:
+            parts.append(np.stack([self.alpha, self.beta], axis=1))
+        obs = np.concatenate(parts, axis=1).astype(np.float32)
+        critic = np.concatenate([obs, o["critic"][:, self._priv]], axis=1).astype(np.float32)
+        return obs, critic
+
+    def step(self, residual: np.ndarray):
+        env = self.env
+        cfg = self.cfg
+        a = np.clip(np.asarray(residual, dtype=np.float64), -cfg.max_residual, cfg.max_residual)
+        env.command_offset[:] = a
+        # o_t carries c*_t = c_t + a'_t: the low level tracks the corrected command.
+        env.history[:, -1, self._cmd] = env.commands + a
+        with torch.inference_mode():
+            h = torch.from_numpy(env.history)
+            latent = self.low.latent(h)
+            action = self.low.action_mean(h[:, -1], latent).numpy()
+        self._obs, reward, done, info = env.step(action.astype(np.float64))
+        force = info["truth"].force_body
+        r_comp = compliance_reward(
+            a, force, self.alpha, self.beta, form=cfg.form, threshold_on=cfg.threshold_on
+        )
+        reward = reward + env.cfg.rewards.compliance * r_comp * env.dt
+        info["compliance_reward"] = r_comp
+        self.latent = latent.numpy().copy()
+        self.residual = a
+        if done.any():
+            self._new_episodes(np.flatnonzero(done))
+        return (*self.observe(), reward, done, info)
+
+    def _new_episodes(self, ids: np.ndarray) -> None:
+        with torch.inference_mode():
+            h = torch.from_numpy(self.env.history[ids])
+            self.latent[ids] = self.low.latent(h).numpy()
+        self.residual[ids] = 0.0
+        if self.cfg.conditioned:
+            self.alpha[ids] = self.rng.uniform(*self.cfg.alpha_range, len(ids))
+            self.beta[ids] = self.rng.uniform(*self.cfg.beta_range, len(ids))
+
+    def state_dict(self) -> dict:
+        return {
+            "env": self.env.state_dict(),
+            "obs": self._obs,
+            "latent": self.latent.copy(),
+            "residual": self.residual.copy(),
+            "alpha": self.alpha.copy(),
+            "beta": self.beta.copy(),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, s: dict) -> None:
+        self.env.load_state_dict(s["env"])
+        self._obs = s["obs"]
+        self.env.history = self._obs["history"].copy()
+        self._obs["history"] = self.env.history
+        self.latent[:] = s["latent"]
+        self.residual[:] = s["residual"]
+        self.alpha[:] = s["alpha"]
+        self.beta[:] = s["beta"]
+        self.rng.bit_generator.state = s["rng"]
+
+
+class HighLevelPPO:
+    """Plain PPO (clipped surrogate, clipped value loss, entropy, adaptive KL) for
+    :class:`HighLevelActorCritic`, built from the pure functions of
+    :mod:`hybrid_hac.rl.ppo`."""
+
+    def __init__(self, net: HighLevelActorCritic, cfg: PPOConfig, seed: int = 0):
+        self.net = net
+        self.cfg = cfg
+        self.learning_rate = cfg.learning_rate
+        self.optimizer = torch.optim.Adam(net.parameters(), lr=self.learning_rate)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One PPO update over a rollout ``batch`` of [T, N, ...] tensors."""
+        cfg = self.cfg
+        rewards = bootstrap_time_outs(
+            batch["rewards"], batch["values"], batch["time_outs"], cfg.gamma
+        )
+        adv, ret = compute_gae(
+            rewards, batch["values"], batch["dones"], batch["last_values"], cfg.gamma, cfg.lam
+        )
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        flat = {
+            k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items() if k not in ("last_values",)
+        }
+        flat["advantages"] = adv.reshape(-1)
+        flat["returns"] = ret.reshape(-1)
+        total = flat["advantages"].shape[0]
+        size = total // cfg.num_mini_batches
+        sums: dict[str, float] = {"surrogate": 0.0, "value": 0.0, "entropy": 0.0, "kl": 0.0}
+        count = 0
+        for _ in range(cfg.num_learning_epochs):
+            perm = torch.randperm(total, generator=self.generator)
+            for i in range(cfg.num_mini_batches):
+                idx = perm[i * size : (i + 1) * size]
+                dist = self.net.distribution(flat["obs"][idx])
+                logp = dist.log_prob(flat["actions"][idx]).sum(-1)
+                entropy = dist.entropy().sum(-1).mean()
+                values = self.net.evaluate(flat["critic_obs"][idx])
+                with torch.no_grad():
+                    kl = gaussian_kl(
+                        flat["mean"][idx], flat["std"][idx], dist.mean, dist.stddev
+                    ).mean()
+                if cfg.schedule == "adaptive":
+                    self.learning_rate = adapt_learning_rate(
+                        self.learning_rate,
+                        float(kl),
+                        cfg.desired_kl,
+                        cfg.min_learning_rate,
+                        cfg.max_learning_rate,
+                    )
+                    for g in self.optimizer.param_groups:
+                        g["lr"] = self.learning_rate
+                surr = surrogate_loss(
+                    logp, flat["log_probs"][idx], flat["advantages"][idx], cfg.clip_param
+                )
+                v_loss = value_loss(
+                    values,
+                    flat["values"][idx],
+                    flat["returns"][idx],
+                    cfg.clip_param,
+                    cfg.use_clipped_value_loss,
+                )
+                loss = surr + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                sums["surrogate"] += float(surr.detach())
+                sums["value"] += float(v_loss.detach())
+                sums["entropy"] += float(entropy.detach())
+                sums["kl"] += float(kl)
+                count += 1
+        out = {k: v / max(count, 1) for k, v in sums.items()}
+        out["lr"] = self.learning_rate
+        return out
+
+    def state_dict(self) -> dict:
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "learning_rate": self.learning_rate,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, s: dict) -> None:
+        self.optimizer.load_state_dict(s["optimizer"])
+        self.learning_rate = float(s["learning_rate"])
+        for g in self.optimizer.param_groups:
+            g["lr"] = self.learning_rate
+        self.generator.set_state(s["generator"])
+
+
+def rollout_and_update(
+    env: HighLevelEnv, net: HighLevelActorCritic, ppo: HighLevelPPO, obs, critic, steps: int
+):
+    """Collect ``steps`` high-level steps, update; returns (obs, critic, metrics)."""
+    keys = (
+        "obs",
+        "critic_obs",
+        "actions",
+        "log_probs",
+        "values",
+        "rewards",
+        "dones",
+        "time_outs",
+        "mean",
+        "std",
+    )
+    buf: dict[str, list] = {k: [] for k in keys}
+    comp, resid, ep = [], [], []
+    net.train()
+    for _ in range(steps):
+        o = torch.from_numpy(obs)
+        c = torch.from_numpy(critic)
+        with torch.no_grad():
+            a, logp, mean, std = net.act(o)
+            v = net.evaluate(c)
+        obs, critic, rew, done, info = env.step(a.numpy())
+        net.update_normalizers(o, c)
+        for k, x in zip(
+            keys,
+            (
+                o,
+                c,
+                a,
+                logp,
+                v,
+                torch.from_numpy(rew).float(),
+                torch.from_numpy(done),
+                torch.from_numpy(info["time_outs"]),
+                mean,
+                std,
+            ),
+        ):
+            buf[k].append(x)
+        comp.append(float(np.mean(info["compliance_reward"])))
+        resid.append(float(np.mean(np.linalg.norm(env.residual[:, :2], axis=1))))
+        if info["episode"]:
+            ep.append(info["episode"])
+    batch = {k: torch.stack(v) for k, v in buf.items()}
+    with torch.no_grad():
+        batch["last_values"] = net.evaluate(torch.from_numpy(critic))
+    losses = ppo.update(batch)
+    metrics = {f"loss/{k}": v for k, v in losses.items()}
+    metrics["train/mean_reward_per_s"] = float(batch["rewards"].mean()) / env.env.dt
+    metrics["train/compliance_reward"] = float(np.mean(comp))
+    metrics["train/residual_xy"] = float(np.mean(resid))
+    if ep:
+        for k in set().union(*ep):
+            metrics[f"episode/{k}"] = float(np.mean([e[k] for e in ep if k in e]))
+    return obs, critic, metrics
+
+
+def train_high(
+    cfg: HighLevelTrainConfig,
+    out_dir: str | Path,
+    resume: str | Path | None = None,
+    progress: bool = True,
+) -> Path:
+    """Train (or continue) a high-level policy; returns ``out_dir/checkpoint.pt``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from hybrid_hac.compliance.controller import _resolve
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = None
+    if resume is not None:
+        ckpt = load_checkpoint(resume)
+        if ckpt.get("stage") != "high":
+            raise CheckpointError(f"{resume} is a {ckpt.get('stage')!r} checkpoint, not 'high'")
+        saved = from_dict(HighLevelTrainConfig, ckpt["config"])
+        cfg = replace(saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s)
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    low_path = _resolve(cfg.low_checkpoint)
+    low, _, low_meta = load_low_level_policy(low_path)
+    env = HighLevelEnv(cfg, low)
+    net_cfg = HighLevelConfig(
+        obs_dim=env.obs_layout.size,
+        critic_obs_dim=env.critic_layout.size,
+        actor_hidden=cfg.actor_hidden,
+        critic_hidden=cfg.critic_hidden,
+        init_noise_std=cfg.init_noise_std,
+        max_residual=cfg.max_residual,
+    )
+    net = HighLevelActorCritic(net_cfg)
+    ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)
+    obs, critic = env.reset()
+    iteration, samples, wall = 0, 0, 0.0
+    metrics: dict[str, float] = {}
+    if ckpt is not None:
+        net.load_state_dict(ckpt["model"])
+        ppo.load_state_dict(ckpt["ppo"])
+        env.load_state_dict(from_storable(ckpt["env"]))
+        obs, critic = env.observe()
+        torch.set_rng_state(ckpt["torch_rng"])
+        iteration, samples, wall = (
+            int(ckpt["iteration"]),
+            int(ckpt["samples"]),
+            float(ckpt["wall_time_s"]),
+        )
+    path = out_dir / "checkpoint.pt"
+
+    def checkpoint() -> dict:
+        return {
+            "stage": "high",
+            "config": to_dict(cfg),
+            "network": to_dict(net_cfg),
+            "layouts": {
+                "policy": env.env.obs_layout.signature(),
+                "high_level": env.obs_layout.signature(),
+                "high_level_critic": env.critic_layout.signature(),
+            },
+            "impedance_conditioned": cfg.conditioned,
+            "alpha": cfg.alpha,
+            "beta": cfg.beta,
+            "form": cfg.form,
+            "threshold_on": cfg.threshold_on,
+            "low_level": {
+                "path": str(low_path),
+                "samples": low_meta.get("samples"),
+                "code_version": low_meta.get("code_version"),
+            },
+            "model": net.state_dict(),
+            "ppo": ppo.state_dict(),
+            "env": to_storable(env.state_dict()),
+            "torch_rng": torch.get_rng_state(),
+            "iteration": iteration,
+            "samples": samples,
+            "wall_time_s": wall,
+            "code_version": code_version(),
+            "metrics": dict(metrics),
+        }
+
+    from hybrid_hac.rl.train import _StopFlag
+
+    writer = SummaryWriter(str(out_dir / "tb"))
+    bar = tqdm(
+        total=cfg.total_samples,
+        initial=min(samples, cfg.total_samples),
+        unit="sample",
+        unit_scale=True,
+        disable=not progress,
+    )
+    stop = _StopFlag()
+    last = time.monotonic()
+    start = time.monotonic()
+    try:
+        while samples < cfg.total_samples and not stop.requested:
+            t0 = time.perf_counter()
+            obs, critic, metrics = rollout_and_update(
+                env, net, ppo, obs, critic, cfg.num_steps_per_env
+            )
+            dt = time.perf_counter() - t0
+            n = cfg.num_steps_per_env * env.num_envs
+            iteration += 1
+            samples += n
+            wall += dt
+            metrics["perf/samples_per_s"] = n / dt
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, samples)
+            bar.update(n)
+            bar.set_postfix(
+                sps=f"{n / dt:.0f}",
+                rew=f"{metrics['train/mean_reward_per_s']:.3f}",
+                comp=f"{metrics['train/compliance_reward']:.3f}",
+            )
+            if time.monotonic() - last > cfg.checkpoint_interval_s:
+                save_checkpoint(checkpoint(), path)
+                last = time.monotonic()
+            if cfg.max_wall_time_s is not None and time.monotonic() - start > cfg.max_wall_time_s:
+                break
+    finally:
+        save_checkpoint(checkpoint(), path)
+        stop.restore()
+        bar.close()
+        writer.close()
+        env.env.close()
+    return path

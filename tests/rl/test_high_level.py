@@ -1,0 +1,174 @@
+"""Stage two: observation and command plumbing, the compliance reward, a learning
+regression of the residual PPO against the admittance target, train/resume/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_hac.compliance.admittance import admittance_correction, compliance_reward
+from hybrid_hac.config import to_dict
+from hybrid_hac.rl.checkpoint import load_checkpoint, save_checkpoint
+from hybrid_hac.rl.high_level import (
+    HighLevelActorCritic,
+    HighLevelConfig,
+    high_level_layout,
+    load_high_level_policy,
+)
+from hybrid_hac.rl.high_level_train import (
+    HighLevelEnv,
+    HighLevelPPO,
+    HighLevelTrainConfig,
+    train_high,
+)
+from hybrid_hac.rl.ppo import PPOConfig
+from hybrid_hac.rl.train import LowLevelConfig, NetworkConfig, build_actor_critic
+from hybrid_hac.sim import DisturbanceConfig, EnvConfig
+
+TINY_NET = NetworkConfig(
+    encoder_hidden=(32,), actor_hidden=(32,), critic_hidden=(32,), decoder_hidden=(16,)
+)
+
+
+@pytest.fixture()
+def low_ckpt(tmp_path):
+    """A randomly initialised low-level checkpoint of the right layout."""
+    from hybrid_hac.sim.observations import critic_layout, policy_layout
+
+    cfg = LowLevelConfig(network=TINY_NET)
+    torch.manual_seed(0)
+    ac = build_actor_critic(cfg, (71, critic_layout().size, 10, 12))
+    path = tmp_path / "low.pt"
+    save_checkpoint(
+        {
+            "stage": "low",
+            "config": to_dict(cfg),
+            "layouts": {
+                "policy": policy_layout().signature(),
+                "critic": critic_layout().signature(),
+            },
+            "model": ac.state_dict(),
+        },
+        path,
+    )
+    return path
+
+
+def _cfg(low, **kw) -> HighLevelTrainConfig:
+    base = dict(
+        env=EnvConfig(num_envs=4, num_threads=1, disturbances=DisturbanceConfig(curriculum=False)),
+        low_checkpoint=str(low),
+        num_steps_per_env=4,
+        total_samples=32,
+        torch_threads=1,
+        checkpoint_interval_s=1e9,
+    )
+    base.update(kw)
+    return HighLevelTrainConfig(**base)
+
+
+def test_observation_and_command_plumbing(low_ckpt):
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    low, _, _ = load_low_level_policy(low_ckpt)
+    for conditioned in (False, True):
+        env = HighLevelEnv(_cfg(low_ckpt, conditioned=conditioned), low)
+        obs, critic = env.reset()
+        lay = high_level_layout(low.latent_size, conditioned)
+        assert obs.shape == (4, lay.size) == (4, 96 + 2 * conditioned)
+        assert critic.shape == (4, env.critic_layout.size)
+        a = np.tile([0.3, -0.2, 0.1], (4, 1))
+        obs, critic, rew, done, info = env.step(a)
+        cmd = env.env.obs_layout.slice("command")
+        # The env's next observation carries c* = c + a'; o'_{t+1} carries c and a'_t.
+        live = ~done
+        np.testing.assert_allclose(env.env.command_offset[live], a[live])
+        np.testing.assert_allclose(
+            env.env.history[live, -1, cmd], (env.env.commands + a)[live], atol=1e-6
+        )
+        np.testing.assert_allclose(obs[live][:, lay.slice("residual_prev")], a[live], atol=1e-6)
+        np.testing.assert_allclose(
+            obs[live][:, lay.slice("command")], env.env.commands[live], atol=1e-6
+        )
+        if conditioned:
+            imp = obs[:, lay.slice("impedance")]
+            assert np.all(
+                (imp[:, 0] >= 5) & (imp[:, 0] <= 30) & (imp[:, 1] >= 5) & (imp[:, 1] <= 50)
+            )
+        # The compliance reward is the law's, on the true trunk-frame force.
+        expect = compliance_reward(a, info["truth"].force_body, env.alpha, env.beta)
+        np.testing.assert_allclose(info["compliance_reward"], expect)
+        env.env.close()
+
+
+def test_residual_ppo_learns_the_admittance_target():
+    """A toy with the force in the observation: PPO on r_comp must learn the law."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    n, steps = 256, 16
+    alpha, beta = 10.0, 10.0
+    net = HighLevelActorCritic(HighLevelConfig(obs_dim=3, critic_obs_dim=3, init_noise_std=0.5))
+    ppo = HighLevelPPO(net, PPOConfig(learning_rate=3e-3, entropy_coef=0.0), seed=0)
+
+    def error() -> float:
+        f = np.zeros((2000, 3))
+        f[:, :2] = rng.uniform(-40, 40, (2000, 2))
+        with torch.no_grad():
+            a = net(torch.from_numpy(f.astype(np.float32))).numpy()
+        target = admittance_correction(f, alpha, beta, form="continuous")
+        return float(np.mean(np.linalg.norm(a[:, :2] - target, axis=1)))
+
+    before = error()
+    for _ in range(40):
+        obs_l, rew_l, a_l, lp_l, v_l, m_l, s_l = [], [], [], [], [], [], []
+        for _ in range(steps):
+            f = np.zeros((n, 3), np.float32)
+            f[:, :2] = rng.uniform(-40, 40, (n, 2))
+            o = torch.from_numpy(f)
+            with torch.no_grad():
+                a, lp, m, s = net.act(o)
+                v = net.evaluate(o)
+            r = compliance_reward(a.numpy(), f, alpha, beta, form="continuous")
+            net.update_normalizers(o, o)
+            for lst, x in zip(
+                (obs_l, rew_l, a_l, lp_l, v_l, m_l, s_l),
+                (o, torch.from_numpy(r).float(), a, lp, v, m, s),
+            ):
+                lst.append(x)
+        z = torch.zeros(steps, n, dtype=torch.bool)
+        batch = {
+            "obs": torch.stack(obs_l),
+            "critic_obs": torch.stack(obs_l),
+            "actions": torch.stack(a_l),
+            "log_probs": torch.stack(lp_l),
+            "values": torch.stack(v_l),
+            "rewards": torch.stack(rew_l),
+            "dones": torch.ones(steps, n, dtype=torch.bool),  # one-step episodes
+            "time_outs": z,
+            "mean": torch.stack(m_l),
+            "std": torch.stack(s_l),
+            "last_values": torch.zeros(n),
+        }
+        ppo.update(batch)
+    after = error()
+    # The law's corrections average ~1.6 m/s here; learning must cut the error to a third.
+    assert after < before / 3, (before, after)
+
+
+def test_train_resume_and_load(low_ckpt, tmp_path):
+    p1 = train_high(_cfg(low_ckpt, total_samples=16), tmp_path / "h", progress=False)
+    c1 = load_checkpoint(p1)
+    assert c1["stage"] == "high" and c1["samples"] == 16 and c1["form"] == "paper"
+    p2 = train_high(_cfg(low_ckpt, total_samples=32), tmp_path / "h2", resume=p1, progress=False)
+    c2 = load_checkpoint(p2)
+    assert c2["iteration"] == 2 and c2["samples"] == 32
+    net, meta = load_high_level_policy(p2)
+    assert meta["alpha"] == 10.0 and meta["beta"] == 10.0
+    out = net(torch.zeros(2, net.config.obs_dim))
+    assert out.shape == (2, 3) and torch.all(out.abs() <= net.config.max_residual)
+
+    from hybrid_hac.compliance.controller import HybridController
+
+    ctrl = HybridController.from_pretrained(low_ckpt, p2)
+    assert ctrl.high is not None
