@@ -79,7 +79,7 @@ def test_observation_and_command_plumbing(low_ckpt):
         assert obs.shape == (4, lay.size) == (4, 96 + 2 * conditioned)
         assert critic.shape == (4, env.critic_layout.size)
         a = np.tile([0.3, -0.2, 0.1], (4, 1))
-        obs, critic, rew, done, info = env.step(a)
+        obs, critic, _, done, info = env.step(a)
         cmd = env.env.obs_layout.slice("command")
         # The env's next observation carries c* = c + a'; o'_{t+1} carries c and a'_t.
         live = ~done
