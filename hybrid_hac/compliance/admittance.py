@@ -319,7 +319,7 @@ class AdmittanceLaw:
                 not checked (that would synchronise a GPU).
         """
         f = _as_float(force, "force")
-        if not _is_torch(f) and not np.all(np.isfinite(f)):
+        if not _is_torch(f) and not np.isfinite(f).all():
             raise InputError(f"force: expected finite values [N], got {f!r}")
         return admittance_correction(
             f, self.alpha, self.beta, self.form, self.threshold_on, self.max_correction

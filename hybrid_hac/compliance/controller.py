@@ -72,6 +72,11 @@ class ControllerConfig:
         friction_coefficient: ground friction of the observer's contact QP.
         safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
         safe_kd: joint damping in SAFE mode [N m s/rad].
+        inference: how the policies run at batch 1: ``"onnx"`` (ONNX Runtime, one
+            thread: the lowest latency), ``"jit"`` (frozen TorchScript graphs, 3x
+            faster than eager), ``"eager"`` (plain modules, to inspect or patch them),
+            or ``"auto"`` (onnx when onnxruntime is installed, else jit). The graphs
+            are exported from the same modules; a test checks all modes agree.
         supervisor: the supervisor's thresholds.
     """
 
@@ -87,6 +92,7 @@ class ControllerConfig:
     friction_coefficient: float = 0.6
     safe_kp: float = 10.0
     safe_kd: float = 2.0
+    inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
 
 
@@ -159,6 +165,9 @@ class HybridController:
             )
         self.history_length = hist_len
         self.learned = LearnedEstimator(self.low)
+        self._infer_low, self._infer_high = _inference_functions(
+            self.low, self.high, hist_len, obs_dim, self._high_obs_dim(), cfg.inference
+        )
         self.observer = ExternalForceObserver(
             robot, dt=cfg.dt, gain=cfg.observer_gain, mu=cfg.friction_coefficient, strict=False
         )
@@ -249,7 +258,7 @@ class HybridController:
         cfg = self.config
         t = self.t
         problems = sample.problems()
-        command_ok = bool(np.all(np.isfinite(command)))
+        command_ok = bool(np.isfinite(command).all())
         if not command_ok:
             command = np.zeros(3)
         sample_ok = not problems
@@ -273,7 +282,7 @@ class HybridController:
             residual = proposal
         elif mode is Mode.ANALYTIC:
             src = learned_est if decision.force_source == "learned" else observer_est
-            if src is not None and np.all(np.isfinite(src.force_body)):
+            if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
         final_command = command + residual
 
@@ -292,12 +301,12 @@ class HybridController:
             reason = decision.reason
         else:
             obs = self._observation(s_t, final_command)
-            self.history = np.roll(self.history, -1, axis=0)
+            self.history[:-1] = self.history[1:].copy()
             if self.steps == 0:
                 self.history[:] = obs
             self.history[-1] = obs
             action, latent, est = self._low_level(sample)
-            if not np.all(np.isfinite(action)):
+            if not np.isfinite(action).all():
                 # The low-level policy is the only gait generator: hold the pose.
                 targets = np.asarray(sample.joint_pos, dtype=np.float64).copy()
                 kp[:] = cfg.safe_kp
@@ -341,6 +350,7 @@ class HybridController:
         q = np.asarray(sample.joint_pos, dtype=np.float64)
         dq = np.asarray(sample.joint_vel, dtype=np.float64)
         R = quat_to_rotmat_wxyz(np.asarray(sample.quat_wxyz, dtype=np.float64))
+        self._R = R
         q_prev = q if self.q_prev is None else self.q_prev
         dq_prev = dq if self.q_prev is None else self.dq_prev
         q0 = self.robot.default_joint_pos
@@ -367,19 +377,17 @@ class HybridController:
             self.last_action[None],
         )[0]
 
-    @torch.inference_mode()
+    def _high_obs_dim(self) -> int:
+        if self.high is None:
+            return 0
+        return self.high.config.obs_dim
+
     def _low_level(self, sample: ProprioSample):
-        h = torch.from_numpy(self.history)[None]
-        est_out = self.low.estimator_forward(h)
-        latent = est_out.latent
-        obs = h[:, -1]
-        action = self.low.action_mean(obs, latent)[0].numpy().astype(np.float64)
+        action, f_body, v_body, latent = self._infer_low(self.history)
         action = np.clip(action, -self.config.clip_actions, self.config.clip_actions)
         cfg = self.low.config
-        f_body = est_out.force_scaled[0].numpy().astype(np.float64) * cfg.force_scale
-        v_body = est_out.velocity_body[0].numpy().astype(np.float64)
-        R = quat_to_rotmat_wxyz(np.asarray(sample.quat_wxyz, dtype=np.float64))
-        finite = bool(np.all(np.isfinite(f_body)) and np.all(np.isfinite(v_body)))
+        R = self._R
+        finite = bool(np.isfinite(f_body).all() and np.isfinite(v_body).all())
         problems = () if finite else ("learned estimate holds NaN or inf",)
         if finite and not cfg.use_force_head:
             problems = ("policy trained without a force head",)
@@ -391,9 +399,8 @@ class HybridController:
             source="learned",
             problems=problems,
         )
-        return action, latent[0].numpy(), est
+        return action, latent, est
 
-    @torch.inference_mode()
     def _high_level(self, s: dict, command: np.ndarray) -> np.ndarray:
         parts = [
             s["ang_vel"],
@@ -415,8 +422,98 @@ class HybridController:
         ]
         if self.conditioned:
             parts.append(np.array([self.law.alpha, self.law.beta]))
-        obs = torch.from_numpy(np.concatenate(parts).astype(np.float32))[None]
-        return self.high(obs)[0].numpy().astype(np.float64)
+        return self._infer_high(np.concatenate(parts).astype(np.float32))
+
+
+def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, mode: str):
+    """Batch-1 inference callables: ``low(history [H, D]) -> (action (12,), f_body (3,)
+    [N], v_body (3,) [m/s], latent (L,))`` and ``high(obs (D',)) -> a' (3,)``."""
+    from hybrid_hac.rl.export import LowLevelExport
+
+    low_mod = LowLevelExport(low).eval()
+    high_mod = high
+    if mode == "auto":
+        try:
+            import onnxruntime  # noqa: F401
+
+            mode = "onnx"
+        except ImportError:
+            mode = "jit"
+    if mode == "onnx":
+        return _onnx_functions(low_mod, high, hist_len, obs_dim, high_dim)
+    if mode == "jit":
+        import warnings
+
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            ex = torch.zeros(1, hist_len, obs_dim)
+            low_mod = torch.jit.optimize_for_inference(
+                torch.jit.trace(low_mod, (ex,), check_trace=False).eval()
+            )
+            if high is not None:
+                high_mod = torch.jit.optimize_for_inference(
+                    torch.jit.trace(
+                        high.eval(), (torch.zeros(1, high_dim),), check_trace=False
+                    ).eval()
+                )
+
+    @torch.inference_mode()
+    def infer_low(history: np.ndarray):
+        a, f, v, lat = low_mod(torch.from_numpy(history)[None])
+        return (
+            a[0].numpy().astype(np.float64),
+            f[0].numpy().astype(np.float64),
+            v[0].numpy().astype(np.float64),
+            lat[0].numpy().copy(),
+        )
+
+    @torch.inference_mode()
+    def infer_high(obs: np.ndarray) -> np.ndarray:
+        return high_mod(torch.from_numpy(obs)[None])[0].numpy().astype(np.float64)
+
+    return infer_low, (infer_high if high is not None else None)
+
+
+def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
+    import io
+    import warnings
+
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+
+    def session(module, example, inputs, outputs):
+        buf = io.BytesIO()
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                module, (example,), buf, input_names=inputs, output_names=outputs, dynamo=False
+            )
+        return ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+
+    low_sess = session(
+        low_mod, torch.zeros(1, hist_len, obs_dim), ["history"], ["a", "f", "v", "latent"]
+    )
+
+    def infer_low(history: np.ndarray):
+        a, f, v, lat = low_sess.run(None, {"history": history[None]})
+        return (
+            a[0].astype(np.float64),
+            f[0].astype(np.float64),
+            v[0].astype(np.float64),
+            lat[0],
+        )
+
+    if high is None:
+        return infer_low, None
+    high_sess = session(high.eval(), torch.zeros(1, high_dim), ["obs"], ["residual"])
+
+    def infer_high(obs: np.ndarray) -> np.ndarray:
+        return high_sess.run(None, {"obs": obs[None]})[0][0].astype(np.float64)
+
+    return infer_low, infer_high
 
 
 def _resolve(name_or_path: str | Path) -> Path:

@@ -261,7 +261,7 @@ def _estimate_problem(est: ForceEstimate | None, max_force: float) -> str | None
         arr = np.asarray(getattr(est, name), dtype=float)
         if arr.shape != (3,):
             return f"{name}: expected shape (3,), got {arr.shape}"
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             return f"{name}: holds NaN or inf"
         norm = float(np.linalg.norm(arr))
         if norm > max_force:
@@ -273,7 +273,7 @@ def _policy_problem(a_prime: np.ndarray, cfg: SupervisorConfig) -> str | None:
     arr = np.asarray(a_prime, dtype=float)
     if arr.shape != (3,):
         return f"expected shape (3,), got {arr.shape}"
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         return "holds NaN or inf"
     xy = float(np.hypot(arr[0], arr[1]))
     if xy > cfg.max_residual_xy:

@@ -364,7 +364,7 @@ class ContactWrenchQP:
         ):
             if arr.shape != shape:
                 raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
-            if arr.dtype != bool and not np.all(np.isfinite(arr)):
+            if arr.dtype != bool and not np.isfinite(arr).all():
                 raise InputError(f"{name}: holds NaN or inf")
         return residual, foot_jacobians, R_world_body, contacts
 

@@ -54,7 +54,7 @@ class LearnedEstimator:
         v_body = out.velocity_body[0].numpy().astype(np.float64)
         R = quat_to_rotmat_wxyz(np.asarray(quat_wxyz, dtype=np.float64))
         problems = []
-        if not np.all(np.isfinite(f_body)) or not np.all(np.isfinite(v_body)):
+        if not np.isfinite(f_body).all() or not np.isfinite(v_body).all():
             problems.append("learned estimate holds NaN or inf")
         elif np.linalg.norm(f_body) > self.max_force:
             problems.append(

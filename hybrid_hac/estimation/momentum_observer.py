@@ -204,7 +204,7 @@ class MomentumObserver:
         ):
             if arr.shape != (n,):
                 raise InputError(f"{name}: expected shape ({n},), got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
+            if not np.isfinite(arr).all():
                 raise InputError(f"{name}: holds NaN or inf")
         return self.step(q, v, tau).copy()
 

@@ -62,12 +62,12 @@ class ProprioSample:
             arr = np.asarray(getattr(self, name))
             if arr.shape != shape:
                 out.append(f"{name}: expected shape {shape}, got {arr.shape}")
-            elif not np.all(np.isfinite(arr)):
+            elif not np.isfinite(arr).all():
                 out.append(f"{name}: holds NaN or inf")
         if not np.isfinite(self.timestamp):
             out.append("timestamp: not finite")
         quat = np.asarray(self.quat_wxyz)
-        if quat.shape == (4,) and np.all(np.isfinite(quat)):
+        if quat.shape == (4,) and np.isfinite(quat).all():
             norm = float(np.linalg.norm(quat))
             if abs(norm - 1.0) > quat_tol:
                 out.append(f"quat_wxyz: expected unit norm, got {norm:.6f}")

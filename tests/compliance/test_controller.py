@@ -113,15 +113,14 @@ def test_frozen_stream_leaves_learned_within_one_step_then_safe(robot, stream):
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
-    original = ctrl.low.estimator_forward
+    original = ctrl._infer_low
     drift = {"f": 0.0}
 
     def drifting(history):
-        out = original(history)
-        offset = torch.tensor([drift["f"] / ctrl.low.config.force_scale, 0.0, 0.0])
-        return out._replace(force_scaled=out.force_scaled + offset)
+        action, f_body, v_body, latent = original(history)
+        return action, f_body + np.array([drift["f"], 0.0, 0.0]), v_body, latent
 
-    ctrl.low.estimator_forward = drifting
+    ctrl._infer_low = drifting
     modes = []
     for k, s in enumerate(stream[60:100]):
         drift["f"] = 1.0 * k  # 1 N per step: 20 N after 20 steps
@@ -132,13 +131,12 @@ def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream
     assert first <= 21
     assert all(m is Mode.LEARNED for m in modes[:10])
     assert ctrl.supervisor.transitions[-1].cause.startswith("estimators disagree")
-    ctrl.low.estimator_forward = original
 
 
 def test_policy_output_nan_leaves_learned_in_the_same_step(robot, stream):
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
-    ctrl.high.forward = lambda obs: torch.full((obs.shape[0], 3), float("nan"))
+    ctrl._infer_high = lambda obs: np.full(3, np.nan)
     out = ctrl.step(stream[60], np.array([0.5, 0, 0]))
     assert out.mode is Mode.ANALYTIC
     assert np.all(np.isfinite(out.residual)) and np.all(np.isfinite(out.joint_targets))
@@ -152,6 +150,22 @@ def test_analytic_mode_applies_the_law_to_the_observer_force(robot, stream):
     np.testing.assert_allclose(o.residual, ctrl.law.correction(o.observer.force_body))
     ctrl.set_impedance(alpha=10.0, beta=30.0)
     assert ctrl.law.slope == pytest.approx(1 / 30)
+
+
+def test_jit_and_eager_inference_agree(robot, stream):
+    ctrl = _controller(robot)
+    eager = HybridController(
+        robot,
+        ctrl.low,
+        ctrl.high,
+        ControllerConfig(inference="eager", supervisor=ctrl.config.supervisor),
+    )
+    outs_j = _run(ctrl, stream[:40])
+    outs_e = _run(eager, stream[:40])
+    for a, b in zip(outs_j, outs_e):
+        np.testing.assert_allclose(a.joint_targets, b.joint_targets, atol=1e-5)
+        np.testing.assert_allclose(a.residual, b.residual, atol=1e-6)
+        assert a.mode is b.mode
 
 
 def test_wrong_shapes_raise_at_start_up(robot, stream):
