@@ -402,27 +402,18 @@ class HybridController:
         return action, latent, est
 
     def _high_level(self, s: dict, command: np.ndarray) -> np.ndarray:
-        parts = [
-            s["ang_vel"],
-            s["gravity"],
-            s["q_rel"],
-            s["dq"],
-            s["q_rel_prev"],
-            s["dq_prev"],
-            np.array(
-                [
-                    np.sin(2 * np.pi * self.config.clock_frequency * self.steps * self.config.dt),
-                    np.cos(2 * np.pi * self.config.clock_frequency * self.steps * self.config.dt),
-                ]
-            ),
-            command,
-            self.latent.astype(np.float64),
-            self.last_residual,
-            self.last_action,
-        ]
-        if self.conditioned:
-            parts.append(np.array([self.law.alpha, self.law.beta]))
-        return self._infer_high(np.concatenate(parts).astype(np.float32))
+        from hybrid_hac.rl.high_level import high_level_observation
+
+        imp = np.array([[self.law.alpha, self.law.beta]]) if self.conditioned else None
+        obs = high_level_observation(
+            self._observation(s, command)[None],
+            command[None],
+            self.latent[None],
+            self.last_residual[None],
+            self.last_action[None],
+            imp,
+        )[0]
+        return self._infer_high(obs)
 
 
 def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, mode: str):

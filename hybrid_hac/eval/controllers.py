@@ -258,6 +258,90 @@ class HacAnalyticController:
         }
 
 
+class HacController:
+    """Low level + the learned high level (HAC), batched over the robots.
+
+    Each step the residual policy reads o'_t (from the environment's observation, the
+    scheduled command, the low level's previous latent, the previous residual and
+    action, and (alpha, beta) when conditioned) and proposes a'_t; with
+    ``feed_back`` the low level's newest observation carries c*_t = c_t + a'_t (as
+    in stage-two training) and the environment keeps adding a'_t, otherwise a'_t is
+    only recorded (the paper's compliance experiment).
+
+    Args:
+        policy: the low-level ``HacActorCritic``.
+        high: the ``HighLevelActorCritic``.
+        conditioned: the high level observes (alpha, beta).
+        alpha, beta: the impedance given to a conditioned policy.
+        feed_back: apply a'_t (True) or only record it.
+        name: registry name.
+    """
+
+    modes: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        policy,
+        high,
+        conditioned: bool,
+        alpha: float,
+        beta: float,
+        feed_back: bool = True,
+        name: str = "hac",
+    ):
+        self.policy = policy.eval()
+        self.high = high.eval()
+        self.conditioned = conditioned
+        self.alpha, self.beta = float(alpha), float(beta)
+        self.feed_back = bool(feed_back)
+        self.name = name
+
+    def reset(self, env) -> None:
+        _check_policy(self.policy, env)
+        n = env.num_envs
+        env.command_offset[:] = 0.0
+        self.residual = np.zeros((n, 3))
+        with torch.inference_mode():
+            h = torch.from_numpy(np.ascontiguousarray(env.history, dtype=np.float32))
+            self.latent = self.policy.latent(h).numpy().copy()
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        from hybrid_hac.rl.high_level import high_level_observation
+
+        n = env.num_envs
+        fresh = env.episode_step == 0  # a new episode started with this observation
+        self.residual[fresh] = 0.0
+        history = np.array(obs["history"], dtype=np.float32)
+        with torch.inference_mode():
+            if fresh.any():
+                self.latent[fresh] = self.policy.latent(torch.from_numpy(history[fresh])).numpy()
+            imp = np.tile([self.alpha, self.beta], (n, 1)) if self.conditioned else None
+            o_hl = high_level_observation(
+                obs["policy"], env.commands, self.latent, self.residual, env.actions, imp
+            )
+            residual = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
+        cmd = env.obs_layout.slice("command")
+        if self.feed_back:
+            env.command_offset[:] = residual
+            history[:, -1, cmd] = env.commands + residual
+            env.history[:, -1, cmd] = history[:, -1, cmd]
+        else:
+            env.command_offset[:] = 0.0
+        with torch.inference_mode():
+            h = torch.from_numpy(history)
+            out = self.policy.estimator_forward(h)
+            actions = self.policy.action_mean(h[:, -1], out.latent).numpy().astype(np.float64)
+            self.latent = out.latent.numpy().copy()
+            f = (out.force_scaled * self.policy.config.force_scale).numpy().astype(np.float64)
+            v = out.velocity_body.numpy().astype(np.float64)
+        self.residual = residual
+        return actions, {
+            "force_learned_body": f,
+            "velocity_learned_body": v,
+            "residual": residual,
+        }
+
+
 def _rotmat_wxyz(q: np.ndarray) -> np.ndarray:
     from hybrid_hac.robot import quat_to_rotmat_wxyz
 
@@ -384,9 +468,17 @@ def _make_hac(scenario, low, high, policy):
             f"controller 'hac' needs a trained high-level policy: {exc} "
             "(stage two is not trained yet; train it and pass --high)"
         ) from exc
-    raise ConfigError(
-        f"controller 'hac': evaluating the learned high level alone ({path}) is not wired "
-        "yet; use 'hac-hybrid' with that checkpoint"
+    from hybrid_hac.rl.high_level import load_high_level_policy
+
+    net, meta = load_high_level_policy(path)
+    h = scenario.high_level
+    return HacController(
+        _load_low(scenario, low, policy),
+        net,
+        bool(meta.get("impedance_conditioned", False)),
+        h.alpha,
+        h.beta,
+        h.feed_back,
     )
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 from torch.distributions import Normal
@@ -27,6 +28,7 @@ __all__ = [
     "HighLevelConfig",
     "high_level_critic_layout",
     "high_level_layout",
+    "high_level_observation",
     "load_high_level_policy",
     "proprio_part",
 ]
@@ -72,6 +74,31 @@ def high_level_critic_layout(
         "high_level_critic",
         (*high_level_layout(latent_size, conditioned, num_joints).parts, *extra),
     )
+
+
+def high_level_observation(
+    policy_obs: np.ndarray,
+    command: np.ndarray,
+    latent_prev: np.ndarray,
+    residual_prev: np.ndarray,
+    last_action: np.ndarray,
+    impedance: np.ndarray | None = None,
+) -> np.ndarray:
+    """o'_t ``[N, D]`` (float32), in :func:`high_level_layout` order.
+
+    Args:
+        policy_obs: [N, 71] the low-level observation o_t (its first 56 numbers, s_t,
+            are used; the command slot is not).
+        command: [N, 3] the user's command c_t.
+        latent_prev: [N, L] l_{t-1} of the frozen low-level encoder.
+        residual_prev: [N, 3] a'_{t-1}.
+        last_action: [N, 12] a_{t-1}.
+        impedance: [N, 2] (alpha, beta) for the conditioned policy, else None.
+    """
+    parts = [policy_obs[:, proprio_part()], command, latent_prev, residual_prev, last_action]
+    if impedance is not None:
+        parts.append(impedance)
+    return np.concatenate(parts, axis=1).astype(np.float32)
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from hybrid_hac.rl.high_level import (
     HighLevelConfig,
     high_level_critic_layout,
     high_level_layout,
-    proprio_part,
+    high_level_observation,
 )
 from hybrid_hac.rl.ppo import (
     PPOConfig,
@@ -137,7 +137,6 @@ class HighLevelEnv:
         self.critic_layout = high_level_critic_layout(
             lat, cfg.conditioned, 12, cfg.env.history_length, n_scan
         )
-        self._s = proprio_part()
         self._cmd = self.env.obs_layout.slice("command")
         crit = self.env.critic_obs_layout
         self._priv = slice(crit.slice("base_lin_vel").start, crit.size)
@@ -158,16 +157,10 @@ class HighLevelEnv:
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """o'_t and the privileged observation from the current state."""
         env, o = self.env, self._obs
-        parts = [
-            o["policy"][:, self._s],
-            env.commands,
-            self.latent,
-            self.residual,
-            env.actions,
-        ]
-        if self.cfg.conditioned:
-            parts.append(np.stack([self.alpha, self.beta], axis=1))
-        obs = np.concatenate(parts, axis=1).astype(np.float32)
+        imp = np.stack([self.alpha, self.beta], axis=1) if self.cfg.conditioned else None
+        obs = high_level_observation(
+            o["policy"], env.commands, self.latent, self.residual, env.actions, imp
+        )
         critic = np.concatenate([obs, o["critic"][:, self._priv]], axis=1).astype(np.float32)
         return obs, critic
 

@@ -166,3 +166,52 @@ def test_cli_eval_with_a_user_file(tmp_path, capsys):
     assert "| Metrics | hac-low |" in out
     report = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert list(report["controllers"]) == ["hac-low"]
+
+
+def _random_high_checkpoint(path, conditioned=False):
+    from hybrid_hac.rl.high_level import (
+        HighLevelActorCritic,
+        HighLevelConfig,
+        high_level_critic_layout,
+        high_level_layout,
+    )
+
+    torch.manual_seed(1)
+    lay = high_level_layout(22, conditioned)
+    cfg = HighLevelConfig(
+        obs_dim=lay.size, critic_obs_dim=high_level_critic_layout(22, conditioned).size
+    )
+    net = HighLevelActorCritic(cfg)
+    with torch.no_grad():  # a visible residual: bias of 0.2 m/s along x
+        net.actor[-1].bias.copy_(torch.tensor([0.2, 0.0, 0.0]))
+    save_checkpoint(
+        {
+            "stage": "high",
+            "network": to_dict(cfg),
+            "model": net.state_dict(),
+            "impedance_conditioned": conditioned,
+        },
+        path,
+    )
+    return path
+
+
+@pytest.mark.parametrize("feed_back", [True, False])
+def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back):
+    (tmp_path / "tiny.toml").write_text(
+        SCENARIO.replace(
+            'controllers = ["hac-low", "hac-analytic"]', 'controllers = ["hac", "hac-hybrid"]'
+        )
+        .replace("feed_back = true", f"feed_back = {str(feed_back).lower()}")
+        .replace("episode_length = 1.0", "episode_length = 0.6")
+    )
+    low = _random_checkpoint(tmp_path / "low.pt")
+    high = _random_high_checkpoint(tmp_path / "high.pt")
+    scenario = load_scenario(tmp_path / "tiny.toml")
+    report = run_scenario(
+        scenario, None, tmp_path / "out", num_envs=2, low=low, high=high, plots=False
+    )
+    hac = report["controllers"]["hac"]
+    # The residual policy's output (about 0.2 m/s along x) is recorded either way.
+    assert hac["residual"]["max_abs_xy"] > 0.1
+    assert "hac-hybrid" in report["controllers"]
