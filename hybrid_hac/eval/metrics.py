@@ -170,14 +170,17 @@ def tracking_rmse(
         valid: ``[T, N]`` (restrict it to a phase for per-phase values).
 
     Returns:
-        ``lin_vel_rmse`` [m/s] (horizontal) and ``yaw_rate_rmse`` [rad/s].
+        ``lin_vel_rmse`` [m/s] (horizontal: both components), ``vx_rmse`` [m/s]
+        (forward component alone) and ``yaw_rate_rmse`` [rad/s].
     """
     v = np.asarray(velocity_body, float)
     c = np.asarray(command, float)
     e_lin = np.sum((v[..., :2] - c[..., :2]) ** 2, axis=-1)
+    e_vx = (v[..., 0] - c[..., 0]) ** 2
     e_yaw = (np.asarray(yaw_rate, float) - c[..., 2]) ** 2
     return {
         "lin_vel_rmse": float(np.sqrt(masked_mean(e_lin, valid))),
+        "vx_rmse": float(np.sqrt(masked_mean(e_vx, valid))),
         "yaw_rate_rmse": float(np.sqrt(masked_mean(e_yaw, valid))),
     }
 

@@ -58,6 +58,8 @@ def test_torque_power_attitude_tracking_hand_worked():
     tr = M.tracking_rmse(v, wz, cmd, valid)
     # squared errors: 0, 1, 0.25 + 0.25  -> mean 0.5
     assert tr["lin_vel_rmse"] == pytest.approx(math.sqrt(0.5))
+    # forward only: 0, 1, 0.25 -> mean 5/12
+    assert tr["vx_rmse"] == pytest.approx(math.sqrt(5 / 12))
     # yaw: 0, 0.25, 0.25 -> mean 1/6
     assert tr["yaw_rate_rmse"] == pytest.approx(math.sqrt(1 / 6))
 
