@@ -3,9 +3,10 @@
 With N robots on the mixed terrain, all randomization and disturbances on, and
 random actions, this measures policy steps per second of ``LocomotionEnv.step`` and,
 in the same run, raw physics steps per second of the SAME robot models (same
-per-robot parameters and height fields, same states, same thread count) stepped by
+per-robot parameters and height fields, same states, same thread count, the same
+kind of random joint targets held for each policy period) stepped by
 ``mujoco.rollout`` with no Python work between physics steps: one rollout call of
-``--raw-steps`` physics steps per robot, the fastest bare stepping. The two are
+``steps x decimation`` physics steps per robot, the fastest bare stepping. The two are
 measured in alternating rounds and compared by their medians, so a shared, noisy
 machine affects both alike.
 
@@ -71,8 +72,15 @@ def main() -> None:
 
     dec = cfg.decimation
     raw_nstep = args.steps * dec
+    # The same kind of input as the env's random actions: a random target per robot
+    # and policy step, held for the `decimation` physics steps.
     control = np.zeros((n, raw_nstep, env.sl.ncontrol))
-    control[:, :, env.sl.ctrl] = env.robot.default_joint_pos + 0.25 * rng.uniform(-1, 1, (n, 1, 12))
+    targets = env.robot.default_joint_pos + cfg.action_scale * rng.uniform(
+        -1, 1, (n, args.steps, 1, 12)
+    )
+    control[:, :, env.sl.ctrl] = np.broadcast_to(targets, (n, args.steps, dec, 12)).reshape(
+        n, raw_nstep, 12
+    )
     env_rates, raw_rates = [], []
     for _ in range(args.rounds):
         acts = rng.uniform(-1, 1, (args.steps, n, 12))

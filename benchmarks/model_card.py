@@ -131,7 +131,10 @@ def main() -> None:
         json.dumps({"training": training, "results": results, "rows": rows}, indent=2, default=str)
     )
     if args.card:
-        cmd = f"python benchmarks/model_card.py --low {args.low} --num-envs {args.num_envs} --card {args.card}"
+        cmd = (
+            f"python benchmarks/model_card.py --low {args.low} "
+            f"--num-envs {args.num_envs} --card {args.card}"
+        )
         text = [
             f"# Model card: `{path.name}` (Go1 low-level HAC policy)",
             "",
