@@ -32,9 +32,10 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from hybrid_hac.compliance.controller import ControllerConfig, HybridController, _resolve
+    from hybrid_hac.compliance.controller import ControllerConfig, HybridController
     from hybrid_hac.compliance.supervisor import SupervisorConfig
     from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.high_level import (
         HighLevelActorCritic,
         HighLevelConfig,

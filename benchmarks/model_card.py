@@ -76,9 +76,9 @@ def _get(d: dict, path: tuple[str, ...]):
 
 
 def main() -> None:
-    from hybrid_hac.compliance.controller import _resolve
     from hybrid_hac.eval import load_scenario, run_scenario
     from hybrid_hac.rl.checkpoint import load_checkpoint
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--low", default="go1_low")

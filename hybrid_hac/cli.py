@@ -63,7 +63,7 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from hybrid_hac.compliance.controller import _resolve
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.export import export_high_level, export_low_level
     from hybrid_hac.rl.train import load_low_level_policy
     from hybrid_hac.robot import load_robot

@@ -8,7 +8,8 @@
   and picks a :class:`Mode` every step; :class:`StreamMonitor` flags a frozen
   proprioception stream.
 
-``HybridController`` (``controller.py``) builds on these.
+* :class:`HybridController`: the deployable 50 Hz loop body that composes them with
+  the policies and both estimators (imported on first use: it needs torch).
 """
 
 from hybrid_hac.compliance.admittance import (
@@ -31,6 +32,17 @@ from hybrid_hac.compliance.supervisor import (
     Transition,
 )
 
+_LAZY = {"HybridController", "ControllerConfig", "ControlOutput"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from hybrid_hac.compliance import controller
+
+        return getattr(controller, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "FORMS",
     "THRESHOLD_ON",
@@ -39,8 +51,11 @@ __all__ = [
     "ThresholdOn",
     "admittance_correction",
     "compliance_reward",
+    "ControlOutput",
+    "ControllerConfig",
     "Decision",
     "Flag",
+    "HybridController",
     "Mode",
     "StreamMonitor",
     "StreamStatus",

@@ -45,14 +45,13 @@ from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
 from hybrid_hac.estimation.learned import LearnedEstimator
 from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
+from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 
 __all__ = ["ControlOutput", "ControllerConfig", "HybridController"]
 
 log = logging.getLogger(__name__)
-
-_ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
 
 @dataclass(frozen=True)
@@ -188,14 +187,14 @@ class HybridController:
         """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path."""
         from hybrid_hac.rl.train import load_low_level_policy
 
-        low_path = _resolve(low)
+        low_path = resolve_checkpoint(low, what="low-level")
         low_policy, _, _ = load_low_level_policy(low_path)
         high_policy = None
         conditioned = False
         if high is not None:
             from hybrid_hac.rl.high_level import load_high_level_policy
 
-            high_policy, meta = load_high_level_policy(_resolve(high))
+            high_policy, meta = load_high_level_policy(resolve_checkpoint(high, what="high-level"))
             conditioned = bool(meta.get("impedance_conditioned", False))
         return cls(load_robot(robot), low_policy, high_policy, config, conditioned)
 
@@ -505,17 +504,3 @@ def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
         return high_sess.run(None, {"obs": obs[None]})[0][0].astype(np.float64)
 
     return infer_low, infer_high
-
-
-def _resolve(name_or_path: str | Path) -> Path:
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    shipped = _ASSETS / f"{name_or_path}.pt"
-    if shipped.is_file():
-        return shipped
-    available = sorted(x.stem for x in _ASSETS.glob("*.pt"))
-    raise CheckpointError(
-        f"no checkpoint {name_or_path!r}: not a file, and not a shipped name "
-        f"(shipped: {', '.join(available) or 'none yet'})"
-    )

@@ -29,6 +29,16 @@ from hybrid_hac.estimation.external_force_observer import (
 from hybrid_hac.estimation.momentum_observer import MomentumObserver, joint_friction_torque
 from hybrid_hac.estimation.types import Estimator, ForceEstimate, ProprioSample
 
+
+def __getattr__(name: str):
+    # The learned estimator needs torch; import it only when asked for.
+    if name == "LearnedEstimator":
+        from hybrid_hac.estimation.learned import LearnedEstimator
+
+        return LearnedEstimator
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "AttitudeFilter",
     "BaseVelocityKF",
@@ -38,6 +48,7 @@ __all__ = [
     "Estimator",
     "ExternalForceObserver",
     "ForceEstimate",
+    "LearnedEstimator",
     "MomentumObserver",
     "ProprioSample",
     "QPMatrices",

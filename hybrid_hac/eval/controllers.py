@@ -33,6 +33,7 @@ import torch
 
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario
+from hybrid_hac.rl.checkpoint import ASSETS_DIR, resolve_checkpoint
 
 __all__ = [
     "CONTROLLERS",
@@ -48,7 +49,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_ASSETS = Path(__file__).resolve().parent.parent / "assets"
 DEFAULT_LOW = "go1_low"
 """Shipped low-level checkpoint name (``hybrid_hac/assets/go1_low.pt``)."""
 DEFAULT_HIGH = "go1_high"
@@ -71,26 +71,6 @@ class Controller(Protocol):
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Actions ``[N, 12]`` for ``obs`` and the step's record."""
-
-
-def resolve_checkpoint(name_or_path: str | Path | None, default: str, what: str) -> Path:
-    """A checkpoint path from a path or a shipped name (``hybrid_hac/assets/<name>.pt``).
-
-    Raises:
-        CheckpointError: neither a file nor a shipped checkpoint (names the path tried).
-    """
-    ref = default if name_or_path is None else name_or_path
-    p = Path(ref)
-    if p.is_file():
-        return p
-    shipped = _ASSETS / f"{ref}.pt"
-    if shipped.is_file():
-        return shipped
-    have = sorted(x.stem for x in _ASSETS.glob("*.pt")) if _ASSETS.is_dir() else []
-    raise CheckpointError(
-        f"{what} checkpoint {str(ref)!r} not found: not a file and no {shipped} "
-        f"(shipped: {', '.join(have) or 'none yet'}); pass a path"
-    )
 
 
 def _low_step(policy, history: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -501,8 +481,8 @@ def _make_hybrid(scenario, low, high, policy):
             resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
         )
         conditioned = bool(meta.get("impedance_conditioned", False))
-    elif (_ASSETS / f"{DEFAULT_HIGH}.pt").is_file():
-        high_policy, meta = load_high_level_policy(_ASSETS / f"{DEFAULT_HIGH}.pt")
+    elif (ASSETS_DIR / f"{DEFAULT_HIGH}.pt").is_file():
+        high_policy, meta = load_high_level_policy(ASSETS_DIR / f"{DEFAULT_HIGH}.pt")
         conditioned = bool(meta.get("impedance_conditioned", False))
     else:
         log.info("hac-hybrid: no high-level checkpoint; the best mode is ANALYTIC")

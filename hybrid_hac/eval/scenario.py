@@ -263,6 +263,9 @@ class Scenario:
         high_checkpoint: high-level checkpoint (path or shipped name) for ``hac`` /
             ``hac-hybrid``; ``None`` = the shipped ``go1_high``.
         num_threads: threads stepping MuJoCo (0 = all cores).
+        initial_yaw: every robot's heading at the start [rad], so that world-frame
+            forces have a fixed direction relative to it (0: a world +x force pushes
+            the robot forward); ``None`` draws the heading at random.
     """
 
     name: str = ""
@@ -281,6 +284,7 @@ class Scenario:
     low_checkpoint: str | None = None
     high_checkpoint: str | None = None
     num_threads: int = 0
+    initial_yaw: float | None = 0.0
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -502,4 +506,5 @@ def scenario_env_config(s: Scenario, num_envs: int | None = None) -> EnvConfig:
         disturbances=DisturbanceConfig(
             mode="none" if s.disturbances.empty else "scripted", curriculum=False
         ),
+        initial_yaw=s.initial_yaw,
     )

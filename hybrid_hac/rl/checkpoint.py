@@ -22,15 +22,51 @@ from hybrid_hac.errors import CheckpointError
 from hybrid_hac.sim.observations import layout_difference
 
 __all__ = [
+    "ASSETS_DIR",
     "check_layout",
     "code_version",
     "from_storable",
     "load_checkpoint",
+    "resolve_checkpoint",
     "save_checkpoint",
     "to_storable",
 ]
 
 FORMAT_VERSION = 1
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+"""Where the shipped checkpoints live (``<name>.pt``)."""
+
+
+def resolve_checkpoint(
+    name_or_path: str | os.PathLike | None, default: str | None = None, what: str = ""
+) -> Path:
+    """A checkpoint path from a path or a shipped name (``hybrid_hac/assets/<name>.pt``).
+
+    Args:
+        name_or_path: a file, or the name of a shipped checkpoint; ``None`` = ``default``.
+        default: the shipped name used when ``name_or_path`` is None.
+        what: what the checkpoint is, for the error message (``"low-level"``).
+
+    Raises:
+        CheckpointError: neither a file nor a shipped checkpoint (names what was tried
+            and what is shipped).
+    """
+    ref = default if name_or_path is None else name_or_path
+    if ref is None:
+        raise CheckpointError(f"no {what or 'checkpoint'} given and no default")
+    p = Path(ref)
+    if p.is_file():
+        return p
+    shipped = ASSETS_DIR / f"{ref}.pt"
+    if shipped.is_file():
+        return shipped
+    have = sorted(x.stem for x in ASSETS_DIR.glob("*.pt")) if ASSETS_DIR.is_dir() else []
+    label = f"{what} checkpoint" if what else "checkpoint"
+    raise CheckpointError(
+        f"{label} {str(ref)!r} not found: not a file and no {shipped} "
+        f"(shipped: {', '.join(have) or 'none yet'}); pass a path"
+    )
 
 
 def to_storable(x: Any) -> Any:

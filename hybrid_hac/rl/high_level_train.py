@@ -382,7 +382,7 @@ def train_high(
     """Train (or continue) a high-level policy; returns ``out_dir/checkpoint.pt``."""
     from torch.utils.tensorboard import SummaryWriter
 
-    from hybrid_hac.compliance.controller import _resolve
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.train import load_low_level_policy
 
     out_dir = Path(out_dir)

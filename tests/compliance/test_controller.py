@@ -184,7 +184,7 @@ def test_non_finite_command_is_zeroed_not_raised(robot, stream):
 
 
 def test_from_pretrained_names_missing_checkpoint():
-    with pytest.raises(CheckpointError, match="no checkpoint 'nope'"):
+    with pytest.raises(CheckpointError, match=r"low-level checkpoint .nope. not found"):
         HybridController.from_pretrained("nope")
 
 

@@ -147,5 +147,6 @@ def test_scripted_only_gives_a_shared_script():
     s = load_scenario("cable-pulley")
     script = build_script(s, 3)
     assert isinstance(script, DisturbanceScript)
-    _, ft = script.force_at(np.array([1.0, 2.5, 9.0]))
-    np.testing.assert_allclose(ft[:, 1], [0.0, 44.1, 44.1])
+    fw, ft = script.force_at(np.array([1.0, 2.5, 9.0]))
+    np.testing.assert_allclose(fw[:, 1], [0.0, 44.1, 44.1])  # world frame: a fixed pulley
+    np.testing.assert_allclose(ft, 0.0)
