@@ -466,9 +466,10 @@ def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, 
 
 def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
     import io
-    import warnings
 
     import onnxruntime as ort
+
+    from hybrid_hac.rl.export import onnx_export
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
@@ -476,11 +477,7 @@ def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
 
     def session(module, example, inputs, outputs):
         buf = io.BytesIO()
-        with warnings.catch_warnings(), torch.no_grad():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(
-                module, (example,), buf, input_names=inputs, output_names=outputs, dynamo=False
-            )
+        onnx_export(module, example, buf, inputs, outputs)
         return ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
 
     low_sess = session(

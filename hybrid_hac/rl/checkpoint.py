@@ -28,6 +28,7 @@ __all__ = [
     "from_storable",
     "load_checkpoint",
     "resolve_checkpoint",
+    "resume_config",
     "save_checkpoint",
     "to_storable",
 ]
@@ -123,6 +124,26 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
             f"{path} has format {ckpt['format_version']}; this code reads up to {FORMAT_VERSION}"
         )
     return ckpt
+
+
+def resume_config(path, stage: str, config_cls, cfg):
+    """Load a checkpoint to resume and the run's config.
+
+    The saved config wins, except ``total_samples`` and ``max_wall_time_s`` from
+    ``cfg``, which extend (or cap) the resumed run.
+
+    Returns:
+        ``(checkpoint dict, config)``.
+    """
+    from hybrid_hac.config import from_dict, replace
+
+    ckpt = load_checkpoint(path)
+    if ckpt.get("stage") != stage:
+        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not {stage!r}")
+    saved = from_dict(config_cls, ckpt["config"])
+    return ckpt, replace(
+        saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s
+    )
 
 
 def check_layout(ckpt: dict, key: str, expected_signature: str, path: str = "") -> None:

@@ -22,7 +22,7 @@ from torch import nn
 from hybrid_hac.robot import RobotModel
 from hybrid_hac.sim.observations import ObsLayout, policy_layout
 
-__all__ = ["LowLevelExport", "export_high_level", "export_low_level"]
+__all__ = ["LowLevelExport", "export_high_level", "export_low_level", "onnx_export"]
 
 
 class LowLevelExport(nn.Module):
@@ -51,6 +51,48 @@ def _metadata(robot: RobotModel, layout: ObsLayout, extra: dict) -> dict:
     }
 
 
+def onnx_export(module: nn.Module, example: torch.Tensor, f, inputs: list[str], outputs: list[str]):
+    """``torch.onnx.export`` of a batch-first module with a dynamic batch axis.
+
+    Args:
+        module: the graph (eval mode).
+        example: one input of batch size 1.
+        f: a path or a binary file object.
+        inputs, outputs: tensor names.
+    """
+    import warnings
+
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # tracer notes about shape checks
+        torch.onnx.export(
+            module,
+            (example,),
+            f,
+            input_names=inputs,
+            output_names=outputs,
+            dynamic_axes={k: {0: "batch"} for k in (*inputs, *outputs)},
+            dynamo=False,
+        )
+
+
+def _write(module, example, out_dir, name, inputs, outputs, meta) -> dict[str, Path]:
+    import warnings
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "onnx": out_dir / f"{name}.onnx",
+        "torchscript": out_dir / f"{name}.ts",
+        "json": out_dir / f"{name}.json",
+    }
+    onnx_export(module, example, str(paths["onnx"]), inputs, outputs)
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        torch.jit.trace(module, (example,), check_trace=False).save(str(paths["torchscript"]))
+    paths["json"].write_text(json.dumps(meta, indent=2))
+    return paths
+
+
 def export_low_level(
     policy,
     robot: RobotModel,
@@ -59,31 +101,7 @@ def export_low_level(
     action_scale: float = 0.25,
 ) -> dict[str, Path]:
     """Write ``<name>.onnx``, ``<name>.ts`` (TorchScript) and ``<name>.json``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    module = LowLevelExport(policy)
     hist_len, obs_dim = policy.history_shape
-    example = torch.zeros(1, hist_len, obs_dim)
-    paths = {
-        "onnx": out_dir / f"{name}.onnx",
-        "torchscript": out_dir / f"{name}.ts",
-        "json": out_dir / f"{name}.json",
-    }
-    with torch.no_grad():
-        torch.onnx.export(
-            module,
-            (example,),
-            str(paths["onnx"]),
-            input_names=["history"],
-            output_names=["actions", "force_body", "velocity_body", "latent"],
-            dynamic_axes={
-                k: {0: "batch"}
-                for k in ("history", "actions", "force_body", "velocity_body", "latent")
-            },
-            dynamo=False,
-        )
-        traced = torch.jit.trace(module, (example,), check_trace=False)
-    traced.save(str(paths["torchscript"]))
     meta = _metadata(
         robot,
         policy_layout(robot.num_joints),
@@ -99,35 +117,22 @@ def export_low_level(
             "joint_targets": "q* = default_joint_pos + action_scale * actions",
         },
     )
-    paths["json"].write_text(json.dumps(meta, indent=2))
-    return paths
+    return _write(
+        LowLevelExport(policy),
+        torch.zeros(1, hist_len, obs_dim),
+        out_dir,
+        name,
+        ["history"],
+        ["actions", "force_body", "velocity_body", "latent"],
+        meta,
+    )
 
 
 def export_high_level(
     policy, robot: RobotModel, layout: ObsLayout, out_dir: str | Path, name: str = "high_level"
 ) -> dict[str, Path]:
     """Write the residual policy as ``<name>.onnx``, ``<name>.ts`` and ``<name>.json``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    policy = policy.eval()
-    example = torch.zeros(1, layout.size)
-    paths = {
-        "onnx": out_dir / f"{name}.onnx",
-        "torchscript": out_dir / f"{name}.ts",
-        "json": out_dir / f"{name}.json",
-    }
-    with torch.no_grad():
-        torch.onnx.export(
-            policy,
-            (example,),
-            str(paths["onnx"]),
-            input_names=["obs"],
-            output_names=["residual"],
-            dynamic_axes={"obs": {0: "batch"}, "residual": {0: "batch"}},
-            dynamo=False,
-        )
-        traced = torch.jit.trace(policy, (example,), check_trace=False)
-    traced.save(str(paths["torchscript"]))
     meta = _metadata(robot, layout, {"outputs": {"residual": ["dvx", "dvy", "dwz"]}})
-    paths["json"].write_text(json.dumps(meta, indent=2))
-    return paths
+    return _write(
+        policy.eval(), torch.zeros(1, layout.size), out_dir, name, ["obs"], ["residual"], meta
+    )

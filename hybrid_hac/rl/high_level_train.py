@@ -27,12 +27,11 @@ import torch
 from tqdm import tqdm
 
 from hybrid_hac.compliance.admittance import compliance_reward
-from hybrid_hac.config import from_dict, replace, to_dict
-from hybrid_hac.errors import CheckpointError
+from hybrid_hac.config import to_dict
 from hybrid_hac.rl.checkpoint import (
     code_version,
     from_storable,
-    load_checkpoint,
+    resume_config,
     save_checkpoint,
     to_storable,
 )
@@ -389,11 +388,7 @@ def train_high(
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = None
     if resume is not None:
-        ckpt = load_checkpoint(resume)
-        if ckpt.get("stage") != "high":
-            raise CheckpointError(f"{resume} is a {ckpt.get('stage')!r} checkpoint, not 'high'")
-        saved = from_dict(HighLevelTrainConfig, ckpt["config"])
-        cfg = replace(saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s)
+        ckpt, cfg = resume_config(resume, "high", HighLevelTrainConfig, cfg)
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     low_path = _resolve(cfg.low_checkpoint)

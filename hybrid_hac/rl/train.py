@@ -36,13 +36,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hybrid_hac.config import from_dict, to_dict
+from hybrid_hac.config import from_dict, replace, to_dict
 from hybrid_hac.errors import CheckpointError
 from hybrid_hac.rl.checkpoint import (
     check_layout,
     code_version,
     from_storable,
     load_checkpoint,
+    resume_config,
     save_checkpoint,
     to_storable,
 )
@@ -330,17 +331,9 @@ def train_low(
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = None
     if resume is not None:
-        ckpt = load_checkpoint(resume)
-        if ckpt.get("stage") != "low":
-            raise CheckpointError(f"{resume} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
-        saved = from_dict(LowLevelConfig, ckpt["config"])
-        from hybrid_hac.config import replace
-
-        cfg = replace(saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s)
+        ckpt, cfg = resume_config(resume, "low", LowLevelConfig, cfg)
     if ppo_overrides:
-        from hybrid_hac.config import replace as _replace
-
-        cfg = _replace(cfg, ppo=_replace(cfg.ppo, **ppo_overrides))
+        cfg = replace(cfg, ppo=replace(cfg.ppo, **ppo_overrides))
     torch.set_num_threads(cfg.torch_threads)
     run = _Run(cfg, out_dir)
     if ckpt is not None:
