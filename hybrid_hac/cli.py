@@ -51,6 +51,8 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
         env_changes["num_envs"] = args.num_envs
     if args.backend is not None:
         env_changes["backend"] = args.backend
+    if args.warp_device is not None:
+        env_changes["warp_device"] = args.warp_device
     if env_changes:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
@@ -135,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ablation", choices=["full", "no-vel", "no-force", "no-both"])
     p.add_argument("--seed", type=int)
     p.add_argument("--backend", choices=["mujoco", "warp"], help="physics engine")
+    p.add_argument("--warp-device", choices=["cuda", "cpu"], help="device of the warp backend")
     p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
     p.add_argument("--epochs", type=int, help="PPO learning epochs (also on --resume)")
     p.add_argument("--resume", help="checkpoint to continue from")
