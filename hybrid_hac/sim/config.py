@@ -261,7 +261,15 @@ class DisturbanceConfig:
         curriculum: scale the maxima by a level in [0, 1] raised as the policy
             copes (low level); off = always at the maxima (high level).
         initial_level: starting curriculum level.
-        level_step: change of the level per curriculum update.
+        min_level: the curriculum never goes below this level, so that the force head
+            always sees some disturbance (0.2: forces up to 10 N, impulses up to
+            0.3 m/s).
+        level_step: change of the level per curriculum update (scaled by the share
+            of robots that ended an episode in that step).
+        promote_tracking: the level rises when the ending episodes' mean normalized
+            linear tracking reward is above this ...
+        promote_max_failure: ... and at most this share of them failed.
+        demote_failure: the level falls when more than this share failed.
     """
 
     mode: Literal["random", "scripted", "none"] = "random"
@@ -272,8 +280,12 @@ class DisturbanceConfig:
     impulse_ang_max: float = 1.5
     impulse_period: float = 10.0
     curriculum: bool = True
-    initial_level: float = 0.0
+    initial_level: float = 0.2
+    min_level: float = 0.2
     level_step: float = 0.05
+    promote_tracking: float = 0.6
+    promote_max_failure: float = 0.5
+    demote_failure: float = 0.8
 
 
 @dataclass(frozen=True)

@@ -588,10 +588,12 @@ class LocomotionEnv:
         if not dcfg.curriculum or dcfg.mode != "random" or len(fail) == 0:
             return
         d = self.disturbances
-        if np.mean(fail) < 0.1 and np.mean(lin) > 0.7:
-            d.level = min(1.0, d.level + dcfg.level_step * len(fail) / self.num_envs)
-        elif np.mean(fail) > 0.3:
-            d.level = max(0.0, d.level - dcfg.level_step * len(fail) / self.num_envs)
+        step = dcfg.level_step * len(fail) / self.num_envs
+        if np.mean(fail) <= dcfg.promote_max_failure and np.mean(lin) > dcfg.promote_tracking:
+            d.level = d.level + step
+        elif np.mean(fail) > dcfg.demote_failure:
+            d.level = d.level - step
+        d.level = float(np.clip(d.level, dcfg.min_level, 1.0))
 
     def _observe(self, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Build o_t and o^p_t from the current state; ``new`` marks fresh episodes."""

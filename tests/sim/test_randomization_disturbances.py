@@ -191,3 +191,27 @@ def test_terrain_curriculum_promotes_and_demotes():
     cur = TerrainCurriculum(cfg, 1000, np.random.default_rng(0))
     share = np.bincount(cur.types, minlength=6) / 1000
     np.testing.assert_allclose(share, np.array(cfg.proportions) / sum(cfg.proportions), atol=0.002)
+
+
+def test_disturbance_curriculum_rises_falls_and_keeps_its_floor():
+    from hybrid_hac.sim import EnvConfig, LocomotionEnv, TerrainConfig
+
+    env = LocomotionEnv(
+        EnvConfig(num_envs=4, terrain=TerrainConfig(types=("flat",), proportions=(1.0,))),
+        seed=0,
+    )
+    d = env.disturbances
+    assert d.level == pytest.approx(0.2)  # starts at the floor
+    good = (np.zeros(4, bool), np.full(4, 0.9))  # nobody failed, tracking 0.9
+    env._update_disturbance_curriculum(*good)
+    assert d.level == pytest.approx(0.25)  # + level_step * 4/4
+    env._update_disturbance_curriculum(np.zeros(2, bool), np.full(2, 0.9))
+    assert d.level == pytest.approx(0.275)  # half the robots ended: half a step
+    bad = (np.ones(4, bool), np.full(4, 0.9))  # all failed
+    for _ in range(5):
+        env._update_disturbance_curriculum(*bad)
+    assert d.level == pytest.approx(0.2)  # never below the floor
+    mixed = (np.array([True, False, False, False]), np.full(4, 0.3))  # poor tracking
+    env._update_disturbance_curriculum(*mixed)
+    assert d.level == pytest.approx(0.2)
+    env.close()
