@@ -43,7 +43,7 @@ from hybrid_hac.compliance.supervisor import (
 )
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
-from hybrid_hac.estimation.learned import LearnedEstimator
+from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
 from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
@@ -163,7 +163,6 @@ class HybridController:
                 f"{self.layout.size} ({self.layout.signature()})"
             )
         self.history_length = hist_len
-        self.learned = LearnedEstimator(self.low)
         self._infer_low, self._infer_high = _inference_functions(
             self.low, self.high, hist_len, obs_dim, self._high_obs_dim(), cfg.inference
         )
@@ -221,7 +220,6 @@ class HybridController:
         self.learned_estimate: ForceEstimate | None = None
         self.last_good: ProprioSample | None = None
         self.observer.reset()
-        self.learned.reset()
         self.supervisor.reset()
         self.monitor.reset()
 
@@ -385,18 +383,8 @@ class HybridController:
         action, f_body, v_body, latent = self._infer_low(self.history)
         action = np.clip(action, -self.config.clip_actions, self.config.clip_actions)
         cfg = self.low.config
-        R = self._R
-        finite = bool(np.isfinite(f_body).all() and np.isfinite(v_body).all())
-        problems = () if finite else ("learned estimate holds NaN or inf",)
-        if finite and not cfg.use_force_head:
-            problems = ("policy trained without a force head",)
-        est = ForceEstimate(
-            force_world=R @ f_body,
-            force_body=f_body,
-            healthy=not problems,
-            base_velocity_world=R @ v_body,
-            source="learned",
-            problems=problems,
+        est = learned_force_estimate(
+            f_body, v_body, self._R, cfg.use_force_head, self.config.supervisor.max_force
         )
         return action, latent, est
 

@@ -14,7 +14,40 @@ import torch
 from hybrid_hac.estimation.types import ForceEstimate
 from hybrid_hac.robot import quat_to_rotmat_wxyz
 
-__all__ = ["LearnedEstimator"]
+__all__ = ["LearnedEstimator", "learned_force_estimate"]
+
+
+def learned_force_estimate(
+    f_body: np.ndarray,
+    v_body: np.ndarray,
+    R_world_body: np.ndarray,
+    has_force_head: bool = True,
+    max_force: float = 300.0,
+) -> ForceEstimate:
+    """The :class:`ForceEstimate` of the policy heads' outputs.
+
+    Args:
+        f_body: (3,) force head output, trunk frame [N].
+        v_body: (3,) velocity head output, trunk frame [m/s].
+        R_world_body: (3, 3) trunk orientation.
+        has_force_head: False for a policy trained without one (then unhealthy).
+        max_force: [N] a larger estimate is unhealthy.
+    """
+    problems = []
+    if not np.isfinite(f_body).all() or not np.isfinite(v_body).all():
+        problems.append("learned estimate holds NaN or inf")
+    elif np.linalg.norm(f_body) > max_force:
+        problems.append(f"learned force {np.linalg.norm(f_body):.0f} N above {max_force:.0f} N")
+    if not has_force_head:
+        problems.append("policy trained without a force head")
+    return ForceEstimate(
+        force_world=R_world_body @ f_body,
+        force_body=f_body,
+        healthy=not problems,
+        base_velocity_world=R_world_body @ v_body,
+        source="learned",
+        problems=tuple(problems),
+    )
 
 
 class LearnedEstimator:
@@ -53,22 +86,6 @@ class LearnedEstimator:
         f_body = out.force_scaled[0].numpy().astype(np.float64) * cfg.force_scale
         v_body = out.velocity_body[0].numpy().astype(np.float64)
         R = quat_to_rotmat_wxyz(np.asarray(quat_wxyz, dtype=np.float64))
-        problems = []
-        if not np.isfinite(f_body).all() or not np.isfinite(v_body).all():
-            problems.append("learned estimate holds NaN or inf")
-        elif np.linalg.norm(f_body) > self.max_force:
-            problems.append(
-                f"learned force {np.linalg.norm(f_body):.0f} N above {self.max_force:.0f} N"
-            )
-        if not cfg.use_force_head:
-            problems.append("policy trained without a force head")
         self.latent = latent
-        est = ForceEstimate(
-            force_world=R @ f_body,
-            force_body=f_body,
-            healthy=not problems,
-            base_velocity_world=R @ v_body,
-            source="learned",
-            problems=tuple(problems),
-        )
+        est = learned_force_estimate(f_body, v_body, R, cfg.use_force_head, self.max_force)
         return est, latent
