@@ -44,7 +44,7 @@ from hybrid_hac.compliance.supervisor import (
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
 from hybrid_hac.estimation.learned import learned_force_estimate
-from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
+from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
 from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.observations import build_policy_obs, policy_layout
@@ -225,17 +225,9 @@ class HybridController:
 
     # ------------------------------------------------------------------ step
     def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
-        shapes = {
-            "joint_pos": (12,),
-            "joint_vel": (12,),
-            "joint_torque": (12,),
-            "gyro": (3,),
-            "accel": (3,),
-            "quat_wxyz": (4,),
-        }
         bad = [
             f"{k}: expected shape {v}, got {np.shape(getattr(sample, k))}"
-            for k, v in shapes.items()
+            for k, v in SAMPLE_SHAPES.items()
             if np.shape(getattr(sample, k)) != v
         ]
         if np.shape(command) != (3,):

@@ -15,9 +15,9 @@ import numpy as np
 
 from hybrid_hac.errors import InputError
 
-__all__ = ["Estimator", "ForceEstimate", "ProprioSample"]
+__all__ = ["SAMPLE_SHAPES", "Estimator", "ForceEstimate", "ProprioSample"]
 
-_SHAPES: dict[str, tuple[int, ...]] = {
+SAMPLE_SHAPES: dict[str, tuple[int, ...]] = {
     "joint_pos": (12,),
     "joint_vel": (12,),
     "joint_torque": (12,),
@@ -25,6 +25,7 @@ _SHAPES: dict[str, tuple[int, ...]] = {
     "accel": (3,),
     "quat_wxyz": (4,),
 }
+"""Shape of every array field of :class:`ProprioSample`."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ class ProprioSample:
         Checks every field's shape, finiteness, and the quaternion's unit norm.
         """
         out: list[str] = []
-        for name, shape in _SHAPES.items():
+        for name, shape in SAMPLE_SHAPES.items():
             arr = np.asarray(getattr(self, name))
             if arr.shape != shape:
                 out.append(f"{name}: expected shape {shape}, got {arr.shape}")
