@@ -56,9 +56,13 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     if env_changes:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
-    ppo = {"num_learning_epochs": args.epochs} if args.epochs is not None else None
+    ppo = {}
+    if args.epochs is not None:
+        ppo["num_learning_epochs"] = args.epochs
+    if args.estimator_lr is not None:
+        ppo["estimator_learning_rate"] = args.estimator_lr
     path = train_low(
-        cfg, args.out, resume=args.resume, progress=not args.no_progress, ppo_overrides=ppo
+        cfg, args.out, resume=args.resume, progress=not args.no_progress, ppo_overrides=ppo or None
     )
     log.info("checkpoint: %s", path)
     return 0
@@ -140,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warp-device", choices=["cuda", "cpu"], help="device of the warp backend")
     p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
     p.add_argument("--epochs", type=int, help="PPO learning epochs (also on --resume)")
+    p.add_argument(
+        "--estimator-lr", type=float, help="fixed estimator learning rate (also on --resume)"
+    )
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -111,6 +111,10 @@ class PPOConfig:
     """w2, weight of the force-estimation loss (ignored if the force head is ablated)."""
     w_reconstruction: float = 1.0
     """w3, weight of the next-observation reconstruction loss."""
+    estimator_learning_rate: float | None = None
+    """Fixed learning rate of the estimator (encoder, heads, decoder), or None to share
+    the policy's KL-adapted rate. The KL schedule exists for the policy's step size; it
+    can throttle the supervised estimator for no reason of its own."""
 
     def __post_init__(self) -> None:
         def number(name: str) -> float:
@@ -640,12 +644,27 @@ class PPO:
         self.device = torch.device(device)
         self.actor_critic = actor_critic
         self.learning_rate = float(self.config.learning_rate)
-        self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=self.learning_rate)
+        self.optimizer = torch.optim.Adam(self._param_groups(), lr=self.learning_rate)
+
+    def _param_groups(self) -> list[dict]:
+        ac = self.actor_critic
+        est_lr = self.config.estimator_learning_rate
+        if est_lr is None:
+            return [{"params": list(ac.parameters()), "adaptive": True}]
+        est_modules = [ac.encoder, ac.force_head, ac.velocity_head, ac.decoder]
+        est_ids = {id(p) for m in est_modules for p in m.parameters()}
+        est = [p for p in ac.parameters() if id(p) in est_ids]
+        rest = [p for p in ac.parameters() if id(p) not in est_ids]
+        return [
+            {"params": rest, "adaptive": True},
+            {"params": est, "lr": float(est_lr), "adaptive": False},
+        ]
 
     def _set_learning_rate(self, learning_rate: float) -> None:
         self.learning_rate = float(learning_rate)
         for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+            if group.get("adaptive", True):
+                group["lr"] = self.learning_rate
 
     @torch.no_grad()
     def compute_returns(self, storage: RolloutStorage, last_critic_obs: torch.Tensor) -> None:
@@ -767,5 +786,19 @@ class PPO:
         for key in ("optimizer", "learning_rate"):
             if key not in state:
                 raise ConfigError(f"PPO.load_state_dict: missing key {key!r}")
-        self.optimizer.load_state_dict(state["optimizer"])
+        saved_groups = len(state["optimizer"]["param_groups"])
+        if saved_groups == len(self.optimizer.param_groups):
+            self.optimizer.load_state_dict(state["optimizer"])
+            for group in self.optimizer.param_groups:  # the config decides the fixed rate
+                if not group.get("adaptive", True):
+                    group["lr"] = float(self.config.estimator_learning_rate)
+        else:
+            import logging
+
+            logging.getLogger(__name__).warning(
+                "optimizer saved with %d parameter groups, configured with %d "
+                "(estimator_learning_rate changed): Adam's moments restart",
+                saved_groups,
+                len(self.optimizer.param_groups),
+            )
         self._set_learning_rate(float(state["learning_rate"]))

@@ -304,3 +304,35 @@ def test_state_dict_round_trip_gives_identical_next_update(tmp_path):
     assert stats_a == stats_b
     for (name, x), y in zip(ac_a.state_dict().items(), ac_b.state_dict().values()):
         assert torch.equal(x, y), name
+
+
+def test_estimator_learning_rate_is_fixed_while_the_policy_rate_adapts():
+    from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+    from hybrid_hac.rl.ppo import PPO, PPOConfig
+
+    ac = HacActorCritic(
+        ActorCriticConfig(obs_dim=5, critic_obs_dim=4, history_len=2, num_actions=2)
+    )
+    ppo = PPO(ac, PPOConfig(estimator_learning_rate=3e-4))
+    groups = ppo.optimizer.param_groups
+    assert len(groups) == 2
+    est = {
+        id(p)
+        for m in (ac.encoder, ac.force_head, ac.velocity_head, ac.decoder)
+        for p in m.parameters()
+    }
+    assert {id(p) for p in groups[1]["params"]} == est
+    assert sum(p.numel() for g in groups for p in g["params"]) == sum(
+        p.numel() for p in ac.parameters()
+    )
+    ppo._set_learning_rate(5e-3)
+    assert groups[0]["lr"] == 5e-3 and groups[1]["lr"] == 3e-4
+    # a state saved with one group loads into two (Adam restarts) and keeps the rate
+    single = PPO(ac, PPOConfig())
+    single._set_learning_rate(2e-4)
+    ppo.load_state_dict(single.state_dict())
+    assert ppo.learning_rate == 2e-4 and groups[1]["lr"] == 3e-4
+    # and a two-group state round-trips
+    ppo2 = PPO(ac, PPOConfig(estimator_learning_rate=3e-4))
+    ppo2.load_state_dict(ppo.state_dict())
+    assert [g["lr"] for g in ppo2.optimizer.param_groups] == [2e-4, 3e-4]
