@@ -32,35 +32,27 @@ def _load_toml(path: str | None) -> dict:
         return tomllib.load(f)
 
 
+def _given(**values) -> dict:
+    """The command-line overrides that were given (not None)."""
+    return {k: v for k, v in values.items() if v is not None}
+
+
 def _cmd_train_low(args: argparse.Namespace) -> int:
     from hybrid_hac.config import from_dict, replace
     from hybrid_hac.rl.train import LowLevelConfig, train_low
 
     cfg = from_dict(LowLevelConfig, _load_toml(args.config))
-    changes: dict = {}
-    if args.samples is not None:
-        changes["total_samples"] = args.samples
-    if args.ablation is not None:
-        changes["ablation"] = args.ablation
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.max_wall_time is not None:
-        changes["max_wall_time_s"] = args.max_wall_time
-    env_changes: dict = {}
-    if args.num_envs is not None:
-        env_changes["num_envs"] = args.num_envs
-    if args.backend is not None:
-        env_changes["backend"] = args.backend
-    if args.warp_device is not None:
-        env_changes["warp_device"] = args.warp_device
+    changes = _given(
+        total_samples=args.samples,
+        ablation=args.ablation,
+        seed=args.seed,
+        max_wall_time_s=args.max_wall_time,
+    )
+    env_changes = _given(num_envs=args.num_envs, backend=args.backend, warp_device=args.warp_device)
     if env_changes:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
-    ppo = {}
-    if args.epochs is not None:
-        ppo["num_learning_epochs"] = args.epochs
-    if args.estimator_lr is not None:
-        ppo["estimator_learning_rate"] = args.estimator_lr
+    ppo = _given(num_learning_epochs=args.epochs, estimator_learning_rate=args.estimator_lr)
     path = train_low(
         cfg, args.out, resume=args.resume, progress=not args.no_progress, ppo_overrides=ppo or None
     )
@@ -95,18 +87,15 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
     from hybrid_hac.rl.high_level_train import HighLevelTrainConfig, train_high
 
     cfg = from_dict(HighLevelTrainConfig, _load_toml(args.config))
-    changes: dict = {}
-    for key, val in (
-        ("low_checkpoint", args.low),
-        ("alpha", args.alpha),
-        ("beta", args.beta),
-        ("form", args.form),
-        ("total_samples", args.samples),
-        ("seed", args.seed),
-        ("max_wall_time_s", args.max_wall_time),
-    ):
-        if val is not None:
-            changes[key] = val
+    changes = _given(
+        low_checkpoint=args.low,
+        alpha=args.alpha,
+        beta=args.beta,
+        form=args.form,
+        total_samples=args.samples,
+        seed=args.seed,
+        max_wall_time_s=args.max_wall_time,
+    )
     if args.conditioned:
         changes["conditioned"] = True
     if args.num_envs is not None:

@@ -26,3 +26,15 @@ def test_robot_unknown_name_is_an_argparse_error(capsys):
         main(["robot", "--name", "spot"])
     assert exc.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_train_low_from_the_command_line(tmp_path):
+    from hybrid_hac.rl.checkpoint import load_checkpoint
+
+    out = tmp_path / "run"
+    argv = ["train", "low", "--num-envs", "2", "--samples", "48", "--epochs", "1"]
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert ckpt["samples"] == 48 and ckpt["iteration"] == 1
+    assert ckpt["config"]["ppo"]["num_learning_epochs"] == 1
+    assert ckpt["config"]["env"]["num_envs"] == 2
