@@ -20,10 +20,13 @@ w1 = w2 = 1 (velocity in m/s, force in units of ``force_scale`` = 20 N) and
 w3 = 0.02 for the reconstruction term: |o_{t+1} - o_hat_{t+1}|^2 sums 71
 normalized components and starts near 45, and with the global gradient-norm clip
 at 1.0 it would otherwise drown the PPO gradient; 0.02 makes it about 1.4 x the
-per-component mean squared error. The estimator (encoder, heads, decoder) learns at a
-fixed 1e-3 while the KL schedule adapts the policy's rate: in the first run the
-schedule held the shared rate near 1e-4 and the velocity head's RMSE stayed at
-0.3 m/s for 10 M samples. ``torch_threads`` is 2 (the two cores alternate
+per-component mean squared error. The estimator (encoder, heads, decoder) and the
+policy share one KL-adaptive learning rate, as in the paper's joint loss. (Session 1
+gave the estimator a fixed 1e-3 of its own: its updates move the latent the actor
+reads, so the measured KL stayed above target whatever the policy's rate, the schedule
+drove that rate to its 1e-5 floor, and the policy stopped improving; on the 23 M-sample
+checkpoint one update at a policy rate of 1e-4 gave KL 0.059 with the separate rate
+and 0.007 with the shared one.) ``torch_threads`` is 2 (the two cores alternate
 between MuJoCo's rollout threads and torch).
 """
 
@@ -126,9 +129,7 @@ class LowLevelConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     ppo: PPOConfig = field(
-        default_factory=lambda: PPOConfig(
-            num_learning_epochs=3, w_reconstruction=0.02, estimator_learning_rate=1e-3
-        )
+        default_factory=lambda: PPOConfig(num_learning_epochs=3, w_reconstruction=0.02)
     )
     ablation: Literal["full", "no-vel", "no-force", "no-both"] = "full"
     num_steps_per_env: int = 24

@@ -55,14 +55,31 @@ class RewardConfig:
             contacts; legged_gym's "collision" term).
         feet_air_time: sum over feet landing this step of min(t_air - air_time_target, 0),
             zero when the command is below ``min_command``.
-        feet_swing_height: sum over swing feet of exp(-(z_f - swing_height)^2 / 0.02).
+        feet_swing_height: sum over the four feet of exp(-(z_f - p_d)^2 / sigma), p_d
+            the foot height of the trot the policy's clock encodes
+            (:func:`hybrid_hac.sim.rewards.clock_swing_target`: ``swing_height`` at
+            mid-swing, 0 in stance).
         stable_stride: V(beta) / E(beta) of the duty factors of the four legs. The
             paper lists weight +1.0 for a quantity that is smallest for an even gait;
             it is applied here as a penalty (-1.0).
         tracking_sigma: the 0.25 of the tracking terms [m^2/s^2].
         base_height_target: h* [m]; ``None`` takes the robot's nominal height.
-        air_time_target: [s].
-        swing_height: target swing-foot height above the terrain [m].
+        air_time_target: [s]; ``None`` (default) takes the clock gait's swing time,
+            half the clock period (0.2 s at 2.5 Hz). Table I lists 0.4 s, but with the
+            paper's 2.5 Hz clock a gait that follows the clock swings each foot for
+            0.2 s, and a 0.4 s target charges every one of its ten touch-downs a
+            second 0.2 (-2 per second, twice the tracking reward's maximum): session
+            1 trained a step-avoiding, three-legged gait under it. Set 0.4 for the
+            paper's number.
+        swing_height: peak swing-foot height of the clock gait above the terrain [m].
+        swing_height_sigma: sigma of the swing-height term [m^2]. Table I writes 0.02;
+            with it an 8 cm height error still earns 73 % of the term, so a robot that
+            stands still earns about 92 % of the maximum and the term does not shape
+            a gait (a first run of 3 M samples with 0.02 stood still). 0.002 (a 4.5 cm
+            error costs 63 %) ranks stepping with the clock above standing above
+            holding a foot up.
+        gait_offsets: phase offsets of FR, FL, RR, RL in the clock gait [cycles]
+            (trot: the diagonal pairs half a cycle apart).
         duty_factor_tau: time constant of the duty-factor moving average [s] (one
             gait cycle at 2.5 Hz).
         min_command: command norm under which air time is not rewarded [m/s].
@@ -88,8 +105,10 @@ class RewardConfig:
     stable_stride: float = -1.0
     tracking_sigma: float = 0.25
     base_height_target: float | None = None
-    air_time_target: float = 0.4
+    air_time_target: float | None = None
     swing_height: float = 0.08
+    swing_height_sigma: float = 0.002
+    gait_offsets: tuple[float, float, float, float] = (0.0, 0.5, 0.5, 0.0)
     duty_factor_tau: float = 0.4
     min_command: float = 0.1
     high_level_sigma_inv: float = 4.0

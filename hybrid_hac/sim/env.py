@@ -16,7 +16,7 @@ first d physics steps of the policy step.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -40,7 +40,12 @@ from hybrid_hac.sim.randomization import (
     nominal_params,
     sample_params,
 )
-from hybrid_hac.sim.rewards import LOW_LEVEL_TERMS, RewardInputs, compute_rewards
+from hybrid_hac.sim.rewards import (
+    LOW_LEVEL_TERMS,
+    RewardInputs,
+    clock_swing_target,
+    compute_rewards,
+)
 from hybrid_hac.sim.terrain import HFIELD_Z_RANGE, TerrainBank, tile_shape
 
 __all__ = ["LocomotionEnv", "StepTruth"]
@@ -156,6 +161,11 @@ class LocomotionEnv:
         self.script: DisturbanceScript | None = None
         self.reward_terms = LOW_LEVEL_TERMS
         self.base_height_target = cfg.rewards.base_height_target or r.trunk_height
+        if cfg.rewards.air_time_target is None:  # the clock gait's swing time
+            self.reward_cfg = replace(cfg.rewards, air_time_target=0.5 / cfg.clock_frequency)
+        else:
+            self.reward_cfg = cfg.rewards
+        """The reward weights with ``air_time_target`` resolved."""
 
         j = r.num_joints
         self.state = np.zeros((n, self.sl.nstate))
@@ -264,11 +274,9 @@ class LocomotionEnv:
         qpos = self.state[:, sl.qpos]
         R = quat_to_rotmat_wxyz(qpos[:, 3:7])
         self._apply_disturbances(t_ep, R)
-        tb = self.layout.trunk_body
-        xf = ctrl[:, :, sl.xfrc].reshape(n, cfg.decimation, self.nbody, 6)
-        xf[:] = 0.0
-        xf[:, :, tb, 0:3] = self.force_world[:, None]
-        ctrl[:, :, sl.xfrc] = xf.reshape(n, cfg.decimation, -1)
+        # Only the trunk's force columns of xfrc_applied are ever non-zero.
+        f0 = sl.xfrc.start + 6 * self.layout.trunk_body
+        ctrl[:, :, f0 : f0 + 3] = self.force_world[:, None]
 
         state_before = self.state.copy()
         states, sens = self.backend.step(self.state, ctrl)
@@ -335,11 +343,17 @@ class LocomotionEnv:
             first_contact=first_contact,
             in_contact=in_contact,
             foot_height=foot_height,
+            swing_target=clock_swing_target(
+                self.episode_step * self.dt,
+                cfg.clock_frequency,
+                np.asarray(cfg.rewards.gait_offsets),
+                cfg.rewards.swing_height,
+            ),
             duty_factor=self.duty,
             dt=self.dt,
             base_height_target=self.base_height_target,
         )
-        reward, parts = compute_rewards(inputs, cfg.rewards, self.reward_terms)
+        reward, parts = compute_rewards(inputs, self.reward_cfg, self.reward_terms)
         for name, val in parts.items():
             self.ep_sums.setdefault(name, np.zeros(n))
             self.ep_sums[name] += val

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_hac.errors import ConfigError
 from hybrid_hac.sim.config import RewardConfig
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "action_rate_2",
     "ang_vel_xy",
     "base_height",
+    "clock_swing_target",
     "collision",
     "compute_rewards",
     "feet_air_time",
@@ -144,11 +146,37 @@ def feet_air_time(
     return r * (command_norm > min_command)
 
 
-def feet_swing_height(
-    foot_height: np.ndarray, in_contact: np.ndarray, target: float, sigma: float = 0.02
+def clock_swing_target(
+    phase_time: np.ndarray, frequency: float, offsets: np.ndarray, height: float
 ) -> np.ndarray:
-    """Sum over swing feet of exp(-(z_f - p_d)^2 / sigma); ``foot_height`` [N, 4] [m]."""
-    return np.sum(np.exp(-((foot_height - target) ** 2) / sigma) * (~in_contact), axis=-1)
+    """Desired foot heights p_d [N, 4] [m] of the gait the policy's clock encodes.
+
+    Foot f swings while ``sin(2 pi (f t + offset_f)) > 0`` and its target height is
+    ``height * sin(.)`` then, 0 in stance: with offsets (0, 0.5, 0.5, 0) in the
+    canonical order (FR, FL, RR, RL) a trot whose diagonal pairs swing in turn, each
+    foot for half of the clock period.
+
+    Args:
+        phase_time: [N] the clock's time (the policy observes sin/cos 2 pi f t) [s].
+        frequency: f [Hz].
+        offsets: [4] phase offsets in cycles.
+        height: peak swing height above the terrain [m].
+    """
+    phase = 2.0 * np.pi * (frequency * phase_time[:, None] + np.asarray(offsets)[None, :])
+    return height * np.maximum(np.sin(phase), 0.0)
+
+
+def feet_swing_height(
+    foot_height: np.ndarray, swing_target: np.ndarray, sigma: float = 0.02
+) -> np.ndarray:
+    """Sum over the four feet of exp(-(z_f - p_d,f)^2 / sigma) (paper Table I).
+
+    ``foot_height`` and ``swing_target`` (from :func:`clock_swing_target`) are
+    [N, 4] [m]. A foot held in the air through its stance phase loses reward (the
+    first implementation paid every airborne foot against a constant 8 cm target,
+    and training found a three-legged gait that kept one foot up).
+    """
+    return np.sum(np.exp(-((foot_height - swing_target) ** 2) / sigma), axis=-1)
 
 
 def stable_stride(duty_factor: np.ndarray, eps: float = 1e-3) -> np.ndarray:
@@ -179,6 +207,8 @@ class RewardInputs:
         first_contact: [N, 4] touch-downs in this step.
         in_contact: [N, 4] feet in contact.
         foot_height: [N, 4] foot sphere bottom above the terrain [m].
+        swing_target: [N, 4] the clock gait's desired foot heights [m]
+            (:func:`clock_swing_target`).
         duty_factor: [N, 4] stance fraction (moving average).
         dt: policy period [s].
         base_height_target: [m].
@@ -202,6 +232,7 @@ class RewardInputs:
     first_contact: np.ndarray
     in_contact: np.ndarray
     foot_height: np.ndarray
+    swing_target: np.ndarray
     duty_factor: np.ndarray
     dt: float
     base_height_target: float
@@ -228,7 +259,7 @@ _COMMON_TERMS: dict[str, Term] = {
         c.min_command,
     ),
     "feet_swing_height": lambda x, c: feet_swing_height(
-        x.foot_height, x.in_contact, c.swing_height
+        x.foot_height, x.swing_target, c.swing_height_sigma
     ),
     "stable_stride": lambda x, c: stable_stride(x.duty_factor),
 }
@@ -264,6 +295,11 @@ def compute_rewards(
     Returns:
         ``(reward [N], {name: weight * term * dt [N]})``.
     """
+    if cfg.air_time_target is None:
+        raise ConfigError(
+            "RewardConfig.air_time_target is None: resolve it to seconds first "
+            "(LocomotionEnv takes half the clock period, 0.5 / clock_frequency)"
+        )
     total = np.zeros(inputs.v_body.shape[0])
     parts: dict[str, np.ndarray] = {}
     for name, fn in terms.items():

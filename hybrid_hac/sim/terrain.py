@@ -165,21 +165,34 @@ class TerrainBank:
         Returns:
             ``[N, K]`` heights [m]; 0 outside the tile.
         """
-        res = self.cfg.resolution
-        fx = (x + self.half) / res
-        fy = (y + self.half) / res
-        inside = (fx >= 0) & (fx <= self.n - 1) & (fy >= 0) & (fy <= self.n - 1)
-        fx = np.clip(fx, 0, self.n - 1.000001)
-        fy = np.clip(fy, 0, self.n - 1.000001)
-        c0 = np.floor(fx).astype(np.int64)
-        r0 = np.floor(fy).astype(np.int64)
+        # float32 grid coordinates (cells of 0.1 m on an 8 m tile: exact enough) halve
+        # the memory traffic of this per-step lookup.
+        inv = np.float32(1.0 / self.cfg.resolution)
+        fx = (np.asarray(x, np.float32) + np.float32(self.half)) * inv
+        fy = (np.asarray(y, np.float32) + np.float32(self.half)) * inv
+        top = np.float32(self.n - 1)
+        inside = (fx >= 0) & (fx <= top) & (fy >= 0) & (fy <= top)
+        np.clip(fx, 0, np.float32(self.n - 1.0001), out=fx)
+        np.clip(fy, 0, np.float32(self.n - 1.0001), out=fy)
+        c0 = fx.astype(np.int64)  # fx, fy >= 0: truncation is the floor
+        r0 = fy.astype(np.int64)
         tx = fx - c0
         ty = fy - r0
-        ti, lv, va = (tile_index[:, k : k + 1] for k in range(3))
-        t = self.tiles
-        h00 = t[ti, lv, va, r0, c0]
-        h01 = t[ti, lv, va, r0, c0 + 1]
-        h10 = t[ti, lv, va, r0 + 1, c0]
-        h11 = t[ti, lv, va, r0 + 1, c0 + 1]
-        h = (h00 * (1 - tx) + h01 * tx) * (1 - ty) + (h10 * (1 - tx) + h11 * tx) * ty
-        return np.where(inside, h, 0.0)
+        # One flat index per point into the bank (a single gather per corner instead
+        # of five-axis fancy indexing).
+        n = self.n
+        shape = self.tiles.shape
+        tile = (tile_index[:, 0] * shape[1] + tile_index[:, 1]) * shape[2] + tile_index[:, 2]
+        i00 = r0 * n
+        i00 += c0
+        i00 += (tile * (n * n))[:, None]
+        flat = self.tiles.reshape(-1)
+        h00 = flat.take(i00)
+        h01 = flat.take(i00 + 1)
+        h10 = flat.take(i00 + n)
+        h11 = flat.take(i00 + (n + 1))
+        h0 = h00 + (h01 - h00) * tx
+        h1 = h10 + (h11 - h10) * tx
+        h = h0 + (h1 - h0) * ty
+        h[~inside] = 0.0
+        return h.astype(np.float64)

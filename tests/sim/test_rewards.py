@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from hybrid_hac.errors import ConfigError
 from hybrid_hac.sim import rewards as R
 from hybrid_hac.sim.config import RewardConfig
 
@@ -80,9 +83,36 @@ def test_feet_air_time():
 
 def test_feet_swing_height():
     h = np.array([[0.08, 0.0, 0.18, 0.08]])
-    contact = np.array([[False, False, False, True]])
-    expect = 1.0 + np.exp(-0.0064 / 0.02) + np.exp(-0.01 / 0.02)
-    assert R.feet_swing_height(h, contact, 0.08)[0] == pytest.approx(expect)
+    target = np.array([[0.08, 0.0, 0.08, 0.0]])
+    # two feet on target, one 10 cm high, one 8 cm up in its stance phase
+    expect = 2.0 + np.exp(-0.01 / 0.02) + np.exp(-0.0064 / 0.02)
+    assert R.feet_swing_height(h, target, 0.02)[0] == pytest.approx(expect)
+
+
+def test_swing_term_ranks_stepping_over_standing_over_a_foot_held_up():
+    """Per foot over one gait cycle with the default sigma: a foot that follows the
+    clock earns most, a foot that stays down less, and a foot kept up (the session-1
+    exploit) least."""
+    sigma = RewardConfig().swing_height_sigma
+    t = np.arange(0, 0.4, 0.005)
+    target = R.clock_swing_target(t, 2.5, np.array([0.0, 0.5, 0.5, 0.0]), 0.08)
+    follows = R.feet_swing_height(target, target, sigma).sum()
+    standing = R.feet_swing_height(np.zeros_like(target), target, sigma).sum()
+    held = R.feet_swing_height(np.full_like(target, 0.08), target, sigma).sum()
+    assert follows == pytest.approx(4 * t.size)
+    # standing: each foot scores 1 in stance and mean exp(-(0.08 sin)^2 / sigma) in swing
+    phase = np.linspace(0, np.pi, 20001)
+    swing_mean = np.exp(-((0.08 * np.sin(phase)) ** 2) / sigma).mean()
+    assert standing / t.size == pytest.approx(4 * (0.5 + 0.5 * swing_mean), rel=1e-2)
+    assert follows > standing > held
+
+
+def test_clock_swing_target_is_a_trot():
+    # t = 0.1 s at 2.5 Hz: phase pi/2 -> FR and RL at their peak, FL and RR in stance
+    t = np.array([0.1, 0.3])
+    p = R.clock_swing_target(t, 2.5, np.array([0.0, 0.5, 0.5, 0.0]), 0.08)
+    np.testing.assert_allclose(p[0], [0.08, 0.0, 0.0, 0.08], atol=1e-12)
+    np.testing.assert_allclose(p[1], [0.0, 0.08, 0.08, 0.0], atol=1e-12)
 
 
 def test_stable_stride():
@@ -94,7 +124,7 @@ def test_stable_stride():
 def test_table_has_fifteen_terms_and_weights_sum():
     assert len(R.LOW_LEVEL_TERMS) == 15
     assert set(R.LOW_LEVEL_TERMS) == set(R.HIGH_LEVEL_TERMS)
-    cfg = RewardConfig()
+    cfg = replace(RewardConfig(), air_time_target=0.2)
     n = 2
     z12 = np.zeros((n, 12))
     inputs = R.RewardInputs(
@@ -116,11 +146,15 @@ def test_table_has_fifteen_terms_and_weights_sum():
         first_contact=np.zeros((n, 4), bool),
         in_contact=np.ones((n, 4), bool),
         foot_height=np.zeros((n, 4)),
+        swing_target=np.zeros((n, 4)),
         duty_factor=np.full((n, 4), 0.5),
         dt=0.02,
         base_height_target=0.30,
     )
     total, parts = R.compute_rewards(inputs, cfg)
-    # Perfect tracking, level, at height: (1.0 + 0.5 + 0.5) * dt; all penalties zero.
-    np.testing.assert_allclose(total, 2.0 * 0.02)
+    # Perfect tracking, level, at height, four feet standing in their stance phase:
+    # (1.0 + 0.5 + 0.5 + 0.3 * 4) * dt; all penalties zero.
+    np.testing.assert_allclose(total, 3.2 * 0.02)
+    with pytest.raises(ConfigError, match="air_time_target"):
+        R.compute_rewards(inputs, RewardConfig())
     assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
