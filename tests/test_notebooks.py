@@ -65,15 +65,14 @@ def test_notebook_is_committed_without_outputs(name):
 
 
 KNOWN_FAILING_KEY_RESULT = {
-    # Found at the end of session 1 when the 23 M-sample go1_low.pt replaced the
-    # interim checkpoint these notebooks were written with: the notebooks run, but
-    # their key assertions fail. compare_estimators: the observer's RMSE on the
-    # walking robots' sustained-force samples is about 150 N (bound 5 N): the
-    # model-based observer breaks on some state of the new gait (suspect: unmodeled
-    # thigh/calf ground contacts read as trunk force). deploy_fallback: the
-    # controller is not in LEARNED before the drift fault. Open in issue #9 / #4.
-    "compare_estimators": "observer RMSE on the walking robot far above its bound",
-    "deploy_fallback": "controller not in LEARNED before the drift fault",
+    # With the session-1 go1_low.pt (23 M samples, a three-legged gait that leans on
+    # both rear knee stops): the notebook runs, but its key assertion fails. Session 2
+    # found the first cause (the stops' torques, which no torque sensor reads, were
+    # split into trunk force: ~150 N of error) and fixed it in the observer
+    # (joint-limit rows untrusted); what is left is ~40 N RMS while the robot hops
+    # under the 30 N push (single-foot impacts, flight phases). Open in #9 / #4 until
+    # a checkpoint with a regular gait replaces this one.
+    "compare_estimators": "observer RMSE on the hopping robot under 30 N above its bound",
 }
 
 

@@ -41,6 +41,13 @@ solution (swing feet fixed at zero, one 15x15 linear solve) is computed first; w
 satisfies every inequality it IS the QP's optimum (KKT with zero multipliers) and
 ProxQP is not called. Otherwise ProxQP solves the QP.
 
+Untrusted rows: a joint pressed against its position limit receives a torque from
+the limit stop that no torque sensor reads (in MuJoCo a soft limit constraint; on the
+robot the mechanical stop), so its row of the residual holds an unknown generalized
+force. ``solve(..., untrusted_rows=...)`` weights such rows by ``1e-6`` (the limit
+torque is then free; the other rows determine the split). A stance leg with one
+untrusted row keeps two joint equations, and the six trunk rows supply the rest.
+
 ProxSuite 0.8.0 crashes (segmentation fault) when ``settings.initial_guess`` is set
 to ``WARM_START_WITH_PREVIOUS_RESULT`` after ``init()`` and before the first
 ``solve()``; the settings are therefore written before ``init()``.
@@ -72,6 +79,8 @@ __all__ = [
 ]
 
 _INF = 1e20
+UNTRUSTED_ROW_WEIGHT = 1e-6
+"""Weight of a residual row marked untrusted (a joint at its limit), relative to 1."""
 
 
 # --------------------------------------------------------------------------------------
@@ -368,7 +377,9 @@ class ContactWrenchQP:
                 raise InputError(f"{name}: holds NaN or inf")
         return residual, foot_jacobians, R_world_body, contacts
 
-    def _assemble(self, residual, foot_jacobians, R_world_body, contacts) -> None:
+    def _assemble(
+        self, residual, foot_jacobians, R_world_body, contacts, untrusted_rows=None
+    ) -> None:
         A = self._A
         # A = [J_1^T ... J_4^T, J_trunk^T (, torque columns)]; J_trunk = [R, -R [c]x, 0],
         # so its transpose has R^T on the force rows and [c]x R^T on the torque rows.
@@ -380,11 +391,15 @@ class ContactWrenchQP:
         if self.trunk_wrench == "wrench":
             # A torque tau_world on the trunk: generalized force [0; R^T tau; 0].
             A[3:6, 15:18] = RT
-        if self._unit_weights:
+        weights = self.residual_weights
+        if untrusted_rows is not None and len(untrusted_rows):
+            weights = weights.copy()
+            weights[untrusted_rows] *= UNTRUSTED_ROW_WEIGHT
+        if weights is self.residual_weights and self._unit_weights:
             np.dot(A.T, A, out=self._H)
             np.dot(A.T, residual, out=self._g)
         else:
-            np.multiply(A, self.residual_weights[:, None], out=self._WA)
+            np.multiply(A, weights[:, None], out=self._WA)
             np.dot(A.T, self._WA, out=self._H)
             np.dot(self._WA.T, residual, out=self._g)
         self._H += self._reg
@@ -408,10 +423,13 @@ class ContactWrenchQP:
         foot_jacobians: np.ndarray,
         R_world_body: np.ndarray,
         contacts: np.ndarray,
+        untrusted_rows: np.ndarray | None = None,
     ) -> ContactWrenchSolution:
         """Build and solve the QP for one step (warm-started from the previous step).
 
-        Args: as :meth:`build`.
+        Args: as :meth:`build`, and
+            untrusted_rows: indices into the 18 residual rows whose generalized force
+                is unknown (joints at a position limit), or ``None``.
 
         Returns:
             The :class:`ContactWrenchSolution`.
@@ -419,7 +437,12 @@ class ContactWrenchQP:
         residual, foot_jacobians, R_world_body, contacts = self._check(
             residual, foot_jacobians, R_world_body, contacts
         )
-        x = self.solve_unchecked(residual, foot_jacobians, R_world_body, contacts)
+        rows = None
+        if untrusted_rows is not None:
+            rows = np.asarray(untrusted_rows, dtype=np.intp).reshape(-1)
+            if rows.size and (rows.min() < 0 or rows.max() >= self.nv):
+                raise InputError(f"untrusted_rows: expected indices in [0, {self.nv})")
+        x = self.solve_unchecked(residual, foot_jacobians, R_world_body, contacts, rows)
         z = self._z0.copy() if self._last_fast else np.array(self._qp.results.z, copy=True)
         torque = x[15:18].copy() if self.trunk_wrench == "wrench" else np.zeros(3)
         return ContactWrenchSolution(
@@ -433,9 +456,11 @@ class ContactWrenchQP:
             iterations=0 if self._last_fast else int(self._qp.results.info.iter),
         )
 
-    def solve_unchecked(self, residual, foot_jacobians, R_world_body, contacts) -> np.ndarray:
+    def solve_unchecked(
+        self, residual, foot_jacobians, R_world_body, contacts, untrusted_rows=None
+    ) -> np.ndarray:
         """:meth:`solve` without input checks; returns the primal ``x`` (n,) (no copy)."""
-        self._assemble(residual, foot_jacobians, R_world_body, contacts)
+        self._assemble(residual, foot_jacobians, R_world_body, contacts, untrusted_rows)
         if self.fast_path:
             x = self._solve_equality()
             if x is not None:

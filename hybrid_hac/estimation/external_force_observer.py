@@ -168,6 +168,10 @@ class ExternalForceObserver:
             (:class:`AttitudeFilter`; 0: use the measured quaternion as it is).
         max_gap: a gap between two good samples longer than this restarts the
             observer [s].
+        joint_limit_margin: a joint closer than this to a position limit (URDF
+            range) is taken as pressed against its stop [rad]: its residual row is
+            not trusted (the stop's torque is not sensed) and its leg may carry
+            load whatever its own rows say (see :class:`ContactWrenchQP`).
     """
 
     def __init__(
@@ -189,6 +193,7 @@ class ExternalForceObserver:
         quat_tol: float = 1e-3,
         attitude_tau: float = 0.5,
         max_gap: float = 0.1,
+        joint_limit_margin: float = 0.02,
     ) -> None:
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
@@ -201,6 +206,10 @@ class ExternalForceObserver:
             raise ConfigError(f"force_filter_tau: expected >= 0 [s]; got {force_filter_tau!r}")
         if not max_gap > 0:
             raise ConfigError(f"max_gap: expected > 0 [s]; got {max_gap!r}")
+        if not joint_limit_margin >= 0:
+            raise ConfigError(
+                f"joint_limit_margin: expected >= 0 [rad]; got {joint_limit_margin!r}"
+            )
         self.robot = robot
         self.dt = float(dt)
         self.strict = bool(strict)
@@ -222,6 +231,10 @@ class ExternalForceObserver:
         nq, nv = robot.pin_model.nq, robot.pin_model.nv
         self._idx_q = robot.pin_joint_q_index
         self._idx_v = robot.pin_joint_v_index
+        # Joints within joint_limit_margin of a position limit (canonical order bounds).
+        pm = robot.pin_model
+        self._q_low = pm.lowerPositionLimit[self._idx_q] + joint_limit_margin
+        self._q_high = pm.upperPositionLimit[self._idx_q] - joint_limit_margin
         # Per-leg joint columns (Pinocchio v indices) in canonical leg order.
         self._leg_cols = self._idx_v.reshape(4, 3)
         # Scratch.
@@ -387,6 +400,12 @@ class ExternalForceObserver:
         v[6:] = dq_pin
         r = self.observer.step(q, v, buf[24:36], step_dt)
 
+        # --- joints at a position limit: their rows hold the stop's unsensed torque
+        qj = buf[0:12]
+        at_limit = (qj > self._q_high) | (qj < self._q_low)
+        untrusted = self._idx_v[at_limit] if at_limit.any() else None
+        leg_at_limit = at_limit.reshape(4, 3).any(axis=1)
+
         # --- contact state from the legs' own rows (or the given flags)
         contacts = self._contacts
         confidence = self._confidence
@@ -400,14 +419,22 @@ class ExternalForceObserver:
             f_on, f_off = self.contact_force_on, self.contact_force_off
             span = f_on - f_off
             for i in range(4):
+                if leg_at_limit[i]:
+                    # Its own rows cannot say; the QP may load it (f_z >= 0) and the
+                    # velocity filter does not trust it.
+                    contacts[i] = True
+                    confidence[i] = 0.0
+                    continue
                 f = fz[i]
                 c = f > f_off if contacts[i] else f > f_on
                 contacts[i] = c
                 confidence[i] = min((f - f_off) / span, 1.0) if c else 0.0
 
         # --- contact QP
-        sol = self.qp.solve_unchecked(r, J, R, contacts)
+        sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
         solved = self.qp.last_solved
+        for i in np.flatnonzero(leg_at_limit) if sample.contacts is None else ():
+            contacts[i] = sol[3 * i + 2] > self.contact_force_on  # what the QP loaded
         force_qp = sol[12:15]
 
         # --- output filter (exact discretization of the first-order low-pass)

@@ -258,3 +258,41 @@ def test_attitude_filter_follows_rotation_and_averages_noise():
             errs.append(2 * np.arccos(min(1.0, abs(est @ true))))
             raw.append(2 * np.arccos(min(1.0, abs(meas @ true))))
     assert np.sqrt(np.mean(np.square(errs))) < 0.25 * np.sqrt(np.mean(np.square(raw)))
+
+
+def test_leg_pressed_against_its_joint_limit_is_not_read_as_trunk_force(robot):
+    """A stance leg straightened against its knee stop: the stop's torque is not in the
+    torque sensor, so a naive split reads tens of newtons of trunk force. The observer
+    drops that joint's row and still gets ~0 (the robot stands, no force applied)."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    target = robot.default_joint_pos.copy()
+    rl_calf = 3 * 3 + 2  # canonical order FR, FL, RR, RL; hip, thigh, calf
+    upper = robot.pin_model.upperPositionLimit[robot.pin_joint_q_index][rl_calf]
+    target[rl_calf] = upper + 0.5  # the PD pushes the calf into its stop
+    d.ctrl[:] = target
+    obs = ExternalForceObserver(robot, dt=m.opt.timestep)
+    naive = []
+    for _ in range(round(1.5 / m.opt.timestep)):
+        mujoco.mj_forward(m, d)
+        s = sample_from_mujoco(robot, d)
+        est = obs.update(s)
+        # The same residual split with every row trusted (what the observer did before).
+        sol = obs.qp.solve(est.residual, obs.kinematics.jacobians, obs._R, np.ones(4, bool))
+        naive.append(sol.trunk_force_world)
+        mujoco.mj_step(m, d)
+    q_calf = s.joint_pos[rl_calf]
+    limit_torque = -sum(
+        d.efc_force[j]
+        for j in range(d.nefc)
+        if d.efc_type[j] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT
+    )
+    assert q_calf > upper - 0.02, "the setup must press the calf against its stop"
+    assert abs(limit_torque) > 2.0, "the stop must carry a real torque [N m]"
+    assert np.linalg.norm(naive[-1]) > 10.0  # the failure mode this guards against
+    assert est.healthy
+    np.testing.assert_allclose(est.force_world, 0.0, atol=2.0)
+    fz = est.foot_forces_world[:, 2]
+    assert fz.sum() == pytest.approx(robot.total_mass * 9.81, rel=0.05)
+    assert fz[3] > 5.0, "the straight leg still carries load"
