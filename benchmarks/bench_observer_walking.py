@@ -1,0 +1,203 @@
+"""ExternalForceObserver on WALKING Go1s driven by a trained low-level policy.
+
+The second half of the observer benchmark of issue #4 ("repeat with the robot
+walking once a trained policy exists; target RMSE <= 2.0 N"). ``num_envs`` Go1s walk
+at ``--speed`` m/s (heading +x world) on flat ground in :class:`LocomotionEnv`, driven
+by the low-level checkpoint; the same world-frame force profiles as
+``bench_observer.py`` act on the trunk COM (x steps 15 N at 1 s then 30 N at 3 s; a
+20 N y step at 1 s; a 10 N 0.5 Hz x sinusoid from 1 s; each run 6 s including 1 s of
+settling). One observer per robot takes every physics sample of
+``LocomotionEnv.proprio()`` (200 Hz) or every 4th (50 Hz), with the paper's Table III
+sensor noise added as in ``bench_observer.py``, and uses its own velocity filter.
+Randomization is off: the observer's model is the nominal robot (with the paper's
+trunk-mass randomization a 1 kg error alone is a 9.8 N bias in z).
+
+Scored samples: after a 0.3 s window following each force change, on robots that
+have not fallen (samples from 0.5 s before a fall on are dropped: a robot tipping
+over is not walking). Per profile and rate it prints the RMSE per axis, the bias, the
+share of scored samples, and the same RMSE of the policy's learned force head on the
+same samples for comparison.
+
+    python benchmarks/bench_observer_walking.py --out bench_observer_walking.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_observer import DURATION, PROFILES, SETTLE, WINDOW, noisy
+
+from hybrid_hac.estimation import ExternalForceObserver, env_proprio_samples
+from hybrid_hac.eval import build_script, scenario_env_config, scenario_from_dict
+from hybrid_hac.rl import load_low_level_policy
+from hybrid_hac.rl.checkpoint import resolve_checkpoint
+from hybrid_hac.sim import LocomotionEnv
+
+BEFORE_FALL = 0.5  # [s] dropped before a fall
+
+_SEGMENTS = {
+    "x_steps_15_30N": [
+        {"start": SETTLE + 1.0, "end": SETTLE + 3.0, "force": [15.0, 0.0, 0.0], "frame": "world"},
+        {"start": SETTLE + 3.0, "force": [30.0, 0.0, 0.0], "frame": "world"},
+    ],
+    "y_step_20N": [{"start": SETTLE + 1.0, "force": [0.0, 20.0, 0.0], "frame": "world"}],
+}
+
+
+def _scenario(name: str, n: int, speed: float, seed: int) -> dict:
+    if name in _SEGMENTS:
+        disturbances = {"segments": _SEGMENTS[name]}
+    else:  # the sine, sampled at the policy rate as piecewise-constant segments
+        dt = 0.02
+        segs = []
+        for k in range(round(DURATION / dt)):
+            t = 1.0 + k * dt  # profile time (0 = end of settling)
+            f = PROFILES[name][0](t)
+            segs.append({"start": SETTLE + t, "end": SETTLE + t + dt, "force": f.tolist()})
+        disturbances = {"segments": [{**s, "frame": "world"} for s in segs]}
+    return {
+        "name": f"observer-walking-{name}",
+        "num_envs": n,
+        "episode_length": SETTLE + DURATION + 0.1,
+        "seed": seed,
+        "noise": True,
+        "randomization": False,
+        "terrain": {"types": ["flat"]},
+        "commands": [{"start": 0.0, "command": [speed, 0.0, 0.0]}],
+        "disturbances": disturbances,
+        "controllers": ["hac-low"],
+    }
+
+
+def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noise: float):
+    sc = scenario_from_dict(_scenario(name, n, speed, seed))
+    cfg = dataclasses.replace(scenario_env_config(sc), initial_yaw=0.0, num_threads=1)
+    env = LocomotionEnv(cfg, seed=seed)
+    env.set_disturbance_script(build_script(sc, n))
+    every = 1 if rate == 200 else cfg.decimation
+    observers = [
+        ExternalForceObserver(env.robot, dt=cfg.physics_dt * every, strict=False) for _ in range(n)
+    ]
+    rng = np.random.default_rng(seed)
+    steps = round((SETTLE + DURATION) / env.dt)
+    t = np.zeros(steps)
+    est = np.full((steps, n, 3), np.nan)
+    learned = np.zeros((steps, n, 3))
+    truth = np.zeros((steps, n, 3))
+    alive = np.ones((steps, n), bool)
+    healthy = np.zeros((steps, n), bool)
+    obs = env.reset()
+    fell_at = np.full(n, np.inf)
+    with torch.inference_mode():
+        for k in range(steps):
+            h = torch.from_numpy(np.ascontiguousarray(obs["history"], dtype=np.float32))
+            _, f_hat, _ = policy.estimate(h)
+            actions = policy.act_inference(h).numpy().astype(np.float64)
+            obs, _, _, info = env.step(actions)
+            t[k] = k * env.dt + env.dt - SETTLE  # profile time at the step's end
+            tr = info["truth"]
+            truth[k] = tr.force_world
+            R = _rotmats(tr.trunk_quat_wxyz)
+            learned[k] = np.einsum("nij,nj->ni", R, f_hat.numpy())
+            p = env.proprio()
+            for i in range(n):
+                if not np.isfinite(fell_at[i]):
+                    samples = env_proprio_samples(p, i)[every - 1 :: every]
+                    for s in samples:
+                        e = observers[i].update(noisy(s, rng, accel_noise))
+                    est[k, i] = e.force_world
+                    healthy[k, i] = e.healthy
+            newly = info["failures"] & ~np.isfinite(fell_at)
+            fell_at[newly] = t[k]
+            alive[k] = ~np.isfinite(fell_at)
+    env.close()
+    changes = PROFILES[name][1]
+    scored = np.zeros((steps, n), bool)
+    bounds = [0.3, *changes, DURATION]
+    starts = [0.3] + [c + WINDOW for c in changes]
+    for a, b in zip(starts, bounds[1:]):
+        scored[(t >= a) & (t < b)] = True
+    scored &= healthy & alive
+    scored &= t[:, None] < fell_at[None, :] - BEFORE_FALL
+    e_o = (est - truth)[scored]
+    e_l = (learned - truth)[scored]
+    return {
+        "profile": name,
+        "rate_hz": rate,
+        "num_robots": n,
+        "speed_mps": speed,
+        "falls": int(np.isfinite(fell_at).sum()),
+        "scored_share": float(scored.mean()),
+        "rmse_N": np.sqrt(np.mean(e_o**2, axis=0)).tolist() if len(e_o) else [np.nan] * 3,
+        "bias_N": np.mean(e_o, axis=0).tolist() if len(e_o) else [np.nan] * 3,
+        "learned_rmse_N": np.sqrt(np.mean(e_l**2, axis=0)).tolist() if len(e_l) else [np.nan] * 3,
+    }
+
+
+def _rotmats(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--low", default="go1_low", help="low-level checkpoint (name or path)")
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--speed", type=float, default=0.5, help="forward command [m/s]")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--accel-noise", type=float, default=0.1)
+    ap.add_argument("--rates", type=int, nargs="+", default=[200, 50], choices=[200, 50])
+    ap.add_argument("--out", default="bench_observer_walking.json")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    path = resolve_checkpoint(args.low, "go1_low", "low-level")
+    policy, _, meta = load_low_level_policy(path)
+    results = [
+        run(policy, name, rate, args.num_envs, args.speed, args.seed, args.accel_noise)
+        for rate in args.rates
+        for name in PROFILES
+    ]
+    print(f"checkpoint {path.name}: {meta.get('samples', 0):,} samples")
+    header = (
+        f"{'profile':18s} {'rate':>5s} {'observer RMSE x/y/z [N]':>24s} "
+        f"{'bias x/y/z [N]':>20s} {'learned RMSE x/y/z [N]':>23s} {'scored':>7s} {'falls':>6s}"
+    )
+    print(header)
+    print("-" * len(header))
+    for r in results:
+        print(
+            f"{r['profile']:18s} {r['rate_hz']:5d} "
+            f"{'/'.join(f'{x:.2f}' for x in r['rmse_N']):>24s} "
+            f"{'/'.join(f'{x:+.2f}' for x in r['bias_N']):>20s} "
+            f"{'/'.join(f'{x:.2f}' for x in r['learned_rmse_N']):>23s} "
+            f"{r['scored_share']:7.2f} {r['falls']:3d}/{r['num_robots']}"
+        )
+    meta_out = {
+        "machine": platform.platform(),
+        "checkpoint": str(path),
+        "samples": meta.get("samples"),
+        "accel_noise_uniform": args.accel_noise,
+    }
+    with open(args.out, "w") as fh:
+        json.dump({"meta": meta_out, "results": results}, fh, indent=2)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
