@@ -48,6 +48,11 @@ __all__ = [
     "quat_to_rotmat_wxyz",
 ]
 
+JOINT_LIMIT_SOLREF = (0.01, 1.0)
+"""MuJoCo ``solref`` of the joint stops (time constant [s], damping ratio)."""
+JOINT_LIMIT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+"""MuJoCo ``solimp`` of the joint stops."""
+
 LEG_NAMES: tuple[str, ...] = ("FR", "FL", "RR", "RL")
 """Canonical (Unitree) leg order."""
 JOINT_KINDS: tuple[str, ...] = ("hip", "thigh", "calf")
@@ -502,6 +507,14 @@ class RobotModel:
         imu.add_site(name="imu")
 
         for jname in self.joint_names:
+            # Hard joint stops. MuJoCo's default soft limit (solref 0.02) let a calf
+            # straighten 0.19-0.27 rad past its URDF range under 13-18 N m, and
+            # training found a gait leaning on that spring; (0.01, 1) is the stiffest
+            # time constant stable at dt 0.005 (2 dt) and with solimp (0.95, 0.99)
+            # the overshoot at 18 N m is 0.013 rad.
+            joint = spec.joint(jname)
+            joint.solref_limit = JOINT_LIMIT_SOLREF
+            joint.solimp_limit = JOINT_LIMIT_SOLIMP
             act = spec.add_actuator(
                 name=jname.replace("_joint", ""),
                 target=jname,

@@ -216,3 +216,27 @@ def test_foot_geoms_are_found_in_models_with_and_without_floor(robot):
         for g in lay.foot_geoms:
             assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
             assert m.geom_size[g][0] == pytest.approx(robot.foot_radius)
+
+
+def test_joint_stops_are_hard(robot):
+    """The PD pushes a calf 0.6 rad past its URDF range while the robot stands: the
+    stop holds it within 0.03 rad (MuJoCo's default soft limit gave 0.19 rad)."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    target = robot.default_joint_pos.copy()
+    calf = 3 * 3 + 2  # RL calf (canonical order)
+    upper = robot.pin_model.upperPositionLimit[robot.pin_joint_q_index][calf]
+    target[calf] = upper + 0.6
+    d.ctrl[:] = target
+    for _ in range(400):  # 2 s
+        mujoco.mj_step(m, d)
+    q = d.qpos[robot.mujoco_layout.qpos_joints][calf]
+    stop_torque = sum(
+        d.efc_force[j]
+        for j in range(d.nefc)
+        if d.efc_type[j] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT
+    )
+    assert d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+    assert stop_torque > 5.0  # the stop really carries the PD's push [N m]
+    assert 0.0 < q - upper < 0.03
