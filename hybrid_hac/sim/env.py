@@ -198,7 +198,8 @@ class LocomotionEnv:
         self.ep_tracking = np.zeros((n, 2))
         self.control = np.zeros((n, cfg.decimation, self.sl.ncontrol))
         self._v_body_obs = np.zeros((n, 3))
-        self._proprio: dict[str, np.ndarray] = {}
+        self._proprio: dict[str, np.ndarray] | None = {}
+        self._proprio_src: tuple | None = None
         self.num_resets = 0
         self.num_nonfinite_resets = 0
 
@@ -430,16 +431,25 @@ class LocomotionEnv:
             ``time``: [N, dec] episode time at each sample [s]; ``foot_contacts``:
             [N, dec, 4] bool.
         """
+        if self._proprio is None:
+            self._proprio = self._build_proprio()
         return self._proprio
 
     def _store_proprio(self, before: np.ndarray, states: np.ndarray, sens: np.ndarray) -> None:
+        # Kept by reference and turned into arrays only when proprio() is called
+        # (training never does): ``states`` and ``sens`` are the backend's output
+        # buffers, valid until its next step, which only the next env.step() makes.
+        self._proprio = None
+        self._proprio_src = (before, states, sens, (self.episode_step - 1) * self.dt)
+
+    def _build_proprio(self) -> dict[str, np.ndarray]:
+        before, states, sens, t0 = self._proprio_src
         sl, S, lay = self.sl, self.layout.sensors, self.layout
         at = np.concatenate([before[:, None], states[:, :-1]], axis=1)
         qpos = at[:, :, sl.qpos]
         qvel = at[:, :, sl.qvel]
         dec = states.shape[1]
-        t0 = (self.episode_step - 1) * self.dt
-        self._proprio = {
+        return {
             "joint_pos": qpos[:, :, lay.qpos_joints],
             "joint_vel": qvel[:, :, lay.qvel_joints],
             "joint_torque": sens[:, :, S["joint_torque"]].copy(),
