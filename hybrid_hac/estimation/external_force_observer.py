@@ -121,6 +121,9 @@ class AttitudeFilter:
         return self._q
 
 
+_NO_LEG_AT_LIMIT = (False, False, False, False)
+
+
 def _quat_mul_exp(q, rx: float, ry: float, rz: float):
     """``q * exp(r)`` for a rotation vector ``r`` (trunk frame) [rad], floats (w, x, y, z)."""
     angle = math.sqrt(rx * rx + ry * ry + rz * rz)
@@ -403,8 +406,12 @@ class ExternalForceObserver:
         # --- joints at a position limit: their rows hold the stop's unsensed torque
         qj = buf[0:12]
         at_limit = (qj > self._q_high) | (qj < self._q_low)
-        untrusted = self._idx_v[at_limit] if at_limit.any() else None
-        leg_at_limit = at_limit.reshape(4, 3).any(axis=1)
+        if at_limit.any():
+            untrusted = self._idx_v[at_limit]
+            leg_at_limit = at_limit.reshape(4, 3).any(axis=1).tolist()
+        else:
+            untrusted = None
+            leg_at_limit = _NO_LEG_AT_LIMIT
 
         # --- contact state from the legs' own rows (or the given flags)
         contacts = self._contacts
@@ -433,8 +440,10 @@ class ExternalForceObserver:
         # --- contact QP
         sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
         solved = self.qp.last_solved
-        for i in np.flatnonzero(leg_at_limit) if sample.contacts is None else ():
-            contacts[i] = sol[3 * i + 2] > self.contact_force_on  # what the QP loaded
+        if untrusted is not None and sample.contacts is None:
+            for i in range(4):
+                if leg_at_limit[i]:
+                    contacts[i] = sol[3 * i + 2] > self.contact_force_on  # what the QP loaded
         force_qp = sol[12:15]
 
         # --- output filter (exact discretization of the first-order low-pass)
