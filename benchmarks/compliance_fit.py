@@ -1,0 +1,121 @@
+"""The paper's compliance experiment (Section IV-D) as a linear fit (issue #7).
+
+Runs the ``compliance`` scenario (1 m/s forward, 0.5 rad/s yaw; world force
+[15, 0, 0] N from 5 s, [30, 0, 0] N from 10 s) for each controller with the
+high-level correction recorded and, with ``--feed-back``, applied. Over the steady
+parts of the force (from 1 s after each change to the next change) it fits the
+correction's component along the force against the force magnitude,
+
+    c = a'_xy . f_xy / |f_xy|  ~  k |f_xy| + b,
+
+and prints the slope ``k`` [(m/s)/N], the intercept, R^2, and ``k`` against the law's
+slope ``1/beta`` (above the threshold the law's magnitude is ``(|f| + alpha) / beta``
+in the paper's form, ``(|f| - alpha) / beta`` in the continuous one, both of slope
+``1/beta``; a ``max_correction`` bound, if set, flattens it). ``hac-analytic`` is the admittance law on the model-based observer's
+force; ``hac`` the learned high level (``--high`` checkpoint).
+
+    python benchmarks/compliance_fit.py --controllers hac-analytic --beta 10
+    python benchmarks/compliance_fit.py --controllers hac --high runs/high_b10/checkpoint.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_hac.eval.controllers import make_controller
+from hybrid_hac.eval.runner import record_controller
+from hybrid_hac.eval.scenario import load_scenario
+
+STEADY = ((6.0, 10.0), (11.0, 15.0))  # [s] 1 s after each force change
+
+
+def fit(residual: np.ndarray, force_body: np.ndarray, time: np.ndarray, valid: np.ndarray):
+    """Linear fit of the along-force correction on the force magnitude.
+
+    Args:
+        residual: ``[T, N, 3]`` correction [m/s, m/s, rad/s] (trunk yaw frame).
+        force_body: ``[T, N, 3]`` true force the correction responds to, trunk frame [N].
+        time: ``[T]`` [s]; valid: ``[T, N]``.
+
+    Returns:
+        dict with ``slope``, ``intercept``, ``r2``, ``samples``, and the mean along-force
+        correction per steady window.
+    """
+    steady = np.zeros(time.shape, bool)
+    for a, b in STEADY:
+        steady |= (time >= a) & (time < b)
+    f = force_body[..., :2]
+    mag = np.linalg.norm(f, axis=-1)
+    m = valid & steady[:, None] & (mag > 1e-6) & np.isfinite(residual).all(-1)
+    along = np.sum(residual[..., :2] * f, axis=-1) / np.where(mag > 1e-6, mag, 1.0)
+    x, y = mag[m], along[m]
+    if x.size < 3 or np.ptp(x) == 0:
+        return {
+            "slope": float("nan"),
+            "intercept": float("nan"),
+            "r2": float("nan"),
+            "samples": int(x.size),
+        }
+    k, b = np.polyfit(x, y, 1)
+    pred = k * x + b
+    ss_res = float(np.sum((y - pred) ** 2))
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    windows = {
+        f"{a:g}-{bb:g}s": float(np.mean(along[m & ((time >= a) & (time < bb))[:, None]]))
+        for a, bb in STEADY
+    }
+    return {
+        "slope": float(k),
+        "intercept": float(b),
+        "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
+        "samples": int(x.size),
+        "mean_along_by_window": windows,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controllers", nargs="+", default=["hac-analytic"])
+    ap.add_argument("--low", default=None, help="low-level checkpoint (default: shipped)")
+    ap.add_argument("--high", default=None, help="high-level checkpoint (for hac)")
+    ap.add_argument("--alpha", type=float, default=10.0)
+    ap.add_argument("--beta", type=float, default=10.0)
+    ap.add_argument("--feed-back", action="store_true", help="apply the correction")
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--out", default="runs/compliance_fit.json")
+    args = ap.parse_args()
+    sc = load_scenario("compliance")
+    hl = dataclasses.replace(
+        sc.high_level, alpha=args.alpha, beta=args.beta, feed_back=args.feed_back
+    )
+    sc = dataclasses.replace(sc, high_level=hl)
+    results = {}
+    for name in args.controllers:
+        ctrl = make_controller(name, sc, low=args.low, high=args.high)
+        rec = record_controller(sc, ctrl, args.num_envs)
+        if "residual" not in rec.est:
+            print(f"{name}: no correction recorded (a low level alone)")
+            continue
+        r = fit(rec.est["residual"], rec.force_body_prev, rec.time, rec.valid & ~rec.failures)
+        r["law_slope"] = 1.0 / args.beta
+        r["slope_over_law"] = r["slope"] / r["law_slope"]
+        r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
+        results[name] = r
+        print(
+            f"{name:14s} beta {args.beta:g} alpha {args.alpha:g} feed_back {args.feed_back}: "
+            f"slope {r['slope']:.4f} (law {r['law_slope']:.4f}, ratio {r['slope_over_law']:.2f}), "
+            f"intercept {r['intercept']:+.3f}, R^2 {r['r2']:.3f}, {r['samples']} samples, "
+            f"mean along-force correction {r.get('mean_along_by_window')}"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"args": vars(args), "results": results}, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
