@@ -16,7 +16,8 @@ Scored samples: after a 0.3 s window following each force change, on robots that
 have not fallen (samples from 0.5 s before a fall on are dropped: a robot tipping
 over is not walking). Per profile and rate it prints the RMSE per axis, the bias, the
 share of scored samples, and the same RMSE of the policy's learned force head on the
-same samples for comparison.
+same samples for comparison (in the trunk frame, against the force of the step its
+history ends with, the quantity it is trained on).
 
     python benchmarks/bench_observer_walking.py --out bench_observer_walking.json
 """
@@ -58,11 +59,14 @@ def _scenario(name: str, n: int, speed: float, seed: int) -> dict:
         disturbances = {"segments": _SEGMENTS[name]}
     else:  # the sine, sampled at the policy rate as piecewise-constant segments
         dt = 0.02
+        # Boundaries half a policy step off the step times, each shared by two
+        # neighbours (no gap, no overlap where the script sums active segments).
+        n_seg = round((DURATION - 1.0) / dt)
+        edges = [SETTLE + 1.0 + (k - 0.5) * dt for k in range(n_seg + 1)]
         segs = []
-        for k in range(round(DURATION / dt)):
-            t = 1.0 + k * dt  # profile time (0 = end of settling)
-            f = PROFILES[name][0](t)
-            segs.append({"start": SETTLE + t, "end": SETTLE + t + dt, "force": f.tolist()})
+        for k in range(n_seg):
+            f = PROFILES[name][0](1.0 + k * dt)  # profile time (0 = end of settling)
+            segs.append({"start": edges[k], "end": edges[k + 1], "force": f.tolist()})
         disturbances = {"segments": [{**s, "frame": "world"} for s in segs]}
     return {
         "name": f"observer-walking-{name}",
@@ -91,7 +95,7 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
     steps = round((SETTLE + DURATION) / env.dt)
     t = np.zeros(steps)
     est = np.full((steps, n, 3), np.nan)
-    learned = np.zeros((steps, n, 3))
+    learned_err = np.zeros((steps, n, 3))  # trunk frame, against the force it estimates
     truth = np.zeros((steps, n, 3))
     alive = np.ones((steps, n), bool)
     healthy = np.zeros((steps, n), bool)
@@ -101,13 +105,14 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
         for k in range(steps):
             h = torch.from_numpy(np.ascontiguousarray(obs["history"], dtype=np.float32))
             _, f_hat, _ = policy.estimate(h)
+            # The head estimates the force of the observation's step, in its frame
+            # (the training target obs["force_body"]).
+            learned_err[k] = f_hat.numpy() - obs["force_body"]
             actions = policy.act_inference(h).numpy().astype(np.float64)
             obs, _, _, info = env.step(actions)
             t[k] = k * env.dt + env.dt - SETTLE  # profile time at the step's end
             tr = info["truth"]
             truth[k] = tr.force_world
-            R = _rotmats(tr.trunk_quat_wxyz)
-            learned[k] = np.einsum("nij,nj->ni", R, f_hat.numpy())
             p = env.proprio()
             for i in range(n):
                 if not np.isfinite(fell_at[i]):
@@ -129,7 +134,7 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
     scored &= healthy & alive
     scored &= t[:, None] < fell_at[None, :] - BEFORE_FALL
     e_o = (est - truth)[scored]
-    e_l = (learned - truth)[scored]
+    e_l = learned_err[scored]
     return {
         "profile": name,
         "rate_hz": rate,
@@ -141,18 +146,6 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
         "bias_N": np.mean(e_o, axis=0).tolist() if len(e_o) else [np.nan] * 3,
         "learned_rmse_N": np.sqrt(np.mean(e_l**2, axis=0)).tolist() if len(e_l) else [np.nan] * 3,
     }
-
-
-def _rotmats(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
 
 
 def main() -> None:

@@ -11,8 +11,9 @@ correction's component along the force against the force magnitude,
 and prints the slope ``k`` [(m/s)/N], the intercept, R^2, and ``k`` against the law's
 slope ``1/beta`` (above the threshold the law's magnitude is ``(|f| + alpha) / beta``
 in the paper's form, ``(|f| - alpha) / beta`` in the continuous one, both of slope
-``1/beta``; a ``max_correction`` bound, if set, flattens it). ``hac-analytic`` is the admittance law on the model-based observer's
-force; ``hac`` the learned high level (``--high`` checkpoint).
+``1/beta``; a ``max_correction`` bound, if set, flattens it). ``hac-analytic`` is the
+admittance law on the model-based observer's force; ``hac`` the learned high level
+(``--high`` checkpoint).
 
     python benchmarks/compliance_fit.py --controllers hac-analytic --beta 10
     python benchmarks/compliance_fit.py --controllers hac --high runs/high_b10/checkpoint.pt
@@ -98,10 +99,15 @@ def main() -> None:
     for name in args.controllers:
         ctrl = make_controller(name, sc, low=args.low, high=args.high)
         rec = record_controller(sc, ctrl, args.num_envs)
-        if "residual" not in rec.est:
+        res = rec.est.get("residual")
+        if res is None or not np.any(np.nan_to_num(res)):
             print(f"{name}: no correction recorded (a low level alone)")
             continue
-        r = fit(rec.est["residual"], rec.force_body_prev, rec.time, rec.valid & ~rec.failures)
+        valid = rec.valid & ~rec.failures
+        acting = [i for i, m in enumerate(rec.modes) if m in ("learned", "analytic")]
+        if acting:  # only steps where a compliance correction was computed
+            valid &= np.isin(rec.est["mode"], acting)
+        r = fit(res, rec.force_body_prev, rec.time, valid)
         r["law_slope"] = 1.0 / args.beta
         r["slope_over_law"] = r["slope"] / r["law_slope"]
         r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())

@@ -196,7 +196,7 @@ class ExternalForceObserver:
         quat_tol: float = 1e-3,
         attitude_tau: float = 0.5,
         max_gap: float = 0.1,
-        joint_limit_margin: float = 0.02,
+        joint_limit_margin: float = 0.01,
     ) -> None:
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
@@ -425,6 +425,7 @@ class ExternalForceObserver:
             fz = self._leg_normal_forces(J, r)
             f_on, f_off = self.contact_force_on, self.contact_force_off
             span = f_on - f_off
+            was_down = contacts.copy()
             for i in range(4):
                 if leg_at_limit[i]:
                     # Its own rows cannot say; the QP may load it (f_z >= 0) and the
@@ -441,9 +442,14 @@ class ExternalForceObserver:
         sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
         solved = self.qp.last_solved
         if untrusted is not None and sample.contacts is None:
+            # What the QP loaded, with the usual hysteresis (an unsolved QP: as before).
             for i in range(4):
                 if leg_at_limit[i]:
-                    contacts[i] = sol[3 * i + 2] > self.contact_force_on  # what the QP loaded
+                    if solved:
+                        f = sol[3 * i + 2]
+                        contacts[i] = f > (f_off if was_down[i] else f_on)
+                    else:
+                        contacts[i] = was_down[i]
         force_qp = sol[12:15]
 
         # --- output filter (exact discretization of the first-order low-pass)

@@ -10,6 +10,7 @@ whose layout differs from the code's, naming the difference.
 
 from __future__ import annotations
 
+import logging
 import os
 import subprocess
 from pathlib import Path
@@ -135,15 +136,33 @@ def resume_config(path, stage: str, config_cls, cfg):
     Returns:
         ``(checkpoint dict, config)``.
     """
-    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.config import from_dict, replace, to_dict
 
     ckpt = load_checkpoint(path)
     if ckpt.get("stage") != stage:
         raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not {stage!r}")
     saved = from_dict(config_cls, ckpt["config"])
+    new_keys = _missing_keys(ckpt["config"], to_dict(saved))
+    if new_keys:
+        logging.getLogger(__name__).warning(
+            "resuming %s: its config predates these fields, which take today's defaults: %s",
+            path,
+            ", ".join(new_keys),
+        )
     return ckpt, replace(
         saved, total_samples=cfg.total_samples, max_wall_time_s=cfg.max_wall_time_s
     )
+
+
+def _missing_keys(saved: dict, full: dict, prefix: str = "") -> list[str]:
+    """Dotted names of the fields of ``full`` that the saved config dict lacks."""
+    out = []
+    for k, v in full.items():
+        if k not in saved:
+            out.append(prefix + k)
+        elif isinstance(v, dict) and isinstance(saved[k], dict):
+            out.extend(_missing_keys(saved[k], v, f"{prefix}{k}."))
+    return out
 
 
 def check_layout(ckpt: dict, key: str, expected_signature: str, path: str = "") -> None:

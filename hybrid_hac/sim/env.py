@@ -345,7 +345,8 @@ class LocomotionEnv:
             in_contact=in_contact,
             foot_height=foot_height,
             swing_target=clock_swing_target(
-                self.episode_step * self.dt,
+                # the clock at the instant foot_pos was sampled (last physics step)
+                self.episode_step * self.dt - cfg.physics_dt,
                 cfg.clock_frequency,
                 np.asarray(cfg.rewards.gait_offsets),
                 cfg.rewards.swing_height,

@@ -183,8 +183,7 @@ class TerrainBank:
         n = self.n
         shape = self.tiles.shape
         tile = (tile_index[:, 0] * shape[1] + tile_index[:, 1]) * shape[2] + tile_index[:, 2]
-        i00 = r0 * n
-        i00 += c0
+        i00 = r0 * n + c0  # broadcasts x against y as the arithmetic above does
         i00 += (tile * (n * n))[:, None]
         flat = self.tiles.reshape(-1)
         h00 = flat.take(i00)
