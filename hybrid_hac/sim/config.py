@@ -55,10 +55,14 @@ class RewardConfig:
             contacts; legged_gym's "collision" term).
         feet_air_time: sum over feet landing this step of min(t_air - air_time_target, 0),
             zero when the command is below ``min_command``.
-        feet_swing_height: sum over the four feet of exp(-(z_f - p_d)^2 / sigma), p_d
-            the foot height of the trot the policy's clock encodes
-            (:func:`hybrid_hac.sim.rewards.clock_swing_target`: ``swing_height`` at
-            mid-swing, 0 in stance).
+        feet_swing_height: sum over the feet that are in the air during their swing
+            phase of exp(-(z_f - p_d)^2 / sigma), p_d the foot height of the trot the
+            policy's clock encodes (:func:`hybrid_hac.sim.rewards.clock_swing_target`:
+            ``swing_height`` at mid-swing). Session 2 first scored all four feet
+            against p_d = 0 in stance (sigma 0.002): standing then earns 67 % of the
+            term, and a run of 6.4 M samples stood still; paying only lifted feet in
+            their swing phase rewards stepping with the clock and still pays a foot
+            held up no more than a stepping one.
         stable_stride: V(beta) / E(beta) of the duty factors of the four legs. The
             paper lists weight +1.0 for a quantity that is smallest for an even gait;
             it is applied here as a penalty (-1.0).
@@ -72,12 +76,7 @@ class RewardConfig:
             1 trained a step-avoiding, three-legged gait under it. Set 0.4 for the
             paper's number.
         swing_height: peak swing-foot height of the clock gait above the terrain [m].
-        swing_height_sigma: sigma of the swing-height term [m^2]. Table I writes 0.02;
-            with it an 8 cm height error still earns 73 % of the term, so a robot that
-            stands still earns about 92 % of the maximum and the term does not shape
-            a gait (a first run of 3 M samples with 0.02 stood still). 0.002 (a 4.5 cm
-            error costs 63 %) ranks stepping with the clock above standing above
-            holding a foot up.
+        swing_height_sigma: sigma of the swing-height term [m^2] (Table I: 0.02).
         gait_offsets: phase offsets of FR, FL, RR, RL in the clock gait [cycles]
             (trot: the diagonal pairs half a cycle apart).
         duty_factor_tau: time constant of the duty-factor moving average [s] (one
@@ -107,7 +106,7 @@ class RewardConfig:
     base_height_target: float | None = None
     air_time_target: float | None = None
     swing_height: float = 0.08
-    swing_height_sigma: float = 0.002
+    swing_height_sigma: float = 0.02
     gait_offsets: tuple[float, float, float, float] = (0.0, 0.5, 0.5, 0.0)
     duty_factor_tau: float = 0.4
     min_command: float = 0.1

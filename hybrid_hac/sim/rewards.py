@@ -167,16 +167,23 @@ def clock_swing_target(
 
 
 def feet_swing_height(
-    foot_height: np.ndarray, swing_target: np.ndarray, sigma: float = 0.02
+    foot_height: np.ndarray,
+    swing_target: np.ndarray,
+    in_contact: np.ndarray,
+    sigma: float = 0.02,
 ) -> np.ndarray:
-    """Sum over the four feet of exp(-(z_f - p_d,f)^2 / sigma) (paper Table I).
+    """Sum over feet in the air during their clock swing phase of exp(-(z_f - p_d)^2 / sigma).
 
-    ``foot_height`` and ``swing_target`` (from :func:`clock_swing_target`) are
-    [N, 4] [m]. A foot held in the air through its stance phase loses reward (the
-    first implementation paid every airborne foot against a constant 8 cm target,
-    and training found a three-legged gait that kept one foot up).
+    ``foot_height``, ``swing_target`` (:func:`clock_swing_target`, > 0 exactly in the
+    swing phase) [N, 4] [m]; ``in_contact`` [N, 4] bool. A foot standing earns nothing,
+    a foot that lifts with the clock earns up to 1 per step, and a foot held up earns
+    only during its own swing phase, never more than a stepping one (the first
+    implementation paid every airborne foot against a constant target, and training
+    found a three-legged gait that kept one foot up). Table I's sum over all four feet
+    with a per-foot target p_d, gated by the clock.
     """
-    return np.sum(np.exp(-((foot_height - swing_target) ** 2) / sigma), axis=-1)
+    swinging = (swing_target > 0.0) & ~in_contact
+    return np.sum(np.exp(-((foot_height - swing_target) ** 2) / sigma) * swinging, axis=-1)
 
 
 def stable_stride(duty_factor: np.ndarray, eps: float = 1e-3) -> np.ndarray:
@@ -259,7 +266,7 @@ _COMMON_TERMS: dict[str, Term] = {
         c.min_command,
     ),
     "feet_swing_height": lambda x, c: feet_swing_height(
-        x.foot_height, x.swing_target, c.swing_height_sigma
+        x.foot_height, x.swing_target, x.in_contact, c.swing_height_sigma
     ),
     "stable_stride": lambda x, c: stable_stride(x.duty_factor),
 }

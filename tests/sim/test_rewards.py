@@ -83,28 +83,32 @@ def test_feet_air_time():
 
 def test_feet_swing_height():
     h = np.array([[0.08, 0.0, 0.18, 0.08]])
-    target = np.array([[0.08, 0.0, 0.08, 0.0]])
-    # two feet on target, one 10 cm high, one 8 cm up in its stance phase
-    expect = 2.0 + np.exp(-0.01 / 0.02) + np.exp(-0.0064 / 0.02)
-    assert R.feet_swing_height(h, target, 0.02)[0] == pytest.approx(expect)
+    target = np.array([[0.08, 0.05, 0.08, 0.0]])  # FR, FL, RR in swing; RL in stance
+    contact = np.array([[False, True, False, False]])
+    # FR on target (1), FL standing in its swing phase (0), RR 10 cm high
+    # (exp(-0.01 / 0.02)), RL in the air during its stance phase (0)
+    expect = 1.0 + np.exp(-0.01 / 0.02)
+    assert R.feet_swing_height(h, target, contact, 0.02)[0] == pytest.approx(expect)
 
 
-def test_swing_term_ranks_stepping_over_standing_over_a_foot_held_up():
-    """Per foot over one gait cycle with the default sigma: a foot that follows the
-    clock earns most, a foot that stays down less, and a foot kept up (the session-1
-    exploit) least."""
+def test_swing_term_ranks_stepping_over_a_foot_held_up_over_standing():
+    """Per foot over one gait cycle: a foot that lifts with the clock earns most, a
+    foot kept up (the session-1 exploit) less, and a foot that stays down nothing."""
     sigma = RewardConfig().swing_height_sigma
     t = np.arange(0, 0.4, 0.005)
     target = R.clock_swing_target(t, 2.5, np.array([0.0, 0.5, 0.5, 0.0]), 0.08)
-    follows = R.feet_swing_height(target, target, sigma).sum()
-    standing = R.feet_swing_height(np.zeros_like(target), target, sigma).sum()
-    held = R.feet_swing_height(np.full_like(target, 0.08), target, sigma).sum()
-    assert follows == pytest.approx(4 * t.size)
-    # standing: each foot scores 1 in stance and mean exp(-(0.08 sin)^2 / sigma) in swing
+    in_swing = target > 0
+    follows = R.feet_swing_height(target, target, ~in_swing, sigma).sum()
+    standing = R.feet_swing_height(np.zeros_like(target), target, np.ones_like(in_swing), sigma)
+    held_h = np.full_like(target, 0.08)
+    held = R.feet_swing_height(held_h, target, np.zeros_like(in_swing), sigma).sum()
+    assert follows == pytest.approx(in_swing.sum())  # 1 per foot per swing-phase step
+    assert standing.sum() == 0.0
+    # held up: only its swing half pays, at exp(-(0.08 (1 - sin))^2 / sigma)
     phase = np.linspace(0, np.pi, 20001)
-    swing_mean = np.exp(-((0.08 * np.sin(phase)) ** 2) / sigma).mean()
-    assert standing / t.size == pytest.approx(4 * (0.5 + 0.5 * swing_mean), rel=1e-2)
-    assert follows > standing > held
+    swing_mean = np.exp(-((0.08 * (1 - np.sin(phase))) ** 2) / sigma).mean()
+    assert held / in_swing.sum() == pytest.approx(swing_mean, rel=2e-2)
+    assert follows > held > 0.0
 
 
 def test_clock_swing_target_is_a_trot():
@@ -152,9 +156,9 @@ def test_table_has_fifteen_terms_and_weights_sum():
         base_height_target=0.30,
     )
     total, parts = R.compute_rewards(inputs, cfg)
-    # Perfect tracking, level, at height, four feet standing in their stance phase:
-    # (1.0 + 0.5 + 0.5 + 0.3 * 4) * dt; all penalties zero.
-    np.testing.assert_allclose(total, 3.2 * 0.02)
+    # Perfect tracking, level, at height, four feet standing: (1.0 + 0.5 + 0.5) * dt;
+    # all penalties zero.
+    np.testing.assert_allclose(total, 2.0 * 0.02)
     with pytest.raises(ConfigError, match="air_time_target"):
         R.compute_rewards(inputs, RewardConfig())
     assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
