@@ -134,7 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
     p.add_argument("--epochs", type=int, help="PPO learning epochs (also on --resume)")
     p.add_argument(
-        "--estimator-lr", type=float, help="fixed estimator learning rate (also on --resume)"
+        "--estimator-lr",
+        type=float,
+        help="fixed estimator learning rate (also on --resume); the default shares the "
+        "policy's KL-adapted rate, and a separate one can stall the policy's",
     )
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")

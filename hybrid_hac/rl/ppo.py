@@ -112,9 +112,11 @@ class PPOConfig:
     w_reconstruction: float = 1.0
     """w3, weight of the next-observation reconstruction loss."""
     estimator_learning_rate: float | None = None
-    """Fixed learning rate of the estimator (encoder, heads, decoder), or None to share
-    the policy's KL-adapted rate. The KL schedule exists for the policy's step size; it
-    can throttle the supervised estimator for no reason of its own."""
+    """Fixed learning rate of the estimator (encoder, heads, decoder), or None (default)
+    to share the policy's KL-adapted rate. A separate rate is an experiment, not a
+    remedy: the estimator's updates move the latent the actor reads, so the measured KL
+    then stays above target whatever the policy's rate, and the schedule drives that
+    rate to ``min_learning_rate`` (session 1's run; see :mod:`hybrid_hac.rl.train`)."""
 
     def __post_init__(self) -> None:
         def number(name: str) -> float:
@@ -793,9 +795,7 @@ class PPO:
                 if not group.get("adaptive", True):
                     group["lr"] = float(self.config.estimator_learning_rate)
         else:
-            import logging
-
-            logging.getLogger(__name__).warning(
+            logger.warning(
                 "optimizer saved with %d parameter groups, configured with %d "
                 "(estimator_learning_rate changed): Adam's moments restart",
                 saved_groups,

@@ -166,6 +166,7 @@ class LocomotionEnv:
         else:
             self.reward_cfg = cfg.rewards
         """The reward weights with ``air_time_target`` resolved."""
+        self._gait_offsets = np.asarray(cfg.rewards.gait_offsets, dtype=np.float64)
 
         j = r.num_joints
         self.state = np.zeros((n, self.sl.nstate))
@@ -348,7 +349,7 @@ class LocomotionEnv:
                 # the clock at the instant foot_pos was sampled (last physics step)
                 self.episode_step * self.dt - cfg.physics_dt,
                 cfg.clock_frequency,
-                np.asarray(cfg.rewards.gait_offsets),
+                self._gait_offsets,
                 cfg.rewards.swing_height,
             ),
             duty_factor=self.duty,
