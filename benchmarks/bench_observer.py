@@ -45,7 +45,7 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hybrid_hac.estimation import ExternalForceObserver, sample_from_mujoco  # noqa: E402
+from hybrid_hac.estimation import ExternalForceObserver, step_and_sample  # noqa: E402
 from hybrid_hac.robot import load_robot  # noqa: E402
 
 SETTLE = 1.0  # [s] before the profile starts
@@ -131,20 +131,22 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
         f = fn(t)
         d.xfrc_applied[layout.trunk_body, :3] = f
         if k % every == 0:
-            mujoco.mj_forward(m, d)  # sensors of this state (as LocomotionEnv.proprio())
-            s = noisy(sample_from_mujoco(robot, d), rng, accel_noise)
+            if t >= 0.0:
+                w, x, y, z = d.qpos[3:7]
+                max_pitch = max(max_pitch, abs(np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))))
+                if np.isnan(liftoff) and np.any(d.sensordata[touch] <= 0.0):
+                    liftoff = t
+            # This state's sample, with the torque and accelerometer of the step that
+            # follows (as LocomotionEnv.proprio()); the step is taken here.
+            s = noisy(step_and_sample(robot, m, d, timestamp=t), rng, accel_noise)
             t0 = time.perf_counter()
             e = obs.update(s)
             wall.append(time.perf_counter() - t0)
             ts.append(t)
             est.append(e.force_world)
             ref.append(f)
-            if t >= 0.0:
-                w, x, y, z = d.qpos[3:7]
-                max_pitch = max(max_pitch, abs(np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))))
-                if np.isnan(liftoff) and np.any(d.sensordata[touch] <= 0.0):
-                    liftoff = t
-        mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d)
     ts, est, ref = np.array(ts), np.array(est), np.array(ref)
     err = est - ref
     settled = np.zeros(len(ts), dtype=bool)

@@ -38,7 +38,7 @@ def _given(**values) -> dict:
 
 
 def _cmd_train_low(args: argparse.Namespace) -> int:
-    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.config import from_dict, parse_assignment, replace
     from hybrid_hac.rl.train import LowLevelConfig, train_low
 
     cfg = from_dict(LowLevelConfig, _load_toml(args.config))
@@ -53,8 +53,10 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
     ppo = _given(num_learning_epochs=args.epochs, estimator_learning_rate=args.estimator_lr)
+    sets = dict(parse_assignment(a) for a in args.set or [])
+    sets.update({f"ppo.{k}": v for k, v in ppo.items()})
     path = train_low(
-        cfg, args.out, resume=args.resume, progress=not args.no_progress, ppo_overrides=ppo or None
+        cfg, args.out, resume=args.resume, progress=not args.no_progress, overrides=sets or None
     )
     log.info("checkpoint: %s", path)
     return 0
@@ -138,6 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         help="fixed estimator learning rate (also on --resume); the default shares the "
         "policy's KL-adapted rate, and a separate one can stall the policy's",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="set a dotted config field, also on --resume (the checkpoint's config wins "
+        "otherwise), e.g. env.disturbances.promote_tracking=0.5; repeatable",
     )
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")

@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 
 from hybrid_hac.errors import ConfigError
 
-__all__ = ["from_dict", "replace", "to_dict"]
+__all__ = ["from_dict", "override", "parse_assignment", "replace", "to_dict"]
 
 T = TypeVar("T")
 
@@ -120,3 +120,45 @@ def replace(cfg: T, **changes: Any) -> T:
             f"{type(cfg).__name__}: unknown key(s) {unknown}; accepted keys: {sorted(names)}"
         )
     return dataclasses.replace(cfg, **changes)
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"env.disturbances.promote_tracking=0.5"`` -> ``("env.disturbances...", 0.5)``.
+
+    The value is read as a TOML value (numbers, booleans, quoted strings, arrays);
+    a bare word that is not TOML is taken as a string.
+    """
+    import tomllib
+
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set: expected KEY=VALUE (dotted key), got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
+def override(cfg: T, assignments: dict[str, Any]) -> T:
+    """A copy of ``cfg`` with dotted fields set, validated like :func:`from_dict`.
+
+    ``override(cfg, {"env.disturbances.promote_tracking": 0.5})``; an unknown key
+    anywhere on the path is an error naming it and the accepted keys.
+    """
+    data = to_dict(cfg)
+    for dotted, value in assignments.items():
+        node = data
+        parts = dotted.split(".")
+        for i, part in enumerate(parts[:-1]):
+            child = node.get(part) if isinstance(node, dict) else None
+            if not isinstance(child, dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(f"{where}: not a config table (in {dotted!r})")
+            node = child
+        if parts[-1] not in node:
+            where = ".".join(parts[:-1]) or type(cfg).__name__
+            raise ConfigError(f"{where}: unknown key {parts[-1]!r}; accepted keys: {sorted(node)}")
+        node[parts[-1]] = value
+    return from_dict(type(cfg), data)

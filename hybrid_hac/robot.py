@@ -319,6 +319,22 @@ class RobotModel:
 
     # --------------------------------------------------------- joint ordering
     @property
+    def imu_position(self) -> np.ndarray:
+        """(3,) position of the IMU (URDF ``imu_link``, where the simulator's gyro and
+        accelerometer sit) in the trunk frame [m]; zeros for a robot without one.
+
+        The Go1's is 6.7 cm off the trunk origin sideways: the accelerometer there
+        reads ``dw x r + w x (w x r)`` more than the origin's acceleration.
+        """
+        pm = self.pin_model
+        if not pm.existFrame("imu_link"):
+            return np.zeros(3)
+        frame = pm.frames[pm.getFrameId("imu_link")]
+        if frame.parentJoint != 1:  # pragma: no cover - the IMU is on the trunk
+            raise ValueError("imu_link: expected a frame fixed to the trunk")
+        return np.asarray(frame.placement.translation, dtype=np.float64).copy()
+
+    @property
     def pin_joint_q_index(self) -> np.ndarray:
         """(12,) indices into Pinocchio's ``q`` (nq = 19) of the canonical joints."""
         return self._pin_idx_q.copy()

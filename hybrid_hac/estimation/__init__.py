@@ -25,6 +25,7 @@ from hybrid_hac.estimation.external_force_observer import (
     env_proprio_samples,
     sample_from_mujoco,
     samples_from_env_proprio,
+    step_and_sample,
 )
 from hybrid_hac.estimation.momentum_observer import MomentumObserver, joint_friction_torque
 from hybrid_hac.estimation.types import Estimator, ForceEstimate, ProprioSample
@@ -55,6 +56,7 @@ __all__ = [
     "joint_friction_torque",
     "env_proprio_samples",
     "sample_from_mujoco",
+    "step_and_sample",
     "samples_from_env_proprio",
     "trunk_com_jacobian",
 ]

@@ -4,10 +4,16 @@ State ``x = v_world`` (3,) [m/s], the velocity of the trunk frame origin in the 
 frame, held in a :class:`filterpy.kalman.KalmanFilter` (``x`` (3, 1), ``P``, ``Q``,
 ``R``, ``F = I``, ``B = dt I``, ``H = I``).
 
-* Predict: ``v <- v + (R_world_body a_imu + g_world) dt`` with the accelerometer's
-  specific force ``a_imu`` (trunk frame, +9.81 up at rest) and ``g_world =
-  (0, 0, -9.81)``; process noise ``Q = accel_noise_density^2 dt I`` (a continuous
-  white acceleration noise, so the filter is rate independent).
+* Predict: ``v <- v + (R_world_body a_imu + g_world) dt - (u_k - u_{k-1})`` with the
+  accelerometer's specific force ``a_imu`` (trunk frame, +9.81 up at rest), ``g_world
+  = (0, 0, -9.81)`` and the lever-arm velocity ``u = R_world_body (omega x r_imu)``:
+  the accelerometer sits at ``r_imu`` (:attr:`RobotModel.imu_position`, 6.7 cm
+  sideways on the Go1), and the velocity it integrates is the IMU's, ``v_origin +
+  u``; the trunk-origin velocity changes by the IMU's change minus that of ``u``
+  (exact; without it a trot's roll-rate swing of 3 rad/s is a 0.2 m/s error that
+  comes and goes every step). ``predict`` without a gyro skips the term. Process
+  noise ``Q = accel_noise_density^2 dt I`` (a continuous white acceleration noise,
+  so the filter is rate independent).
 * Update, one velocity measurement per stance leg: a stance foot's contact point
   does not move, so ``0 = v_world + omega_world x (p_c - p_trunk) + J_leg dq`` gives
   ``v_world = -(omega x r_foot) - J_leg dq`` (world frame), computed as
@@ -17,9 +23,15 @@ frame, held in a :class:`filterpy.kalman.KalmanFilter` (``x`` (3, 1), ``P``, ``Q
   multiplied by ``transition_noise_scale`` for ``transition_time`` seconds after a
   touch-down (a leg near lift-off has a confidence near 0, hence a large noise).
 
-The accelerometer is integrated with the trapezoidal rule (the mean of the previous
-and the current sample's world acceleration; the current one alone for the first
-step after a reset).
+The accelerometer is integrated over the interval from the previous sample to this
+one with the previous sample's world acceleration (``quadrature="left"``, default:
+exact for a simulator that holds each sample's forces over the following step, as
+MuJoCo's semi-implicit Euler does; the trapezoid's half-step shift at a touch-down,
+where the trunk's acceleration jumps by 50 m/s^2 within a step, is a velocity error of
+0.1 m/s for one sample, which the momentum observer reads as a 300 N force on that
+sample) or with the mean of the previous and the current one
+(``quadrature="trapezoid"``); the current one alone for the first step after a
+reset.
 
 The stacked update with ``H_i = I`` and a block-diagonal ``R`` equals one update with
 the information-weighted mean ``z = sum w_i z_i / sum w_i`` and ``R = I / sum w_i``
@@ -62,6 +74,10 @@ class BaseVelocityKF:
         initial_velocity_std: std of the initial velocity [m/s].
         fast: use the closed-form 3x3 update (default) instead of filterpy's generic
             ``predict``/``update``.
+        quadrature: ``"left"`` (default) or ``"trapezoid"`` (see the module docstring).
+        outlier_gate: a stance leg whose measurement is further than this many
+            standard deviations (per axis, of prediction plus measurement) from the
+            prediction is not used, unless all are (``None``: no gate).
     """
 
     def __init__(
@@ -74,7 +90,15 @@ class BaseVelocityKF:
         transition_time: float = 0.05,
         initial_velocity_std: float = 0.5,
         fast: bool = True,
+        quadrature: str = "left",
+        outlier_gate: float | None = 4.0,
     ) -> None:
+        if outlier_gate is not None and not outlier_gate > 0:
+            raise ConfigError(f"outlier_gate: expected None or > 0; got {outlier_gate!r}")
+        self.outlier_gate = outlier_gate
+        if quadrature not in ("left", "trapezoid"):
+            raise ConfigError(f"quadrature: expected 'left' or 'trapezoid'; got {quadrature!r}")
+        self.quadrature = quadrature
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
         for name, val in (
@@ -118,6 +142,11 @@ class BaseVelocityKF:
         """(4, 3) the latest per-leg velocity measurements [m/s] (overwritten)."""
         self.leg_std = np.full(4, np.inf)
         """(4,) the latest per-leg measurement std [m/s] (inf: not used)."""
+        self.imu_position = robot.imu_position
+        self._lever = np.zeros(3)
+        self._have_lever = False
+        self.last_increment = np.zeros(3)
+        """(3,) the velocity change of the latest prediction, IMU only [m/s] (overwritten)."""
         self.reset()
 
     @property
@@ -131,7 +160,7 @@ class BaseVelocityKF:
         kf.x = (
             np.zeros((3, 1))
             if velocity_world is None
-            else np.asarray(velocity_world, float).reshape(3, 1)
+            else np.array(velocity_world, dtype=float).reshape(3, 1)  # a copy
         )
         kf.P = np.eye(3) * self.initial_velocity_std**2
         kf.B = np.eye(3) * self.dt
@@ -141,15 +170,24 @@ class BaseVelocityKF:
         self._was_stance[:] = [False] * 4
         self.leg_std[:] = np.inf
         self._have_acc = False
+        self._have_lever = False
 
     # ---------------------------------------------------------------- steps
-    def predict(self, R_world_body: np.ndarray, accel_body: np.ndarray, dt: float | None = None):
-        """Propagate with the accelerometer (trapezoidal rule over the interval).
+    def predict(
+        self,
+        R_world_body: np.ndarray,
+        accel_body: np.ndarray,
+        dt: float | None = None,
+        gyro: np.ndarray | None = None,
+    ):
+        """Propagate with the accelerometer over the interval (see ``quadrature``).
 
         Args:
             R_world_body: (3, 3) trunk orientation.
-            accel_body: (3,) specific force, trunk frame [m/s^2].
+            accel_body: (3,) specific force at the IMU, trunk frame [m/s^2].
             dt: elapsed time [s] (default: the nominal period).
+            gyro: (3,) trunk angular velocity, trunk frame [rad/s]: with it the
+                IMU's lever arm is accounted for (see the module docstring).
         """
         dt = self.dt if dt is None else float(dt)
         acc = self._acc_world
@@ -157,22 +195,41 @@ class BaseVelocityKF:
         acc += GRAVITY_WORLD
         mean = self._acc_mean
         if self._have_acc:
-            np.add(acc, self._acc_prev, out=mean)
-            mean *= 0.5
+            if self.quadrature == "left":
+                mean[:] = self._acc_prev
+            else:
+                np.add(acc, self._acc_prev, out=mean)
+                mean *= 0.5
         else:
             mean[:] = acc
             self._have_acc = True
         self._acc_prev[:] = acc
         kf = self.kf
+        inc = self.last_increment
+        inc[:] = mean
+        inc *= dt
+        if gyro is not None:
+            r = self.imu_position
+            wx, wy, wz = gyro
+            lever = np.dot(
+                R_world_body,
+                (wy * r[2] - wz * r[1], wz * r[0] - wx * r[2], wx * r[1] - wy * r[0]),
+            )
+            if self._have_lever:
+                inc -= lever
+                inc += self._lever
+            self._lever[:] = lever
+            self._have_lever = True
+        else:
+            self._have_lever = False
         if self.fast:
-            mean *= dt
-            kf.x[:, 0] += mean
+            kf.x[:, 0] += inc
             P = kf.P
             np.multiply(self._I3, P[0, 0] + self.accel_noise_density**2 * dt, out=P)
         else:
             kf.B = np.eye(3) * dt
             kf.Q = np.eye(3) * self.accel_noise_density**2 * dt
-            kf.predict(u=mean.reshape(3, 1))
+            kf.predict(u=(inc / dt).reshape(3, 1))
         self._since_touchdown += dt
 
     def leg_measurements(
@@ -230,6 +287,23 @@ class BaseVelocityKF:
                 self.leg_std[i] = np.inf
         if wsum == 0.0:
             return
+        gate = self.outlier_gate
+        if gate is not None:
+            # A stance leg whose velocity disagrees with the prediction beyond ``gate``
+            # standard deviations (a foot slipping, or still counted in stance after
+            # its lift-off) is left out, unless every stance leg would be.
+            x = self.kf.x[:, 0]
+            p = self.kf.P[0, 0]
+            keep = w.copy()
+            for i in range(4):
+                if w[i] > 0.0:
+                    d = leg_velocities_world[i] - x
+                    if float(d @ d) > gate * gate * 3.0 * (p + 1.0 / w[i]):
+                        keep[i] = 0.0
+            if keep.any():
+                w[:] = keep
+                wsum = float(w.sum())
+                self.leg_std[w == 0.0] = np.inf
         z = np.dot(w, leg_velocities_world)
         z /= wsum
         r_var = 1.0 / wsum
@@ -278,7 +352,8 @@ class BaseVelocityKF:
         J = self.kinematics.compute(q)
         dq_pin = np.empty(12)
         dq_pin[self._idx_v - 6] = joint_vel
-        self.predict(R, np.asarray(accel, dtype=np.float64), dt)
-        legs = self.leg_measurements(J, np.asarray(gyro, dtype=np.float64), dq_pin)
+        gyro = np.asarray(gyro, dtype=np.float64)
+        self.predict(R, np.asarray(accel, dtype=np.float64), dt, gyro)
+        legs = self.leg_measurements(J, gyro, dq_pin)
         self.correct(legs, np.asarray(stance_confidence, dtype=np.float64))
         return self.velocity_world

@@ -479,8 +479,32 @@ class ContactWrenchQP:
         qp.solve()
         return qp.results.x
 
-    def _solve_equality(self) -> np.ndarray | None:
-        """Minimizer with the swing feet at zero and no inequality; ``None`` if infeasible."""
+    def solve_least_squares(
+        self,
+        residual,
+        foot_jacobians,
+        R_world_body,
+        contacts,
+        untrusted_rows=None,
+    ) -> np.ndarray | None:
+        """The minimizer with no inequality (no friction pyramid, no ``f_z >= 0``).
+
+        The swing feet (``contacts`` False) are held at zero; everything else is the
+        regularized weighted least-squares fit, a LINEAR map of ``residual`` (so it
+        commutes with a low-pass of its inputs, and noise is not clipped into a
+        bias). No input checks. Returns ``x`` (n,) (no copy), or ``None`` when the
+        system is singular.
+        """
+        self._assemble(residual, foot_jacobians, R_world_body, contacts, untrusted_rows)
+        x = self._solve_swing_fixed()
+        if x is None:
+            return None
+        self._x[:] = x
+        return self._x
+
+    def _solve_swing_fixed(self) -> np.ndarray | None:
+        """The assembled problem's minimizer with the swing feet at zero and no
+        inequality (a new array), or ``None`` when it is singular."""
         H, g = self._H_eq, self._g_eq
         H[:] = self._H
         np.negative(self._g, out=g)
@@ -491,13 +515,17 @@ class ContactWrenchQP:
             g[j] = 0.0
         if _dposv is not None:
             _, x, info = _dposv(H, g)
-            if info != 0:
-                return None
-        else:  # pragma: no cover
-            try:
-                x = np.linalg.solve(H, g)
-            except np.linalg.LinAlgError:
-                return None
+            return x if info == 0 else None
+        try:  # pragma: no cover
+            return np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:  # pragma: no cover
+            return None
+
+    def _solve_equality(self) -> np.ndarray | None:
+        """Minimizer with the swing feet at zero and no inequality; ``None`` if infeasible."""
+        x = self._solve_swing_fixed()
+        if x is None:
+            return None
         f = x[0:12].reshape(4, 3)
         fz = f[:, 2]
         # Feasible: 0 <= fz <= fz_max and |fx|, |fy| <= mu' fz (swing feet are exactly 0).

@@ -16,9 +16,24 @@ One :meth:`ExternalForceObserver.update` per proprioception sample:
    which holds when nothing but the ground touches the legs) give the vertical force
    used for the contact state (hysteresis between ``contact_force_off`` and
    ``contact_force_on``), unless the sample carries contact flags;
-7. :class:`ContactWrenchQP` splits the residual into foot forces and the trunk force
-   (world frame, at the trunk centre of mass);
+7. :class:`ContactWrenchQP` splits into foot forces and the trunk force (world frame,
+   at the trunk centre of mass) either the filtered residual ``r`` (``split=
+   "residual"``, the textbook order) or, by default (``split="interval"``), each
+   interval's UNFILTERED generalized force ``tau_ext_k``
+   (:attr:`MomentumObserver.external_force_mean`), every foot a candidate, and the
+   split is then low-passed with the observer's own ``exp(-gain h)``;
 8. optionally a first-order low-pass on the trunk force (``force_filter_tau``).
+
+Why split before filtering: on a walking robot the split of the lagged residual with
+the CURRENT Jacobians is wrong by the change of the legs' Jacobians over the lag
+(stance legs sweep backwards: a bias along x), and a foot that lifted off is held at
+zero force while its lagged share of ``r`` is not zero (that share goes into the trunk
+force). Measured with the exact generalized forces of a MuJoCo replay of a trotting
+Go1 (0.5 m/s, 15 and 30 N pushes), split then filtered gave 1.3/0.3/0.5 N RMS against
+5.7/1.4/2.3 N for filtered then split. A sample with a joint at its position limit
+(its row holds the stop's unsensed torque, and a stretched leg's own rows then hardly
+see its vertical foot force) does not update the interval split: the estimate holds
+for those samples (the residual split is worse there by 10-30 N).
 
 The estimate is ``healthy=False`` during the first ``settle_time`` after a reset (the
 observer starts at ``r = 0`` while the feet already carry the weight), on bad input
@@ -27,6 +42,7 @@ observer starts at ``r = 0`` while the feet already carry the weight), on bad in
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -45,6 +61,7 @@ __all__ = [
     "env_proprio_samples",
     "sample_from_mujoco",
     "samples_from_env_proprio",
+    "step_and_sample",
 ]
 
 logger = logging.getLogger(__name__)
@@ -175,6 +192,32 @@ class ExternalForceObserver:
             range) is taken as pressed against its stop [rad]: its residual row is
             not trusted (the stop's torque is not sensed) and its leg may carry
             load whatever its own rows say (see :class:`ContactWrenchQP`).
+        split: ``"interval"`` (default) or ``"residual"``: what the contact QP
+            splits (see the module docstring).
+        contact_filter_tau: time constant [s] of the low-pass on the per-leg vertical
+            forces, from the unfiltered interval means, that decide the contact state
+            (``None``: the residual's own, ``1 / gain``). The velocity filter trusts
+            the stance legs, and a leg counted in stance 10 ms after its lift-off
+            (the residual's lag) reports the swing velocity: on a trotting Go1 the
+            residual's contacts agreed with the touch sensors 84 % of the time and
+            the velocity estimate was 0.55 m/s slow.
+        quadrature: how the momentum observer and the velocity filter integrate over
+            a sample interval: ``"left"`` (exact when each sample's torque and
+            accelerometer hold over the interval: samples at the simulator's
+            physics rate) or ``"trapezoid"`` (smooth signals sampled more slowly
+            than they change, such as 50 Hz samples of a 200 Hz PD loop); see
+            :class:`MomentumObserver`.
+        limit_hold_time: in the interval split, how long a joint may stay at its limit
+            while the split holds its value [s]; after that the split leaves the
+            joint's row out (as the residual split does).
+        momentum_velocity_tau: time constant [s] with which the trunk velocity that
+            the momentum observer uses follows the KF's (0: the KF's as it is). In
+            between it integrates the accelerometer alone. The residual responds to
+            the RATE of change of the velocity error (``r ~ low-pass(m d(dv)/dt)``),
+            and the KF's stance-leg corrections (55 ms time constant; foot slip,
+            touch-down) change its error fast: on a trotting Go1 the KF velocity
+            made an 81 N RMS error in x where the true velocity gave 10 N. A slow
+            follower turns a 0.1 m/s KF error into ``m 0.1 / tau`` N at most.
     """
 
     def __init__(
@@ -197,6 +240,11 @@ class ExternalForceObserver:
         attitude_tau: float = 0.5,
         max_gap: float = 0.1,
         joint_limit_margin: float = 0.01,
+        momentum_velocity_tau: float = 1.0,
+        split: str = "interval",
+        contact_filter_tau: float | None = 0.005,
+        quadrature: str = "left",
+        limit_hold_time: float = 0.3,
     ) -> None:
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
@@ -207,6 +255,12 @@ class ExternalForceObserver:
             )
         if not force_filter_tau >= 0:
             raise ConfigError(f"force_filter_tau: expected >= 0 [s]; got {force_filter_tau!r}")
+        if split not in ("interval", "residual"):
+            raise ConfigError(f"split: expected 'interval' or 'residual'; got {split!r}")
+        if not momentum_velocity_tau >= 0:
+            raise ConfigError(
+                f"momentum_velocity_tau: expected >= 0 [s]; got {momentum_velocity_tau!r}"
+            )
         if not max_gap > 0:
             raise ConfigError(f"max_gap: expected > 0 [s]; got {max_gap!r}")
         if not joint_limit_margin >= 0:
@@ -217,10 +271,15 @@ class ExternalForceObserver:
         self.dt = float(dt)
         self.strict = bool(strict)
         self.observer = MomentumObserver(
-            robot, gain, dt, friction_model=friction_model, friction_eps=friction_eps
+            robot,
+            gain,
+            dt,
+            friction_model=friction_model,
+            friction_eps=friction_eps,
+            quadrature=quadrature,
         )
         self.qp = ContactWrenchQP(robot, mu=mu, trunk_wrench=trunk_wrench)
-        self.kf = BaseVelocityKF(robot, dt, **(kf_options or {}))
+        self.kf = BaseVelocityKF(robot, dt, **{"quadrature": quadrature, **(kf_options or {})})
         self.kinematics = ContactKinematics(robot)
         self.attitude = AttitudeFilter(attitude_tau)
         self.gain = float(np.max(self.observer.gain))
@@ -231,6 +290,23 @@ class ExternalForceObserver:
         self.max_force = 5.0 * robot.total_mass * 9.81 if max_force is None else float(max_force)
         self.quat_tol = float(quat_tol)
         self.max_gap = float(max_gap)
+        self.momentum_velocity_tau = float(momentum_velocity_tau)
+        self.split = split
+        self._split_x = np.zeros(self.qp.n)  # low-passed interval split (interval mode)
+        self._all_feet = np.ones(4, dtype=bool)
+        self._split_a = math.exp(-self.gain * self.dt)
+        if contact_filter_tau is not None and not contact_filter_tau >= 0:
+            raise ConfigError(
+                f"contact_filter_tau: expected None or >= 0 [s]; got {contact_filter_tau!r}"
+            )
+        self.contact_filter_tau = contact_filter_tau
+        self._fz_filtered = [0.0] * 4
+        self._was_at_limit = False
+        self._limit_time = 0.0
+        if not limit_hold_time >= 0:
+            raise ConfigError(f"limit_hold_time: expected >= 0 [s]; got {limit_hold_time!r}")
+        self.limit_hold_time = float(limit_hold_time)
+        self._v_mom = np.zeros(3)
         nq, nv = robot.pin_model.nq, robot.pin_model.nv
         self._idx_q = robot.pin_joint_q_index
         self._idx_v = robot.pin_joint_v_index
@@ -275,6 +351,11 @@ class ExternalForceObserver:
         self._time = 0.0
         self._missed = 0
         self._started = False
+        self._v_mom_started = False
+        self._split_started = False
+        self._was_at_limit = False
+        self._limit_time = 0.0
+        self._fz_filtered = [0.0] * 4
         self._last: ForceEstimate | None = None
 
     # ---------------------------------------------------------- validation
@@ -366,6 +447,8 @@ class ExternalForceObserver:
             # the observer settles).
             logger.warning("observer restarted after %d missed samples", self._missed)
             self.observer.reset()
+            self._v_mom_started = False
+            self._split_started = False
             self.attitude.reset()
             self._time = 0.0
             self._started = False
@@ -391,16 +474,18 @@ class ExternalForceObserver:
         # --- kinematics and base velocity
         J = self.kinematics.compute(q)
         kf = self.kf
-        kf.predict(R, buf[39:42], step_dt)
+        kf.predict(R, buf[39:42], step_dt, gyro)
         legs = kf.leg_measurements(J, gyro, dq_pin)
         kf.correct(legs, self._confidence)
         v_world = kf.kf.x[:, 0]
+        v_mom = self._momentum_velocity(v_world, h)
 
         # --- momentum observer
         v = self._v
-        np.dot(v_world, R, out=v[0:3])  # R^T v_world
+        np.dot(v_mom, R, out=v[0:3])  # R^T v_world
         v[3:6] = gyro
         v[6:] = dq_pin
+        has_interval = self.observer.initialized  # tau_ext_k exists from the 2nd sample
         r = self.observer.step(q, v, buf[24:36], step_dt)
 
         # --- joints at a position limit: their rows hold the stop's unsensed torque
@@ -422,7 +507,7 @@ class ExternalForceObserver:
                 contacts[i] = c
                 confidence[i] = 1.0 if c else 0.0
         else:
-            fz = self._leg_normal_forces(J, r)
+            fz = self._contact_forces(J, r, h, has_interval)
             f_on, f_off = self.contact_force_on, self.contact_force_off
             span = f_on - f_off
             was_down = contacts.copy()
@@ -439,9 +524,14 @@ class ExternalForceObserver:
                 confidence[i] = min((f - f_off) / span, 1.0) if c else 0.0
 
         # --- contact QP
-        sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
-        solved = self.qp.last_solved
-        if untrusted is not None and sample.contacts is None:
+        if self.split == "interval":
+            sol, solved = self._interval_split(
+                J, R, untrusted, sample.contacts, h, step_dt, has_interval
+            )
+        else:
+            sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
+            solved = self.qp.last_solved
+        if self.split == "residual" and untrusted is not None and sample.contacts is None:
             # What the QP loaded, with the usual hysteresis (an unsolved QP: as before).
             for i in range(4):
                 if leg_at_limit[i]:
@@ -473,6 +563,8 @@ class ExternalForceObserver:
             if not math.isfinite(fmax):
                 fw[:] = 0.0
                 self.observer.reset()
+                self._v_mom_started = False
+                self._split_started = False
                 self.kf.reset()
                 self.attitude.reset()
                 self._time = 0.0
@@ -490,6 +582,77 @@ class ExternalForceObserver:
         )
         self._last = est
         return est
+
+    def _interval_split(self, J, R, untrusted, flags, h: float, step_dt, has_interval: bool):
+        """Split this interval's unfiltered ``tau_ext_k`` and low-pass the split.
+
+        Every foot may carry force (the feet in the air get what their own rows say,
+        about zero), unless the sample has contact flags. A sample with a joint at
+        its limit holds the previous split. Returns ``(x (n,), solved)``.
+        """
+        x = self._split_x
+        # The interval [k-1, k] touched a stop if either end was at a limit. A short
+        # touch (a stop hit in a stride) holds the split; a joint kept at its stop
+        # for longer than limit_hold_time is split without its rows.
+        at_limit = untrusted is not None
+        touched = at_limit or self._was_at_limit
+        self._was_at_limit = at_limit
+        self._limit_time = self._limit_time + h if at_limit else 0.0
+        if not has_interval:
+            return x, True
+        rows = None
+        if touched:
+            if self._limit_time <= self.limit_hold_time or not at_limit:
+                return x, True
+            rows = untrusted
+        feet = self._all_feet if flags is None else np.asarray(flags, dtype=bool)
+        sol = self.qp.solve_least_squares(self.observer._ext, J, R, feet, rows)
+        if sol is None:
+            return x, False
+        if not self._split_started:
+            x[:] = sol
+            self._split_started = True
+        else:
+            a = self._split_a if step_dt is None else math.exp(-self.gain * h)
+            # x <- a x + (1 - a) sol
+            x -= sol
+            x *= a
+            x += sol
+        return x, True
+
+    def _momentum_velocity(self, v_kf: np.ndarray, h: float) -> np.ndarray:
+        """(3,) the trunk velocity for the momentum observer, world frame [m/s]:
+        the IMU's increment plus a first-order pull toward the KF's ``v_kf``."""
+        tau = self.momentum_velocity_tau
+        if tau == 0.0:
+            return v_kf
+        vm = self._v_mom
+        if not self._v_mom_started:
+            vm[:] = v_kf
+            self._v_mom_started = True
+            return vm
+        vm += self.kf.last_increment
+        # Right after a (re)start the KF's own error is large and shrinking: follow
+        # it at the age of the estimate, up to tau.
+        tau = min(tau, max(self._time, h))
+        vm += (1.0 - math.exp(-h / tau)) * (v_kf - vm)
+        return vm
+
+    def _contact_forces(self, J, r, h: float, has_interval: bool) -> list[float]:
+        """(4,) vertical foot forces [N] for the contact state: each leg's own rows of
+        the interval's unfiltered ``tau_ext_k`` through a low-pass of
+        ``contact_filter_tau`` (the residual ``r`` itself when that is None)."""
+        tau = self.contact_filter_tau
+        if tau is None:
+            return self._leg_normal_forces(J, r)
+        fzf = self._fz_filtered
+        if not has_interval:
+            return fzf
+        raw = self._leg_normal_forces(J, self.observer._ext)
+        a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+        for i in range(4):
+            fzf[i] += a * (raw[i] - fzf[i])
+        return fzf
 
     def _leg_normal_forces(self, J: np.ndarray, r: np.ndarray) -> list[float]:
         """(4,) vertical foot forces [N] from each leg's joint rows: ``J_leg^T f = r_leg``."""
@@ -538,6 +701,30 @@ def sample_from_mujoco(robot: RobotModel, data, timestamp: float | None = None) 
         quat_wxyz=data.qpos[3:7].copy(),
         timestamp=float(data.time if timestamp is None else timestamp),
     )
+
+
+def step_and_sample(
+    robot: RobotModel, model, data, timestamp: float | None = None
+) -> ProprioSample:
+    """Take the sample of ``data``'s current state, then ``mj_step`` it.
+
+    The sample's joint torque and accelerometer are what the robot's sensors read
+    over that step (:mod:`hybrid_hac.sim.sensors`: the torque that reached the joints
+    under MuJoCo's implicit damping, the IMU's mean specific force), as
+    :meth:`LocomotionEnv.proprio` reports them; the other fields are those of
+    :func:`sample_from_mujoco` at the step's start. ``data`` is left after the step.
+    """
+    import mujoco
+
+    from hybrid_hac.sim.sensors import realized_readings
+
+    mujoco.mj_forward(model, data)
+    s = sample_from_mujoco(robot, data, timestamp)
+    force = data.actuator_force.copy()
+    qpos0, qvel0 = data.qpos.copy(), data.qvel.copy()
+    mujoco.mj_step(model, data)
+    tau, acc = realized_readings(robot, model, force, qpos0, qvel0, data.qpos, data.qvel)
+    return dataclasses.replace(s, joint_torque=tau, accel=acc)
 
 
 _PROPRIO_KEYS = ("joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_wxyz", "time")

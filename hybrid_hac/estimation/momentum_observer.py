@@ -29,8 +29,18 @@ and ``S^T tau`` gives
     tau_ext_k = (M_k + M_{k-1}) / 2 (v_k - v_{k-1}) / h + (b_k + b_{k-1}) / 2,
     b = nle(q, v) - S^T tau,
 
-second-order accurate in ``h``, with one ``crba`` and one ``nonLinearEffects`` per
-sample. (The momentum form and this one are the same sum, rearranged:
+second-order accurate in ``h`` for smooth signals, with one ``crba`` and one
+``nonLinearEffects`` per sample (``quadrature="trapezoid"``). The default
+``quadrature="left"`` takes the interval's start instead,
+
+    tau_ext_k = M_{k-1} (v_k - v_{k-1}) / h + b_{k-1},
+
+which is EXACT for a simulator that holds each sample's torque and forces over the
+step that follows it (MuJoCo's semi-implicit Euler, and a motor torque command held
+until the next one): on a trotting Go1 in MuJoCo the trapezoid's average of the
+start and end Coriolis terms (legs swinging at 20 rad/s change ``nle`` by tens of N
+within one 5 ms step at touch-down) put errors of up to 70 N on single samples of the
+trunk rows. (The momentum form and this one are the same sum, rearranged:
 ``M_k v_k - M_{k-1} v_{k-1} - (M_k - M_{k-1}) (v_k + v_{k-1}) / 2 = (M_k + M_{k-1})
 (v_k - v_{k-1}) / 2``; a test checks it against the Coriolis-matrix form.) The filter
 is then discretized exactly for a piecewise-constant input:
@@ -97,6 +107,7 @@ class MomentumObserver:
         dt: nominal sample period [s] (the time between two calls of :meth:`update`).
         friction_model: subtract the joint friction model from ``tau``.
         friction_eps: velocity scale of the smooth Coulomb sign [rad/s].
+        quadrature: ``"left"`` (default) or ``"trapezoid"`` (see the module docstring).
 
     Raises:
         ConfigError: ``dt <= 0`` or ``gain <= 0``.
@@ -109,8 +120,12 @@ class MomentumObserver:
         dt: float,
         friction_model: bool = False,
         friction_eps: float = 0.05,
+        quadrature: str = "left",
     ) -> None:
         model = robot.pin_model
+        if quadrature not in ("left", "trapezoid"):
+            raise ConfigError(f"quadrature: expected 'left' or 'trapezoid'; got {quadrature!r}")
+        self.quadrature = quadrature
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
         gain_v = np.broadcast_to(np.asarray(gain, dtype=np.float64), (model.nv,)).copy()
@@ -241,12 +256,17 @@ class MomentumObserver:
         if self._initialized:
             h = self.dt if dt is None else float(dt)
             ext = self._ext
-            np.add(M, self._M_prev, out=self._M_sum)
             np.subtract(v, self._v_prev, out=self._dv)
-            np.dot(self._M_sum, self._dv, out=ext)
-            ext *= 0.5 / h
-            ext += 0.5 * b
-            ext += 0.5 * self._b_prev
+            if self.quadrature == "left":
+                np.dot(self._M_prev, self._dv, out=ext)
+                ext *= 1.0 / h
+                ext += self._b_prev
+            else:
+                np.add(M, self._M_prev, out=self._M_sum)
+                np.dot(self._M_sum, self._dv, out=ext)
+                ext *= 0.5 / h
+                ext += 0.5 * b
+                ext += 0.5 * self._b_prev
             r = self._r
             if dt is None:
                 a = self._a_nom

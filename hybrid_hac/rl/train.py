@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hybrid_hac.config import from_dict, replace, to_dict
+from hybrid_hac.config import from_dict, override, to_dict
 from hybrid_hac.errors import CheckpointError
 from hybrid_hac.rl.checkpoint import (
     check_layout,
@@ -319,15 +319,16 @@ def train_low(
     out_dir: str | Path,
     resume: str | Path | None = None,
     progress: bool = True,
-    ppo_overrides: dict | None = None,
+    overrides: dict | None = None,
 ) -> Path:
     """Train (or continue) a low-level policy; returns the checkpoint path.
 
     Args:
         cfg: the configuration (ignored when resuming: the checkpoint's is used,
             except ``total_samples`` and ``max_wall_time_s``, which extend the run).
-        ppo_overrides: PPOConfig fields to change, also on resume (a schedule change
-            such as fewer epochs; the network is fixed by the checkpoint).
+        overrides: dotted config fields to set, also on resume (``{"ppo.num_learning_epochs":
+            3, "env.disturbances.promote_tracking": 0.5}``: schedule and curriculum
+            changes; the networks' sizes are fixed by the checkpoint). Logged.
         out_dir: folder for ``checkpoint.pt`` and TensorBoard event files.
         resume: a checkpoint to continue from.
     """
@@ -338,8 +339,9 @@ def train_low(
     ckpt = None
     if resume is not None:
         ckpt, cfg = resume_config(resume, "low", LowLevelConfig, cfg)
-    if ppo_overrides:
-        cfg = replace(cfg, ppo=replace(cfg.ppo, **ppo_overrides))
+    if overrides:
+        cfg = override(cfg, overrides)
+        log.info("config overrides: %s", overrides)
     torch.set_num_threads(cfg.torch_threads)
     run = _Run(cfg, out_dir)
     if ckpt is not None:

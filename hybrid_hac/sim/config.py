@@ -288,6 +288,13 @@ class DisturbanceConfig:
             linear tracking reward is above this ...
         promote_max_failure: ... and at most this share of them failed.
         demote_failure: the level falls when more than this share failed.
+        judge_terrain: the terrain type whose ending episodes the promotion and
+            demotion judge (``None``: all robots). The terrain curriculum holds every
+            other type at the edge of what the policy can walk, so the failure rate
+            over all robots stays near its own promotion threshold whatever the
+            disturbances are (session 2: 0.45 failed, level stuck at its floor for
+            26.8 M samples); on the flat type only the disturbances and the commands
+            make a robot fail. Falls back to all robots when the type is not trained.
     """
 
     mode: Literal["random", "scripted", "none"] = "random"
@@ -304,6 +311,14 @@ class DisturbanceConfig:
     promote_tracking: float = 0.6
     promote_max_failure: float = 0.5
     demote_failure: float = 0.8
+    judge_terrain: str | None = "flat"
+
+    def __post_init__(self) -> None:
+        if self.judge_terrain is not None and self.judge_terrain not in TERRAIN_TYPES:
+            raise ConfigError(
+                f"disturbances.judge_terrain: expected None or one of {list(TERRAIN_TYPES)}, "
+                f"got {self.judge_terrain!r}"
+            )
 
 
 @dataclass(frozen=True)

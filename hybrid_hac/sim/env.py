@@ -46,6 +46,7 @@ from hybrid_hac.sim.rewards import (
     clock_swing_target,
     compute_rewards,
 )
+from hybrid_hac.sim.sensors import applied_joint_torque, mean_specific_force
 from hybrid_hac.sim.terrain import HFIELD_Z_RANGE, TerrainBank, tile_shape
 
 __all__ = ["LocomotionEnv", "StepTruth"]
@@ -451,13 +452,33 @@ class LocomotionEnv:
         qpos = at[:, :, sl.qpos]
         qvel = at[:, :, sl.qvel]
         dec = states.shape[1]
+        qvel_end = states[:, :, sl.qvel]
+        quat = qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True)
+        quat_end = states[:, :, sl.qpos][:, :, 3:7]
+        quat_end = quat_end / np.linalg.norm(quat_end, axis=2, keepdims=True)
+        acts, dofs = lay.actuators, lay.qvel_joints
+        kv = np.stack([-m.actuator_biasprm[acts, 2] for m in self.models])[:, None]
+        damping = np.stack([m.dof_damping[dofs] for m in self.models])[:, None]
+        limit = np.stack([m.actuator_forcerange[acts, 1] for m in self.models])[:, None]
+        joint_vel = qvel[:, :, dofs]
         return {
             "joint_pos": qpos[:, :, lay.qpos_joints],
-            "joint_vel": qvel[:, :, lay.qvel_joints],
-            "joint_torque": sens[:, :, S["joint_torque"]].copy(),
+            "joint_vel": joint_vel,
+            "joint_torque": applied_joint_torque(
+                sens[:, :, S["joint_torque"]], joint_vel, qvel_end[:, :, dofs], kv, damping, limit
+            ),
             "gyro": sens[:, :, S["gyro"]].copy(),
-            "accel": sens[:, :, S["accel"]].copy(),
-            "quat_wxyz": qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True),
+            "accel": mean_specific_force(
+                qvel[:, :, 0:3],
+                qvel_end[:, :, 0:3],
+                qvel[:, :, 3:6],
+                qvel_end[:, :, 3:6],
+                quat_to_rotmat_wxyz(quat),
+                quat_to_rotmat_wxyz(quat_end),
+                self.robot.imu_position,
+                self.cfg.physics_dt,
+            ),
+            "quat_wxyz": quat,
             "time": t0[:, None] + self.cfg.physics_dt * np.arange(dec)[None, :],
             "foot_contacts": sens[:, :, S["foot_touch"]] > _CONTACT_THRESHOLD,
         }
@@ -544,7 +565,11 @@ class LocomotionEnv:
             info["failure_rate"] = float(np.mean(fail))
             info["tracking_lin"] = float(np.mean(lin))
             info["tracking_ang"] = float(np.mean(ang))
-            self._update_disturbance_curriculum(fail, lin)
+            judged = self._disturbance_judged(ids)
+            if judged.any():
+                info["disturbance_judged_failure"] = float(np.mean(fail[judged]))
+                info["disturbance_judged_tracking"] = float(np.mean(lin[judged]))
+            self._update_disturbance_curriculum(fail[judged], lin[judged], self._judged_population)
             self.num_resets += len(ids)
         for v in self.ep_sums.values():
             v[ids] = 0.0
@@ -609,12 +634,32 @@ class LocomotionEnv:
         info["max_command_vx"] = self.vel_curriculum.max_vx
         return info
 
-    def _update_disturbance_curriculum(self, fail: np.ndarray, lin: np.ndarray) -> None:
+    def _disturbance_judged(self, ids: np.ndarray) -> np.ndarray:
+        """Mask over ``ids``: the episodes the disturbance curriculum judges."""
+        t = self.cfg.disturbances.judge_terrain
+        types = tuple(self.cfg.terrain.types)
+        if t is None or t not in types or len(set(types)) == 1:
+            return np.ones(len(ids), bool)
+        return self.terrain_curriculum.types[ids] == types.index(t)
+
+    @property
+    def _judged_population(self) -> int:
+        """How many robots the disturbance curriculum judges (when all of them end)."""
+        return max(int(self._disturbance_judged(np.arange(self.num_envs)).sum()), 1)
+
+    def _update_disturbance_curriculum(
+        self, fail: np.ndarray, lin: np.ndarray, population: int
+    ) -> None:
+        """Raise or lower the disturbance level from the judged ending episodes.
+
+        The step is ``level_step`` times the share of the judged ``population`` that
+        ended, so the level moves at the same rate whichever robots are judged.
+        """
         dcfg = self.cfg.disturbances
         if not dcfg.curriculum or dcfg.mode != "random" or len(fail) == 0:
             return
         d = self.disturbances
-        step = dcfg.level_step * len(fail) / self.num_envs
+        step = dcfg.level_step * len(fail) / population
         if np.mean(fail) <= dcfg.promote_max_failure and np.mean(lin) > dcfg.promote_tracking:
             d.level = d.level + step
         elif np.mean(fail) > dcfg.demote_failure:

@@ -118,3 +118,56 @@ def test_config_errors(robot):
         BaseVelocityKF(robot, dt=-1.0)
     with pytest.raises(ConfigError, match="leg_velocity_noise"):
         BaseVelocityKF(robot, dt=0.01, leg_velocity_noise=0.0)
+
+
+def test_imu_lever_arm_on_a_spinning_trunk(robot):
+    """The trunk spins about its own origin (v_origin = 0) at a varying yaw rate; the
+    accelerometer 6.7 cm off the origin reads the tangential and centripetal terms.
+    With the gyro the KF's prediction keeps v = 0 (to the rule's error); without it
+    the IMU's own velocity (omega x r, up to 0.2 m/s here) leaks in."""
+    r = robot.imu_position
+    assert np.linalg.norm(r) > 0.05
+    dt = 0.005
+    with_gyro = BaseVelocityKF(robot, dt)
+    without = BaseVelocityKF(robot, dt)
+    worst_with, worst_without = 0.0, 0.0
+    yaw = 0.0
+    for k in range(400):
+        t = k * dt
+        wz, dwz = 3.0 * np.sin(2 * np.pi * t), 3.0 * 2 * np.pi * np.cos(2 * np.pi * t)
+        w, dw = np.array([0.0, 0.0, wz]), np.array([0.0, 0.0, dwz])
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        # Specific force at the IMU (trunk frame): dw x r + w x (w x r) + g up.
+        acc = np.cross(dw, r) + np.cross(w, np.cross(w, r)) + np.array([0.0, 0.0, 9.81])
+        with_gyro.predict(R, acc, None, w)
+        without.predict(R, acc, None)
+        worst_with = max(worst_with, np.abs(with_gyro.velocity_world).max())
+        worst_without = max(worst_without, np.abs(without.velocity_world).max())
+        yaw += wz * dt
+    assert worst_with < 0.02  # the left rule's error on a 1 Hz yaw-rate swing
+    assert worst_without > 0.1
+
+
+def test_outlier_gate_drops_a_leg_in_swing(robot):
+    """Three stance legs agree on 0.5 m/s; a fourth (still counted in stance after its
+    lift-off) reports the swing velocity. Gated, the estimate stays at 0.5 m/s."""
+    truth = np.array([0.5, 0.0, 0.0])
+    legs = np.tile(truth, (4, 1))
+    legs[2] = [-1.5, 0.3, 0.4]
+    gated = BaseVelocityKF(robot, 0.005)
+    plain = BaseVelocityKF(robot, 0.005, outlier_gate=None)
+    for kf in (gated, plain):
+        kf.reset(truth)
+        for _ in range(50):
+            kf.predict(np.eye(3), np.array([0.0, 0.0, 9.81]))
+            kf.correct(legs, np.ones(4))
+    # (the first corrections, while P is still the initial 0.5 m/s, let it in a little)
+    np.testing.assert_allclose(gated.velocity_world, truth, atol=1e-3)
+    assert np.linalg.norm(plain.velocity_world - truth) > 0.3
+    # Every stance leg disagreeing (the trunk really changed speed): all are used.
+    kf = BaseVelocityKF(robot, 0.005)
+    kf.reset(truth)
+    kf.predict(np.eye(3), np.array([0.0, 0.0, 9.81]))
+    kf.correct(np.tile([1.5, 0.0, 0.0], (4, 1)), np.ones(4))
+    assert kf.velocity_world[0] > 0.6

@@ -256,3 +256,30 @@ def test_sliding_foot_is_not_clipped_and_fast_path_matches_proxqp(robot):
     a = ContactWrenchQP(robot, mu=0.3).solve(r2, J, R, contacts)
     b = ContactWrenchQP(robot, mu=0.3, fast_path=False).solve(r2, J, R, contacts)
     np.testing.assert_allclose(a.x, b.x, atol=1e-5)
+
+
+def test_least_squares_is_linear_satisfies_normal_equations_and_keeps_negative_forces(robot):
+    """solve_least_squares: the regularized normal equations hold at its solution, it is
+    a linear map of the residual (so it commutes with a low-pass), and a foot force
+    outside the cone (noise on an unloaded foot) is not clipped into a bias."""
+    rng = np.random.default_rng(3)
+    qp = ContactWrenchQP(robot)
+    _q, R, J = _stance_state(robot, rng)
+    all_feet = np.ones(4, bool)
+    J_t = trunk_com_jacobian(R, qp.com_body)
+    f = _foot_forces(rng, qp.mu_pyramid, all_feet)
+    f[2] = [3.0, -2.0, -1.5]  # a "foot force" with f_z < 0 and outside the pyramid
+    f_ext = np.array([12.0, -7.0, 4.0])
+    r1 = np.einsum("kij,ki->j", J, f) + J_t.T @ f_ext
+    r2 = rng.normal(0.0, 5.0, 18)
+    x1 = qp.solve_least_squares(r1, J, R, all_feet).copy()
+    m = qp.build(r1, J, R, all_feet)
+    assert np.abs(m.H @ x1 + m.g).max() < 1e-9  # stationarity, no constraint
+    np.testing.assert_allclose(x1[0:12].reshape(4, 3), f, atol=1e-2)
+    np.testing.assert_allclose(x1[12:15], f_ext, atol=1e-2)
+    x2 = qp.solve_least_squares(r2, J, R, all_feet).copy()
+    x12 = qp.solve_least_squares(0.3 * r1 + 0.7 * r2, J, R, all_feet)
+    np.testing.assert_allclose(x12, 0.3 * x1 + 0.7 * x2, atol=1e-9)
+    # A foot marked in the air is held at exactly zero.
+    x = qp.solve_least_squares(r1, J, R, np.array([True, True, False, True]))
+    assert np.all(x[6:9] == 0.0)

@@ -16,6 +16,7 @@ from hybrid_hac.estimation import (
     ExternalForceObserver,
     ForceEstimate,
     sample_from_mujoco,
+    step_and_sample,
 )
 from hybrid_hac.robot import load_robot
 
@@ -41,14 +42,17 @@ def _run(robot, profile, T, every=1, bad_at=(), **kw):
         f = profile(d.time)
         d.xfrc_applied[layout.trunk_body, :3] = f
         if k % every == 0:
-            mujoco.mj_forward(m, d)  # state and sensors of one instant
-            s = sample_from_mujoco(robot, d)
+            t = d.time
+            # this state's sample with the torque and accelerometer of the step that
+            # follows, as LocomotionEnv.proprio() gives them (the step is taken here)
+            s = step_and_sample(robot, m, d)
             if len(ests) in bad_at:
                 s = dataclasses.replace(s, joint_vel=np.full(12, np.nan))
-            ts.append(d.time)
+            ts.append(t)
             ests.append(obs.update(s))
             applied.append(f)
-        mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d)
     return np.array(ts), ests, np.array(applied), d
 
 
@@ -65,10 +69,14 @@ def test_converges_to_applied_force(robot, every):
     """Same settings at both rates (the observer is rate independent)."""
     ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=40.0)
     fw = np.array([e.force_world for e in ests])
-    for t0, t1 in ((0.6, 1.0), (1.5, 2.0), (2.5, 3.0)):
+    # 0.6-1.0 s: the robot still settles onto its feet and the joints creep at
+    # 0.01-0.03 rad/s, where MuJoCo's dry joint friction (a soft constraint: viscous
+    # up to 0.03 rad/s, then 0.2 N m) and the observer's smooth model differ by up to
+    # 0.15 N m per joint: about 1 N in z. The steps come after it has settled.
+    for (t0, t1), tol in (((0.6, 1.0), 1.5), ((1.5, 2.0), 1.0), ((2.5, 3.0), 1.0)):
         sel = (ts > t0) & (ts <= t1)
         err = np.abs(fw[sel] - applied[sel]).mean(axis=0)
-        assert np.all(err < 1.0), (t0, err)
+        assert np.all(err < tol), (t0, err)
         assert all(ests[i].healthy for i in np.flatnonzero(sel))
     # force_body is force_world in the trunk frame; the trunk is nearly level.
     last = ests[-1]
@@ -175,7 +183,7 @@ def test_import_without_torch():
 
 
 def test_samples_from_env_proprio_match_sample_from_mujoco():
-    """Sample k of LocomotionEnv.proprio() equals sample_from_mujoco on that state."""
+    """Sample k of LocomotionEnv.proprio() equals step_and_sample on that state."""
     from hybrid_hac.estimation import env_proprio_samples, samples_from_env_proprio
     from hybrid_hac.sim import (
         DisturbanceConfig,
@@ -212,12 +220,16 @@ def test_samples_from_env_proprio_match_sample_from_mujoco():
         d.qpos[:] = before[i, sl.qpos]
         d.qvel[:] = before[i, sl.qvel]
         d.ctrl[:] = robot.default_joint_pos + 0.25 * action[i]
-        mujoco.mj_forward(m, d)
-        ref = sample_from_mujoco(robot, d, timestamp=float(p["time"][i, 0]))
+        raw = sample_from_mujoco(robot, (mujoco.mj_forward(m, d), d)[1])
+        ref = step_and_sample(robot, m, d, timestamp=float(p["time"][i, 0]))
         got = samples_from_env_proprio(p, i, 0)
-        for name in ("joint_pos", "joint_vel", "joint_torque", "gyro", "quat_wxyz"):
+        for name in ("joint_pos", "joint_vel", "gyro", "quat_wxyz"):
             np.testing.assert_allclose(getattr(got, name), getattr(ref, name), atol=1e-9)
+            np.testing.assert_allclose(getattr(raw, name), getattr(ref, name), atol=1e-9)
+        # torque and accelerometer: what the step realized (sim/sensors.py)
+        np.testing.assert_allclose(got.joint_torque, ref.joint_torque, atol=1e-6)
         np.testing.assert_allclose(got.accel, ref.accel, atol=1e-6)
+        assert np.abs(ref.joint_torque - raw.joint_torque).max() > 1e-3  # they differ
         assert got.timestamp == ref.timestamp and got.contacts is None
         assert got.check() is got
     with_c = samples_from_env_proprio(p, 1, -1, with_contacts=True)

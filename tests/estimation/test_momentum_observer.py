@@ -175,25 +175,30 @@ def test_coriolis_free_identity_go1():
         np.testing.assert_allclose(lhs, rhs, atol=1e-5 * max(1.0, np.abs(lhs).max()))
 
 
+def _go1_at_rest():
+    """The Go1, its Pinocchio model and data, q at the default pose, v = 0."""
+    robot = load_robot("go1")
+    model = robot.pin_model
+    q = pin.neutral(model)
+    q[robot.pin_joint_q_index] = robot.default_joint_pos
+    return robot, model, model.createData(), q, np.zeros(18)
+
+
 def test_go1_free_flight_recovers_generalized_force():
     """Go1 in free flight, PD-held legs, constant tau_ext: r -> tau_ext.
 
     tau_ext = a force at the trunk COM (little moment: the trunk must not spin up,
     which would blow up the rectangle-rule error) plus torques on two joints.
     """
-    robot = load_robot("go1")
-    model = robot.pin_model
-    data = model.createData()
-    q = pin.neutral(model)
-    q[robot.pin_joint_q_index] = robot.default_joint_pos
-    v = np.zeros(18)
+    robot, model, data, q, v = _go1_at_rest()
     v[0:6] = [0.3, -0.1, 0.2, 0.05, -0.05, 0.04]
     com = np.asarray(model.inertias[1].lever)
     J_com = trunk_com_jacobian(np.eye(3), com)
     tau_ext = J_com.T @ np.array([3.0, -2.0, 5.0])  # a fixed generalized force
     tau_ext[robot.pin_joint_v_index[[1, 8]]] = [0.5, -0.3]
     dt, K, sub = 0.005, 50.0, 20
-    obs = MomentumObserver(robot, gain=K, dt=dt)
+    # Smooth dynamics between samples: the trapezoid (second order) is the rule.
+    obs = MomentumObserver(robot, gain=K, dt=dt, quadrature="trapezoid")
     iq, iv = robot.pin_joint_q_index, robot.pin_joint_v_index
     h = dt / sub
     tau_motor = np.zeros(12)
@@ -262,3 +267,36 @@ def test_config_and_input_errors():
     assert obs.initialized
     obs.reset()
     assert not obs.initialized
+
+
+def test_left_rule_is_exact_for_semi_implicit_euler():
+    """One semi-implicit Euler step per sample with torques held over the step (what
+    MuJoCo does): the default left rule recovers tau_ext to rounding, at once."""
+    robot, model, data, q, v = _go1_at_rest()
+    v[0:6] = [0.3, -0.1, 0.2, 0.5, -0.4, 0.3]  # a tumbling trunk: large Coriolis terms
+    v[6:] = np.linspace(-3.0, 3.0, 12)
+    rng = np.random.default_rng(0)
+    dt = 0.005
+    obs = MomentumObserver(robot, gain=50.0, dt=dt)
+    trap = MomentumObserver(robot, gain=50.0, dt=dt, quadrature="trapezoid")
+    iv = robot.pin_joint_v_index
+    # A sample's torque is the one that drives the step after it.
+    tau_motor = rng.normal(0.0, 3.0, 12)
+    obs.update(q, v, tau_motor)
+    trap.update(q, v, tau_motor)
+    errs, errs_trap = [], []
+    for _ in range(40):
+        tau_ext = rng.normal(0.0, 5.0, 18)  # a new generalized force every step
+        tau_pin = np.zeros(18)
+        tau_pin[iv] = tau_motor
+        a = pin.aba(model, data, q, v, tau_pin + tau_ext)
+        v = v + dt * a
+        q = pin.integrate(model, q, dt * v)
+        tau_motor = rng.normal(0.0, 3.0, 12)
+        obs.update(q, v, tau_motor)
+        trap.update(q, v, tau_motor)
+        errs.append(obs.external_force_mean - tau_ext)
+        errs_trap.append(trap.external_force_mean - tau_ext)
+    assert np.abs(errs).max() < 1e-6
+    # The trapezoid averages the held torque with the next one: not exact here.
+    assert np.abs(errs_trap).max() > 0.1

@@ -200,7 +200,8 @@ def test_config_dataclasses_are_frozen():
 
 
 def test_proprio_samples_are_consistent_instants():
-    """Sample k: the state at the start of physics step k and MuJoCo's sensors there."""
+    """Sample k: the state at the start of physics step k, MuJoCo's gyro there, and the
+    joint torque and accelerometer that step realized (see hybrid_hac.sim.sensors)."""
     import mujoco
 
     env = LocomotionEnv(_cfg(num_envs=2, disturbances=DisturbanceConfig(mode="none")), seed=2)
@@ -223,11 +224,27 @@ def test_proprio_samples_are_consistent_instants():
         mujoco.mj_forward(m, d)
         s = env.layout.sensors
         np.testing.assert_allclose(p["gyro"][i, 0], d.sensordata[s["gyro"]], atol=1e-9)
-        np.testing.assert_allclose(
-            p["joint_torque"][i, 0], d.sensordata[s["joint_torque"]], atol=1e-9
-        )
-        np.testing.assert_allclose(p["accel"][i, 0], d.sensordata[s["accel"]], atol=1e-6)
         np.testing.assert_allclose(p["joint_pos"][i, 0], before[i, sl.qpos][env.layout.qpos_joints])
+        # Torque and accelerometer: what the step realized, checked against MuJoCo's
+        # own dynamics and site velocities (an implementation independent of
+        # hybrid_hac.sim.sensors).
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+        v0 = d.qvel.copy()
+        rest = d.qfrc_bias - d.qfrc_constraint - d.qfrc_passive
+        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "imu")
+        vel0 = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, vel0, 0)
+        R0 = d.site_xmat[site].reshape(3, 3).copy()
+        mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)
+        applied = M @ (d.qvel - v0) / m.opt.timestep + rest
+        dofs = env.layout.qvel_joints
+        np.testing.assert_allclose(p["joint_torque"][i, 0], applied[dofs], atol=1e-6)
+        vel1 = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, vel1, 0)
+        a = (vel1[3:] - vel0[3:]) / m.opt.timestep + np.array([0.0, 0.0, 9.81])
+        np.testing.assert_allclose(p["accel"][i, 0], R0.T @ a, atol=1e-6)
     assert p["time"].shape == (2, 4)
     np.testing.assert_allclose(np.diff(p["time"], axis=1), 0.005)
     env.close()

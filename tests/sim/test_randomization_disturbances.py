@@ -203,15 +203,39 @@ def test_disturbance_curriculum_rises_falls_and_keeps_its_floor():
     d = env.disturbances
     assert d.level == pytest.approx(0.2)  # starts at the floor
     good = (np.zeros(4, bool), np.full(4, 0.9))  # nobody failed, tracking 0.9
-    env._update_disturbance_curriculum(*good)
+    env._update_disturbance_curriculum(*good, 4)
     assert d.level == pytest.approx(0.25)  # + level_step * 4/4
-    env._update_disturbance_curriculum(np.zeros(2, bool), np.full(2, 0.9))
+    env._update_disturbance_curriculum(np.zeros(2, bool), np.full(2, 0.9), 4)
     assert d.level == pytest.approx(0.275)  # half the robots ended: half a step
     bad = (np.ones(4, bool), np.full(4, 0.9))  # all failed
     for _ in range(5):
-        env._update_disturbance_curriculum(*bad)
+        env._update_disturbance_curriculum(*bad, 4)
     assert d.level == pytest.approx(0.2)  # never below the floor
     mixed = (np.array([True, False, False, False]), np.full(4, 0.3))  # poor tracking
-    env._update_disturbance_curriculum(*mixed)
+    env._update_disturbance_curriculum(*mixed, 4)
     assert d.level == pytest.approx(0.2)
     env.close()
+
+
+def test_disturbance_curriculum_judges_the_flat_robots_only():
+    """With several terrains, only the flat type's episodes move the level, at the
+    rate of the share of flat robots that ended."""
+    from hybrid_hac.sim import EnvConfig, LocomotionEnv, TerrainConfig
+    from hybrid_hac.sim.config import ConfigError, DisturbanceConfig
+
+    tcfg = TerrainConfig(types=("flat", "stairs_up"), proportions=(0.5, 0.5), size=4.0)
+    env = LocomotionEnv(EnvConfig(num_envs=4, terrain=tcfg), seed=0)
+    types = env.terrain_curriculum.types
+    assert sorted(types.tolist()) == [0, 0, 1, 1]
+    ids = np.arange(4)
+    judged = env._disturbance_judged(ids)
+    np.testing.assert_array_equal(judged, types == 0)
+    assert env._judged_population == 2
+    # Flat robots all fine, stairs robots all failed: the level rises a full step
+    # (both flat robots ended = the whole judged population).
+    fail = types == 1
+    env._update_disturbance_curriculum(fail[judged], np.full(2, 0.9), env._judged_population)
+    assert env.disturbances.level == pytest.approx(0.25)
+    env.close()
+    with pytest.raises(ConfigError, match="judge_terrain"):
+        DisturbanceConfig(judge_terrain="lava")

@@ -1,0 +1,139 @@
+"""What a robot's torque sensors and accelerometer read over one MuJoCo step.
+
+MuJoCo reports ``actuator_force`` and the accelerometer at the START of a step, from
+the explicit dynamics. The robot model integrates with ``implicitfast``, which
+treats the position actuators' damping ``kv`` (and the joints' damping) implicitly:
+it solves ``(M + h D) dv = h f`` with ``D = diag(kv + damping)`` on the actuated
+joints, so over the step a joint receives
+
+    tau_applied = actuator_force - (kv + damping) (dq_{k+1} - dq_k)
+
+(``kv`` is dropped for an actuator clamped at its force range: MuJoCo takes no
+velocity derivative there). Verified to machine precision against
+``M dv / h + qfrc_bias - qfrc_constraint - qfrc_passive`` after ``mj_step``. The
+difference is not small for the light calves: up to 4 N m at a touch-down, and the
+trunk's realized velocity change then differs from the accelerometer's explicit
+reading by up to 0.05 m/s per 5 ms step (rms 0.01 m/s in z on a trotting Go1: 26 N
+of apparent force on the trunk for a momentum balance).
+
+A real torque sensor measures the torque that reaches the joint, and a real
+accelerometer the motion that happens, so the simulator reports those: the torque
+above and the IMU's MEAN specific force over the step, from the realized change of
+the IMU site's velocity (``v_imu = v + R (omega x r_imu)``), in the trunk frame at the
+step's start. Both are exact for the step the sample's other values start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hybrid_hac.robot import RobotModel
+
+__all__ = ["GRAVITY", "applied_joint_torque", "mean_specific_force", "realized_readings"]
+
+GRAVITY = 9.81
+"""[m/s^2] (the robot models' ``opt.gravity`` is (0, 0, -9.81))."""
+
+
+def applied_joint_torque(
+    actuator_force: np.ndarray,
+    joint_vel_start: np.ndarray,
+    joint_vel_end: np.ndarray,
+    kv: np.ndarray,
+    damping: np.ndarray,
+    force_limit: np.ndarray,
+) -> np.ndarray:
+    """The torque each joint received over a step [N m], ``(..., 12)``.
+
+    Args:
+        actuator_force: (..., 12) MuJoCo's actuator output at the step's start.
+        joint_vel_start, joint_vel_end: (..., 12) joint velocities before and after.
+        kv: (..., 12) or (12,) the actuators' velocity gains [N m s/rad] (>= 0).
+        damping: (..., 12) or (12,) the joints' viscous damping [N m s/rad].
+        force_limit: (..., 12) or (12,) the actuators' force range (symmetric) [N m].
+    """
+    clamped = np.abs(actuator_force) >= np.asarray(force_limit) - 1e-9
+    c = np.where(clamped, 0.0, kv) + damping
+    return actuator_force - c * (joint_vel_end - joint_vel_start)
+
+
+def mean_specific_force(
+    lin_vel_world_start: np.ndarray,
+    lin_vel_world_end: np.ndarray,
+    ang_vel_body_start: np.ndarray,
+    ang_vel_body_end: np.ndarray,
+    R_start: np.ndarray,
+    R_end: np.ndarray,
+    imu_position: np.ndarray,
+    dt: float,
+) -> np.ndarray:
+    """The IMU's mean specific force over a step, trunk frame at the start [m/s^2].
+
+    Args:
+        lin_vel_world_start, lin_vel_world_end: (..., 3) trunk-origin velocity, world.
+        ang_vel_body_start, ang_vel_body_end: (..., 3) trunk angular velocity, trunk frame.
+        R_start, R_end: (..., 3, 3) trunk orientations (world <- trunk).
+        imu_position: (3,) IMU position in the trunk frame [m].
+        dt: step [s].
+
+    Returns:
+        (..., 3) ``R_start^T ((v_imu,end - v_imu,start) / dt + (0, 0, g))``: +g up at rest.
+    """
+    r = np.asarray(imu_position, dtype=np.float64)
+
+    def v_imu(v, w, R):
+        return v + np.einsum("...ij,...j->...i", R, np.cross(w, r))
+
+    a = (
+        v_imu(lin_vel_world_end, ang_vel_body_end, R_end)
+        - v_imu(lin_vel_world_start, ang_vel_body_start, R_start)
+    ) / dt
+    a[..., 2] += GRAVITY
+    return np.einsum("...ji,...j->...i", R_start, a)
+
+
+def realized_readings(
+    robot: RobotModel,
+    model,
+    actuator_force: np.ndarray,
+    qpos_start: np.ndarray,
+    qvel_start: np.ndarray,
+    qpos_end: np.ndarray,
+    qvel_end: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(joint_torque (12,), accel (3,))`` of one ``mj_step`` of one robot.
+
+    Args:
+        robot: the robot description; ``model`` its ``MjModel`` (randomized or not).
+        actuator_force: (nu,) ``MjData.actuator_force`` at the step's start.
+        qpos_start, qvel_start, qpos_end, qvel_end: MuJoCo's ``qpos``/``qvel`` before
+            and after the step.
+    """
+    from hybrid_hac.robot import quat_to_rotmat_wxyz
+
+    lay = robot.mujoco_layout
+    acts = lay.actuators
+    dofs = lay.qvel_joints
+    tau = applied_joint_torque(
+        np.asarray(actuator_force)[acts],
+        np.asarray(qvel_start)[dofs],
+        np.asarray(qvel_end)[dofs],
+        -np.asarray(model.actuator_biasprm[acts, 2]),
+        np.asarray(model.dof_damping[dofs]),
+        np.asarray(model.actuator_forcerange[acts, 1]),
+    )
+    q0 = np.asarray(qpos_start[3:7], dtype=np.float64)
+    q1 = np.asarray(qpos_end[3:7], dtype=np.float64)
+    R0 = quat_to_rotmat_wxyz(q0 / np.linalg.norm(q0))
+    R1 = quat_to_rotmat_wxyz(q1 / np.linalg.norm(q1))
+    acc = mean_specific_force(
+        np.asarray(qvel_start[0:3]),
+        np.asarray(qvel_end[0:3]),
+        np.asarray(qvel_start[3:6]),
+        np.asarray(qvel_end[3:6]),
+        R0,
+        R1,
+        robot.imu_position,
+        float(model.opt.timestep),
+    )
+    return tau, acc
