@@ -64,21 +64,6 @@ def test_notebook_is_committed_without_outputs(name):
         assert cell.get("execution_count") is None, f"{name}: code cell {i} has a count"
 
 
-KNOWN_FAILING_KEY_RESULT = {
-    # Both notebooks run; their key assertion fails with the shipped go1_low.pt
-    # (session 2, 19.7 M samples), whose gait is fast and dynamic (single-foot
-    # support and flight phases at the 2.5 Hz clock). The momentum observer's
-    # residual lags ~25 ms behind foot forces that swing 0 <-> 70 N within one
-    # stance, and its contact split then misplaces tens of newtons into the trunk
-    # force (benchmarks/bench_observer_walking.py: 60-90 N RMS in x on this gait;
-    # 1-2.5 N on the slow gait of an earlier snapshot). Session 1's cause, knee-stop
-    # torques read as trunk force (~150 N), is fixed. Open in #4 / #9.
-    "compare_estimators": "observer error on the dynamic gait far above its bound",
-    "deploy_fallback": "observer disagrees with the learned estimate on the dynamic gait, "
-    "so the controller is not in LEARNED before the drift fault",
-}
-
-
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_runs_with_small_budget(name, kernel_env):
     nb = nbformat.read(NOTEBOOK_DIR / f"{name}.ipynb", as_version=4)
@@ -89,13 +74,6 @@ def test_notebook_runs_with_small_budget(name, kernel_env):
         resources={"metadata": {"path": str(NOTEBOOK_DIR)}},
         allow_errors=False,
     )
-    try:
-        client.execute()  # raises CellExecutionError on the first failing cell
-    except nbclient.exceptions.CellExecutionError as exc:
-        # Only a failing key-result assertion of a known-failing notebook is expected;
-        # any other error (an exception in a cell) still fails the test.
-        if name in KNOWN_FAILING_KEY_RESULT and "AssertionError" in str(exc):
-            pytest.xfail(KNOWN_FAILING_KEY_RESULT[name])
-        raise
+    client.execute()  # raises CellExecutionError on the first failing cell (or assert)
     last = [c for c in nb.cells if c.cell_type == "code"][-1]
     assert "assert" in last.source, f"{name}: the last cell must assert the key result"

@@ -68,6 +68,12 @@ class ControllerConfig:
         clip_actions: actions are clipped to +-clip_actions.
         clock_frequency: f of the clock signal [Hz] (as in training).
         observer_gain: momentum-observer gain [1/s].
+        observer_substeps: sensor samples the observer gets per control period: the
+            one :meth:`HybridController.step` takes plus ``observer_substeps - 1``
+            earlier ones passed as ``intermediate`` (a driver with a 200 Hz state
+            stream: 4). The observer runs at ``dt / observer_substeps``; at 50 Hz
+            alone it misses what happens within a 20 ms interval (on a trotting Go1
+            in MuJoCo: 7-13 N RMS at 50 Hz against 1.3-1.5 N at 200 Hz).
         friction_coefficient: ground friction of the observer's contact QP.
         safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
         safe_kd: joint damping in SAFE mode [N m s/rad].
@@ -88,6 +94,7 @@ class ControllerConfig:
     clip_actions: float = 10.0
     clock_frequency: float = 2.5
     observer_gain: float = 20.0
+    observer_substeps: int = 1
     friction_coefficient: float = 0.6
     safe_kp: float = 10.0
     safe_kd: float = 2.0
@@ -166,8 +173,14 @@ class HybridController:
         self._infer_low, self._infer_high = _inference_functions(
             self.low, self.high, hist_len, obs_dim, self._high_obs_dim(), cfg.inference
         )
+        if cfg.observer_substeps < 1:
+            raise InputError(f"observer_substeps: expected >= 1, got {cfg.observer_substeps}")
         self.observer = ExternalForceObserver(
-            robot, dt=cfg.dt, gain=cfg.observer_gain, mu=cfg.friction_coefficient, strict=False
+            robot,
+            dt=cfg.dt / cfg.observer_substeps,
+            gain=cfg.observer_gain,
+            mu=cfg.friction_coefficient,
+            strict=False,
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
@@ -235,8 +248,18 @@ class HybridController:
         if bad:
             raise InputError("HybridController.step: " + "; ".join(bad))
 
-    def step(self, sample: ProprioSample, command) -> ControlOutput:
+    def step(
+        self, sample: ProprioSample, command, intermediate: tuple | list = ()
+    ) -> ControlOutput:
         """One 50 Hz control step (see the module docstring).
+
+        Args:
+            sample: the newest sensor sample.
+            command: (3,) ``[vx, vy, wz]`` [m/s, m/s, rad/s].
+            intermediate: the ``observer_substeps - 1`` samples since the previous
+                step, oldest first (the observer only; none when
+                ``observer_substeps == 1``). A bad one makes the observer's estimate
+                unhealthy for a while, as a bad ``sample`` does.
 
         Raises:
             InputError: only for wrong shapes (a programming error); bad values in the
@@ -253,6 +276,13 @@ class HybridController:
         sample_ok = not problems
         fresh = self.monitor.update(sample).fresh if sample_ok else False
 
+        if len(intermediate) != cfg.observer_substeps - 1:
+            raise InputError(
+                f"HybridController.step: intermediate: expected {cfg.observer_substeps - 1} "
+                f"samples (observer_substeps - 1), got {len(intermediate)}"
+            )
+        for s in intermediate:
+            self.observer.update(s)
         observer_est = self.observer.update(sample)
         learned_est = self.learned_estimate  # from l_{t-1}
 

@@ -292,18 +292,15 @@ class BaseVelocityKF:
             # A stance leg whose velocity disagrees with the prediction beyond ``gate``
             # standard deviations (a foot slipping, or still counted in stance after
             # its lift-off) is left out, unless every stance leg would be.
-            x = self.kf.x[:, 0]
-            p = self.kf.P[0, 0]
-            keep = w.copy()
-            for i in range(4):
-                if w[i] > 0.0:
-                    d = leg_velocities_world[i] - x
-                    if float(d @ d) > gate * gate * 3.0 * (p + 1.0 / w[i]):
-                        keep[i] = 0.0
-            if keep.any():
-                w[:] = keep
+            d = leg_velocities_world - self.kf.x[:, 0]
+            d2 = np.einsum("ij,ij->i", d, d)
+            used = w > 0.0
+            var = np.divide(1.0, w, out=np.full(4, np.inf), where=used)
+            keep = used & (d2 <= gate * gate * 3.0 * (self.kf.P[0, 0] + var))
+            if keep.any() and (keep != used).any():
+                w[~keep] = 0.0
                 wsum = float(w.sum())
-                self.leg_std[w == 0.0] = np.inf
+                self.leg_std[~keep] = np.inf
         z = np.dot(w, leg_velocities_world)
         z /= wsum
         r_var = 1.0 / wsum

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from hybrid_hac.errors import CheckpointError, ConfigError
-from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario
+from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario, scenario_env_config
 from hybrid_hac.rl.checkpoint import ASSETS_DIR, resolve_checkpoint
 
 __all__ = [
@@ -386,12 +386,19 @@ class HacHybridController:
         q0 = env.robot.default_joint_pos
         scale = env.cfg.action_scale
         for i, c in enumerate(self.controllers):
+            extra = c.config.observer_substeps - 1
             if env.episode_step[i] == 0 or not proprio:
                 c.reset()
                 sample = self._first_sample(env, i)
+                intermediate = [sample] * extra
             else:
-                sample = _sample(proprio, i, proprio["time"].shape[1] - 1, False)
-            out = c.step(sample, env.commands[i])
+                dec = proprio["time"].shape[1]
+                sample = _sample(proprio, i, dec - 1, False)
+                # the physics samples before it (the observer runs at 200 Hz)
+                intermediate = [
+                    _sample(proprio, i, k, False) for k in range(dec - 1 - extra, dec - 1)
+                ]
+            out = c.step(sample, env.commands[i], intermediate)
             actions[i] = (np.asarray(out.joint_targets) - q0) / scale
             residual[i] = out.residual
             mode[i] = self.modes.index(str(out.mode)) if str(out.mode) in self.modes else -1
@@ -487,7 +494,14 @@ def _make_hybrid(scenario, low, high, policy):
     else:
         log.info("hac-hybrid: no high-level checkpoint; the best mode is ANALYTIC")
     h = scenario.high_level
-    cfg = ControllerConfig(alpha=h.alpha, beta=h.beta, form=h.form, max_correction=h.max_correction)
+    # The simulator gives every physics sample: the observer takes all of them.
+    cfg = ControllerConfig(
+        alpha=h.alpha,
+        beta=h.beta,
+        form=h.form,
+        max_correction=h.max_correction,
+        observer_substeps=scenario_env_config(scenario).decimation,
+    )
     robot = load_robot("go1")
 
     def factory():

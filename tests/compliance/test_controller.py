@@ -226,3 +226,29 @@ def test_onnx_export_matches_torch(robot, tmp_path):
     meta = json.loads(paths["json"].read_text())
     assert meta["observation_signature"].startswith("policy:ang_vel=3,gravity=3")
     assert meta["joint_names"][0] == "FR_hip_joint"
+
+
+def test_observer_substeps_feed_the_observer_at_the_sensor_rate(robot):
+    """observer_substeps = 4: the observer runs at 200 Hz on the intermediate samples
+    and recovers a 20 N push on the standing Go1; a wrong count is an error."""
+    from hybrid_hac.estimation import step_and_sample
+
+    torch.manual_seed(0)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    cfg = ControllerConfig(
+        observer_substeps=4, supervisor=SupervisorConfig(max_identical_samples=None)
+    )
+    ctrl = HybridController(robot, low, None, cfg)
+    assert ctrl.observer.dt == pytest.approx(0.005)
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    trunk = robot.mujoco_layout.trunk_body
+    for k in range(150):
+        d.xfrc_applied[trunk, :3] = [20.0, 0.0, 0.0] if k >= 75 else 0.0
+        batch = [step_and_sample(robot, m, d, timestamp=d.time) for _ in range(4)]
+        out = ctrl.step(batch[-1], np.zeros(3), batch[:-1])
+    np.testing.assert_allclose(out.observer.force_world, [20.0, 0.0, 0.0], atol=1.5)
+    with pytest.raises(InputError, match="intermediate: expected 3"):
+        ctrl.step(batch[-1], np.zeros(3))
