@@ -145,6 +145,7 @@ class BaseVelocityKF:
         self.imu_position = robot.imu_position
         self._lever = np.zeros(3)
         self._have_lever = False
+        self._z = np.zeros(3)
         self.last_increment = np.zeros(3)
         """(3,) the velocity change of the latest prediction, IMU only [m/s] (overwritten)."""
         self.reset()
@@ -288,21 +289,30 @@ class BaseVelocityKF:
         if wsum == 0.0:
             return
         gate = self.outlier_gate
+        legs = leg_velocities_world.tolist()  # plain floats: 4 x 3 is too small for numpy
         if gate is not None:
             # A stance leg whose velocity disagrees with the prediction beyond ``gate``
             # standard deviations (a foot slipping, or still counted in stance after
             # its lift-off) is left out, unless every stance leg would be.
-            d = leg_velocities_world - self.kf.x[:, 0]
-            d2 = np.einsum("ij,ij->i", d, d)
-            used = w > 0.0
-            var = np.divide(1.0, w, out=np.full(4, np.inf), where=used)
-            keep = used & (d2 <= gate * gate * 3.0 * (self.kf.P[0, 0] + var))
-            if keep.any() and (keep != used).any():
-                w[~keep] = 0.0
-                wsum = float(w.sum())
-                self.leg_std[~keep] = np.inf
-        z = np.dot(w, leg_velocities_world)
-        z /= wsum
+            x0, x1, x2 = self.kf.x[:, 0].tolist()
+            bound = gate * gate * 3.0
+            p = float(self.kf.P[0, 0])
+            out = []
+            for i in range(4):
+                if w[i] > 0.0:
+                    a, b, c = legs[i]
+                    d2 = (a - x0) ** 2 + (b - x1) ** 2 + (c - x2) ** 2
+                    if d2 > bound * (p + 1.0 / w[i]):
+                        out.append(i)
+            if out and len(out) < sum(1 for i in range(4) if w[i] > 0.0):
+                for i in out:
+                    w[i] = 0.0
+                    self.leg_std[i] = np.inf
+                wsum = float(w[0] + w[1] + w[2] + w[3])
+        w0, w1, w2, w3 = w.tolist()
+        z = self._z
+        for j in range(3):
+            z[j] = (w0 * legs[0][j] + w1 * legs[1][j] + w2 * legs[2][j] + w3 * legs[3][j]) / wsum
         r_var = 1.0 / wsum
         kf = self.kf
         if self.fast:
