@@ -38,3 +38,25 @@ def test_train_low_from_the_command_line(tmp_path):
     assert ckpt["samples"] == 48 and ckpt["iteration"] == 1
     assert ckpt["config"]["ppo"]["num_learning_epochs"] == 1
     assert ckpt["config"]["env"]["num_envs"] == 2
+
+
+def test_train_low_set_overrides_a_resumed_config(tmp_path, caplog):
+    """--set changes fields of the checkpoint's config on --resume (which otherwise
+    wins over the command line); a bad key is an error naming it."""
+    from hybrid_hac.rl.checkpoint import load_checkpoint
+
+    out = tmp_path / "run"
+    base = ["train", "low", "--num-envs", "2", "--epochs", "1", "--no-progress"]
+    assert main([*base, "--samples", "48", "--out", str(out)]) == 0
+    first = load_checkpoint(out / "checkpoint.pt")
+    assert first["config"]["env"]["disturbances"]["min_level"] == 0.2
+    resumed = [*base, "--samples", "96", "--resume", str(out / "checkpoint.pt")]
+    sets = ["--set", "env.disturbances.min_level=0.35", "--set", "ppo.gamma=0.98"]
+    assert main([*resumed, *sets, "--out", str(out)]) == 0
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert ckpt["samples"] == 96
+    assert ckpt["config"]["env"]["disturbances"]["min_level"] == 0.35
+    assert ckpt["config"]["ppo"]["gamma"] == 0.98
+    assert ckpt["config"]["env"]["num_envs"] == 2  # the rest is the checkpoint's
+    assert main([*resumed, "--set", "env.disturbances.min_lvl=0.3", "--out", str(out)]) == 2
+    assert "env.disturbances: unknown key 'min_lvl'" in caplog.text
