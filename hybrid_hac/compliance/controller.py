@@ -83,6 +83,9 @@ class ControllerConfig:
             or ``"auto"`` (onnx when onnxruntime is installed, else jit). The graphs
             are exported from the same modules; a test checks all modes agree.
         supervisor: the supervisor's thresholds.
+        apply_residual: add the residual to the command (the deployed behaviour);
+            False computes and reports it but walks on the user's command (an
+            evaluation that records the correction only).
     """
 
     alpha: float = 10.0
@@ -100,6 +103,7 @@ class ControllerConfig:
     safe_kd: float = 2.0
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    apply_residual: bool = True
 
 
 @dataclass(frozen=True)
@@ -303,7 +307,7 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
-        final_command = command + residual
+        final_command = command + residual if cfg.apply_residual else command
 
         kp = np.full(12, self.robot.kp)
         kd = np.full(12, self.robot.kd)

@@ -501,6 +501,7 @@ def _make_hybrid(scenario, low, high, policy):
         form=h.form,
         max_correction=h.max_correction,
         observer_substeps=scenario_env_config(scenario).decimation,
+        apply_residual=h.feed_back,
     )
     robot = load_robot("go1")
 

@@ -252,3 +252,27 @@ def test_observer_substeps_feed_the_observer_at_the_sensor_rate(robot):
     np.testing.assert_allclose(out.observer.force_world, [20.0, 0.0, 0.0], atol=1.5)
     with pytest.raises(InputError, match="intermediate: expected 3"):
         ctrl.step(batch[-1], np.zeros(3))
+
+
+def test_apply_residual_false_reports_the_correction_but_walks_the_command(robot, stream):
+    """ANALYTIC mode on the standing robot with alpha = 0 (every small observer force
+    gives a correction): with apply_residual=False the residual is reported and the
+    low level still gets the user's command."""
+    torch.manual_seed(0)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    outs = {}
+    for apply in (True, False):
+        cfg = ControllerConfig(
+            alpha=0.0,
+            beta=1.0,
+            form="continuous",
+            apply_residual=apply,
+            supervisor=SupervisorConfig(max_identical_samples=None),
+        )
+        ctrl = HybridController(robot, low, None, cfg)
+        outs[apply] = _run(ctrl, stream[:60])[-1]
+    for o in outs.values():
+        assert o.mode is Mode.ANALYTIC
+        assert np.abs(o.residual[:2]).max() > 1e-3
+    np.testing.assert_allclose(outs[True].final_command, outs[True].command + outs[True].residual)
+    np.testing.assert_allclose(outs[False].final_command, outs[False].command)
