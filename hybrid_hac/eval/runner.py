@@ -165,7 +165,10 @@ def record_controller(
             obs, _, done, info = env.step(actions)
             truth = info["truth"]
             p = env.proprio()
-            tau = p["joint_torque"]
+            # The motors' output (within the torque limits), as the paper reports it;
+            # p["joint_torque"] is what the joints received under MuJoCo's implicit
+            # damping, which exceeds the limits at impacts (the estimators read it).
+            tau = p["motor_torque"]
             pw = tau * p["joint_vel"]
             put("done", done)
             put("failures", info["failures"])

@@ -422,17 +422,20 @@ class LocomotionEnv:
     def proprio(self) -> dict[str, np.ndarray]:
         """What a robot's sensors read at each physics step of the last policy step.
 
-        Sample k is the state at the start of physics step k with the sensor values
-        MuJoCo computed there (the torque is the one that drives step k), as a robot
-        reads q, dq, tau, gyro and accelerometer at one instant. Noise-free; before
-        the resets of that step. Canonical joint order.
+        Sample k is the state at the start of physics step k, the gyro MuJoCo computed
+        there, and the torque and accelerometer of step k as the step realized them
+        (:mod:`hybrid_hac.sim.sensors`: ``joint_torque`` is what the joints received
+        under MuJoCo's implicit PD damping, ``accel`` the IMU's mean specific force
+        over the step), as a robot's torque sensors and IMU report them. Noise-free;
+        before the resets of that step. Canonical joint order.
 
         Returns:
             ``joint_pos``, ``joint_vel``, ``joint_torque``: [N, dec, 12] [rad, rad/s,
             N m]; ``gyro``: [N, dec, 3] trunk frame [rad/s]; ``accel``: [N, dec, 3]
             specific force, trunk frame [m/s^2]; ``quat_wxyz``: [N, dec, 4];
             ``time``: [N, dec] episode time at each sample [s]; ``foot_contacts``:
-            [N, dec, 4] bool.
+            [N, dec, 4] bool; ``motor_torque``: [N, dec, 12] the actuators' output
+            at the step's start (within the torque limits) [N m].
         """
         if self._proprio is None:
             self._proprio = self._build_proprio()
@@ -467,6 +470,7 @@ class LocomotionEnv:
             "joint_torque": applied_joint_torque(
                 sens[:, :, S["joint_torque"]], joint_vel, qvel_end[:, :, dofs], kv, damping, limit
             ),
+            "motor_torque": sens[:, :, S["joint_torque"]].copy(),
             "gyro": sens[:, :, S["gyro"]].copy(),
             "accel": mean_specific_force(
                 qvel[:, :, 0:3],

@@ -224,6 +224,9 @@ def test_proprio_samples_are_consistent_instants():
         mujoco.mj_forward(m, d)
         s = env.layout.sensors
         np.testing.assert_allclose(p["gyro"][i, 0], d.sensordata[s["gyro"]], atol=1e-9)
+        np.testing.assert_allclose(
+            p["motor_torque"][i, 0], d.sensordata[s["joint_torque"]], atol=1e-9
+        )
         np.testing.assert_allclose(p["joint_pos"][i, 0], before[i, sl.qpos][env.layout.qpos_joints])
         # Torque and accelerometer: what the step realized, checked against MuJoCo's
         # own dynamics and site velocities (an implementation independent of
