@@ -12,14 +12,15 @@ Definitions (each used once, by the runner and the report):
   contact, tilt, height, non-finite state). Leaving the terrain tile is a time-out,
   not a failure.
 * joint torque: per policy step and joint, ``|tau|`` of the motors' output
-  (``LocomotionEnv.proprio()['motor_torque']``, within the torque limits) averaged
-  over the step's physics samples (5 ms). ``mean_joint_torque`` [N m] is the mean
-  of that over time, robots AND joints (the literal "mean joint torque");
+  (``LocomotionEnv.proprio()['motor_torque']``, within the torque limits) averaged over
+  the step's physics samples (5 ms). ``mean_joint_torque`` [N m] is the mean of that
+  over time, robots AND joints (the literal "mean joint torque");
   ``mean_max_joint_torque`` the mean over time and robots of the largest joint's;
-  ``mean_total_joint_torque`` the mean of the sum over the 12 joints. The paper's Table II values (29-50 N m for a 12 kg
-  Go1, whose standing joint torques are a few N m each) are in the range of the sum,
-  not of the per-joint mean; the report gives all three. ``peak_joint_torque`` is the
-  largest ``|tau|`` of any joint at any physics sample (the cable-pulley metric).
+  ``mean_total_joint_torque`` the mean of the sum over the 12 joints. The paper's Table
+  II values (29-50 N m for a 12 kg Go1, whose standing joint torques are a few N m each)
+  are in the range of the sum, not of the per-joint mean; the report gives all three.
+  ``peak_joint_torque`` is the largest ``|tau|`` of any joint at any physics sample (the
+  cable-pulley metric).
 * power [W]: mechanical power at the joints, ``sum_j |tau_j dq_j|`` (absolute: a
   motor spends energy braking too), averaged over physics samples;
   ``mean_positive_power`` uses ``sum_j max(tau_j dq_j, 0)``.
