@@ -49,9 +49,27 @@ from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 
-__all__ = ["ControlOutput", "ControllerConfig", "HybridController"]
+__all__ = ["ControlOutput", "ControllerConfig", "HybridController", "limit_residual"]
 
 log = logging.getLogger(__name__)
+
+
+def _trained_command_ranges() -> tuple[tuple[float, float], ...]:
+    """The low level's command ranges, from the one place they are set."""
+    from hybrid_hac.sim.config import CommandConfig
+
+    c = CommandConfig()
+    return (tuple(c.vx_range), tuple(c.vy_range), tuple(c.wz_range))
+
+
+def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
+    """``residual`` cut so that ``command + residual`` is inside ``limits`` ((3, 2)
+    ranges, or ``None``: unchanged); the command itself is not changed. Shapes
+    ``[..., 3]``."""
+    if limits is None:
+        return residual
+    lim = np.asarray(limits, dtype=np.float64)
+    return np.clip(command + residual, lim[:, 0], lim[:, 1]) - command
 
 
 @dataclass(frozen=True)
@@ -83,6 +101,12 @@ class ControllerConfig:
             or ``"auto"`` (onnx when onnxruntime is installed, else jit). The graphs
             are exported from the same modules; a test checks all modes agree.
         supervisor: the supervisor's thresholds.
+        command_limits: ``((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi))``: the
+            residual is cut so that ``command + residual`` stays inside the ranges the
+            low level was trained on (default: :class:`CommandConfig`'s); ``None``:
+            no cut. The law's 1.5 m/s bound exceeds the trained lateral range
+            (+-1 m/s): under the cable-pulley's 44 N pull an uncut residual asked for
+            1.5 m/s sideways and every robot fell.
         apply_residual: add the residual to the command (the deployed behaviour);
             False computes and reports it but walks on the user's command (an
             evaluation that records the correction only).
@@ -103,6 +127,9 @@ class ControllerConfig:
     safe_kd: float = 2.0
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    command_limits: tuple[tuple[float, float], ...] | None = field(
+        default_factory=lambda: _trained_command_ranges()
+    )
     apply_residual: bool = True
 
 
@@ -307,6 +334,7 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
+        residual = limit_residual(command, residual, cfg.command_limits)
         final_command = command + residual if cfg.apply_residual else command
 
         kp = np.full(12, self.robot.kp)

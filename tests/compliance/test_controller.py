@@ -276,3 +276,19 @@ def test_apply_residual_false_reports_the_correction_but_walks_the_command(robot
         assert np.abs(o.residual[:2]).max() > 1e-3
     np.testing.assert_allclose(outs[True].final_command, outs[True].command + outs[True].residual)
     np.testing.assert_allclose(outs[False].final_command, outs[False].command)
+
+
+def test_limit_residual_keeps_the_command_in_the_trained_ranges():
+    """Worked by hand: vy command 0.6 + residual 1.5 leaves 0.4 inside +-1 m/s; a
+    residual that stays inside is unchanged; the default limits are CommandConfig's."""
+    from hybrid_hac.compliance.controller import limit_residual
+    from hybrid_hac.sim.config import CommandConfig
+
+    lim = ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
+    out = limit_residual(np.array([0.5, 0.6, 0.0]), np.array([1.0, 1.5, -0.3]), lim)
+    np.testing.assert_allclose(out, [1.0, 0.4, -0.3])
+    out = limit_residual(np.array([1.8, -0.2, 1.9]), np.array([0.5, -1.0, 0.5]), lim)
+    np.testing.assert_allclose(out, [0.2, -0.8, 0.1])
+    np.testing.assert_allclose(limit_residual(np.zeros(3), np.ones(3), None), np.ones(3))
+    c = CommandConfig()
+    assert ControllerConfig().command_limits == (c.vx_range, c.vy_range, c.wz_range)
