@@ -308,3 +308,13 @@ def test_leg_pressed_against_its_joint_limit_is_not_read_as_trunk_force(robot):
     fz = est.foot_forces_world[:, 2]
     assert fz.sum() == pytest.approx(robot.total_mass * 9.81, rel=0.05)
     assert fz[3] > 5.0, "the straight leg still carries load"
+
+
+def test_auto_quadrature_follows_the_sample_period(robot):
+    """Left rule at the PD loop's period (forces held over a sample), trapezoid for
+    slower samples; an explicit choice wins."""
+    fast = ExternalForceObserver(robot, dt=0.005)
+    slow = ExternalForceObserver(robot, dt=0.02)
+    assert (fast.quadrature, fast.observer.quadrature, fast.kf.quadrature) == ("left",) * 3
+    assert (slow.quadrature, slow.observer.quadrature, slow.kf.quadrature) == ("trapezoid",) * 3
+    assert ExternalForceObserver(robot, dt=0.02, quadrature="left").observer.quadrature == "left"
