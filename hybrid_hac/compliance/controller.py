@@ -47,19 +47,12 @@ from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
 from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
+from hybrid_hac.sim.config import CommandConfig
 from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 
 __all__ = ["ControlOutput", "ControllerConfig", "HybridController", "limit_residual"]
 
 log = logging.getLogger(__name__)
-
-
-def _trained_command_ranges() -> tuple[tuple[float, float], ...]:
-    """The low level's command ranges, from the one place they are set."""
-    from hybrid_hac.sim.config import CommandConfig
-
-    c = CommandConfig()
-    return (tuple(c.vx_range), tuple(c.vy_range), tuple(c.wz_range))
 
 
 def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
@@ -128,7 +121,7 @@ class ControllerConfig:
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     command_limits: tuple[tuple[float, float], ...] | None = field(
-        default_factory=lambda: _trained_command_ranges()
+        default_factory=lambda: CommandConfig().ranges
     )
     apply_residual: bool = True
 

@@ -308,9 +308,6 @@ class ExternalForceObserver:
                 f"contact_filter_tau: expected None or >= 0 [s]; got {contact_filter_tau!r}"
             )
         self.contact_filter_tau = contact_filter_tau
-        self._fz_filtered = [0.0] * 4
-        self._was_at_limit = False
-        self._limit_time = 0.0
         if not limit_hold_time >= 0:
             raise ConfigError(f"limit_hold_time: expected >= 0 [s]; got {limit_hold_time!r}")
         self.limit_hold_time = float(limit_hold_time)
@@ -349,22 +346,28 @@ class ExternalForceObserver:
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget the history (start of an episode)."""
-        self.observer.reset()
+        self._restart()
         self.qp.reset()
         self.kf.reset()
-        self.attitude.reset()
         self._contacts = np.zeros(4, dtype=bool)
         self._confidence = [0.0] * 4
         self._force_world = np.zeros(3)
-        self._time = 0.0
         self._missed = 0
-        self._started = False
-        self._v_mom_started = False
-        self._split_started = False
         self._was_at_limit = False
         self._limit_time = 0.0
         self._fz_filtered = [0.0] * 4
         self._last: ForceEstimate | None = None
+
+    def _restart(self) -> None:
+        """Restart the filters that integrate over time (after a reset, a long gap in
+        the samples, or a diverged estimate): the momentum observer, the attitude
+        filter, the momentum velocity, the interval split, and the settling clock."""
+        self.observer.reset()
+        self.attitude.reset()
+        self._v_mom_started = False
+        self._split_started = False
+        self._time = 0.0
+        self._started = False
 
     # ---------------------------------------------------------- validation
     def _problems(self, sample: ProprioSample) -> list[str]:
@@ -454,12 +457,7 @@ class ExternalForceObserver:
             # A gap too long for the interval means: restart (and stay unhealthy while
             # the observer settles).
             logger.warning("observer restarted after %d missed samples", self._missed)
-            self.observer.reset()
-            self._v_mom_started = False
-            self._split_started = False
-            self.attitude.reset()
-            self._time = 0.0
-            self._started = False
+            self._restart()
             h = self.dt
         step_dt = None if self._missed == 0 else h
         self._missed = 0
@@ -570,13 +568,8 @@ class ExternalForceObserver:
             problems_out.append("force estimate diverged")
             if not math.isfinite(fmax):
                 fw[:] = 0.0
-                self.observer.reset()
-                self._v_mom_started = False
-                self._split_started = False
+                self._restart()
                 self.kf.reset()
-                self.attitude.reset()
-                self._time = 0.0
-                self._started = False
         est = ForceEstimate(
             force_world=fw.copy(),
             force_body=fw @ R,
@@ -724,14 +717,16 @@ def step_and_sample(
     """
     import mujoco
 
-    from hybrid_hac.sim.sensors import realized_readings
+    from hybrid_hac.sim.sensors import actuator_parameters, realized_readings
 
     mujoco.mj_forward(model, data)
     s = sample_from_mujoco(robot, data, timestamp)
-    force = data.actuator_force.copy()
     qpos0, qvel0 = data.qpos.copy(), data.qvel.copy()
     mujoco.mj_step(model, data)
-    tau, acc = realized_readings(robot, model, force, qpos0, qvel0, data.qpos, data.qvel)
+    params = tuple(p[0] for p in actuator_parameters(robot, [model]))
+    tau, acc = realized_readings(
+        robot, params, s.joint_torque, qpos0, qvel0, data.qpos, data.qvel, model.opt.timestep
+    )
     return dataclasses.replace(s, joint_torque=tau, accel=acc)
 
 

@@ -229,8 +229,7 @@ class HacAnalyticController:
         # Inside the command ranges the low level was trained on (as HybridController).
         from hybrid_hac.compliance.controller import limit_residual
 
-        c = env.cfg.commands
-        residual = limit_residual(env.commands, residual, (c.vx_range, c.vy_range, c.wz_range))
+        residual = limit_residual(env.commands, residual, env.cfg.commands.ranges)
         env.command_offset[:] = residual if self.feed_back else 0.0
         actions, f, v = _low_step(self.policy, obs["history"])
         return actions, {

@@ -150,6 +150,11 @@ class CommandConfig:
     zero_command_prob: float = 0.1
     fixed: tuple[float, float, float] | None = None
 
+    @property
+    def ranges(self) -> tuple[tuple[float, float], ...]:
+        """``((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi))`` [m/s, m/s, rad/s]."""
+        return (tuple(self.vx_range), tuple(self.vy_range), tuple(self.wz_range))
+
 
 @dataclass(frozen=True)
 class TerrainConfig:

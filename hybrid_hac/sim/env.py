@@ -46,7 +46,7 @@ from hybrid_hac.sim.rewards import (
     clock_swing_target,
     compute_rewards,
 )
-from hybrid_hac.sim.sensors import applied_joint_torque, mean_specific_force
+from hybrid_hac.sim.sensors import actuator_parameters, realized_readings
 from hybrid_hac.sim.terrain import HFIELD_Z_RANGE, TerrainBank, tile_shape
 
 __all__ = ["LocomotionEnv", "StepTruth"]
@@ -455,34 +455,26 @@ class LocomotionEnv:
         qpos = at[:, :, sl.qpos]
         qvel = at[:, :, sl.qvel]
         dec = states.shape[1]
-        qvel_end = states[:, :, sl.qvel]
-        quat = qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True)
-        quat_end = states[:, :, sl.qpos][:, :, 3:7]
-        quat_end = quat_end / np.linalg.norm(quat_end, axis=2, keepdims=True)
-        acts, dofs = lay.actuators, lay.qvel_joints
-        kv = np.stack([-m.actuator_biasprm[acts, 2] for m in self.models])[:, None]
-        damping = np.stack([m.dof_damping[dofs] for m in self.models])[:, None]
-        limit = np.stack([m.actuator_forcerange[acts, 1] for m in self.models])[:, None]
-        joint_vel = qvel[:, :, dofs]
+        motor_torque = sens[:, :, S["joint_torque"]].copy()
+        params = tuple(p[:, None] for p in actuator_parameters(self.robot, self.models))
+        joint_torque, accel = realized_readings(
+            self.robot,
+            params,
+            motor_torque,
+            qpos,
+            qvel,
+            states[:, :, sl.qpos],
+            states[:, :, sl.qvel],
+            self.cfg.physics_dt,
+        )
         return {
             "joint_pos": qpos[:, :, lay.qpos_joints],
-            "joint_vel": joint_vel,
-            "joint_torque": applied_joint_torque(
-                sens[:, :, S["joint_torque"]], joint_vel, qvel_end[:, :, dofs], kv, damping, limit
-            ),
-            "motor_torque": sens[:, :, S["joint_torque"]].copy(),
+            "joint_vel": qvel[:, :, lay.qvel_joints],
+            "joint_torque": joint_torque,
+            "motor_torque": motor_torque,
             "gyro": sens[:, :, S["gyro"]].copy(),
-            "accel": mean_specific_force(
-                qvel[:, :, 0:3],
-                qvel_end[:, :, 0:3],
-                qvel[:, :, 3:6],
-                qvel_end[:, :, 3:6],
-                quat_to_rotmat_wxyz(quat),
-                quat_to_rotmat_wxyz(quat_end),
-                self.robot.imu_position,
-                self.cfg.physics_dt,
-            ),
-            "quat_wxyz": quat,
+            "accel": accel,
+            "quat_wxyz": qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True),
             "time": t0[:, None] + self.cfg.physics_dt * np.arange(dec)[None, :],
             "foot_contacts": sens[:, :, S["foot_touch"]] > _CONTACT_THRESHOLD,
         }

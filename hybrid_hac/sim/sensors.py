@@ -27,9 +27,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybrid_hac.robot import RobotModel
+from hybrid_hac.robot import RobotModel, quat_to_rotmat_wxyz
 
-__all__ = ["GRAVITY", "applied_joint_torque", "mean_specific_force", "realized_readings"]
+__all__ = [
+    "GRAVITY",
+    "actuator_parameters",
+    "applied_joint_torque",
+    "mean_specific_force",
+    "realized_readings",
+]
 
 GRAVITY = 9.81
 """[m/s^2] (the robot models' ``opt.gravity`` is (0, 0, -9.81))."""
@@ -92,48 +98,58 @@ def mean_specific_force(
     return np.einsum("...ji,...j->...i", R_start, a)
 
 
+def actuator_parameters(robot: RobotModel, models) -> tuple[np.ndarray, ...]:
+    """``(kv, damping, force_limit)``, each ``[len(models), 12]`` in canonical joint
+    order, read from each (possibly randomized) ``MjModel``."""
+    lay = robot.mujoco_layout
+    acts, dofs = lay.actuators, lay.qvel_joints
+    kv = np.stack([-np.asarray(m.actuator_biasprm[acts, 2]) for m in models])
+    damping = np.stack([np.asarray(m.dof_damping[dofs]) for m in models])
+    limit = np.stack([np.asarray(m.actuator_forcerange[acts, 1]) for m in models])
+    return kv, damping, limit
+
+
 def realized_readings(
     robot: RobotModel,
-    model,
-    actuator_force: np.ndarray,
+    params: tuple[np.ndarray, ...],
+    motor_torque: np.ndarray,
     qpos_start: np.ndarray,
     qvel_start: np.ndarray,
     qpos_end: np.ndarray,
     qvel_end: np.ndarray,
+    dt: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(joint_torque (12,), accel (3,))`` of one ``mj_step`` of one robot.
+    """``(joint_torque [..., 12], accel [..., 3])`` that steps realized.
 
     Args:
-        robot: the robot description; ``model`` its ``MjModel`` (randomized or not).
-        actuator_force: (nu,) ``MjData.actuator_force`` at the step's start.
-        qpos_start, qvel_start, qpos_end, qvel_end: MuJoCo's ``qpos``/``qvel`` before
-            and after the step.
+        robot: the robot description.
+        params: :func:`actuator_parameters` of the steps' models, broadcastable
+            against ``[..., 12]``.
+        motor_torque: ``[..., 12]`` the actuators' output at each step's start,
+            canonical order (MuJoCo's ``joint_torque`` sensor).
+        qpos_start, qvel_start, qpos_end, qvel_end: ``[..., nq]`` / ``[..., nv]``
+            MuJoCo's ``qpos``/``qvel`` before and after each step.
+        dt: the physics step [s].
     """
-    from hybrid_hac.robot import quat_to_rotmat_wxyz
-
     lay = robot.mujoco_layout
-    acts = lay.actuators
     dofs = lay.qvel_joints
+    kv, damping, limit = params
     tau = applied_joint_torque(
-        np.asarray(actuator_force)[acts],
-        np.asarray(qvel_start)[dofs],
-        np.asarray(qvel_end)[dofs],
-        -np.asarray(model.actuator_biasprm[acts, 2]),
-        np.asarray(model.dof_damping[dofs]),
-        np.asarray(model.actuator_forcerange[acts, 1]),
+        motor_torque, qvel_start[..., dofs], qvel_end[..., dofs], kv, damping, limit
     )
-    q0 = np.asarray(qpos_start[3:7], dtype=np.float64)
-    q1 = np.asarray(qpos_end[3:7], dtype=np.float64)
-    R0 = quat_to_rotmat_wxyz(q0 / np.linalg.norm(q0))
-    R1 = quat_to_rotmat_wxyz(q1 / np.linalg.norm(q1))
+
+    def rot(qpos):
+        q = np.asarray(qpos[..., 3:7], dtype=np.float64)
+        return quat_to_rotmat_wxyz(q / np.linalg.norm(q, axis=-1, keepdims=True))
+
     acc = mean_specific_force(
-        np.asarray(qvel_start[0:3]),
-        np.asarray(qvel_end[0:3]),
-        np.asarray(qvel_start[3:6]),
-        np.asarray(qvel_end[3:6]),
-        R0,
-        R1,
+        qvel_start[..., 0:3],
+        qvel_end[..., 0:3],
+        qvel_start[..., 3:6],
+        qvel_end[..., 3:6],
+        rot(qpos_start),
+        rot(qpos_end),
         robot.imu_position,
-        float(model.opt.timestep),
+        dt,
     )
     return tau, acc

@@ -292,3 +292,4 @@ def test_limit_residual_keeps_the_command_in_the_trained_ranges():
     np.testing.assert_allclose(limit_residual(np.zeros(3), np.ones(3), None), np.ones(3))
     c = CommandConfig()
     assert ControllerConfig().command_limits == (c.vx_range, c.vy_range, c.wz_range)
+    assert c.ranges == ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
