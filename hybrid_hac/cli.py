@@ -85,7 +85,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_high(args: argparse.Namespace) -> int:
-    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.config import from_dict, parse_assignment, replace
     from hybrid_hac.rl.high_level_train import HighLevelTrainConfig, train_high
 
     cfg = from_dict(HighLevelTrainConfig, _load_toml(args.config))
@@ -94,6 +94,7 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         beta=args.beta,
         form=args.form,
+        force_input=args.force_input,
         total_samples=args.samples,
         seed=args.seed,
         max_wall_time_s=args.max_wall_time,
@@ -103,7 +104,10 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
     if args.num_envs is not None:
         changes["env"] = replace(cfg.env, num_envs=args.num_envs)
     cfg = replace(cfg, **changes)
-    path = train_high(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    sets = dict(parse_assignment(a) for a in args.set or [])
+    path = train_high(
+        cfg, args.out, resume=args.resume, progress=not args.no_progress, overrides=sets or None
+    )
     log.info("checkpoint: %s", path)
     return 0
 
@@ -159,11 +163,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, help="force threshold [N]")
     p.add_argument("--beta", type=float, help="virtual impedance [N s/m]")
     p.add_argument("--form", choices=["paper", "continuous"], help="admittance-law form")
+    p.add_argument(
+        "--force-input",
+        choices=["latent", "observer"],
+        help="latent: the paper's o'_t; observer: also the model-based observer's force",
+    )
     p.add_argument("--conditioned", action="store_true", help="(alpha, beta) in the observation")
     p.add_argument("--samples", type=int, help="total robot-steps")
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--max-wall-time", type=float)
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="set a dotted config field, also on --resume, e.g. max_residual=3.0; repeatable",
+    )
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/high", help="output folder")
     p.add_argument("--no-progress", action="store_true")

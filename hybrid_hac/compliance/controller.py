@@ -314,7 +314,7 @@ class HybridController:
         if sample_ok:
             s_t = self._proprio_features(sample)
             if self.high is not None:
-                proposal = self._high_level(s_t, command)
+                proposal = self._high_level(s_t, command, observer_est)
         decision: Decision = self.supervisor.step(
             learned_est, observer_est, sample_ok, fresh, proposal, t
         )
@@ -435,10 +435,21 @@ class HybridController:
         )
         return action, latent, est
 
-    def _high_level(self, s: dict, command: np.ndarray) -> np.ndarray:
+    def _high_level(self, s: dict, command: np.ndarray, observer_est) -> np.ndarray:
         from hybrid_hac.rl.high_level import high_level_observation
 
         imp = np.array([[self.law.alpha, self.law.beta]]) if self.conditioned else None
+        f_obs = None
+        if getattr(self.high.config, "force_input", "latent") == "observer":
+            # The observer's force, zero while it has none to give (as in training,
+            # where the estimate starts at zero after a reset).
+            f_obs = np.zeros((1, 3))
+            if (
+                observer_est is not None
+                and observer_est.healthy
+                and np.isfinite(observer_est.force_body).all()
+            ):
+                f_obs[0] = observer_est.force_body
         obs = high_level_observation(
             self._observation(s, command)[None],
             command[None],
@@ -446,6 +457,7 @@ class HybridController:
             self.last_residual[None],
             self.last_action[None],
             imp,
+            f_obs,
         )[0]
         return self._infer_high(obs)
 

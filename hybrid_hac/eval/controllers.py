@@ -43,6 +43,7 @@ __all__ = [
     "HacAnalyticController",
     "HacHybridController",
     "HacLowController",
+    "ObserverBank",
     "make_controller",
     "resolve_checkpoint",
 ]
@@ -145,6 +146,57 @@ def _sample(proprio: dict, i: int, k: int, use_contacts: bool):
     )
 
 
+class ObserverBank:
+    """One :class:`~hybrid_hac.estimation.ExternalForceObserver` per robot, fed every
+    physics sample of ``env.proprio()`` (200 Hz).
+
+    Args:
+        options: keyword arguments of ``ExternalForceObserver``.
+        use_contact_flags: give the observers the simulator's foot-contact flags (a
+            robot with foot sensors) instead of their own contact detection.
+    """
+
+    def __init__(self, options: dict | None = None, use_contact_flags: bool = False):
+        self.options = dict(options or {})
+        self.use_contact_flags = bool(use_contact_flags)
+        self.observers: list = []
+
+    def reset(self, env) -> None:
+        from hybrid_hac.estimation import ExternalForceObserver
+
+        opts = {"strict": False, **self.options}
+        self.observers = [
+            ExternalForceObserver(env.robot, dt=env.cfg.physics_dt, **opts)
+            for _ in range(env.num_envs)
+        ]
+
+    def observe(self, env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Feed the last policy step's samples: ``(force_body [N, 3] [N], v_body [N, 3]
+        [m/s], healthy [N])``, ``nan`` where a robot has no estimate."""
+        n = env.num_envs
+        f_body = np.full((n, 3), np.nan)
+        v_body = np.full((n, 3), np.nan)
+        healthy = np.zeros(n, bool)
+        proprio = env.proprio()
+        if not proprio:
+            return f_body, v_body, healthy
+        dec = proprio["time"].shape[1]
+        for i, ob in enumerate(self.observers):
+            if env.episode_step[i] == 0:  # reset in the last step: those samples are old
+                ob.reset()
+                continue
+            est = None
+            for k in range(dec):
+                est = ob.update(_sample(proprio, i, k, self.use_contact_flags))
+            if est is None:
+                continue
+            healthy[i] = est.healthy
+            f_body[i] = est.force_body
+            q = proprio["quat_wxyz"][i, -1]
+            v_body[i] = _rotmat_wxyz(q).T @ est.base_velocity_world
+        return f_body, v_body, healthy
+
+
 class HacAnalyticController:
     """Low level + the admittance law on the model-based observer's force.
 
@@ -181,48 +233,16 @@ class HacAnalyticController:
         self.policy = policy.eval()
         self.law = law
         self.feed_back = bool(feed_back)
-        self.observer_options = dict(observer_options or {})
-        self.use_contact_flags = bool(use_contact_flags)
+        self.observers = ObserverBank(observer_options, use_contact_flags)
         self.name = name
-        self.observers: list = []
 
     def reset(self, env) -> None:
-        from hybrid_hac.estimation import ExternalForceObserver
-
         _check_policy(self.policy, env)
-        opts = {"strict": False, **self.observer_options}
-        self.observers = [
-            ExternalForceObserver(env.robot, dt=env.cfg.physics_dt, **opts)
-            for _ in range(env.num_envs)
-        ]
+        self.observers.reset(env)
         env.command_offset[:] = 0.0
 
-    def _observe(self, env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = env.num_envs
-        f_body = np.full((n, 3), np.nan)
-        v_body = np.full((n, 3), np.nan)
-        healthy = np.zeros(n, bool)
-        proprio = env.proprio()
-        if not proprio:
-            return f_body, v_body, healthy
-        dec = proprio["time"].shape[1]
-        for i, ob in enumerate(self.observers):
-            if env.episode_step[i] == 0:  # reset in the last step: those samples are old
-                ob.reset()
-                continue
-            est = None
-            for k in range(dec):
-                est = ob.update(_sample(proprio, i, k, self.use_contact_flags))
-            if est is None:
-                continue
-            healthy[i] = est.healthy
-            f_body[i] = est.force_body
-            q = proprio["quat_wxyz"][i, -1]
-            v_body[i] = _rotmat_wxyz(q).T @ est.base_velocity_world
-        return f_body, v_body, healthy
-
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        f_obs, v_obs, healthy = self._observe(env)
+        f_obs, v_obs, healthy = self.observers.observe(env)
         residual = np.zeros((env.num_envs, 3))
         if healthy.any():
             residual[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
@@ -250,7 +270,10 @@ class HacController:
     action, and (alpha, beta) when conditioned) and proposes a'_t; with
     ``feed_back`` the low level's newest observation carries c*_t = c_t + a'_t (as
     in stage-two training) and the environment keeps adding a'_t, otherwise a'_t is
-    only recorded (the paper's compliance experiment).
+    only recorded (the paper's compliance experiment). A policy trained with
+    ``force_input="observer"`` is fed the model-based observer's trunk-frame force (an
+    :class:`ObserverBank`, every physics sample; zero while a robot's observer is not
+    healthy), which is recorded too.
 
     Args:
         policy: the low-level ``HacActorCritic``.
@@ -279,10 +302,14 @@ class HacController:
         self.alpha, self.beta = float(alpha), float(beta)
         self.feed_back = bool(feed_back)
         self.name = name
+        force_input = getattr(self.high.config, "force_input", "latent")
+        self.observers = ObserverBank() if force_input == "observer" else None
 
     def reset(self, env) -> None:
         _check_policy(self.policy, env)
         n = env.num_envs
+        if self.observers is not None:
+            self.observers.reset(env)
         env.command_offset[:] = 0.0
         self.residual = np.zeros((n, 3))
         with torch.inference_mode():
@@ -296,12 +323,18 @@ class HacController:
         fresh = env.episode_step == 0  # a new episode started with this observation
         self.residual[fresh] = 0.0
         history = np.array(obs["history"], dtype=np.float32)
+        record: dict[str, np.ndarray] = {}
+        f_in = None
+        if self.observers is not None:
+            f_obs, v_obs, healthy = self.observers.observe(env)
+            f_in = np.where(healthy[:, None], np.nan_to_num(f_obs), 0.0)
+            record = {"force_observer_body": f_obs, "velocity_observer_body": v_obs}
         with torch.inference_mode():
             if fresh.any():
                 self.latent[fresh] = self.policy.latent(torch.from_numpy(history[fresh])).numpy()
             imp = np.tile([self.alpha, self.beta], (n, 1)) if self.conditioned else None
             o_hl = high_level_observation(
-                obs["policy"], env.commands, self.latent, self.residual, env.actions, imp
+                obs["policy"], env.commands, self.latent, self.residual, env.actions, imp, f_in
             )
             residual = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
         cmd = env.obs_layout.slice("command")
@@ -323,6 +356,7 @@ class HacController:
             "force_learned_body": f,
             "velocity_learned_body": v,
             "residual": residual,
+            **record,
         }
 
 

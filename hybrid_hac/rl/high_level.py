@@ -1,7 +1,8 @@
 """The high-level compliance policy (paper Section III-B): networks and observation.
 
-Observation ``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1}, a_{t-1}]`` (and, for the
-impedance-conditioned policy, ``[alpha, beta]``), action ``a'_t = [dvx, dvy, dwz]``,
+Observation ``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1}, a_{t-1}]`` (then, for a policy
+that reads the model-based observer, its trunk-frame force estimate ``f^obs_t`` [N];
+and, for the impedance-conditioned policy, ``[alpha, beta]``), action ``a'_t = [dvx, dvy, dwz]``,
 the residual added to the velocity command: ``c*_t = c_t + a'_t``. The critic is
 asymmetric: ``[o'_t, v_t, d_t, f^H_t, h_t]``.
 
@@ -24,6 +25,7 @@ from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
 from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
 
 __all__ = [
+    "FORCE_INPUTS",
     "HighLevelActorCritic",
     "HighLevelConfig",
     "high_level_critic_layout",
@@ -40,10 +42,22 @@ def proprio_part(num_joints: int = 12) -> slice:
     return slice(0, lay.slice("command").start)
 
 
+FORCE_INPUTS: tuple[str, ...] = ("latent", "observer")
+"""Where the high level reads the external force: ``"latent"`` (the paper: only the
+frozen encoder's latent and force head) or ``"observer"`` (also the model-based
+observer's estimate, part ``force_observer``)."""
+
+
 def high_level_layout(
-    latent_size: int, conditioned: bool = False, num_joints: int = 12
+    latent_size: int,
+    conditioned: bool = False,
+    num_joints: int = 12,
+    force_input: str = "latent",
 ) -> ObsLayout:
-    """Layout of o'_t (plus ``impedance`` = [alpha, beta] when ``conditioned``)."""
+    """Layout of o'_t (plus ``force_observer`` [N] when ``force_input="observer"`` and
+    ``impedance`` = [alpha, beta] when ``conditioned``)."""
+    if force_input not in FORCE_INPUTS:
+        raise ConfigError(f"force_input: expected one of {FORCE_INPUTS}, got {force_input!r}")
     parts = [
         ("proprio", proprio_part(num_joints).stop),
         ("command", 3),
@@ -51,6 +65,8 @@ def high_level_layout(
         ("residual_prev", 3),
         ("last_action", num_joints),
     ]
+    if force_input == "observer":
+        parts.append(("force_observer", 3))
     if conditioned:
         parts.append(("impedance", 2))
     return ObsLayout("high_level", tuple(parts))
@@ -62,6 +78,7 @@ def high_level_critic_layout(
     num_joints: int = 12,
     history_length: int = 10,
     num_height_samples: int = 77,
+    force_input: str = "latent",
 ) -> ObsLayout:
     """Layout of the high level's privileged observation."""
     low_crit = critic_layout(num_joints, history_length, num_height_samples)
@@ -72,7 +89,7 @@ def high_level_critic_layout(
     ]
     return ObsLayout(
         "high_level_critic",
-        (*high_level_layout(latent_size, conditioned, num_joints).parts, *extra),
+        (*high_level_layout(latent_size, conditioned, num_joints, force_input).parts, *extra),
     )
 
 
@@ -83,6 +100,7 @@ def high_level_observation(
     residual_prev: np.ndarray,
     last_action: np.ndarray,
     impedance: np.ndarray | None = None,
+    force_observer: np.ndarray | None = None,
 ) -> np.ndarray:
     """o'_t ``[N, D]`` (float32), in :func:`high_level_layout` order.
 
@@ -94,8 +112,12 @@ def high_level_observation(
         residual_prev: [N, 3] a'_{t-1}.
         last_action: [N, 12] a_{t-1}.
         impedance: [N, 2] (alpha, beta) for the conditioned policy, else None.
+        force_observer: [N, 3] the observer's trunk-frame force [N] (zero while it is
+            not healthy) for a ``force_input="observer"`` policy, else None.
     """
     parts = [policy_obs[:, proprio_part()], command, latent_prev, residual_prev, last_action]
+    if force_observer is not None:
+        parts.append(force_observer)
     if impedance is not None:
         parts.append(impedance)
     return np.concatenate(parts, axis=1).astype(np.float32)
@@ -112,6 +134,8 @@ class HighLevelConfig:
         critic_hidden: hidden layers of its critic.
         init_noise_std: initial std of the residual [m/s, rad/s].
         max_residual: the mean residual is bounded by max_residual * tanh(.) [m/s].
+        force_input: what o'_t holds of the external force (:data:`FORCE_INPUTS`):
+            a ``"observer"`` policy must be fed the model-based observer's estimate.
     """
 
     obs_dim: int
@@ -120,6 +144,7 @@ class HighLevelConfig:
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
     max_residual: float = 2.0
+    force_input: str = "latent"
 
     def __post_init__(self) -> None:
         for name in ("obs_dim", "critic_obs_dim"):
@@ -129,6 +154,11 @@ class HighLevelConfig:
         if not self.max_residual > 0:
             raise ConfigError(
                 f"HighLevelConfig.max_residual: expected > 0, got {self.max_residual}"
+            )
+        if self.force_input not in FORCE_INPUTS:
+            raise ConfigError(
+                f"HighLevelConfig.force_input: expected one of {FORCE_INPUTS}, "
+                f"got {self.force_input!r}"
             )
 
 
@@ -191,7 +221,8 @@ class HighLevelActorCritic(nn.Module):
 def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     """Load a stage-two checkpoint's residual policy (eval mode) and its metadata.
 
-    Metadata: ``impedance_conditioned``, ``alpha``, ``beta``, ``form``, ``layouts``.
+    Metadata: ``impedance_conditioned``, ``force_input`` (``"latent"`` for checkpoints
+    that predate it), ``alpha``, ``beta``, ``form``, ``layouts``.
     """
     from hybrid_hac.config import from_dict
     from hybrid_hac.errors import CheckpointError
@@ -204,4 +235,5 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     net.load_state_dict(ckpt["model"])
     net.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
+    meta.setdefault("force_input", "latent")
     return net, meta

@@ -9,6 +9,11 @@ the low-level table with the paper's modified tracking terms
 :func:`hybrid_hac.compliance.compliance_reward` on the TRUE trunk-frame force (the
 admittance law is the target). Disturbances stay at the curriculum maximum.
 
+With ``force_input="observer"`` the policy also reads the model-based observer's
+trunk-frame force: in training a batched :class:`~hybrid_hac.estimation.surrogate.
+ObserverSurrogate` of the true force (the observer's measured lag and error, drawn per
+robot and episode), at run time the real observer (``hac`` and ``hac-hybrid``).
+
 The impedance-conditioned policy draws (alpha, beta) per robot and episode from
 ``alpha_range`` x ``beta_range`` and sees them in its observation, so one checkpoint
 serves any setting at run time.
@@ -28,6 +33,7 @@ from tqdm import tqdm
 
 from hybrid_hac.compliance.admittance import compliance_reward
 from hybrid_hac.config import to_dict
+from hybrid_hac.estimation.surrogate import ObserverSurrogate, SurrogateConfig
 from hybrid_hac.rl.checkpoint import (
     code_version,
     from_storable,
@@ -75,13 +81,18 @@ class HighLevelTrainConfig:
         beta: virtual impedance [N s/m] (fixed-impedance policy).
         form: the admittance law's form, ``"paper"`` or ``"continuous"``.
         threshold_on: ``"xy"`` (|f_xy| against alpha) or ``"xyz"`` (the paper's |f|).
+        force_input: ``"latent"`` (the paper's o'_t) or ``"observer"`` (o'_t plus the
+            model-based observer's force; a surrogate of it in training).
+        observer_surrogate: lag and error of that surrogate.
         conditioned: draw (alpha, beta) per episode and observe them.
         alpha_range: [N] draw range of the conditioned policy.
         beta_range: [N s/m] draw range of the conditioned policy.
         actor_hidden: residual-policy hidden layers.
         critic_hidden: critic hidden layers.
         init_noise_std: initial residual std [m/s].
-        max_residual: bound of the mean residual [m/s].
+        max_residual: bound of the mean residual [m/s] (``max_residual * tanh``): 3 m/s,
+            so that the law's 2 m/s at 30 N for beta = 10 is inside the tanh's
+            linear-ish range rather than at its asymptote.
         ppo: PPO settings (the supervised weights are unused here).
         num_steps_per_env: rollout length per iteration.
         total_samples: stop after this many robot-steps (paper: about 2 M).
@@ -97,13 +108,15 @@ class HighLevelTrainConfig:
     beta: float = 10.0
     form: Literal["paper", "continuous"] = "paper"
     threshold_on: Literal["xy", "xyz"] = "xy"
+    force_input: Literal["latent", "observer"] = "latent"
+    observer_surrogate: SurrogateConfig = field(default_factory=SurrogateConfig)
     conditioned: bool = False
     alpha_range: tuple[float, float] = (5.0, 30.0)
     beta_range: tuple[float, float] = (5.0, 50.0)
     actor_hidden: tuple[int, ...] = (128, 64)
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
-    max_residual: float = 2.0
+    max_residual: float = 3.0
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(entropy_coef=0.005))
     num_steps_per_env: int = 24
     total_samples: int = 2_000_000
@@ -131,10 +144,10 @@ class HighLevelEnv:
         n = self.env.num_envs
         self.num_envs = n
         lat = self.low.latent_size
-        self.obs_layout = high_level_layout(lat, cfg.conditioned)
+        self.obs_layout = high_level_layout(lat, cfg.conditioned, 12, cfg.force_input)
         n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
         self.critic_layout = high_level_critic_layout(
-            lat, cfg.conditioned, 12, cfg.env.history_length, n_scan
+            lat, cfg.conditioned, 12, cfg.env.history_length, n_scan, cfg.force_input
         )
         self._cmd = self.env.obs_layout.slice("command")
         crit = self.env.critic_obs_layout
@@ -144,6 +157,10 @@ class HighLevelEnv:
         self.residual = np.zeros((n, 3))
         self.alpha = np.full(n, cfg.alpha)
         self.beta = np.full(n, cfg.beta)
+        self.surrogate = ObserverSurrogate(
+            n, self.env.dt, cfg.observer_surrogate, np.random.default_rng([cfg.seed, 3])
+        )
+        self.force_observer = np.zeros((n, 3))
         self._obs: dict | None = None
 
     # ------------------------------------------------------------------ API
@@ -157,8 +174,9 @@ class HighLevelEnv:
         """o'_t and the privileged observation from the current state."""
         env, o = self.env, self._obs
         imp = np.stack([self.alpha, self.beta], axis=1) if self.cfg.conditioned else None
+        f_obs = self.force_observer if self.cfg.force_input == "observer" else None
         obs = high_level_observation(
-            o["policy"], env.commands, self.latent, self.residual, env.actions, imp
+            o["policy"], env.commands, self.latent, self.residual, env.actions, imp, f_obs
         )
         critic = np.concatenate([obs, o["critic"][:, self._priv]], axis=1).astype(np.float32)
         return obs, critic
@@ -181,6 +199,7 @@ class HighLevelEnv:
         )
         reward = reward + env.cfg.rewards.compliance * r_comp * env.dt
         info["compliance_reward"] = r_comp
+        self.force_observer = self.surrogate.update(force)
         self.latent = latent.numpy().copy()
         self.residual = a
         if done.any():
@@ -192,6 +211,8 @@ class HighLevelEnv:
             h = torch.from_numpy(self.env.history[ids])
             self.latent[ids] = self.low.latent(h).numpy()
         self.residual[ids] = 0.0
+        self.surrogate.reset(ids)
+        self.force_observer[ids] = 0.0
         if self.cfg.conditioned:
             self.alpha[ids] = self.rng.uniform(*self.cfg.alpha_range, len(ids))
             self.beta[ids] = self.rng.uniform(*self.cfg.beta_range, len(ids))
@@ -205,6 +226,9 @@ class HighLevelEnv:
             "alpha": self.alpha.copy(),
             "beta": self.beta.copy(),
             "rng": self.rng.bit_generator.state,
+            "surrogate": self.surrogate.state_dict(),
+            "surrogate_rng": self.surrogate.rng.bit_generator.state,
+            "force_observer": self.force_observer.copy(),
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -217,6 +241,9 @@ class HighLevelEnv:
         self.alpha[:] = s["alpha"]
         self.beta[:] = s["beta"]
         self.rng.bit_generator.state = s["rng"]
+        self.surrogate.load_state_dict(s["surrogate"])
+        self.surrogate.rng.bit_generator.state = s["surrogate_rng"]
+        self.force_observer[:] = s["force_observer"]
 
 
 class HighLevelPPO:
@@ -377,10 +404,16 @@ def train_high(
     out_dir: str | Path,
     resume: str | Path | None = None,
     progress: bool = True,
+    overrides: dict | None = None,
 ) -> Path:
-    """Train (or continue) a high-level policy; returns ``out_dir/checkpoint.pt``."""
+    """Train (or continue) a high-level policy; returns ``out_dir/checkpoint.pt``.
+
+    ``overrides``: dotted config fields set after loading (also on resume), e.g.
+    ``{"max_residual": 3.0}``, as in :func:`hybrid_hac.rl.train.train_low`.
+    """
     from torch.utils.tensorboard import SummaryWriter
 
+    from hybrid_hac.config import override
     from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.train import load_low_level_policy
 
@@ -389,6 +422,9 @@ def train_high(
     ckpt = None
     if resume is not None:
         ckpt, cfg = resume_config(resume, "high", HighLevelTrainConfig, cfg)
+    if overrides:
+        cfg = override(cfg, overrides)
+        log.info("config overrides: %s", overrides)
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     low_path = _resolve(cfg.low_checkpoint)
@@ -401,6 +437,7 @@ def train_high(
         critic_hidden=cfg.critic_hidden,
         init_noise_std=cfg.init_noise_std,
         max_residual=cfg.max_residual,
+        force_input=cfg.force_input,
     )
     net = HighLevelActorCritic(net_cfg)
     ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)
@@ -431,6 +468,7 @@ def train_high(
                 "high_level_critic": env.critic_layout.signature(),
             },
             "impedance_conditioned": cfg.conditioned,
+            "force_input": cfg.force_input,
             "alpha": cfg.alpha,
             "beta": cfg.beta,
             "form": cfg.form,

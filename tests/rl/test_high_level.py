@@ -102,6 +102,36 @@ def test_observation_and_command_plumbing(low_ckpt):
         env.env.close()
 
 
+def test_observer_force_input_reads_the_surrogate(low_ckpt):
+    """force_input="observer": o'_t holds the surrogate's estimate of the true force
+    (one policy step late, zero after a reset), the critic keeps the privileged parts."""
+    from hybrid_hac.estimation.surrogate import SurrogateConfig
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    low, _, _ = load_low_level_policy(low_ckpt)
+    exact = SurrogateConfig(time_constant=(0.0, 0.0), noise_std=(0.0, 0.0), bias_std=0.0)
+    cfg = _cfg(low_ckpt, force_input="observer", observer_surrogate=exact)
+    env = HighLevelEnv(cfg, low)
+    obs, critic = env.reset()
+    lay = high_level_layout(low.latent_size, False, 12, "observer")
+    assert lay.names[-1] == "force_observer" and obs.shape == (4, 99)
+    assert critic.shape == (4, env.critic_layout.size)
+    np.testing.assert_array_equal(obs[:, lay.slice("force_observer")], 0.0)
+    for _ in range(3):
+        obs, _, _, done, info = env.step(np.zeros((4, 3)))
+        # No lag, no error: the slot is the force the last step applied.
+        live = ~done
+        np.testing.assert_allclose(
+            obs[live][:, lay.slice("force_observer")],
+            info["truth"].force_body[live],
+            atol=1e-5,
+        )
+        np.testing.assert_array_equal(obs[done][:, lay.slice("force_observer")], 0.0)
+    env.env.close()
+    with pytest.raises(Exception, match="force_input"):
+        high_level_layout(low.latent_size, False, 12, "oracle")
+
+
 def test_residual_ppo_learns_the_admittance_target():
     """A toy with the force in the observation: PPO on r_comp must learn the law."""
     torch.manual_seed(0)
@@ -168,7 +198,45 @@ def test_train_resume_and_load(low_ckpt, tmp_path):
     out = net(torch.zeros(2, net.config.obs_dim))
     assert out.shape == (2, 3) and torch.all(out.abs() <= net.config.max_residual)
 
+    assert meta["force_input"] == "latent"
+
     from hybrid_hac.compliance.controller import HybridController
 
     ctrl = HybridController.from_pretrained(low_ckpt, p2)
     assert ctrl.high is not None
+
+
+def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
+    """A force_input="observer" checkpoint round-trips its input, and the controller
+    feeds it the observer's force (zero until the observer is healthy)."""
+    from hybrid_hac.compliance.controller import HybridController
+    from hybrid_hac.estimation.types import ProprioSample
+    from hybrid_hac.robot import load_robot
+
+    p = train_high(_cfg(low_ckpt, total_samples=16, force_input="observer"), tmp_path / "o")
+    net, meta = load_high_level_policy(p)
+    assert meta["force_input"] == "observer" and net.config.force_input == "observer"
+    ctrl = HybridController.from_pretrained(low_ckpt, p)
+    seen = []
+    ctrl._infer_high = lambda o: (seen.append(o.copy()), np.zeros(3))[1]
+    robot = load_robot("go1")
+    lay = high_level_layout(ctrl.low.latent_size, False, 12, "observer")
+    healthy = 0
+    for k in range(30):
+        sample = ProprioSample(
+            joint_pos=robot.default_joint_pos,
+            joint_vel=np.zeros(12),
+            joint_torque=np.zeros(12),
+            gyro=np.zeros(3),
+            accel=np.array([0.0, 0.0, 9.81]),
+            quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+            timestamp=0.02 * k,
+        )
+        out = ctrl.step(sample, np.zeros(3))
+        f = seen[-1][lay.slice("force_observer")]
+        if out.observer is not None and out.observer.healthy:
+            healthy += 1
+            np.testing.assert_allclose(f, out.observer.force_body, atol=1e-5)
+        else:
+            np.testing.assert_array_equal(f, 0.0)
+    assert healthy > 10 and np.abs(seen[-1][lay.slice("force_observer")]).max() > 0
