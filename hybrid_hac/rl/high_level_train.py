@@ -93,6 +93,13 @@ class HighLevelTrainConfig:
         max_residual: bound of the mean residual [m/s] (``max_residual * tanh``): 3 m/s,
             so that the law's 2 m/s at 30 N for beta = 10 is inside the tanh's
             linear-ish range rather than at its asymptote.
+        warm_start_steps: policy steps per robot of the warm start (0: none): before
+            PPO, on a fresh run, the residual policy is fitted (behaviour cloning,
+            DAgger rounds: :func:`warm_start`) to the admittance law's output on the
+            TRUE force, the reward's reference target; PPO with the paper's reward
+            then takes over. The samples count in ``total_samples``.
+        warm_start_updates: Adam steps of that fit (mini-batches of 4096).
+        warm_start_lr: its learning rate.
         ppo: PPO settings (the supervised weights are unused here).
         num_steps_per_env: rollout length per iteration.
         total_samples: stop after this many robot-steps (paper: about 2 M).
@@ -117,6 +124,9 @@ class HighLevelTrainConfig:
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
     max_residual: float = 3.0
+    warm_start_steps: int = 100
+    warm_start_updates: int = 1000
+    warm_start_lr: float = 1e-3
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(entropy_coef=0.005))
     num_steps_per_env: int = 24
     total_samples: int = 2_000_000
@@ -399,6 +409,67 @@ def rollout_and_update(
     return obs, critic, metrics
 
 
+def warm_start(
+    env: HighLevelEnv,
+    net: HighLevelActorCritic,
+    steps: int,
+    updates: int,
+    lr: float,
+    seed: int = 0,
+    rounds: int = 4,
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Fit the residual policy's mean to the admittance law (behaviour cloning, DAgger).
+
+    In each of ``rounds`` rounds the robots are rolled out for ``steps / rounds``
+    policy steps with the CURRENT policy's residual (mean plus the initial
+    exploration noise), each o'_t is labelled with the law's output on the true force
+    of its own step (clipped to 0.95 ``max_residual``, the policy's bound), and the
+    mean is fitted to every label so far (``updates / rounds`` Adam steps, mini-batches
+    of 4096). Rolling out the policy itself, not the law, matters: o'_t holds
+    a'_{t-1}, and under the law's own corrections a'_{t-1} already equals the next
+    label, which a fit would copy instead of reading the force.
+
+    Returns:
+        ``(obs, critic, metrics)``: the environment's current observation and the
+        fit's first and last mini-batch losses [(m/s)^2].
+    """
+    from hybrid_hac.compliance.admittance import admittance_correction
+
+    cfg = env.cfg
+    bound = 0.95 * net.config.max_residual
+    net.train()
+    obs, critic = env.observe()
+    opt = torch.optim.Adam(net.actor.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    losses: list[float] = []
+    per_round = max(1, steps // rounds)
+    for _ in range(rounds):
+        for _ in range(per_round):
+            o = torch.from_numpy(obs)
+            net.update_normalizers(o)
+            with torch.no_grad():
+                a, _, _, _ = net.act(o)
+            obs, critic, _, _, info = env.step(a.numpy())
+            target = np.zeros((env.num_envs, 3))
+            target[:, :2] = admittance_correction(
+                info["truth"].force_body, env.alpha, env.beta, cfg.form, cfg.threshold_on, None
+            )
+            xs.append(o.numpy())
+            ys.append(np.clip(target, -bound, bound))
+        x = torch.from_numpy(np.concatenate(xs)).float()
+        y = torch.from_numpy(np.concatenate(ys)).float()
+        for _ in range(max(1, updates // rounds)):
+            idx = torch.randint(0, x.shape[0], (min(4096, x.shape[0]),), generator=gen)
+            loss = torch.mean((net.action_mean(x[idx]) - y[idx]) ** 2)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+    return obs, critic, {"warm_start/first_loss": losses[0], "warm_start/last_loss": losses[-1]}
+
+
 def train_high(
     cfg: HighLevelTrainConfig,
     out_dir: str | Path,
@@ -456,10 +527,23 @@ def train_high(
             float(ckpt["wall_time_s"]),
         )
     path = out_dir / "checkpoint.pt"
+    warm: dict[str, float] = dict(ckpt.get("warm_start", {})) if ckpt is not None else {}
+    if ckpt is None and cfg.warm_start_steps > 0:
+        obs, critic, warm = warm_start(
+            env, net, cfg.warm_start_steps, cfg.warm_start_updates, cfg.warm_start_lr, cfg.seed
+        )
+        samples += cfg.warm_start_steps * env.num_envs
+        log.info(
+            "warm start: %d samples, behaviour-cloning loss %.4f -> %.4f (m/s)^2",
+            cfg.warm_start_steps * env.num_envs,
+            warm["warm_start/first_loss"],
+            warm["warm_start/last_loss"],
+        )
 
     def checkpoint() -> dict:
         return {
             "stage": "high",
+            "warm_start": dict(warm),
             "config": to_dict(cfg),
             "network": to_dict(net_cfg),
             "layouts": {

@@ -63,6 +63,7 @@ def _cfg(low, **kw) -> HighLevelTrainConfig:
         total_samples=32,
         torch_threads=1,
         checkpoint_interval_s=1e9,
+        warm_start_steps=0,
     )
     base.update(kw)
     return HighLevelTrainConfig(**base)
@@ -130,6 +131,48 @@ def test_observer_force_input_reads_the_surrogate(low_ckpt):
     env.env.close()
     with pytest.raises(Exception, match="force_input"):
         high_level_layout(low.latent_size, False, 12, "oracle")
+
+
+def test_warm_start_fits_the_law_on_the_policys_own_rollouts(low_ckpt):
+    """The DAgger warm start: the residual in o'_t is the policy's own, and the fitted
+    mean reads the law's correction from the observer slot."""
+    from hybrid_hac.compliance.admittance import admittance_correction
+    from hybrid_hac.estimation.surrogate import SurrogateConfig
+    from hybrid_hac.rl.high_level_train import warm_start
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    low, _, _ = load_low_level_policy(low_ckpt)
+    exact = SurrogateConfig(time_constant=(0.0, 0.0), noise_std=(0.0, 0.0), bias_std=0.0)
+    # Forces up to 50 N re-drawn every 0.2 s: many labels in 80 steps; no impulses.
+    dist = DisturbanceConfig(
+        curriculum=False, force_period=0.2, impulse_lin_max=0.0, impulse_ang_max=0.0
+    )
+    env_cfg = EnvConfig(num_envs=16, num_threads=1, disturbances=dist)
+    cfg = _cfg(low_ckpt, env=env_cfg, force_input="observer", observer_surrogate=exact)
+    env = HighLevelEnv(cfg, low)
+    env.reset()
+    torch.manual_seed(0)
+    lay = high_level_layout(low.latent_size, False, 12, "observer")
+    net = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size, critic_obs_dim=1))
+    stepped = []
+    orig = env.step
+    env.step = lambda a: (stepped.append(np.array(a)), orig(a))[1]
+    obs, _, m = warm_start(env, net, steps=80, updates=400, lr=3e-3, seed=0, rounds=4)
+    assert len(stepped) == 80
+    # Rolled out with the policy's own (noisy) residuals, never the law's: the first
+    # round's actions are the untrained mean (~0) plus N(0, 0.3) noise.
+    assert 0.2 < np.std(stepped[0][:, 2]) < 0.4
+    assert m["warm_start/last_loss"] < 0.1 * m["warm_start/first_loss"]
+    net.eval()
+    with torch.no_grad():
+        pred = net(torch.from_numpy(obs)).numpy()
+    f = obs[:, lay.slice("force_observer")]
+    target = np.clip(admittance_correction(f, 10.0, 10.0, cfg.form, "xy"), -2.85, 2.85)
+    # On observations it was not fitted on (16 robots of a random low level), the
+    # fitted mean follows the law's correction of the force in the observer slot.
+    corr = np.corrcoef(pred[:, :2].ravel(), target.ravel())[0, 1]
+    assert corr > 0.8, (corr, pred[:, :2], target)
+    env.env.close()
 
 
 def test_residual_ppo_learns_the_admittance_target():

@@ -1,0 +1,235 @@
+"""Evaluate stage-two checkpoints against issue #7's figures and write their model card.
+
+    python benchmarks/high_level_card.py --b10 runs/high_b10/checkpoint.pt \\
+        --b30 runs/high_b30/checkpoint.pt --conditioned runs/high_cond/checkpoint.pt \\
+        [--num-envs-fit 8] [--num-envs-table 64] [--out runs/high_card] \\
+        [--card docs/model_card_go1_high.md]
+
+With the project's evaluation code (the ``compliance`` and ``table2-constant``
+scenarios, controller ``hac``):
+
+1. the paper's compliance experiment (1 m/s + 0.5 rad/s; world force 15 N from 5 s,
+   30 N from 10 s), correction recorded only and, in a second run, fed back: the
+   linear fit of the along-force correction on |f| over the steady parts
+   (``compliance_fit.fit``), against the law's slope 1/beta, for beta = 10 and 30;
+2. the impedance-conditioned policy at alpha = 10 and beta in {5, 10, 20, 30, 50}:
+   slopes against the dedicated checkpoints' and monotone in beta;
+3. Table II's constant-force protocol: mean joint torque and survival of ``hac``
+   (low + high, fed back) against ``hac-low`` (the same robots, seed and forces).
+
+Every figure is printed against its target and written, with each checkpoint's
+training record (samples, wall time, low-level checkpoint), into the model card.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compliance_fit import fit
+
+from hybrid_hac.eval.controllers import make_controller
+from hybrid_hac.eval.runner import record_controller
+from hybrid_hac.eval.scenario import load_scenario
+from hybrid_hac.rl.checkpoint import load_checkpoint
+
+BETAS = (5.0, 10.0, 20.0, 30.0, 50.0)
+
+
+def compliance(high: str, alpha: float, beta: float, feed_back: bool, num_envs: int) -> dict:
+    """One compliance-experiment run of ``hac`` with ``high``: the fit and survival."""
+    sc = load_scenario("compliance")
+    hl = dataclasses.replace(sc.high_level, alpha=alpha, beta=beta, feed_back=feed_back)
+    sc = dataclasses.replace(sc, high_level=hl)
+    ctrl = make_controller("hac", sc, high=high)
+    rec = record_controller(sc, ctrl, num_envs)
+    valid = rec.valid & ~rec.failures
+    r = fit(rec.est["residual"], rec.force_body_prev, rec.time, valid)
+    r["law_slope"] = 1.0 / beta
+    r["slope_over_law"] = r["slope"] / r["law_slope"]
+    r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
+    r.update(alpha=alpha, beta=beta, feed_back=feed_back)
+    return r
+
+
+def table2_constant(high: str, num_envs: int) -> dict:
+    """hac-low and hac under the Table II constant-force protocol (same seed)."""
+    from hybrid_hac.eval.runner import score
+
+    sc = load_scenario("table2-constant")
+    out = {}
+    for name in ("hac-low", "hac"):
+        ctrl = make_controller(name, sc, high=high if name == "hac" else None)
+        t0 = time.monotonic()
+        rec = record_controller(sc, ctrl, num_envs)
+        m = score(rec, sc)
+        out[name] = {
+            "survival_rate": m["survival_rate"],
+            "mean_joint_torque": m["mean_joint_torque"],
+            "mean_max_joint_torque": m["mean_max_joint_torque"],
+            "mean_power": m["mean_power"],
+            "residual": m["residual"],
+            "wall_s": time.monotonic() - t0,
+        }
+    return out
+
+
+def record(path: str) -> dict:
+    c = load_checkpoint(path)
+    return {
+        "path": path,
+        "samples": int(c["samples"]),
+        "wall_time_s": float(c["wall_time_s"]),
+        "force_input": c.get("force_input", "latent"),
+        "form": c.get("form"),
+        "alpha": c.get("alpha"),
+        "beta": c.get("beta"),
+        "conditioned": bool(c.get("impedance_conditioned", False)),
+        "low_level": c.get("low_level"),
+    }
+
+
+def _ok(flag: bool) -> str:
+    return "met" if flag else "NOT met"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--b10", required=True, help="alpha = 10, beta = 10 checkpoint")
+    ap.add_argument("--b30", required=True, help="alpha = 10, beta = 30 checkpoint")
+    ap.add_argument("--conditioned", help="impedance-conditioned checkpoint")
+    ap.add_argument("--num-envs-fit", type=int, default=8)
+    ap.add_argument("--num-envs-table", type=int, default=64)
+    ap.add_argument("--skip-table", action="store_true", help="no Table II run")
+    ap.add_argument("--out", default="runs/high_card")
+    ap.add_argument("--card", default=None, help="write the model card here")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res: dict = {"checkpoints": {}, "fits": {}, "conditioned": {}, "table2": {}}
+    ckpts = {"b10": (args.b10, 10.0), "b30": (args.b30, 30.0)}
+    for key, (path, beta) in ckpts.items():
+        res["checkpoints"][key] = record(path)
+        for fb in (False, True):
+            r = compliance(path, 10.0, beta, fb, args.num_envs_fit)
+            res["fits"][f"{key}_{'fed' if fb else 'recorded'}"] = r
+            print(
+                f"{key} feed_back={fb}: slope {r['slope']:.4f} (law {r['law_slope']:.4f}, "
+                f"ratio {r['slope_over_law']:.2f}), R^2 {r['r2']:.3f}, "
+                f"survival {r['survival']:.2f}"
+            )
+    if args.conditioned:
+        res["checkpoints"]["conditioned"] = record(args.conditioned)
+        for beta in BETAS:
+            r = compliance(args.conditioned, 10.0, beta, False, args.num_envs_fit)
+            res["conditioned"][f"{beta:g}"] = r
+            print(
+                f"conditioned (10, {beta:g}): slope {r['slope']:.4f} "
+                f"(law {r['law_slope']:.4f}), R^2 {r['r2']:.3f}"
+            )
+    if not args.skip_table:
+        for key, (path, _) in ckpts.items():
+            res["table2"][key] = t = table2_constant(path, args.num_envs_table)
+            print(f"table2-constant {key}: {json.dumps(t)}")
+    (out / "high_level_card.json").write_text(json.dumps(res, indent=2))
+    lines = summary(res)
+    print("\n".join(lines))
+    if args.card:
+        Path(args.card).write_text("\n".join(card(res, args, lines)) + "\n")
+        print(f"wrote {args.card}")
+
+
+def summary(res: dict) -> list[str]:
+    """The issue's figures against their targets, as Markdown table rows."""
+    rows = ["| figure | value | target | |", "|---|---|---|---|"]
+    fits = res["fits"]
+    for key, beta in (("b10", 10), ("b30", 30)):
+        r = fits[f"{key}_recorded"]
+        rows.append(
+            f"| beta = {beta}: slope / law slope (recorded) | {r['slope_over_law']:.2f} "
+            f"| 0.85-1.15 | {_ok(abs(r['slope_over_law'] - 1) <= 0.15)} |"
+        )
+        rows.append(
+            f"| beta = {beta}: R^2 (recorded) | {r['r2']:.3f} | >= 0.9 | {_ok(r['r2'] >= 0.9)} |"
+        )
+        f = fits[f"{key}_fed"]
+        rows.append(
+            f"| beta = {beta}: slope / law, R^2, survival (fed back) | "
+            f"{f['slope_over_law']:.2f}, {f['r2']:.3f}, {100 * f['survival']:.0f} % | | |"
+        )
+    s10, s30 = fits["b10_recorded"]["slope"], fits["b30_recorded"]["slope"]
+    rows.append(
+        f"| beta = 30 gives the smaller correction | slope {s30:.4f} vs {s10:.4f} | "
+        f"smaller | {_ok(s30 < s10)} |"
+    )
+    cond = res["conditioned"]
+    if cond:
+        for beta, key in ((10, "b10"), (30, "b30")):
+            c = cond[f"{beta:g}"]["slope"]
+            d = fits[f"{key}_recorded"]["slope"]
+            rows.append(
+                f"| conditioned (10, {beta}) slope / dedicated | {c / d:.2f} | 0.85-1.15 | "
+                f"{_ok(abs(c / d - 1) <= 0.15)} |"
+            )
+        slopes = [cond[f"{b:g}"]["slope"] for b in BETAS]
+        mono = bool(np.all(np.diff(slopes) < 0))
+        rows.append(
+            f"| conditioned slope monotone in beta {list(BETAS)} | "
+            f"{', '.join(f'{s:.4f}' for s in slopes)} | decreasing | {_ok(mono)} |"
+        )
+    for key, t in res["table2"].items():
+        low, hac = t["hac-low"], t["hac"]
+        lower = hac["mean_joint_torque"] < low["mean_joint_torque"]
+        within = abs(hac["survival_rate"] - low["survival_rate"]) <= 3.0
+        rows.append(
+            f"| Table II constant, {key}: mean joint torque hac vs hac-low (N m) | "
+            f"{hac['mean_joint_torque']:.2f} vs {low['mean_joint_torque']:.2f} | lower | "
+            f"{_ok(lower)} |"
+        )
+        rows.append(
+            f"| Table II constant, {key}: survival hac vs hac-low (%) | "
+            f"{hac['survival_rate']:.1f} vs {low['survival_rate']:.1f} | within 3 points | "
+            f"{_ok(within)} |"
+        )
+    return rows
+
+
+def card(res: dict, args, rows: list[str]) -> list[str]:
+    lines = [
+        "# Model card: the high-level compliance policies (stage two)",
+        "",
+        "Generated by `python benchmarks/high_level_card.py "
+        + " ".join(
+            f"--{k.replace('_', '-')} {v}"
+            for k, v in vars(args).items()
+            if v not in (None, False) and k != "card"
+        )
+        + f" --card {args.card}`.",
+        "",
+        "## Checkpoints",
+        "",
+        "| | samples | wall time | force input | form | (alpha, beta) | low level |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, c in res["checkpoints"].items():
+        imp = "drawn per episode" if c["conditioned"] else f"({c['alpha']:g}, {c['beta']:g})"
+        low = c.get("low_level") or {}
+        lines.append(
+            f"| {key} | {c['samples'] / 1e6:.2f} M | {c['wall_time_s'] / 60:.1f} min | "
+            f"{c['force_input']} | {c['form']} | {imp} | {low.get('path')} "
+            f"({(low.get('samples') or 0) / 1e6:.1f} M samples) |"
+        )
+    lines += ["", "## Figures of issue #7", "", *rows, ""]
+    return lines
+
+
+if __name__ == "__main__":
+    main()
