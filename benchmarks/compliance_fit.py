@@ -86,13 +86,23 @@ def main() -> None:
     ap.add_argument("--high", default=None, help="high-level checkpoint (for hac)")
     ap.add_argument("--alpha", type=float, default=10.0)
     ap.add_argument("--beta", type=float, default=10.0)
+    ap.add_argument(
+        "--form",
+        choices=["paper", "continuous"],
+        default=None,
+        help="the analytic law's form (default: the scenario's)",
+    )
     ap.add_argument("--feed-back", action="store_true", help="apply the correction")
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--out", default="runs/compliance_fit.json")
     args = ap.parse_args()
     sc = load_scenario("compliance")
     hl = dataclasses.replace(
-        sc.high_level, alpha=args.alpha, beta=args.beta, feed_back=args.feed_back
+        sc.high_level,
+        alpha=args.alpha,
+        beta=args.beta,
+        feed_back=args.feed_back,
+        form=args.form or sc.high_level.form,
     )
     sc = dataclasses.replace(sc, high_level=hl)
     results = {}

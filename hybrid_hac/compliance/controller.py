@@ -208,6 +208,10 @@ class HybridController:
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
+        from hybrid_hac.rl.high_level import ForceInputFilter
+
+        tau = float(getattr(self.high.config, "force_filter_tau", 0.0)) if self.high else 0.0
+        self._force_filter = ForceInputFilter(1, tau, cfg.dt)
         self.set_impedance(cfg.alpha, cfg.beta, cfg.form)
         self.reset()
 
@@ -257,6 +261,7 @@ class HybridController:
         self.learned_estimate: ForceEstimate | None = None
         self.last_good: ProprioSample | None = None
         self.observer.reset()
+        self._force_filter.reset()
         self.supervisor.reset()
         self.monitor.reset()
 
@@ -442,7 +447,8 @@ class HybridController:
         f_obs = None
         if getattr(self.high.config, "force_input", "latent") == "observer":
             # The observer's force, zero while it has none to give (as in training,
-            # where the estimate starts at zero after a reset).
+            # where the estimate starts at zero after a reset), through the policy's
+            # input filter.
             f_obs = np.zeros((1, 3))
             if (
                 observer_est is not None
@@ -450,6 +456,7 @@ class HybridController:
                 and np.isfinite(observer_est.force_body).all()
             ):
                 f_obs[0] = observer_est.force_body
+            f_obs = self._force_filter.update(f_obs)
         obs = high_level_observation(
             self._observation(s, command)[None],
             command[None],

@@ -273,7 +273,7 @@ class HacController:
     only recorded (the paper's compliance experiment). A policy trained with
     ``force_input="observer"`` is fed the model-based observer's trunk-frame force (an
     :class:`ObserverBank`, every physics sample; zero while a robot's observer is not
-    healthy), which is recorded too.
+    healthy) through the policy's ``ForceInputFilter``; the raw estimate is recorded.
 
     Args:
         policy: the low-level ``HacActorCritic``.
@@ -304,12 +304,16 @@ class HacController:
         self.name = name
         force_input = getattr(self.high.config, "force_input", "latent")
         self.observers = ObserverBank() if force_input == "observer" else None
+        self.force_filter_tau = float(getattr(self.high.config, "force_filter_tau", 0.0))
 
     def reset(self, env) -> None:
         _check_policy(self.policy, env)
         n = env.num_envs
         if self.observers is not None:
+            from hybrid_hac.rl.high_level import ForceInputFilter
+
             self.observers.reset(env)
+            self.force_filter = ForceInputFilter(n, self.force_filter_tau, env.dt)
         env.command_offset[:] = 0.0
         self.residual = np.zeros((n, 3))
         with torch.inference_mode():
@@ -327,7 +331,8 @@ class HacController:
         f_in = None
         if self.observers is not None:
             f_obs, v_obs, healthy = self.observers.observe(env)
-            f_in = np.where(healthy[:, None], np.nan_to_num(f_obs), 0.0)
+            self.force_filter.reset(np.flatnonzero(fresh))
+            f_in = self.force_filter.update(np.where(healthy[:, None], np.nan_to_num(f_obs), 0.0))
             record = {"force_observer_body": f_obs, "velocity_observer_body": v_obs}
         with torch.inference_mode():
             if fresh.any():

@@ -26,6 +26,7 @@ from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
 
 __all__ = [
     "FORCE_INPUTS",
+    "ForceInputFilter",
     "HighLevelActorCritic",
     "HighLevelConfig",
     "high_level_critic_layout",
@@ -136,6 +137,9 @@ class HighLevelConfig:
         max_residual: the mean residual is bounded by max_residual * tanh(.) [m/s].
         force_input: what o'_t holds of the external force (:data:`FORCE_INPUTS`):
             a ``"observer"`` policy must be fed the model-based observer's estimate.
+        force_filter_tau: [s] the observer's force passes a first-order low-pass
+            (:class:`ForceInputFilter`, 50 Hz) of this time constant before it enters
+            o'_t, in training and at run time alike (0: none).
     """
 
     obs_dim: int
@@ -145,6 +149,7 @@ class HighLevelConfig:
     init_noise_std: float = 0.3
     max_residual: float = 2.0
     force_input: str = "latent"
+    force_filter_tau: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("obs_dim", "critic_obs_dim"):
@@ -155,11 +160,49 @@ class HighLevelConfig:
             raise ConfigError(
                 f"HighLevelConfig.max_residual: expected > 0, got {self.max_residual}"
             )
+        if not self.force_filter_tau >= 0:
+            raise ConfigError(
+                f"HighLevelConfig.force_filter_tau: expected >= 0 [s], got {self.force_filter_tau}"
+            )
         if self.force_input not in FORCE_INPUTS:
             raise ConfigError(
                 f"HighLevelConfig.force_input: expected one of {FORCE_INPUTS}, "
                 f"got {self.force_input!r}"
             )
+
+
+class ForceInputFilter:
+    """First-order low-pass of the observer's force on its way into o'_t.
+
+    ``y += (1 - exp(-dt / tau)) (f - y)`` per robot; ``tau = 0`` passes ``f``
+    through. The same filter runs in training (on the surrogate) and at run time (on
+    the observer), so the policy sees the same lag in both.
+
+    Args:
+        num_envs: robots.
+        tau: [s] time constant (>= 0).
+        dt: [s] update period (the policy's, 0.02).
+    """
+
+    def __init__(self, num_envs: int, tau: float, dt: float):
+        if not tau >= 0 or not dt > 0:
+            raise ConfigError(
+                f"ForceInputFilter: expected tau >= 0 and dt > 0 [s], got {tau}, {dt}"
+            )
+        self.k = 1.0 if tau == 0 else 1.0 - float(np.exp(-dt / tau))
+        self.y = np.zeros((num_envs, 3))
+
+    def reset(self, ids=None) -> None:
+        """Zero the robots ``ids`` (all when None)."""
+        if ids is None:
+            self.y[:] = 0.0
+        else:
+            self.y[ids] = 0.0
+
+    def update(self, force: np.ndarray) -> np.ndarray:
+        """Filter ``force`` [N, 3] [N]; returns the filtered [N, 3] (a copy)."""
+        self.y += self.k * (np.asarray(force, dtype=np.float64) - self.y)
+        return self.y.copy()
 
 
 class HighLevelActorCritic(nn.Module):

@@ -42,6 +42,7 @@ from hybrid_hac.rl.checkpoint import (
     to_storable,
 )
 from hybrid_hac.rl.high_level import (
+    ForceInputFilter,
     HighLevelActorCritic,
     HighLevelConfig,
     high_level_critic_layout,
@@ -84,6 +85,12 @@ class HighLevelTrainConfig:
         force_input: ``"latent"`` (the paper's o'_t) or ``"observer"`` (o'_t plus the
             model-based observer's force; a surrogate of it in training).
         observer_surrogate: lag and error of that surrogate.
+        force_filter_tau: [s] low-pass of the observer's force before o'_t
+            (:class:`~hybrid_hac.rl.high_level.ForceInputFilter`), stored with the
+            network so that run time applies the same: 0.2 s averages out the
+            observer's gait-rate error on a walking robot (std 2.6-4.1 N under 15-30 N
+            at 1 m/s) at the cost of lag, which knocks shorter than the threshold's
+            reach should not move the command anyway.
         conditioned: draw (alpha, beta) per episode and observe them.
         alpha_range: [N] draw range of the conditioned policy.
         beta_range: [N s/m] draw range of the conditioned policy.
@@ -117,6 +124,7 @@ class HighLevelTrainConfig:
     threshold_on: Literal["xy", "xyz"] = "xy"
     force_input: Literal["latent", "observer"] = "latent"
     observer_surrogate: SurrogateConfig = field(default_factory=SurrogateConfig)
+    force_filter_tau: float = 0.2
     conditioned: bool = False
     alpha_range: tuple[float, float] = (5.0, 30.0)
     beta_range: tuple[float, float] = (5.0, 50.0)
@@ -170,6 +178,7 @@ class HighLevelEnv:
         self.surrogate = ObserverSurrogate(
             n, self.env.dt, cfg.observer_surrogate, np.random.default_rng([cfg.seed, 3])
         )
+        self.force_filter = ForceInputFilter(n, cfg.force_filter_tau, self.env.dt)
         self.force_observer = np.zeros((n, 3))
         self._obs: dict | None = None
 
@@ -209,7 +218,7 @@ class HighLevelEnv:
         )
         reward = reward + env.cfg.rewards.compliance * r_comp * env.dt
         info["compliance_reward"] = r_comp
-        self.force_observer = self.surrogate.update(force)
+        self.force_observer = self.force_filter.update(self.surrogate.update(force))
         self.latent = latent.numpy().copy()
         self.residual = a
         if done.any():
@@ -222,6 +231,7 @@ class HighLevelEnv:
             self.latent[ids] = self.low.latent(h).numpy()
         self.residual[ids] = 0.0
         self.surrogate.reset(ids)
+        self.force_filter.reset(ids)
         self.force_observer[ids] = 0.0
         if self.cfg.conditioned:
             self.alpha[ids] = self.rng.uniform(*self.cfg.alpha_range, len(ids))
@@ -239,6 +249,7 @@ class HighLevelEnv:
             "surrogate": self.surrogate.state_dict(),
             "surrogate_rng": self.surrogate.rng.bit_generator.state,
             "force_observer": self.force_observer.copy(),
+            "force_filter": self.force_filter.y.copy(),
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -254,6 +265,7 @@ class HighLevelEnv:
         self.surrogate.load_state_dict(s["surrogate"])
         self.surrogate.rng.bit_generator.state = s["surrogate_rng"]
         self.force_observer[:] = s["force_observer"]
+        self.force_filter.y[:] = s["force_filter"]
 
 
 class HighLevelPPO:
@@ -509,6 +521,7 @@ def train_high(
         init_noise_std=cfg.init_noise_std,
         max_residual=cfg.max_residual,
         force_input=cfg.force_input,
+        force_filter_tau=cfg.force_filter_tau if cfg.force_input == "observer" else 0.0,
     )
     net = HighLevelActorCritic(net_cfg)
     ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)

@@ -84,7 +84,12 @@ class RewardConfig:
         min_command: command norm under which air time is not rewarded [m/s].
         high_level_sigma_inv: the high-level stage's tracking exponent factor (4 in
             exp(-4 |v^d + a' - v|^2)).
-        compliance: weight of the resistance-compliance reward (high level only).
+        compliance: weight of the resistance-compliance reward (high level only). The
+            paper gives none. 20: stage two (beta = 10, observer input, 2 M samples)
+            measured on the compliance experiment a slope of 0.61, 0.74 and 0.94 of
+            the law's at weights 1, 5 and 20; at the lower weights PPO trades the law
+            for slowing the robot down (-0.44 m/s at no force), which the frozen low
+            level's survival under the training's 50 N forces rewards.
     """
 
     tracking_lin_vel: float = 1.0
@@ -111,7 +116,7 @@ class RewardConfig:
     duty_factor_tau: float = 0.4
     min_command: float = 0.1
     high_level_sigma_inv: float = 4.0
-    compliance: float = 1.0
+    compliance: float = 20.0
 
 
 @dataclass(frozen=True)

@@ -111,7 +111,7 @@ def test_observer_force_input_reads_the_surrogate(low_ckpt):
 
     low, _, _ = load_low_level_policy(low_ckpt)
     exact = SurrogateConfig(time_constant=(0.0, 0.0), noise_std=(0.0, 0.0), bias_std=0.0)
-    cfg = _cfg(low_ckpt, force_input="observer", observer_surrogate=exact)
+    cfg = _cfg(low_ckpt, force_input="observer", observer_surrogate=exact, force_filter_tau=0.0)
     env = HighLevelEnv(cfg, low)
     obs, critic = env.reset()
     lay = high_level_layout(low.latent_size, False, 12, "observer")
@@ -148,7 +148,13 @@ def test_warm_start_fits_the_law_on_the_policys_own_rollouts(low_ckpt):
         curriculum=False, force_period=0.2, impulse_lin_max=0.0, impulse_ang_max=0.0
     )
     env_cfg = EnvConfig(num_envs=16, num_threads=1, disturbances=dist)
-    cfg = _cfg(low_ckpt, env=env_cfg, force_input="observer", observer_surrogate=exact)
+    cfg = _cfg(
+        low_ckpt,
+        env=env_cfg,
+        force_input="observer",
+        observer_surrogate=exact,
+        force_filter_tau=0.0,
+    )
     env = HighLevelEnv(cfg, low)
     env.reset()
     torch.manual_seed(0)
@@ -251,7 +257,8 @@ def test_train_resume_and_load(low_ckpt, tmp_path):
 
 def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
     """A force_input="observer" checkpoint round-trips its input, and the controller
-    feeds it the observer's force (zero until the observer is healthy)."""
+    feeds it the observer's force (zero until the observer is healthy) through the
+    checkpoint's 0.2 s input low-pass."""
     from hybrid_hac.compliance.controller import HybridController
     from hybrid_hac.estimation.types import ProprioSample
     from hybrid_hac.robot import load_robot
@@ -259,13 +266,16 @@ def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
     p = train_high(_cfg(low_ckpt, total_samples=16, force_input="observer"), tmp_path / "o")
     net, meta = load_high_level_policy(p)
     assert meta["force_input"] == "observer" and net.config.force_input == "observer"
+    assert net.config.force_filter_tau == 0.2
+    k = 1.0 - np.exp(-0.02 / 0.2)
     ctrl = HybridController.from_pretrained(low_ckpt, p)
     seen = []
     ctrl._infer_high = lambda o: (seen.append(o.copy()), np.zeros(3))[1]
     robot = load_robot("go1")
     lay = high_level_layout(ctrl.low.latent_size, False, 12, "observer")
     healthy = 0
-    for k in range(30):
+    y = np.zeros(3)
+    for i in range(30):
         sample = ProprioSample(
             joint_pos=robot.default_joint_pos,
             joint_vel=np.zeros(12),
@@ -273,13 +283,30 @@ def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
             gyro=np.zeros(3),
             accel=np.array([0.0, 0.0, 9.81]),
             quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
-            timestamp=0.02 * k,
+            timestamp=0.02 * i,
         )
         out = ctrl.step(sample, np.zeros(3))
         f = seen[-1][lay.slice("force_observer")]
+        raw = np.zeros(3)
         if out.observer is not None and out.observer.healthy:
             healthy += 1
-            np.testing.assert_allclose(f, out.observer.force_body, atol=1e-5)
-        else:
-            np.testing.assert_array_equal(f, 0.0)
+            raw = out.observer.force_body
+        y = y + k * (raw - y)  # the first-order low-pass, by hand
+        np.testing.assert_allclose(f, y, atol=1e-4)
     assert healthy > 10 and np.abs(seen[-1][lay.slice("force_observer")]).max() > 0
+
+
+def test_force_input_filter_step_response_and_reset():
+    from hybrid_hac.rl.high_level import ForceInputFilter
+
+    filt = ForceInputFilter(2, tau=0.2, dt=0.02)
+    k = 1.0 - np.exp(-0.1)
+    f = np.array([[10.0, 0.0, 0.0], [0.0, -20.0, 5.0]])
+    for n in range(1, 6):
+        np.testing.assert_allclose(filt.update(f), f * (1.0 - (1.0 - k) ** n), rtol=1e-12)
+    filt.reset([0])
+    np.testing.assert_array_equal(filt.y[0], 0.0)
+    assert np.all(filt.y[1, 1:] != 0.0)
+    np.testing.assert_array_equal(ForceInputFilter(2, 0.0, 0.02).update(f), f)
+    with pytest.raises(Exception, match="tau >= 0"):
+        ForceInputFilter(2, -1.0, 0.02)
