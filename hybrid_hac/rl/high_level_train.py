@@ -87,10 +87,10 @@ class HighLevelTrainConfig:
         observer_surrogate: lag and error of that surrogate.
         force_filter_tau: [s] low-pass of the observer's force before o'_t
             (:class:`~hybrid_hac.rl.high_level.ForceInputFilter`), stored with the
-            network so that run time applies the same: 0.2 s averages out the
-            observer's gait-rate error on a walking robot (std 2.6-4.1 N under 15-30 N
-            at 1 m/s) at the cost of lag, which knocks shorter than the threshold's
-            reach should not move the command anyway.
+            network so that run time applies the same. Default 0 (none): with 0.2 s
+            (beta = 10, 2 M samples) the compliance experiment's slope was 0.74 of the
+            law's and R^2 0.58, against 0.94 and 0.81 unfiltered; the policy learned
+            to lead the lagged input from other cues and over-corrected at 15 N.
         conditioned: draw (alpha, beta) per episode and observe them.
         alpha_range: [N] draw range of the conditioned policy.
         beta_range: [N s/m] draw range of the conditioned policy.
@@ -124,7 +124,7 @@ class HighLevelTrainConfig:
     threshold_on: Literal["xy", "xyz"] = "xy"
     force_input: Literal["latent", "observer"] = "latent"
     observer_surrogate: SurrogateConfig = field(default_factory=SurrogateConfig)
-    force_filter_tau: float = 0.2
+    force_filter_tau: float = 0.0
     conditioned: bool = False
     alpha_range: tuple[float, float] = (5.0, 30.0)
     beta_range: tuple[float, float] = (5.0, 50.0)

@@ -263,7 +263,8 @@ def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
     from hybrid_hac.estimation.types import ProprioSample
     from hybrid_hac.robot import load_robot
 
-    p = train_high(_cfg(low_ckpt, total_samples=16, force_input="observer"), tmp_path / "o")
+    cfg = _cfg(low_ckpt, total_samples=16, force_input="observer", force_filter_tau=0.2)
+    p = train_high(cfg, tmp_path / "o")
     net, meta = load_high_level_policy(p)
     assert meta["force_input"] == "observer" and net.config.force_input == "observer"
     assert net.config.force_filter_tau == 0.2
