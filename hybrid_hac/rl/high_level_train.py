@@ -104,7 +104,9 @@ class HighLevelTrainConfig:
             PPO, on a fresh run, the residual policy is fitted (behaviour cloning,
             DAgger rounds: :func:`warm_start`) to the admittance law's output on the
             TRUE force, the reward's reference target; PPO with the paper's reward
-            then takes over. The samples count in ``total_samples``.
+            then takes over. The samples count in ``total_samples``. 500 steps
+            (10 s): every robot starts its episode at once, and 100 steps (2 s) saw
+            few forces (the first labels' mean square 0.01-0.07 (m/s)^2).
         warm_start_updates: Adam steps of that fit (mini-batches of 4096).
         warm_start_lr: its learning rate.
         ppo: PPO settings (the supervised weights are unused here).
@@ -132,8 +134,8 @@ class HighLevelTrainConfig:
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
     max_residual: float = 3.0
-    warm_start_steps: int = 100
-    warm_start_updates: int = 1000
+    warm_start_steps: int = 500
+    warm_start_updates: int = 4000
     warm_start_lr: float = 1e-3
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(entropy_coef=0.005))
     num_steps_per_env: int = 24

@@ -441,11 +441,13 @@ def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelCon
 
 
 def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = None) -> Path:
-    """Write the deployable part of a training checkpoint (weights, config, layouts,
-    provenance and last metrics; no optimizer or simulator state) to ``dst``."""
+    """Write the deployable part of a training checkpoint to ``dst``: everything but
+    the optimizer, rollout, simulator and random-generator state (weights, config,
+    layouts, provenance, last metrics; for stage two also its network sizes, force
+    input, impedance and low-level record). Works for either stage."""
     ckpt = load_checkpoint(src)
-    keep = ("stage", "config", "layouts", "model", "iteration", "samples", "wall_time_s")
-    out = {k: ckpt[k] for k in keep if k in ckpt}
+    training_state = ("format_version", "ppo", "storage", "env", "obs", "torch_rng")
+    out = {k: v for k, v in ckpt.items() if k not in training_state}
     out["code_version"] = ckpt.get("code_version", "")
     out["metrics"] = ckpt.get("metrics", {})
     out.update(extra or {})

@@ -249,6 +249,18 @@ def test_train_resume_and_load(low_ckpt, tmp_path):
 
     assert meta["force_input"] == "latent"
 
+    # The shipped form: no training state, the same policy.
+    from hybrid_hac.rl.train import policy_checkpoint
+
+    small = policy_checkpoint(p2, tmp_path / "small.pt")
+    c3 = load_checkpoint(small)
+    assert not {"ppo", "env", "obs", "torch_rng"} & set(c3)
+    assert c3["samples"] == 32 and c3["low_level"] == c2["low_level"]
+    net3, meta3 = load_high_level_policy(small)
+    x = torch.randn(5, net.config.obs_dim)
+    torch.testing.assert_close(net3(x), net(x))
+    assert meta3["force_input"] == meta["force_input"]
+
     from hybrid_hac.compliance.controller import HybridController
 
     ctrl = HybridController.from_pretrained(low_ckpt, p2)
