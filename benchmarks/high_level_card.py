@@ -60,25 +60,29 @@ def compliance(high: str, alpha: float, beta: float, feed_back: bool, num_envs: 
     return r
 
 
-def table2_constant(high: str, num_envs: int) -> dict:
-    """hac-low and hac under the Table II constant-force protocol (same seed)."""
+def table2_constant(highs: dict[str, str], num_envs: int) -> dict:
+    """hac-low, and hac with each of ``highs`` ({key: checkpoint}), under the Table II
+    constant-force protocol (the same seed, robots and forces)."""
     from hybrid_hac.eval.runner import score
 
     sc = load_scenario("table2-constant")
+    runs = {"hac-low": None, **{f"hac ({k})": v for k, v in highs.items()}}
     out = {}
-    for name in ("hac-low", "hac"):
-        ctrl = make_controller(name, sc, high=high if name == "hac" else None)
+    for label, high in runs.items():
+        ctrl = make_controller("hac-low" if high is None else "hac", sc, high=high)
         t0 = time.monotonic()
         rec = record_controller(sc, ctrl, num_envs)
         m = score(rec, sc)
-        out[name] = {
+        out[label] = {
             "survival_rate": m["survival_rate"],
             "mean_joint_torque": m["mean_joint_torque"],
+            "mean_total_joint_torque": m["mean_total_joint_torque"],
             "mean_max_joint_torque": m["mean_max_joint_torque"],
             "mean_power": m["mean_power"],
             "residual": m["residual"],
             "wall_s": time.monotonic() - t0,
         }
+        print(f"table2-constant {label}: {json.dumps(out[label])}")
     return out
 
 
@@ -136,9 +140,10 @@ def main() -> None:
                 f"(law {r['law_slope']:.4f}), R^2 {r['r2']:.3f}"
             )
     if not args.skip_table:
-        for key, (path, _) in ckpts.items():
-            res["table2"][key] = t = table2_constant(path, args.num_envs_table)
-            print(f"table2-constant {key}: {json.dumps(t)}")
+        highs = {k: p for k, (p, _) in ckpts.items()}
+        if args.conditioned:
+            highs["conditioned"] = args.conditioned
+        res["table2"] = table2_constant(highs, args.num_envs_table)
     (out / "high_level_card.json").write_text(json.dumps(res, indent=2))
     lines = summary(res)
     print("\n".join(lines))
@@ -185,18 +190,23 @@ def summary(res: dict) -> list[str]:
             f"| conditioned slope monotone in beta {list(BETAS)} | "
             f"{', '.join(f'{s:.4f}' for s in slopes)} | decreasing | {_ok(mono)} |"
         )
-    for key, t in res["table2"].items():
-        low, hac = t["hac-low"], t["hac"]
-        lower = hac["mean_joint_torque"] < low["mean_joint_torque"]
-        within = abs(hac["survival_rate"] - low["survival_rate"]) <= 3.0
+    t = res["table2"]
+    low = t.get("hac-low")
+    for label, hac in t.items():
+        if low is None or label == "hac-low":
+            continue
+        lower = hac["mean_total_joint_torque"] < low["mean_total_joint_torque"]
+        # survival_rate is a share in [0, 1]; "3 points" of a percentage: 0.03
+        within = abs(hac["survival_rate"] - low["survival_rate"]) <= 0.03
         rows.append(
-            f"| Table II constant, {key}: mean joint torque hac vs hac-low (N m) | "
-            f"{hac['mean_joint_torque']:.2f} vs {low['mean_joint_torque']:.2f} | lower | "
-            f"{_ok(lower)} |"
+            f"| Table II constant, {label}: mean joint torque, sum of 12 joints, vs hac-low "
+            f"(N m) | {hac['mean_total_joint_torque']:.1f} vs "
+            f"{low['mean_total_joint_torque']:.1f} | lower | {_ok(lower)} |"
         )
         rows.append(
-            f"| Table II constant, {key}: survival hac vs hac-low (%) | "
-            f"{hac['survival_rate']:.1f} vs {low['survival_rate']:.1f} | within 3 points | "
+            f"| Table II constant, {label}: survival vs hac-low (%) | "
+            f"{100 * hac['survival_rate']:.1f} vs {100 * low['survival_rate']:.1f} | "
+            "within 3 points | "
             f"{_ok(within)} |"
         )
     return rows

@@ -142,7 +142,7 @@ def register(subparsers) -> None:
     p.add_argument("--num-envs", type=int, default=2, help="robots (default 2)")
     p.add_argument("--out", default="runs/demo", help="output folder")
     p.add_argument("--low", help="low-level checkpoint (default: shipped go1_low)")
-    p.add_argument("--high", help="high-level checkpoint (default: shipped go1_high if any)")
+    p.add_argument("--high", help="high-level checkpoint (default: shipped go1_high_b10 if any)")
     p.add_argument("--random-init", action="store_true", help="untrained low-level policy")
     p.add_argument("--no-video", action="store_true", help="do not render a video")
     p.set_defaults(func=_cmd_demo)

@@ -52,8 +52,9 @@ log = logging.getLogger(__name__)
 
 DEFAULT_LOW = "go1_low"
 """Shipped low-level checkpoint name (``hybrid_hac/assets/go1_low.pt``)."""
-DEFAULT_HIGH = "go1_high"
-"""Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high.pt``)."""
+DEFAULT_HIGH = "go1_high_b10"
+"""Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high_b10.pt``: alpha 10,
+beta 10; ``go1_high_b30`` and ``go1_high_conditioned`` are the others)."""
 
 
 class Controller(Protocol):
@@ -578,7 +579,7 @@ def make_controller(
         scenario: supplies the high-level settings and default checkpoints.
         low: low-level checkpoint (path or shipped name); default the scenario's, then
             ``go1_low``.
-        high: high-level checkpoint, likewise (``go1_high``).
+        high: high-level checkpoint, likewise (``go1_high_b10``).
         policy: an already built low-level ``HacActorCritic`` (e.g. randomly
             initialised for tests); overrides ``low``.
 

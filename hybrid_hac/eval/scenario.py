@@ -261,7 +261,7 @@ class Scenario:
         low_checkpoint: low-level policy checkpoint (path or shipped name);
             ``None`` = the shipped ``go1_low``.
         high_checkpoint: high-level checkpoint (path or shipped name) for ``hac`` /
-            ``hac-hybrid``; ``None`` = the shipped ``go1_high``.
+            ``hac-hybrid``; ``None`` = the shipped ``go1_high_b10``.
         num_threads: threads stepping MuJoCo (0 = all cores).
         initial_yaw: every robot's heading at the start [rad], so that world-frame
             forces have a fixed direction relative to it (0: a world +x force pushes
