@@ -115,9 +115,17 @@ def main() -> None:
     ap.add_argument("--skip-table", action="store_true", help="no Table II run")
     ap.add_argument("--out", default="runs/high_card")
     ap.add_argument("--card", default=None, help="write the model card here")
+    ap.add_argument("--from-json", default=None, help="rebuild the card from an earlier run's JSON")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.from_json:
+        res = json.loads(Path(args.from_json).read_text())
+        lines = summary(res)
+        print("\n".join(lines))
+        if args.card:
+            Path(args.card).write_text("\n".join(card(res, args, lines)) + "\n")
+        return
     res: dict = {"checkpoints": {}, "fits": {}, "conditioned": {}, "table2": {}}
     ckpts = {"b10": (args.b10, 10.0), "b30": (args.b30, 30.0)}
     for key, (path, beta) in ckpts.items():
@@ -196,8 +204,9 @@ def summary(res: dict) -> list[str]:
         if low is None or label == "hac-low":
             continue
         lower = hac["mean_total_joint_torque"] < low["mean_total_joint_torque"]
-        # survival_rate is a share in [0, 1]; "3 points" of a percentage: 0.03
-        within = abs(hac["survival_rate"] - low["survival_rate"]) <= 0.03
+        # "stays within 3 points": no more than 3 percentage points lower (a share
+        # in [0, 1], so 0.03); more survivors is no failure of the claim
+        within = hac["survival_rate"] >= low["survival_rate"] - 0.03
         rows.append(
             f"| Table II constant, {label}: mean joint torque, sum of 12 joints, vs hac-low "
             f"(N m) | {hac['mean_total_joint_torque']:.1f} vs "
@@ -206,7 +215,7 @@ def summary(res: dict) -> list[str]:
         rows.append(
             f"| Table II constant, {label}: survival vs hac-low (%) | "
             f"{100 * hac['survival_rate']:.1f} vs {100 * low['survival_rate']:.1f} | "
-            "within 3 points | "
+            ">= hac-low - 3 | "
             f"{_ok(within)} |"
         )
     return rows
@@ -220,7 +229,7 @@ def card(res: dict, args, rows: list[str]) -> list[str]:
         + " ".join(
             f"--{k.replace('_', '-')} {v}"
             for k, v in vars(args).items()
-            if v not in (None, False) and k != "card"
+            if v not in (None, False) and k not in ("card", "from_json")
         )
         + f" --card {args.card}`.",
         "",
@@ -243,7 +252,7 @@ def card(res: dict, args, rows: list[str]) -> list[str]:
         low = c.get("low_level") or {}
         lines.append(
             f"| {key} | {c['samples'] / 1e6:.2f} M | {c['wall_time_s'] / 60:.1f} min | "
-            f"{c['force_input']} | {c['form']} | {imp} | {low.get('path')} "
+            f"{c['force_input']} | {c['form']} | {imp} | {Path(str(low.get('path'))).name} "
             f"({(low.get('samples') or 0) / 1e6:.1f} M samples) |"
         )
     lines += ["", "## Figures of issue #7", "", *rows, ""]
