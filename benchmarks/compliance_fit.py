@@ -79,6 +79,44 @@ def fit(residual: np.ndarray, force_body: np.ndarray, time: np.ndarray, valid: n
     }
 
 
+def run_fit(
+    name: str,
+    alpha: float,
+    beta: float,
+    feed_back: bool,
+    num_envs: int,
+    low=None,
+    high=None,
+    form: str | None = None,
+) -> dict | None:
+    """One run of the compliance scenario for controller ``name``: the :func:`fit`,
+    the law's slope 1/beta, their ratio and the survival; None when the controller
+    records no correction (a low level alone)."""
+    sc = load_scenario("compliance")
+    hl = dataclasses.replace(
+        sc.high_level,
+        alpha=alpha,
+        beta=beta,
+        feed_back=feed_back,
+        form=form or sc.high_level.form,
+    )
+    sc = dataclasses.replace(sc, high_level=hl)
+    ctrl = make_controller(name, sc, low=low, high=high)
+    rec = record_controller(sc, ctrl, num_envs)
+    res = rec.est.get("residual")
+    if res is None or not np.any(np.nan_to_num(res)):
+        return None
+    valid = rec.valid & ~rec.failures
+    acting = [i for i, m in enumerate(rec.modes) if m in ("learned", "analytic")]
+    if acting:  # only steps where a compliance correction was computed
+        valid &= np.isin(rec.est["mode"], acting)
+    r = fit(res, rec.force_body_prev, rec.time, valid)
+    r["law_slope"] = 1.0 / beta
+    r["slope_over_law"] = r["slope"] / r["law_slope"]
+    r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
+    return r
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controllers", nargs="+", default=["hac-analytic"])
@@ -96,31 +134,21 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--out", default="runs/compliance_fit.json")
     args = ap.parse_args()
-    sc = load_scenario("compliance")
-    hl = dataclasses.replace(
-        sc.high_level,
-        alpha=args.alpha,
-        beta=args.beta,
-        feed_back=args.feed_back,
-        form=args.form or sc.high_level.form,
-    )
-    sc = dataclasses.replace(sc, high_level=hl)
     results = {}
     for name in args.controllers:
-        ctrl = make_controller(name, sc, low=args.low, high=args.high)
-        rec = record_controller(sc, ctrl, args.num_envs)
-        res = rec.est.get("residual")
-        if res is None or not np.any(np.nan_to_num(res)):
+        r = run_fit(
+            name,
+            args.alpha,
+            args.beta,
+            args.feed_back,
+            args.num_envs,
+            low=args.low,
+            high=args.high,
+            form=args.form,
+        )
+        if r is None:
             print(f"{name}: no correction recorded (a low level alone)")
             continue
-        valid = rec.valid & ~rec.failures
-        acting = [i for i, m in enumerate(rec.modes) if m in ("learned", "analytic")]
-        if acting:  # only steps where a compliance correction was computed
-            valid &= np.isin(rec.est["mode"], acting)
-        r = fit(res, rec.force_body_prev, rec.time, valid)
-        r["law_slope"] = 1.0 / args.beta
-        r["slope_over_law"] = r["slope"] / r["law_slope"]
-        r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
         results[name] = r
         print(
             f"{name:14s} beta {args.beta:g} alpha {args.alpha:g} feed_back {args.feed_back}: "

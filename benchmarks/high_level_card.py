@@ -24,7 +24,6 @@ training record (samples, wall time, low-level checkpoint), into the model card.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -34,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compliance_fit import fit
+from compliance_fit import run_fit
 
 from hybrid_hac.eval.controllers import make_controller
 from hybrid_hac.eval.runner import record_controller
@@ -46,16 +45,7 @@ BETAS = (5.0, 10.0, 20.0, 30.0, 50.0)
 
 def compliance(high: str, alpha: float, beta: float, feed_back: bool, num_envs: int) -> dict:
     """One compliance-experiment run of ``hac`` with ``high``: the fit and survival."""
-    sc = load_scenario("compliance")
-    hl = dataclasses.replace(sc.high_level, alpha=alpha, beta=beta, feed_back=feed_back)
-    sc = dataclasses.replace(sc, high_level=hl)
-    ctrl = make_controller("hac", sc, high=high)
-    rec = record_controller(sc, ctrl, num_envs)
-    valid = rec.valid & ~rec.failures
-    r = fit(rec.est["residual"], rec.force_body_prev, rec.time, valid)
-    r["law_slope"] = 1.0 / beta
-    r["slope_over_law"] = r["slope"] / r["law_slope"]
-    r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
+    r = run_fit("hac", alpha, beta, feed_back, num_envs, high=high)
     r.update(alpha=alpha, beta=beta, feed_back=feed_back)
     return r
 
@@ -92,7 +82,7 @@ def record(path: str) -> dict:
         "path": path,
         "samples": int(c["samples"]),
         "wall_time_s": float(c["wall_time_s"]),
-        "force_input": c.get("force_input", "latent"),
+        "force_input": c["network"].get("force_input", "latent"),
         "form": c.get("form"),
         "alpha": c.get("alpha"),
         "beta": c.get("beta"),

@@ -37,8 +37,25 @@ def _given(**values) -> dict:
     return {k: v for k, v in values.items() if v is not None}
 
 
+def _assignments(args: argparse.Namespace) -> dict:
+    """The ``--set KEY=VALUE`` options as ``{dotted key: value}``."""
+    from hybrid_hac.config import parse_assignment
+
+    return dict(parse_assignment(a) for a in args.set or [])
+
+
+def _add_set_option(p: argparse.ArgumentParser, example: str) -> None:
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="set a dotted config field, also on --resume (the checkpoint's config wins "
+        f"otherwise), e.g. {example}; repeatable",
+    )
+
+
 def _cmd_train_low(args: argparse.Namespace) -> int:
-    from hybrid_hac.config import from_dict, parse_assignment, replace
+    from hybrid_hac.config import from_dict, replace
     from hybrid_hac.rl.train import LowLevelConfig, train_low
 
     cfg = from_dict(LowLevelConfig, _load_toml(args.config))
@@ -53,7 +70,7 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
         changes["env"] = replace(cfg.env, **env_changes)
     cfg = replace(cfg, **changes)
     ppo = _given(num_learning_epochs=args.epochs, estimator_learning_rate=args.estimator_lr)
-    sets = dict(parse_assignment(a) for a in args.set or [])
+    sets = _assignments(args)
     sets.update({f"ppo.{k}": v for k, v in ppo.items()})
     path = train_low(
         cfg, args.out, resume=args.resume, progress=not args.no_progress, overrides=sets or None
@@ -85,7 +102,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_high(args: argparse.Namespace) -> int:
-    from hybrid_hac.config import from_dict, parse_assignment, replace
+    from hybrid_hac.config import from_dict, replace
     from hybrid_hac.rl.high_level_train import HighLevelTrainConfig, train_high
 
     cfg = from_dict(HighLevelTrainConfig, _load_toml(args.config))
@@ -104,7 +121,7 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
     if args.num_envs is not None:
         changes["env"] = replace(cfg.env, num_envs=args.num_envs)
     cfg = replace(cfg, **changes)
-    sets = dict(parse_assignment(a) for a in args.set or [])
+    sets = _assignments(args)
     path = train_high(
         cfg, args.out, resume=args.resume, progress=not args.no_progress, overrides=sets or None
     )
@@ -145,13 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fixed estimator learning rate (also on --resume); the default shares the "
         "policy's KL-adapted rate, and a separate one can stall the policy's",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="set a dotted config field, also on --resume (the checkpoint's config wins "
-        "otherwise), e.g. env.disturbances.promote_tracking=0.5; repeatable",
-    )
+    _add_set_option(p, "env.disturbances.promote_tracking=0.5")
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -173,12 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--max-wall-time", type=float)
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="set a dotted config field, also on --resume, e.g. max_residual=3.0; repeatable",
-    )
+    _add_set_option(p, "max_residual=3.0")
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/high", help="output folder")
     p.add_argument("--no-progress", action="store_true")

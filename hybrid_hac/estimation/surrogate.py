@@ -29,7 +29,7 @@ import numpy as np
 
 from hybrid_hac.errors import ConfigError, InputError
 
-__all__ = ["ObserverSurrogate", "SurrogateConfig"]
+__all__ = ["BatchLowPass", "ObserverSurrogate", "SurrogateConfig"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,40 @@ class SurrogateConfig:
             raise ConfigError(f"SurrogateConfig.bias_std: expected >= 0, got {self.bias_std}")
 
 
+class BatchLowPass:
+    """First-order low-pass of ``[N, 3]`` signals, one time constant per row.
+
+    ``y += (1 - exp(-dt / tau)) (x - y)``; a row with ``tau = 0`` passes ``x`` through.
+
+    Args:
+        num_envs: rows (robots).
+        tau: [s] time constant(s), a scalar or ``[num_envs]`` (>= 0); ``self.tau`` may
+            be changed per row later.
+        dt: [s] update period.
+    """
+
+    def __init__(self, num_envs: int, tau, dt: float):
+        tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), (num_envs,)).copy()
+        if not np.all(tau >= 0) or not dt > 0:
+            raise ConfigError(f"low-pass: expected tau >= 0 and dt > 0 [s], got {tau}, {dt}")
+        self.tau = tau
+        self.dt = float(dt)
+        self.y = np.zeros((num_envs, 3))
+
+    def reset(self, ids=None) -> None:
+        """Zero the rows ``ids`` (all when None)."""
+        if ids is None:
+            self.y[:] = 0.0
+        else:
+            self.y[ids] = 0.0
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        """Filter ``x`` [N, 3]; returns the filtered [N, 3] (a copy)."""
+        k = 1.0 - np.exp(-self.dt / np.maximum(self.tau, 1e-300))
+        self.y += k[:, None] * (np.asarray(x, dtype=np.float64) - self.y)
+        return self.y.copy()
+
+
 class ObserverSurrogate:
     """First-order lag + bias + white noise of a true force, for ``num_envs`` robots.
 
@@ -81,8 +115,7 @@ class ObserverSurrogate:
         self.num_envs = int(num_envs)
         self.rng = rng or np.random.default_rng()
         n = self.num_envs
-        self.filtered = np.zeros((n, 3))
-        self.tau = np.zeros(n)
+        self.lag = BatchLowPass(n, 0.0, self.dt)
         self.noise = np.zeros(n)
         self.bias = np.zeros((n, 3))
         self.reset(np.arange(n))
@@ -91,8 +124,8 @@ class ObserverSurrogate:
         """New episodes for robots ``ids``: estimate zero, new lag and error draws."""
         ids = np.asarray(ids, dtype=np.int64)
         k = len(ids)
-        self.filtered[ids] = 0.0
-        self.tau[ids] = self.rng.uniform(*self.cfg.time_constant, k)
+        self.lag.reset(ids)
+        self.lag.tau[ids] = self.rng.uniform(*self.cfg.time_constant, k)
         self.noise[ids] = self.rng.uniform(*self.cfg.noise_std, k)
         self.bias[ids] = self.rng.normal(0.0, self.cfg.bias_std, (k, 3))
 
@@ -105,11 +138,19 @@ class ObserverSurrogate:
                 f"ObserverSurrogate.update: force: expected shape ({self.num_envs}, 3) [N], "
                 f"got {f.shape}"
             )
-        tau = np.maximum(self.tau, 1e-9)
-        k = 1.0 - np.exp(-self.dt / tau)
-        self.filtered += k[:, None] * (f - self.filtered)
+        filtered = self.lag.update(f)
         noise = self.rng.normal(0.0, 1.0, (self.num_envs, 3)) * self.noise[:, None]
-        return self.filtered + self.bias + noise
+        return filtered + self.bias + noise
+
+    @property
+    def tau(self) -> np.ndarray:
+        """[N] the lag's time constants [s] of the current episodes."""
+        return self.lag.tau
+
+    @property
+    def filtered(self) -> np.ndarray:
+        """[N, 3] the lagged force (before bias and noise) [N]."""
+        return self.lag.y
 
     def state_dict(self) -> dict:
         return {
@@ -121,4 +162,4 @@ class ObserverSurrogate:
 
     def load_state_dict(self, s: dict) -> None:
         for k in ("filtered", "tau", "noise", "bias"):
-            getattr(self, k)[:] = s[k]
+            getattr(self, k)[:] = s[k]  # (tau and filtered: views of the lag's state)

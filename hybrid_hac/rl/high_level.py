@@ -21,6 +21,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.estimation.surrogate import BatchLowPass
 from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
 from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
 
@@ -171,7 +172,7 @@ class HighLevelConfig:
             )
 
 
-class ForceInputFilter:
+class ForceInputFilter(BatchLowPass):
     """First-order low-pass of the observer's force on its way into o'_t.
 
     ``y += (1 - exp(-dt / tau)) (f - y)`` per robot; ``tau = 0`` passes ``f``
@@ -183,26 +184,6 @@ class ForceInputFilter:
         tau: [s] time constant (>= 0).
         dt: [s] update period (the policy's, 0.02).
     """
-
-    def __init__(self, num_envs: int, tau: float, dt: float):
-        if not tau >= 0 or not dt > 0:
-            raise ConfigError(
-                f"ForceInputFilter: expected tau >= 0 and dt > 0 [s], got {tau}, {dt}"
-            )
-        self.k = 1.0 if tau == 0 else 1.0 - float(np.exp(-dt / tau))
-        self.y = np.zeros((num_envs, 3))
-
-    def reset(self, ids=None) -> None:
-        """Zero the robots ``ids`` (all when None)."""
-        if ids is None:
-            self.y[:] = 0.0
-        else:
-            self.y[ids] = 0.0
-
-    def update(self, force: np.ndarray) -> np.ndarray:
-        """Filter ``force`` [N, 3] [N]; returns the filtered [N, 3] (a copy)."""
-        self.y += self.k * (np.asarray(force, dtype=np.float64) - self.y)
-        return self.y.copy()
 
 
 class HighLevelActorCritic(nn.Module):
@@ -264,8 +245,8 @@ class HighLevelActorCritic(nn.Module):
 def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     """Load a stage-two checkpoint's residual policy (eval mode) and its metadata.
 
-    Metadata: ``impedance_conditioned``, ``force_input`` (``"latent"`` for checkpoints
-    that predate it), ``alpha``, ``beta``, ``form``, ``layouts``.
+    Metadata: ``impedance_conditioned``, ``force_input`` (the network's
+    ``config.force_input``), ``alpha``, ``beta``, ``form``, ``layouts``.
     """
     from hybrid_hac.config import from_dict
     from hybrid_hac.errors import CheckpointError
@@ -278,5 +259,5 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     net.load_state_dict(ckpt["model"])
     net.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
-    meta.setdefault("force_input", "latent")
+    meta["force_input"] = net.config.force_input
     return net, meta

@@ -567,7 +567,6 @@ def train_high(
                 "high_level_critic": env.critic_layout.signature(),
             },
             "impedance_conditioned": cfg.conditioned,
-            "force_input": cfg.force_input,
             "alpha": cfg.alpha,
             "beta": cfg.beta,
             "form": cfg.form,

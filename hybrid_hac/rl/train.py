@@ -448,7 +448,7 @@ def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = Non
     ckpt = load_checkpoint(src)
     training_state = ("format_version", "ppo", "storage", "env", "obs", "torch_rng")
     out = {k: v for k, v in ckpt.items() if k not in training_state}
-    out["code_version"] = ckpt.get("code_version", "")
-    out["metrics"] = ckpt.get("metrics", {})
+    out.setdefault("code_version", "")
+    out.setdefault("metrics", {})
     out.update(extra or {})
     return save_checkpoint(out, dst)
