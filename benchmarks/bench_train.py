@@ -11,6 +11,7 @@ Medians over the iterations (the first, a warm-up, is dropped).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -30,12 +31,19 @@ def main() -> None:
     ap.add_argument("--torch-threads", type=int, default=2)
     ap.add_argument("--backend", default="mujoco", choices=["mujoco", "warp"])
     ap.add_argument("--warp-device", default="cuda", choices=["cuda", "cpu"])
+    ap.add_argument(
+        "--update-precision",
+        default="auto",
+        choices=["auto", "bf16", "fp32"],
+        help="PPOConfig.update_precision (auto: bf16 on a CPU with AMX/AVX512-BF16)",
+    )
     ap.add_argument("--json")
     args = ap.parse_args()
     torch.set_num_threads(args.torch_threads)
     cfg = LowLevelConfig(
         env=EnvConfig(num_envs=args.num_envs, backend=args.backend, warp_device=args.warp_device),
         torch_threads=args.torch_threads,
+        ppo=dataclasses.replace(LowLevelConfig().ppo, update_precision=args.update_precision),
     )
     run = _Run(cfg, Path(tempfile.mkdtemp()))
     train, roll, upd = [], [], []
@@ -57,6 +65,7 @@ def main() -> None:
         env_rates.append(steps * env.num_envs / (time.perf_counter() - t0))
     res = {
         "num_envs": args.num_envs,
+        "update_precision": run.ppo.precision,
         "samples_per_iteration": steps * args.num_envs,
         "train_samples_per_s": float(np.median(train)),
         "env_only_samples_per_s": float(np.median(env_rates)),
@@ -72,6 +81,7 @@ def main() -> None:
     print(f"| env-only samples/s (random actions) | {res['env_only_samples_per_s']:,.0f} |")
     print(f"| rollout time per iteration [s] | {res['rollout_s']:.2f} |")
     print(f"| update time per iteration [s] | {res['update_s']:.2f} |")
+    print(f"| update precision | {run.ppo.precision} |")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
     env.close()

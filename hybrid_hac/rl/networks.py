@@ -133,7 +133,9 @@ class EmpiricalNormalizer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalize ``x`` ``[..., dim]`` (any leading shape); returns the same shape."""
         self._check(x)
-        return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
+        # One temporary, normalized and clamped in place (the inputs never need a
+        # gradient; the buffers are constants).
+        return (x - self.mean).div_(self.std).clamp_(-self.clip, self.clip)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:

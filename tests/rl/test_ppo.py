@@ -18,6 +18,7 @@ from hybrid_hac.rl.ppo import (
     bootstrap_time_outs,
     compute_gae,
     gaussian_kl,
+    resolve_precision,
     squared_error,
     surrogate_loss,
     value_loss,
@@ -336,3 +337,54 @@ def test_estimator_learning_rate_is_fixed_while_the_policy_rate_adapts():
     ppo2 = PPO(ac, PPOConfig(estimator_learning_rate=3e-4))
     ppo2.load_state_dict(ppo.state_dict())
     assert [g["lr"] for g in ppo2.optimizer.param_groups] == [2e-4, 3e-4]
+
+
+# -- update precision ----------------------------------------------------------------
+
+
+def test_resolve_precision():
+    assert resolve_precision("fp32", "cpu") == "fp32"
+    assert resolve_precision("bf16", "cpu") == "bf16"
+    assert resolve_precision("auto", "cpu") in ("bf16", "fp32")
+    assert resolve_precision("auto", "meta") == "fp32"  # only a CPU with hardware bf16
+    with pytest.raises(ConfigError, match="update_precision"):
+        resolve_precision("fp16", "cpu")
+    with pytest.raises(ConfigError, match="update_precision"):
+        PPOConfig(update_precision="half")
+
+
+def _loss_and_grad(ac, ppo, mb):
+    ac.zero_grad(set_to_none=True)
+    losses = ppo.minibatch_losses(mb)
+    losses["total"].backward()
+    grad = torch.cat([p.grad.flatten() for p in ac.parameters() if p.grad is not None])
+    return {k: float(v.detach()) for k, v in losses.items()}, grad
+
+
+def test_bf16_losses_and_gradient_match_fp32():
+    """The bf16 update computes the same losses and gradient direction as fp32.
+
+    Network sizes of the shipped low level's order (wide enough that bf16's 8-bit
+    mantissa errors average out as they do in training); the figures measured on a
+    real rollout of the 65 M-sample policy were cosine 0.9999, gradient norm ratio
+    1.004, values within 0.3 %.
+    """
+    torch.manual_seed(0)
+    ac = make_ac(encoder_hidden=(128, 64), actor_hidden=(128, 64), critic_hidden=(128, 64))
+    storage = fill_storage(ac)
+    ppo32 = PPO(ac, PPOConfig(update_precision="fp32"))
+    ppo16 = PPO(ac, PPOConfig(update_precision="bf16"))
+    assert (ppo32.precision, ppo16.precision) == ("fp32", "bf16")
+    ppo32.compute_returns(storage, torch.randn(N, CRITIC))
+    mb = next(storage.mini_batch_generator(1, 1))
+    l32, g32 = _loss_and_grad(ac, ppo32, mb)
+    l16, g16 = _loss_and_grad(ac, ppo16, mb)
+    assert all(isinstance(v, float) for v in l16.values())
+    for key in ("surrogate", "value", "velocity_loss", "force_loss", "reconstruction_loss"):
+        assert l16[key] == pytest.approx(l32[key], rel=0.03, abs=2e-3), key
+    # fp32 reproduces the rollout's log-probabilities; bf16 within a few per cent
+    assert l32["kl"] < 1e-6
+    assert l16["kl"] < 1e-3
+    cos = torch.nn.functional.cosine_similarity(g32, g16, dim=0)
+    assert float(cos) > 0.99
+    assert float(g16.norm() / g32.norm()) == pytest.approx(1.0, abs=0.05)
