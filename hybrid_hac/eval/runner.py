@@ -251,27 +251,35 @@ def score(rec: Recording, scenario: Scenario) -> dict:
                 if scenario.random_commands is None
                 else None,
                 **M.tracking_rmse(rec.velocity_body, rec.yaw_rate, rec.command, m),
+                "estimation": _estimation(rec, m),
             }
         )
     out["phases"] = phases
-    est = {}
-    for who in ("learned", "observer"):
-        f = rec.est[f"force_{who}_body"]
-        if not np.isfinite(f).any():
-            continue
-        est[who] = {
-            "force": M.estimation_rmse(f, rec.force_body_prev, v),
-            "velocity": M.estimation_rmse(
-                rec.est[f"velocity_{who}_body"], rec.velocity_body_prev, v
-            ),
-        }
-    out["estimation"] = est
+    out["estimation"] = _estimation(rec, v)
     res = rec.est["residual"]
     out["residual"] = M.residual_metrics(res, v)
     out["residual"]["gain_vs_true_force"] = M.compliance_gain(res, rec.force_body_prev, v)
     if rec.modes:
         out["mode_shares"] = M.mode_shares(rec.est["mode"], rec.modes, v)
     return out
+
+
+def _estimation(rec, valid: np.ndarray) -> dict:
+    """Force [N] and velocity [m/s] estimation RMSE (trunk frame) of the learned
+    heads and the observer over the ``valid`` [T, N] samples (an estimator that gave
+    no estimate in the run is left out)."""
+    est = {}
+    for who in ("learned", "observer"):
+        f = rec.est[f"force_{who}_body"]
+        if not np.isfinite(f).any():
+            continue
+        est[who] = {
+            "force": M.estimation_rmse(f, rec.force_body_prev, valid),
+            "velocity": M.estimation_rmse(
+                rec.est[f"velocity_{who}_body"], rec.velocity_body_prev, valid
+            ),
+        }
+    return est
 
 
 def _json_safe(x):

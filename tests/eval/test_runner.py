@@ -106,6 +106,13 @@ def test_report_contents(run):
         ]  # fmt: skip
         assert m["phases"][3]["command"] == [0.5, 0.0, 0.0]
         assert m["estimation"]["learned"]["force"]["coverage"] == 1.0
+        # per-phase estimation: the phases' mean squared errors, weighted by their
+        # lengths, give the whole run's (every robot is up through the 1 s run)
+        assert m["survival_rate"] == 1.0
+        durations = [p["end"] - p["start"] for p in m["phases"]]
+        ms = [p["estimation"]["learned"]["force"]["rmse"] ** 2 for p in m["phases"]]
+        total = sum(d * e for d, e in zip(durations, ms, strict=True)) / sum(durations)
+        assert total == pytest.approx(m["estimation"]["learned"]["force"]["rmse"] ** 2, rel=0.05)
     low, ana = ctrl["hac-low"], ctrl["hac-analytic"]
     assert "observer" not in low["estimation"] and "mode_shares" not in low
     assert low["residual"]["max_abs_xy"] == 0.0

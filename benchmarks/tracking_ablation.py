@@ -1,0 +1,142 @@
+"""The paper's Fig. 5 study: four low-level policies, same budget and seed, one scenario.
+
+    python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
+        [--out runs/ablation] [--eval-envs 32] [--eval-only] [--json FILE] [--md FILE]
+
+Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
+``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
+--ablation VARIANT --samples N --num-envs E --seed S --out OUT/VARIANT`` in its own
+process, one after the other, with the default configuration otherwise; then runs the
+shipped ``tracking-ablation`` scenario (1.5 m/s on rough ground, +2.5 m/s impulse at
+2 s, -30 N from 5 to 8 s) for each checkpoint with the ``hac-low`` controller and
+prints, per phase, the velocity-tracking RMSE and the learned heads' force and
+velocity RMSE ("n/a" where a head is ablated or no robot is left in the phase),
+the survival, and whether the paper's ordering holds (full best, both removed worst,
+judged on the tracking RMSE over the whole episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+VARIANTS = ("full", "no-vel", "no-force", "no-both")
+LABELS = {
+    "full": "L-P",
+    "no-vel": "w/o vel-est",
+    "no-force": "w/o force-est",
+    "no-both": "w/o both",
+}
+
+
+def _samples_of(ckpt: Path) -> int:
+    from hybrid_hac.rl.checkpoint import load_checkpoint
+
+    return int(load_checkpoint(ckpt).get("samples") or 0)
+
+
+def train(variant: str, args) -> Path:
+    out = Path(args.out) / variant
+    ckpt = out / "checkpoint.pt"
+    cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(args.samples)]
+    if ckpt.exists():
+        if _samples_of(ckpt) >= args.samples:
+            return ckpt
+        cmd += ["--resume", str(ckpt)]
+    else:
+        cmd += ["--ablation", variant, "--num-envs", str(args.num_envs), "--seed", str(args.seed)]
+    cmd += ["--out", str(out), "--no-progress"]
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "train.log", "a") as log:
+        subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
+    return ckpt
+
+
+def _fmt(x, nd=3) -> str:
+    return "n/a" if x is None else f"{x:.{nd}f}"
+
+
+def main() -> None:
+    from hybrid_hac.eval import load_scenario, run_scenario
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=4_000_000, help="budget of each variant")
+    ap.add_argument("--num-envs", type=int, default=512)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/ablation")
+    ap.add_argument("--eval-envs", type=int, default=32)
+    ap.add_argument("--eval-only", action="store_true", help="use the checkpoints as they are")
+    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--md", help="write the Markdown table here")
+    args = ap.parse_args()
+
+    ckpts = {}
+    for v in VARIANTS:
+        ckpts[v] = Path(args.out) / v / "checkpoint.pt" if args.eval_only else train(v, args)
+    sc = load_scenario("tracking-ablation")
+    results = {}
+    for v, ck in ckpts.items():
+        rep = run_scenario(
+            sc, ["hac-low"], Path(args.out) / v / "eval", num_envs=args.eval_envs, low=ck
+        )
+        r = rep["controllers"]["hac-low"]
+        r["samples"] = _samples_of(ck)
+        results[v] = r
+
+    from hybrid_hac.rl.train import ABLATIONS
+
+    def learned(r, key, variant):
+        use_vel, use_force = ABLATIONS[variant]
+        if not (use_force if key == "force" else use_vel):
+            return None  # the head is ablated (its output is zero): no estimate
+        e = (r.get("estimation") or {}).get("learned") or {}
+        return (e.get(key) or {}).get("rmse")
+
+    phases = results["full"]["phases"]
+    head = "| phase | " + " | ".join(LABELS[v] for v in VARIANTS) + " |"
+    lines = [head, "| --- |" + " ---: |" * len(VARIANTS)]
+    for k, ph in enumerate(phases):
+        span = f"{ph['start']:g}-{ph['end']:g} s"
+        for label, get, nd in (
+            ("tracking RMSE (m/s)", lambda p, v: p.get("lin_vel_rmse"), 3),
+            ("force-head RMSE (N)", lambda p, v: learned(p, "force", v), 2),
+            ("velocity-head RMSE (m/s)", lambda p, v: learned(p, "velocity", v), 3),
+        ):
+            vals = [_fmt(get(results[v]["phases"][k], v), nd) for v in VARIANTS]
+            lines.append(f"| {span} {label} | " + " | ".join(vals) + " |")
+    for label, get, nd in (
+        ("whole episode tracking RMSE (m/s)", lambda r, v: r["tracking"]["lin_vel_rmse"], 3),
+        ("force-head RMSE (N)", lambda r, v: learned(r, "force", v), 2),
+        ("velocity-head RMSE (m/s)", lambda r, v: learned(r, "velocity", v), 3),
+        ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
+        ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
+    ):
+        vals = [_fmt(get(results[v], v), nd) for v in VARIANTS]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    rmse = {v: results[v]["tracking"]["lin_vel_rmse"] for v in VARIANTS}
+    best, worst = min(rmse, key=rmse.get), max(rmse, key=rmse.get)
+    ordering = {
+        "full_best": best == "full",
+        "both_removed_worst": worst == "no-both",
+        "best": best,
+        "worst": worst,
+    }
+    table = "\n".join(lines)
+    print(table)
+    print(
+        f"\npaper's ordering: full best: {ordering['full_best']} (best: {best}); "
+        f"both removed worst: {ordering['both_removed_worst']} (worst: {worst})"
+    )
+    if args.md:
+        Path(args.md).write_text(table + "\n")
+    if args.json:
+        Path(args.json).write_text(
+            json.dumps({"args": vars(args), "results": results, "ordering": ordering}, indent=2)
+        )
+
+
+if __name__ == "__main__":
+    main()
