@@ -1,7 +1,8 @@
 """The paper's Fig. 5 study: four low-level policies, same budget and seed, one scenario.
 
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
-        [--out runs/ablation] [--eval-envs 32] [--eval-only] [--json FILE] [--md FILE]
+        [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
+        [--eval-only] [--shipped] [--ship] [--json FILE] [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -12,13 +13,17 @@ shipped ``tracking-ablation`` scenario (1.5 m/s on rough ground, +2.5 m/s impuls
 prints, per phase, the velocity-tracking RMSE and the learned heads' force and
 velocity RMSE ("n/a" where a head is ablated or no robot is left in the phase),
 the survival, and whether the paper's ordering holds (full best, both removed worst,
-judged on the tracking RMSE over the whole episode).
+judged on the tracking RMSE over the whole episode). ``--ship`` writes the four
+policies (weights and provenance, no training state) as
+``hybrid_hac/assets/go1_low_ablation_<variant>.pt``; ``--eval-only --shipped``
+evaluates those (no training, e.g. on a fresh clone).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +46,10 @@ def _samples_of(ckpt: Path) -> int:
 def train(variant: str, args) -> Path:
     out = Path(args.out) / variant
     ckpt = out / "checkpoint.pt"
+    saved = Path(args.resume_from) / f"{variant}.pt" if args.resume_from else None
+    if not ckpt.exists() and saved is not None and saved.exists():
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(saved, ckpt)  # continue the committed training state
     cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(args.samples)]
     if ckpt.exists():
         if _samples_of(ckpt) >= args.samples:
@@ -67,15 +76,41 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=512)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/ablation")
+    ap.add_argument(
+        "--resume-from",
+        default="checkpoints/ablation",
+        help="folder of <variant>.pt training states to continue when OUT has none",
+    )
     ap.add_argument("--eval-envs", type=int, default=32)
     ap.add_argument("--eval-only", action="store_true", help="use the checkpoints as they are")
+    ap.add_argument(
+        "--shipped", action="store_true", help="with --eval-only: the shipped ablation policies"
+    )
+    ap.add_argument("--ship", action="store_true", help="write the policies into the assets")
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--md", help="write the Markdown table here")
     args = ap.parse_args()
 
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint
+    from hybrid_hac.rl.train import policy_checkpoint
+
     ckpts = {}
     for v in VARIANTS:
-        ckpts[v] = Path(args.out) / v / "checkpoint.pt" if args.eval_only else train(v, args)
+        if args.eval_only and args.shipped:
+            ckpts[v] = resolve_checkpoint(f"go1_low_ablation_{v}", what="ablation")
+        elif args.eval_only:
+            ckpts[v] = Path(args.out) / v / "checkpoint.pt"
+        else:
+            ckpts[v] = train(v, args)
+    if args.ship:
+        from hybrid_hac.rl.checkpoint import ASSETS_DIR
+
+        for v, ck in ckpts.items():
+            note = (
+                f"tracking ablation '{v}': {_samples_of(ck)} samples, seed {args.seed}, "
+                f"{args.num_envs} robots (benchmarks/tracking_ablation.py)"
+            )
+            policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", {"note": note})
     sc = load_scenario("tracking-ablation")
     results = {}
     for v, ck in ckpts.items():
