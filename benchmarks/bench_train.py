@@ -35,7 +35,7 @@ def main() -> None:
         "--update-precision",
         default="auto",
         choices=["auto", "bf16", "fp32"],
-        help="PPOConfig.update_precision (auto: bf16 on a CPU with AMX/AVX512-BF16)",
+        help="PPOConfig.update_precision (auto: bf16 on a CPU with AMX)",
     )
     ap.add_argument("--json")
     args = ap.parse_args()

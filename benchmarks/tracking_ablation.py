@@ -37,10 +37,22 @@ LABELS = {
 }
 
 
-def _samples_of(ckpt: Path) -> int:
+def _record(ckpt: Path) -> dict:
+    """How a checkpoint was trained: samples, seed, robots, ablation (its own config)."""
     from hybrid_hac.rl.checkpoint import load_checkpoint
 
-    return int(load_checkpoint(ckpt).get("samples") or 0)
+    c = load_checkpoint(ckpt)
+    cfg = c.get("config") or {}
+    return {
+        "samples": int(c.get("samples") or 0),
+        "seed": cfg.get("seed"),
+        "num_envs": (cfg.get("env") or {}).get("num_envs"),
+        "ablation": cfg.get("ablation"),
+    }
+
+
+def _samples_of(ckpt: Path) -> int:
+    return _record(ckpt)["samples"]
 
 
 def train(variant: str, args) -> Path:
@@ -52,7 +64,14 @@ def train(variant: str, args) -> Path:
         shutil.copyfile(saved, ckpt)  # continue the committed training state
     cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(args.samples)]
     if ckpt.exists():
-        if _samples_of(ckpt) >= args.samples:
+        rec = _record(ckpt)
+        if (rec["seed"], rec["num_envs"], rec["ablation"]) != (args.seed, args.num_envs, variant):
+            print(
+                f"{ckpt}: continuing a run of seed {rec['seed']}, {rec['num_envs']} robots, "
+                f"ablation {rec['ablation']} (its config wins over --seed/--num-envs)",
+                file=sys.stderr,
+            )
+        if rec["samples"] >= args.samples:
             return ckpt
         cmd += ["--resume", str(ckpt)]
     else:
@@ -106,9 +125,10 @@ def main() -> None:
         from hybrid_hac.rl.checkpoint import ASSETS_DIR
 
         for v, ck in ckpts.items():
+            rec = _record(ck)
             note = (
-                f"tracking ablation '{v}': {_samples_of(ck)} samples, seed {args.seed}, "
-                f"{args.num_envs} robots (benchmarks/tracking_ablation.py)"
+                f"tracking ablation '{rec['ablation']}': {rec['samples']} samples, seed "
+                f"{rec['seed']}, {rec['num_envs']} robots (benchmarks/tracking_ablation.py)"
             )
             policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", {"note": note})
     sc = load_scenario("tracking-ablation")

@@ -71,25 +71,23 @@ _PRECISIONS = ("auto", "bf16", "fp32")
 
 
 def cpu_has_fast_bf16() -> bool:
-    """True where this CPU multiplies bfloat16 matrices in hardware (AMX or AVX512-BF16).
+    """True where this CPU multiplies bfloat16 matrices in hardware (AMX, enabled by the OS).
 
     Elsewhere bfloat16 matmuls are emulated and slower than float32.
     """
     cpu = getattr(torch, "cpu", None)
-    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
-        fn = getattr(cpu, probe, None)
-        try:
-            if fn is not None and fn():
-                return True
-        except RuntimeError:  # pragma: no cover - probe unavailable on this build
-            continue
-    return False
+    try:
+        # AMX needs the CPU flag AND the kernel's permission to use its tiles
+        # (_init_amx asks for it); AVX512-BF16 alone has not been measured here.
+        return bool(cpu._is_amx_tile_supported() and cpu._init_amx())
+    except (AttributeError, RuntimeError):  # pragma: no cover - probe absent on this build
+        return False
 
 
 def resolve_precision(precision: str, device: torch.device | str) -> str:
     """``"bf16"`` or ``"fp32"`` for :attr:`PPOConfig.update_precision` on ``device``.
 
-    ``"auto"`` is bf16 on a CPU with hardware bfloat16 (:func:`cpu_has_fast_bf16`) and
+    ``"auto"`` is bf16 on a CPU with AMX (:func:`cpu_has_fast_bf16`) and
     fp32 otherwise (CUDA included: not measured there yet).
     """
     if precision not in _PRECISIONS:
@@ -150,7 +148,9 @@ class PPOConfig:
     """Matrix precision of the update's forward and backward passes: ``"fp32"``,
     ``"bf16"`` (``torch.autocast`` to bfloat16 for the linear layers; weights, Adam,
     losses, log-probabilities and the KL stay float32) or ``"auto"`` (bf16 on a CPU
-    with AMX or AVX512-BF16, else fp32; :func:`resolve_precision`). Rollouts always
+    with AMX, else fp32; :func:`resolve_precision`; the resolved value is saved with
+    the optimizer state). Only stage one's :class:`PPO` reads it (stage two's
+    residual policy is small and always float32). Rollouts always
     run in float32. On the project's 2-core Xeon (AMX) bf16 made one 6144-sample
     forward+backward 1.85x faster (114 -> 61 ms) and the whole update about 1.7x; the
     gradient it gives on a real rollout of the trained policy is in
@@ -696,9 +696,10 @@ class PPO:
         self.actor_critic = actor_critic
         self.learning_rate = float(self.config.learning_rate)
         # fused: one kernel over all parameters instead of a Python loop per tensor
-        # (CPU and CUDA; the same update rule).
+        # (CPU and CUDA; the same update rule). Kept through load_state_dict.
+        self._fused = self.device.type in ("cpu", "cuda")
         self.optimizer = torch.optim.Adam(
-            self._param_groups(), lr=self.learning_rate, fused=self.device.type in ("cpu", "cuda")
+            self._param_groups(), lr=self.learning_rate, fused=self._fused or None
         )
         self.precision = resolve_precision(self.config.update_precision, self.device)
 
@@ -849,6 +850,7 @@ class PPO:
             "optimizer": self.optimizer.state_dict(),
             "learning_rate": self.learning_rate,
             "config": asdict(self.config),
+            "precision": self.precision,  # what "auto" resolved to on this machine
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -859,8 +861,12 @@ class PPO:
         saved_groups = len(state["optimizer"]["param_groups"])
         if saved_groups == len(self.optimizer.param_groups):
             self.optimizer.load_state_dict(state["optimizer"])
-            for group in self.optimizer.param_groups:  # the config decides the fixed rate
-                if not group.get("adaptive", True):
+            for group in self.optimizer.param_groups:
+                # A saved group brings its own implementation flags (an older checkpoint:
+                # the per-tensor loop); this device's choice wins.
+                group["fused"] = self._fused or None
+                group["foreach"] = None
+                if not group.get("adaptive", True):  # the config decides the fixed rate
                     group["lr"] = float(self.config.estimator_learning_rate)
         else:
             logger.warning(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -388,3 +389,34 @@ def test_bf16_losses_and_gradient_match_fp32():
     cos = torch.nn.functional.cosine_similarity(g32, g16, dim=0)
     assert float(cos) > 0.99
     assert float(g16.norm() / g32.norm()) == pytest.approx(1.0, abs=0.05)
+
+
+def test_optimizer_state_of_an_unfused_adam_loads_fused_and_records_precision():
+    """A checkpoint written by a per-tensor Adam (sessions before 5) resumes with the
+    fused implementation, and the next step equals the per-tensor one's."""
+    torch.manual_seed(0)
+    ac = make_ac()
+    storage = fill_storage(ac)
+    old = PPO(ac, PPOConfig(update_precision="fp32"))
+    old.optimizer = torch.optim.Adam(old._param_groups(), lr=old.learning_rate)  # unfused
+    old.compute_returns(storage, torch.randn(N, CRITIC))
+    old.update(storage)
+    saved = old.state_dict()
+    assert saved["optimizer"]["param_groups"][0]["fused"] is None
+    assert saved["precision"] == "fp32"
+    weights = {k: v.clone() for k, v in ac.state_dict().items()}
+    batches = storage.state_dict()  # the same mini-batches for both next updates
+
+    new = PPO(ac, PPOConfig(update_precision="fp32"))
+    new.load_state_dict(copy.deepcopy(saved))  # Adam's moments are updated in place
+    assert new.optimizer.param_groups[0]["fused"] is True
+    new.update(storage)
+    after_fused = {k: v.clone() for k, v in ac.state_dict().items()}
+
+    ac.load_state_dict(weights)
+    storage.load_state_dict(batches)
+    old.load_state_dict(copy.deepcopy(saved))
+    old.optimizer.param_groups[0]["fused"] = None  # the reference: per-tensor loop
+    old.update(storage)
+    for k, v in ac.state_dict().items():
+        torch.testing.assert_close(after_fused[k], v, rtol=1e-5, atol=1e-6, msg=k)
