@@ -84,16 +84,20 @@ def cpu_has_fast_bf16() -> bool:
         return False
 
 
+def _check_precision(precision: object) -> None:
+    if precision not in _PRECISIONS:
+        raise ConfigError(
+            f"PPOConfig.update_precision must be one of {_PRECISIONS}, got {precision!r}"
+        )
+
+
 def resolve_precision(precision: str, device: torch.device | str) -> str:
     """``"bf16"`` or ``"fp32"`` for :attr:`PPOConfig.update_precision` on ``device``.
 
     ``"auto"`` is bf16 on a CPU with AMX (:func:`cpu_has_fast_bf16`) and
     fp32 otherwise (CUDA included: not measured there yet).
     """
-    if precision not in _PRECISIONS:
-        raise ConfigError(
-            f"PPOConfig.update_precision must be one of {_PRECISIONS}, got {precision!r}"
-        )
+    _check_precision(precision)
     if precision != "auto":
         return precision
     return "bf16" if torch.device(device).type == "cpu" and cpu_has_fast_bf16() else "fp32"
@@ -195,11 +199,7 @@ class PPOConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"PPOConfig.{name} must be a positive int, got {value!r}")
-        if self.update_precision not in _PRECISIONS:
-            raise ConfigError(
-                f"PPOConfig.update_precision must be one of {_PRECISIONS}, "
-                f"got {self.update_precision!r}"
-            )
+        _check_precision(self.update_precision)
         if self.schedule not in _SCHEDULES:
             raise ConfigError(
                 f"PPOConfig.schedule must be one of {_SCHEDULES}, got {self.schedule!r}"
