@@ -90,6 +90,14 @@ class RewardConfig:
             the law's at weights 1, 5 and 20; at the lower weights PPO trades the law
             for slowing the robot down (-0.44 m/s at no force), which the frozen low
             level's survival under the training's 50 N forces rewards.
+        step_reward_floor: lower bound of one robot's reward in one policy step
+            (after the dt scaling; -1 is a rate of -50 per second, twice the most
+            negative 0.1 % of a trained policy's steps), and the reward of a step whose
+            terms are not finite. Session 6 found the rare steps in which the contact
+            solver flings a joint or the trunk (joint speeds of 1e3 rad/s, trunk roll
+            rates of 100 rad/s) costing up to -1e3 in one step, so that the
+            power-distribution term averaged -2.4 per second against +0.5 of velocity
+            tracking and the critic's loss was 8e3. ``None``: no bound.
     """
 
     tracking_lin_vel: float = 1.0
@@ -117,6 +125,7 @@ class RewardConfig:
     min_command: float = 0.1
     high_level_sigma_inv: float = 4.0
     compliance: float = 20.0
+    step_reward_floor: float | None = -1.0
 
 
 @dataclass(frozen=True)

@@ -327,6 +327,13 @@ class LocomotionEnv:
         self.contact_prev = in_contact
 
         cmd_seen = self.commands + self.command_offset
+        # The rewards read joint velocities within the motors' range: a foot striking a
+        # height-field edge gives the collision solver single-substep spikes of
+        # 100-1500 rad/s (session 6: 0.1 % of robot-steps over 100 rad/s, calves
+        # mostly), whose tau dq and joint acceleration outweighed a whole iteration's
+        # other rewards.
+        vmax = self.robot.velocity_limits
+        dq_r = np.clip(dq, -vmax, vmax)
         inputs = RewardInputs(
             cmd=cmd_seen if self.reward_terms is LOW_LEVEL_TERMS else self.commands,
             residual=self.command_offset,
@@ -334,10 +341,10 @@ class LocomotionEnv:
             w_body=w_body,
             gravity_body=gravity_body,
             height=height,
-            dq=dq,
-            dq_prev=self.dq_prev,
+            dq=dq_r,
+            dq_prev=np.clip(self.dq_prev, -vmax, vmax),
             tau_sq_mean=np.mean(tau_sub**2, axis=1),
-            power=np.mean(tau_sub * dq_sub, axis=1),
+            power=np.mean(tau_sub * np.clip(dq_sub, -vmax, vmax), axis=1),
             target=self.targets,
             target_prev=self.targets_prev,
             target_prev2=self.targets_prev2,

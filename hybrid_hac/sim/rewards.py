@@ -299,6 +299,9 @@ def compute_rewards(
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Weighted sum of the terms times dt, and each weighted term ``[N]``.
 
+    The reward is bounded below by ``cfg.step_reward_floor`` (where set), which is also
+    the reward of a robot whose terms are not finite; the parts are the unbounded terms.
+
     Returns:
         ``(reward [N], {name: weight * term * dt [N]})``.
     """
@@ -316,4 +319,8 @@ def compute_rewards(
         val = w * fn(inputs, cfg) * inputs.dt
         parts[name] = val
         total += val
+    if cfg.step_reward_floor is not None:
+        total = np.where(
+            np.isfinite(total), np.maximum(total, cfg.step_reward_floor), cfg.step_reward_floor
+        )
     return total, parts

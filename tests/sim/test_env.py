@@ -251,3 +251,34 @@ def test_proprio_samples_are_consistent_instants():
     assert p["time"].shape == (2, 4)
     np.testing.assert_allclose(np.diff(p["time"], axis=1), 0.005)
     env.close()
+
+
+def test_rewards_read_joint_speeds_within_the_motor_limits(monkeypatch):
+    """A contact-solver spike of 1e6 rad/s in one physics substep reaches the rewards as
+    the motor's velocity limit, so tau dq stays within the actuator's power."""
+    import hybrid_hac.sim.env as env_mod
+
+    env = LocomotionEnv(_quiet(), seed=0)
+    env.reset()
+    seen = []
+    real_step, real_rewards = env.backend.step, env_mod.compute_rewards
+
+    def spiking_step(state, control):
+        states, sens = real_step(state, control)
+        j = env.sl.qvel.start + env.layout.qvel_joints[2]  # FR calf
+        states[0, 1, j] = 1e6  # a middle substep: the final state stays finite
+        return states, sens
+
+    def spy(inputs, cfg, terms):
+        seen.append(inputs)
+        return real_rewards(inputs, cfg, terms)
+
+    monkeypatch.setattr(env.backend, "step", spiking_step)
+    monkeypatch.setattr(env_mod, "compute_rewards", spy)
+    _, reward, _, info = env.step(np.zeros((4, 12)))
+    r = env.robot
+    x = seen[0]
+    assert np.all(np.abs(x.dq) <= r.velocity_limits + 1e-12)
+    assert np.all(np.abs(x.power) <= r.torque_limits * r.velocity_limits + 1e-9)
+    assert np.isfinite(reward).all() and reward[0] >= env.cfg.rewards.step_reward_floor
+    env.close()

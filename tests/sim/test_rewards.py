@@ -162,3 +162,49 @@ def test_table_has_fifteen_terms_and_weights_sum():
     with pytest.raises(ConfigError, match="air_time_target"):
         R.compute_rewards(inputs, RewardConfig())
     assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
+
+
+def _standing_inputs(n: int = 3) -> R.RewardInputs:
+    z12 = np.zeros((n, 12))
+    return R.RewardInputs(
+        cmd=np.tile([1.0, 0.0, 0.0], (n, 1)),
+        residual=np.zeros((n, 3)),
+        v_body=np.tile([1.0, 0.0, 0.0], (n, 1)),
+        w_body=np.zeros((n, 3)),
+        gravity_body=np.tile([0.0, 0.0, -1.0], (n, 1)),
+        height=np.full(n, 0.30),
+        dq=z12,
+        dq_prev=z12.copy(),
+        tau_sq_mean=z12,
+        power=z12,
+        target=z12,
+        target_prev=z12,
+        target_prev2=z12,
+        undesired_contacts=np.zeros((n, 8), bool),
+        air_time=np.zeros((n, 4)),
+        first_contact=np.zeros((n, 4), bool),
+        in_contact=np.ones((n, 4), bool),
+        foot_height=np.zeros((n, 4)),
+        swing_target=np.zeros((n, 4)),
+        duty_factor=np.full((n, 4), 0.5),
+        dt=0.02,
+        base_height_target=0.30,
+    )
+
+
+def test_step_reward_floor_bounds_a_flung_robot_and_replaces_nan():
+    cfg = replace(RewardConfig(), air_time_target=0.2)
+    x = _standing_inputs()
+    # Robot 1: trunk roll rate 100 rad/s -> ang_vel_xy = 1e4, weighted -0.05 * 1e4 * 0.02
+    # = -10 per step; the rest of its reward is the standing 0.04 -> -9.96, floored at -1.
+    # Robot 2: roll rate 5 rad/s -> -0.05 * 25 * 0.02 = -0.025 -> 0.015, above the floor.
+    x.w_body[1, 0] = 100.0
+    x.w_body[2, 0] = 5.0
+    total, parts = R.compute_rewards(x, cfg)
+    np.testing.assert_allclose(total, [0.04, -1.0, 0.015])
+    assert parts["ang_vel_xy"][1] == pytest.approx(-10.0)  # parts stay unbounded
+    unbounded, _ = R.compute_rewards(x, replace(cfg, step_reward_floor=None))
+    np.testing.assert_allclose(unbounded, [0.04, -9.96, 0.015])
+    x.v_body[0, 0] = np.nan
+    total, _ = R.compute_rewards(x, cfg)
+    assert total[0] == -1.0 and np.isfinite(total).all()
