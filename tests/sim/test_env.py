@@ -275,7 +275,7 @@ def test_rewards_read_joint_speeds_within_the_motor_limits(monkeypatch):
 
     monkeypatch.setattr(env.backend, "step", spiking_step)
     monkeypatch.setattr(env_mod, "compute_rewards", spy)
-    _, reward, _, info = env.step(np.zeros((4, 12)))
+    _, reward, _, _ = env.step(np.zeros((4, 12)))
     r = env.robot
     x = seen[0]
     assert np.all(np.abs(x.dq) <= r.velocity_limits + 1e-12)
