@@ -141,6 +141,12 @@ class HighLevelConfig:
         force_filter_tau: [s] the observer's force passes a first-order low-pass
             (:class:`ForceInputFilter`, 50 Hz) of this time constant before it enters
             o'_t, in training and at run time alike (0: none).
+        beta_index, critic_beta_index: positions of beta in o'_t and in the privileged
+            observation of an impedance-conditioned policy whose networks read the
+            admittance 1/beta [m/(N s)] in beta's place (callers still pass
+            (alpha, beta)): the law's correction is linear in 1/beta, not in beta.
+            ``None``: the networks read beta as given (the session-4 conditioned
+            policy).
     """
 
     obs_dim: int
@@ -151,8 +157,16 @@ class HighLevelConfig:
     max_residual: float = 2.0
     force_input: str = "latent"
     force_filter_tau: float = 0.0
+    beta_index: int | None = None
+    critic_beta_index: int | None = None
 
     def __post_init__(self) -> None:
+        for name, dim in (("beta_index", self.obs_dim), ("critic_beta_index", self.critic_obs_dim)):
+            i = getattr(self, name)
+            if i is not None and not (isinstance(i, int) and 0 <= i < dim):
+                raise ConfigError(
+                    f"HighLevelConfig.{name}: expected None or 0..{dim - 1}, got {i!r}"
+                )
         for name in ("obs_dim", "critic_obs_dim"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
@@ -204,10 +218,19 @@ class HighLevelActorCritic(nn.Module):
         if obs.ndim != 2 or obs.shape[-1] != dim:
             raise InputError(f"{name} must have shape [B, {dim}], got {tuple(obs.shape)}")
 
+    @staticmethod
+    def _admittance(x: torch.Tensor, beta_index: int | None) -> torch.Tensor:
+        """``x`` with beta [N s/m] replaced by 1/beta at ``beta_index`` (a copy)."""
+        if beta_index is None:
+            return x
+        x = x.clone()
+        x[:, beta_index] = 1.0 / x[:, beta_index].clamp_min(1e-3)
+        return x
+
     def action_mean(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean residual [B, 3] of raw o'_t [B, obs_dim]."""
         self._check(obs, self.config.obs_dim, "high-level obs")
-        raw = self.actor(self.obs_normalizer(obs))
+        raw = self.actor(self.obs_normalizer(self._admittance(obs, self.config.beta_index)))
         return self.config.max_residual * torch.tanh(raw / self.config.max_residual)
 
     @property
@@ -234,12 +257,14 @@ class HighLevelActorCritic(nn.Module):
     def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
         """Value [B]."""
         self._check(critic_obs, self.config.critic_obs_dim, "high-level critic obs")
-        return self.critic(self.critic_obs_normalizer(critic_obs)).squeeze(-1)
+        x = self._admittance(critic_obs, self.config.critic_beta_index)
+        return self.critic(self.critic_obs_normalizer(x)).squeeze(-1)
 
     def update_normalizers(self, obs: torch.Tensor, critic_obs: torch.Tensor | None = None) -> None:
-        self.obs_normalizer.update(obs)
+        self.obs_normalizer.update(self._admittance(obs, self.config.beta_index))
         if critic_obs is not None:
-            self.critic_obs_normalizer.update(critic_obs)
+            x = self._admittance(critic_obs, self.config.critic_beta_index)
+            self.critic_obs_normalizer.update(x)
 
 
 def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from hybrid_hac.compliance.admittance import compliance_reward
 from hybrid_hac.config import to_dict
+from hybrid_hac.errors import ConfigError
 from hybrid_hac.estimation.surrogate import ObserverSurrogate, SurrogateConfig
 from hybrid_hac.rl.checkpoint import (
     code_version,
@@ -94,6 +95,13 @@ class HighLevelTrainConfig:
         conditioned: draw (alpha, beta) per episode and observe them.
         alpha_range: [N] draw range of the conditioned policy.
         beta_range: [N s/m] draw range of the conditioned policy.
+        beta_draw: ``"log_uniform"`` (default) or ``"uniform"`` over ``beta_range``.
+            Uniform draws over [5, 50] give beta <= 10 to 11 % of the episodes, the
+            half of the range's corrections that are large; the session-4 policy
+            (uniform, beta read as given) reached 0.39 of the dedicated beta = 10
+            policy's slope and 0.97 of the beta = 30 one's. Log-uniform: 30 %.
+        admittance_input: the conditioned networks read 1/beta in beta's place
+            (:class:`~hybrid_hac.rl.high_level.HighLevelConfig` ``beta_index``).
         actor_hidden: residual-policy hidden layers.
         critic_hidden: critic hidden layers.
         init_noise_std: initial residual std [m/s].
@@ -130,6 +138,8 @@ class HighLevelTrainConfig:
     conditioned: bool = False
     alpha_range: tuple[float, float] = (5.0, 30.0)
     beta_range: tuple[float, float] = (5.0, 50.0)
+    beta_draw: Literal["uniform", "log_uniform"] = "log_uniform"
+    admittance_input: bool = True
     actor_hidden: tuple[int, ...] = (128, 64)
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
@@ -144,6 +154,24 @@ class HighLevelTrainConfig:
     checkpoint_interval_s: float = 180.0
     torch_threads: int = 2
     max_wall_time_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.beta_draw not in ("uniform", "log_uniform"):
+            raise ConfigError(
+                f"beta_draw: expected 'uniform' or 'log_uniform', got {self.beta_draw!r}"
+            )
+        for name in ("alpha_range", "beta_range"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ConfigError(f"{name}: expected 0 < low <= high, got ({lo}, {hi})")
+
+
+def _beta_indices(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> dict:
+    """``beta_index`` / ``critic_beta_index`` of the network config (see its docs)."""
+    if not (cfg.conditioned and cfg.admittance_input):
+        return {}
+    i = env.obs_layout.slice("impedance").start + 1
+    return {"beta_index": i, "critic_beta_index": env.critic_layout.slice("impedance").start + 1}
 
 
 class HighLevelEnv:
@@ -237,7 +265,11 @@ class HighLevelEnv:
         self.force_observer[ids] = 0.0
         if self.cfg.conditioned:
             self.alpha[ids] = self.rng.uniform(*self.cfg.alpha_range, len(ids))
-            self.beta[ids] = self.rng.uniform(*self.cfg.beta_range, len(ids))
+            lo, hi = self.cfg.beta_range
+            if self.cfg.beta_draw == "log_uniform":
+                self.beta[ids] = np.exp(self.rng.uniform(np.log(lo), np.log(hi), len(ids)))
+            else:
+                self.beta[ids] = self.rng.uniform(lo, hi, len(ids))
 
     def state_dict(self) -> dict:
         return {
@@ -507,6 +539,8 @@ def train_high(
     ckpt = None
     if resume is not None:
         ckpt, cfg = resume_config(resume, "high", HighLevelTrainConfig, cfg)
+        if "admittance_input" not in ckpt.get("config", {}):  # a run from before session 6
+            cfg = replace(cfg, admittance_input=False, beta_draw="uniform")
     if overrides:
         cfg = override(cfg, overrides)
         log.info("config overrides: %s", overrides)
@@ -524,6 +558,7 @@ def train_high(
         max_residual=cfg.max_residual,
         force_input=cfg.force_input,
         force_filter_tau=cfg.force_filter_tau if cfg.force_input == "observer" else 0.0,
+        **_beta_indices(cfg, env),
     )
     net = HighLevelActorCritic(net_cfg)
     ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)

@@ -323,3 +323,48 @@ def test_force_input_filter_step_response_and_reset():
     np.testing.assert_array_equal(ForceInputFilter(2, 0.0, 0.02).update(f), f)
     with pytest.raises(Exception, match="tau >= 0"):
         ForceInputFilter(2, -1.0, 0.02)
+
+
+def test_conditioned_networks_read_the_admittance_and_draw_beta_log_uniformly(low_ckpt, tmp_path):
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    low, _, _ = load_low_level_policy(low_ckpt)
+    cfg = _cfg(low_ckpt, conditioned=True, env=EnvConfig(num_envs=4000, num_threads=1))
+    env = HighLevelEnv(cfg, low)
+    env._new_episodes(np.arange(env.num_envs))  # the draws only, no physics
+    b = env.beta
+    assert b.min() >= 5.0 and b.max() <= 50.0
+    # log-uniform over [5, 50]: P(beta <= 10) = ln 2 / ln 10 = 0.301, median sqrt(250) = 15.8
+    assert abs(np.mean(b <= 10.0) - 0.301) < 0.03
+    assert abs(np.median(b) - 250**0.5) < 1.0
+    env.env.close()
+
+    p = train_high(_cfg(low_ckpt, conditioned=True), tmp_path / "c", progress=False)
+    net, meta = load_high_level_policy(p)
+    lay = high_level_layout(low.latent_size, True)
+    assert net.config.beta_index == lay.slice("impedance").start + 1 == net.config.obs_dim - 1
+    # The actor's input is o'_t with 1/beta in beta's place: beta = 4 and the admittance
+    # 0.25 written by hand into a network without the index give the same residual.
+    x = torch.randn(3, net.config.obs_dim)
+    x[:, -1] = 4.0
+    raw = HighLevelActorCritic(
+        HighLevelConfig(**{**to_dict(net.config), "beta_index": None, "critic_beta_index": None})
+    )
+    raw.load_state_dict(net.state_dict())
+    x_adm = x.clone()
+    x_adm[:, -1] = 0.25
+    torch.testing.assert_close(net(x), raw(x_adm))
+    # a run from before session 6 resumes as it was trained: beta as given, uniform draws
+    ck = load_checkpoint(p)
+    for k in ("admittance_input", "beta_draw"):
+        del ck["config"][k]
+    save_checkpoint(ck, tmp_path / "old.pt")
+    p2 = train_high(
+        _cfg(low_ckpt, conditioned=True, total_samples=64),
+        tmp_path / "c2",
+        resume=tmp_path / "old.pt",
+        progress=False,
+    )
+    net2, _ = load_high_level_policy(p2)
+    assert net2.config.beta_index is None
+    assert load_checkpoint(p2)["config"]["beta_draw"] == "uniform"
