@@ -340,7 +340,7 @@ def test_conditioned_networks_read_the_admittance_and_draw_beta_log_uniformly(lo
     env.env.close()
 
     p = train_high(_cfg(low_ckpt, conditioned=True), tmp_path / "c", progress=False)
-    net, meta = load_high_level_policy(p)
+    net, _ = load_high_level_policy(p)
     lay = high_level_layout(low.latent_size, True)
     assert net.config.beta_index == lay.slice("impedance").start + 1 == net.config.obs_dim - 1
     # The actor's input is o'_t with 1/beta in beta's place: beta = 4 and the admittance
