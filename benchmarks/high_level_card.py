@@ -43,14 +43,17 @@ from hybrid_hac.rl.checkpoint import load_checkpoint
 BETAS = (5.0, 10.0, 20.0, 30.0, 50.0)
 
 
-def compliance(high: str, alpha: float, beta: float, feed_back: bool, num_envs: int) -> dict:
-    """One compliance-experiment run of ``hac`` with ``high``: the fit and survival."""
-    r = run_fit("hac", alpha, beta, feed_back, num_envs, high=high)
+def compliance(
+    high: str, alpha: float, beta: float, feed_back: bool, num_envs: int, low: str | None = None
+) -> dict:
+    """One compliance-experiment run of ``hac`` with ``high`` (on ``low``, default
+    ``go1_low``): the fit and survival."""
+    r = run_fit("hac", alpha, beta, feed_back, num_envs, low=low, high=high)
     r.update(alpha=alpha, beta=beta, feed_back=feed_back)
     return r
 
 
-def table2_constant(highs: dict[str, str], num_envs: int) -> dict:
+def table2_constant(highs: dict[str, str], num_envs: int, low: str | None = None) -> dict:
     """hac-low, and hac with each of ``highs`` ({key: checkpoint}), under the Table II
     constant-force protocol (the same seed, robots and forces)."""
     from hybrid_hac.eval.runner import score
@@ -59,7 +62,7 @@ def table2_constant(highs: dict[str, str], num_envs: int) -> dict:
     runs = {"hac-low": None, **{f"hac ({k})": v for k, v in highs.items()}}
     out = {}
     for label, high in runs.items():
-        ctrl = make_controller("hac-low" if high is None else "hac", sc, high=high)
+        ctrl = make_controller("hac-low" if high is None else "hac", sc, low=low, high=high)
         t0 = time.monotonic()
         rec = record_controller(sc, ctrl, num_envs)
         m = score(rec, sc)
@@ -100,6 +103,7 @@ def main() -> None:
     ap.add_argument("--b10", required=True, help="alpha = 10, beta = 10 checkpoint")
     ap.add_argument("--b30", required=True, help="alpha = 10, beta = 30 checkpoint")
     ap.add_argument("--conditioned", help="impedance-conditioned checkpoint")
+    ap.add_argument("--low", default=None, help="low-level checkpoint (default go1_low)")
     ap.add_argument("--num-envs-fit", type=int, default=8)
     ap.add_argument("--num-envs-table", type=int, default=64)
     ap.add_argument("--skip-table", action="store_true", help="no Table II run")
@@ -116,12 +120,12 @@ def main() -> None:
         if args.card:
             Path(args.card).write_text("\n".join(card(res, args, lines)) + "\n")
         return
-    res: dict = {"checkpoints": {}, "fits": {}, "conditioned": {}, "table2": {}}
+    res: dict = {"checkpoints": {}, "fits": {}, "conditioned": {}, "table2": {}, "low": args.low}
     ckpts = {"b10": (args.b10, 10.0), "b30": (args.b30, 30.0)}
     for key, (path, beta) in ckpts.items():
         res["checkpoints"][key] = record(path)
         for fb in (False, True):
-            r = compliance(path, 10.0, beta, fb, args.num_envs_fit)
+            r = compliance(path, 10.0, beta, fb, args.num_envs_fit, args.low)
             res["fits"][f"{key}_{'fed' if fb else 'recorded'}"] = r
             print(
                 f"{key} feed_back={fb}: slope {r['slope']:.4f} (law {r['law_slope']:.4f}, "
@@ -131,7 +135,7 @@ def main() -> None:
     if args.conditioned:
         res["checkpoints"]["conditioned"] = record(args.conditioned)
         for beta in BETAS:
-            r = compliance(args.conditioned, 10.0, beta, False, args.num_envs_fit)
+            r = compliance(args.conditioned, 10.0, beta, False, args.num_envs_fit, args.low)
             res["conditioned"][f"{beta:g}"] = r
             print(
                 f"conditioned (10, {beta:g}): slope {r['slope']:.4f} "
@@ -141,7 +145,7 @@ def main() -> None:
         highs = {k: p for k, (p, _) in ckpts.items()}
         if args.conditioned:
             highs["conditioned"] = args.conditioned
-        res["table2"] = table2_constant(highs, args.num_envs_table)
+        res["table2"] = table2_constant(highs, args.num_envs_table, args.low)
     (out / "high_level_card.json").write_text(json.dumps(res, indent=2))
     lines = summary(res)
     print("\n".join(lines))
