@@ -20,6 +20,7 @@ from hybrid_hac.compliance.admittance import (
     ThresholdOn,
     admittance_correction,
     compliance_reward,
+    limit_residual,
 )
 from hybrid_hac.compliance.supervisor import (
     Decision,
@@ -44,6 +45,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "limit_residual",
     "FORMS",
     "THRESHOLD_ON",
     "AdmittanceForm",

@@ -55,6 +55,7 @@ import numpy as np
 from hybrid_hac.errors import ConfigError, InputError
 
 __all__ = [
+    "limit_residual",
     "FORMS",
     "THRESHOLD_ON",
     "AdmittanceForm",
@@ -356,3 +357,13 @@ class AdmittanceLaw:
             self.threshold_on,
             self.max_correction,
         )
+
+
+def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
+    """``residual`` cut so that ``command + residual`` is inside ``limits`` ((3, 2)
+    ranges, or ``None``: unchanged); the command itself is not changed. Shapes
+    ``[..., 3]``."""
+    if limits is None:
+        return residual
+    lim = np.asarray(limits, dtype=np.float64)
+    return np.clip(command + residual, lim[:, 0], lim[:, 1]) - command

@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from hybrid_hac.compliance.admittance import AdmittanceLaw
+from hybrid_hac.compliance.admittance import AdmittanceLaw, limit_residual
 from hybrid_hac.compliance.supervisor import (
     Decision,
     Mode,
@@ -53,16 +53,6 @@ from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 __all__ = ["ControlOutput", "ControllerConfig", "HybridController", "limit_residual"]
 
 log = logging.getLogger(__name__)
-
-
-def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
-    """``residual`` cut so that ``command + residual`` is inside ``limits`` ((3, 2)
-    ranges, or ``None``: unchanged); the command itself is not changed. Shapes
-    ``[..., 3]``."""
-    if limits is None:
-        return residual
-    lim = np.asarray(limits, dtype=np.float64)
-    return np.clip(command + residual, lim[:, 0], lim[:, 1]) - command
 
 
 @dataclass(frozen=True)
@@ -374,7 +364,9 @@ class HybridController:
             self.last_action = action
             self.last_good = sample
             self.steps += 1
-        self.last_residual = residual
+        # o'_t carries the policy's own a'_{t-1} (as in stage-two training) when it acted.
+        learned = mode is Mode.LEARNED and proposal is not None
+        self.last_residual = proposal if learned else residual
         if not command_ok:
             reason = f"command not finite (zero used); {reason}"
         self.t = t + cfg.dt

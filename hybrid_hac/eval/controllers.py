@@ -31,6 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from hybrid_hac.compliance.admittance import limit_residual
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario, scenario_env_config
 from hybrid_hac.rl.checkpoint import ASSETS_DIR, resolve_checkpoint
@@ -248,8 +249,6 @@ class HacAnalyticController:
         if healthy.any():
             residual[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
         # Inside the command ranges the low level was trained on (as HybridController).
-        from hybrid_hac.compliance.controller import limit_residual
-
         residual = limit_residual(env.commands, residual, env.cfg.commands.ranges)
         env.command_offset[:] = residual if self.feed_back else 0.0
         actions, f, v = _low_step(self.policy, obs["history"])
@@ -342,9 +341,14 @@ class HacController:
             o_hl = high_level_observation(
                 obs["policy"], env.commands, self.latent, self.residual, env.actions, imp, f_in
             )
-            residual = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
+            proposal = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
         cmd = env.obs_layout.slice("command")
+        residual = proposal
         if self.feed_back:
+            # Applied inside the command ranges the low level was trained on (as in
+            # stage-two training and HybridController) and recorded as applied; o'_t
+            # carries the policy's own a'_{t-1}, as in training.
+            residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
             env.command_offset[:] = residual
             history[:, -1, cmd] = env.commands + residual
             env.history[:, -1, cmd] = history[:, -1, cmd]
@@ -357,7 +361,7 @@ class HacController:
             self.latent = out.latent.numpy().copy()
             f = (out.force_scaled * self.policy.config.force_scale).numpy().astype(np.float64)
             v = out.velocity_body.numpy().astype(np.float64)
-        self.residual = residual
+        self.residual = proposal
         return actions, {
             "force_learned_body": f,
             "velocity_learned_body": v,

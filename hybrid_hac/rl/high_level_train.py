@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hybrid_hac.compliance.admittance import compliance_reward
+from hybrid_hac.compliance.admittance import compliance_reward, limit_residual
 from hybrid_hac.config import to_dict
 from hybrid_hac.errors import ConfigError
 from hybrid_hac.estimation.surrogate import ObserverSurrogate, SurrogateConfig
@@ -234,9 +234,11 @@ class HighLevelEnv:
         env = self.env
         cfg = self.cfg
         a = np.clip(np.asarray(residual, dtype=np.float64), -cfg.max_residual, cfg.max_residual)
-        env.command_offset[:] = a
-        # o_t carries c*_t = c_t + a'_t: the low level tracks the corrected command.
-        env.history[:, -1, self._cmd] = env.commands + a
+        # The low level gets c*_t = c_t + a'_t inside the command ranges it was trained
+        # on (as at run time); the compliance reward scores the policy's own a'_t.
+        applied = limit_residual(env.commands, a, env.cfg.commands.ranges)
+        env.command_offset[:] = applied
+        env.history[:, -1, self._cmd] = env.commands + applied
         with torch.inference_mode():
             h = torch.from_numpy(env.history)
             latent = self.low.latent(h)

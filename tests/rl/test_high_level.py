@@ -368,3 +368,25 @@ def test_conditioned_networks_read_the_admittance_and_draw_beta_log_uniformly(lo
     net2, _ = load_high_level_policy(p2)
     assert net2.config.beta_index is None
     assert load_checkpoint(p2)["config"]["beta_draw"] == "uniform"
+
+
+def test_applied_command_stays_in_the_trained_ranges_and_the_reward_scores_the_proposal(
+    low_ckpt,
+):
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    low, _, _ = load_low_level_policy(low_ckpt)
+    env = HighLevelEnv(_cfg(low_ckpt), low)
+    env.reset()
+    env.env.commands[:] = [1.5, 0.5, 1.0]
+    a = np.tile([2.0, -2.5, 1.5], (4, 1))  # c + a' = (3.5, -2.0, 2.5): outside every range
+    _, _, _, done, info = env.step(a)
+    live = ~done
+    # ranges (-2, 2), (-1, 1), (-2, 2): applied a' = (0.5, -1.5, 1.0)
+    np.testing.assert_allclose(
+        env.env.command_offset[live], np.tile([0.5, -1.5, 1.0], (4, 1))[live]
+    )
+    expect = compliance_reward(a, info["truth"].force_body, env.alpha, env.beta)
+    np.testing.assert_allclose(info["compliance_reward"], expect)
+    np.testing.assert_allclose(env.residual, a)  # o'_{t+1} carries the policy's own a'_t
+    env.env.close()
