@@ -1,0 +1,109 @@
+"""Where a low-level policy loses the flat-ground model-card figures: falls and speed
+against the randomized parameters.
+
+Runs the ``model-card-flat`` scenario (flat ground, no disturbances, 1 m/s forward,
+20 s, the training's noise and domain randomization) with ``hac-low`` and prints the
+survival, the steady forward speed (per robot, mean after 5 s, robots that have not
+fallen), the velocity head's bias, the correlation of falls and of speed with each
+randomized parameter (``hybrid_hac.sim.observations.PRIVILEGED_PARAMS``), and the
+ground friction of every robot that fell.
+
+    python benchmarks/flat_diagnosis.py --low go1_low --num-envs 256 [--command 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+
+from hybrid_hac.eval.controllers import make_controller
+from hybrid_hac.eval.runner import record_controller
+from hybrid_hac.eval.scenario import load_scenario
+from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
+
+STEADY_AFTER = 5.0  # [s]
+
+
+class _ParamsSpy:
+    """A controller wrapper that keeps the environment's randomized parameters."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.modes = getattr(inner, "modes", ())
+        self.params: np.ndarray | None = None
+
+    def reset(self, env) -> None:
+        self.params = env.params.copy()
+        self.inner.reset(env)
+
+    def act(self, obs, env):
+        return self.inner.act(obs, env)
+
+
+def _corr(x: np.ndarray, y: np.ndarray) -> float:
+    if x.std() < 1e-12 or y.std() < 1e-12:
+        return float("nan")
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--low", default="go1_low")
+    ap.add_argument("--num-envs", type=int, default=256)
+    ap.add_argument("--command", type=float, default=1.0, help="forward command [m/s]")
+    ap.add_argument("--json", default=None, help="also write the figures here")
+    args = ap.parse_args()
+
+    sc = load_scenario("model-card-flat")
+    cmds = tuple(dataclasses.replace(c, command=(args.command, 0.0, 0.0)) for c in sc.commands)
+    sc = dataclasses.replace(sc, commands=cmds)
+    spy = _ParamsSpy(make_controller("hac-low", sc, low=args.low))
+    rec = record_controller(sc, spy, num_envs=args.num_envs)
+    valid = rec.valid
+    fell = (rec.failures & valid).any(axis=0)
+    steady = (rec.time > STEADY_AFTER)[:, None] & valid & ~rec.failures
+    n_steady = steady.sum(axis=0)
+    vx = np.where(steady, rec.velocity_body[..., 0], 0.0).sum(axis=0) / np.maximum(n_steady, 1)
+    has = n_steady > 0
+    v_head = rec.est["velocity_learned_body"][..., 0] - rec.velocity_body_prev[..., 0]
+    bias = float(np.nanmean(np.where(steady, v_head, np.nan)))
+    params = spy.params
+    out = {
+        "low": args.low,
+        "num_robots": len(fell),
+        "command": args.command,
+        "survival": float(1.0 - fell.mean()),
+        "steady_vx": {
+            "median": float(np.median(vx[has])),
+            "p10": float(np.percentile(vx[has], 10)),
+            "p90": float(np.percentile(vx[has], 90)),
+        },
+        "velocity_head_bias_x": bias,
+        "correlation": {
+            name: {
+                "fell": _corr(params[:, j], fell.astype(float)),
+                "vx": _corr(params[has, j], vx[has]),
+            }
+            for j, name in enumerate(PRIVILEGED_PARAMS)
+        },
+        "friction_of_fallen": np.sort(params[fell, PRIVILEGED_PARAMS.index("friction")]).tolist(),
+    }
+    print(f"{args.low}: survival {out['survival']:.3f} of {out['num_robots']} robots")
+    s = out["steady_vx"]
+    print(
+        f"steady forward speed at {args.command} m/s: median {s['median']:.3f} "
+        f"(p10 {s['p10']:.3f}, p90 {s['p90']:.3f}); velocity-head bias {bias:+.3f} m/s"
+    )
+    for name, c in out["correlation"].items():
+        print(f"  {name:18s} corr(fell) {c['fell']:+.2f}  corr(vx) {c['vx']:+.2f}")
+    print("friction of the robots that fell:", np.round(out["friction_of_fallen"], 2).tolist())
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
