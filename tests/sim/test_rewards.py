@@ -125,45 +125,6 @@ def test_stable_stride():
     assert R.stable_stride(beta, eps=0.0)[0] == pytest.approx(0.01 / 0.5)
 
 
-def test_table_has_fifteen_terms_and_weights_sum():
-    assert len(R.LOW_LEVEL_TERMS) == 15
-    assert set(R.LOW_LEVEL_TERMS) == set(R.HIGH_LEVEL_TERMS)
-    cfg = replace(RewardConfig(), air_time_target=0.2)
-    n = 2
-    z12 = np.zeros((n, 12))
-    inputs = R.RewardInputs(
-        cmd=np.tile([1.0, 0.0, 0.0], (n, 1)),
-        residual=np.zeros((n, 3)),
-        v_body=np.tile([1.0, 0.0, 0.0], (n, 1)),
-        w_body=np.zeros((n, 3)),
-        gravity_body=np.tile([0.0, 0.0, -1.0], (n, 1)),
-        height=np.full(n, 0.30),
-        dq=z12,
-        dq_prev=z12,
-        tau_sq_mean=z12,
-        power=z12,
-        target=z12,
-        target_prev=z12,
-        target_prev2=z12,
-        undesired_contacts=np.zeros((n, 8), bool),
-        air_time=np.zeros((n, 4)),
-        first_contact=np.zeros((n, 4), bool),
-        in_contact=np.ones((n, 4), bool),
-        foot_height=np.zeros((n, 4)),
-        swing_target=np.zeros((n, 4)),
-        duty_factor=np.full((n, 4), 0.5),
-        dt=0.02,
-        base_height_target=0.30,
-    )
-    total, parts = R.compute_rewards(inputs, cfg)
-    # Perfect tracking, level, at height, four feet standing: (1.0 + 0.5 + 0.5) * dt;
-    # all penalties zero.
-    np.testing.assert_allclose(total, 2.0 * 0.02)
-    with pytest.raises(ConfigError, match="air_time_target"):
-        R.compute_rewards(inputs, RewardConfig())
-    assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
-
-
 def _standing_inputs(n: int = 3) -> R.RewardInputs:
     z12 = np.zeros((n, 12))
     return R.RewardInputs(
@@ -190,6 +151,20 @@ def _standing_inputs(n: int = 3) -> R.RewardInputs:
         dt=0.02,
         base_height_target=0.30,
     )
+
+
+def test_table_has_fifteen_terms_and_weights_sum():
+    assert len(R.LOW_LEVEL_TERMS) == 15
+    assert set(R.LOW_LEVEL_TERMS) == set(R.HIGH_LEVEL_TERMS)
+    cfg = replace(RewardConfig(), air_time_target=0.2)
+    inputs = _standing_inputs(2)
+    total, parts = R.compute_rewards(inputs, cfg)
+    # Perfect tracking, level, at height, four feet standing: (1.0 + 0.5 + 0.5) * dt;
+    # all penalties zero.
+    np.testing.assert_allclose(total, 2.0 * 0.02)
+    with pytest.raises(ConfigError, match="air_time_target"):
+        R.compute_rewards(inputs, RewardConfig())
+    assert parts["tracking_lin_vel"][0] == pytest.approx(0.02)
 
 
 def test_step_reward_floor_bounds_a_flung_robot_and_replaces_nan():
