@@ -326,6 +326,13 @@ class ExternalForceObserver:
         self._v = np.zeros(nv)
         self._dq_pin = np.zeros(12)
         self._R = np.eye(3)
+        # The interval's contact geometry (see _interval_geometry): the previous
+        # sample's Jacobians and orientation, and the interval's own.
+        self._J_prev = np.zeros((4, 3, nv))
+        self._R_prev = np.eye(3)
+        self._J_int = np.zeros((4, 3, nv))
+        self._R_int = np.eye(3)
+        self._have_prev = False
         self._buf = np.zeros(46)
         # J (4, 3, nv) flat index of M[i, b, a] = J[i, a, leg_cols[i, b]] (M_i = J_leg,i^T).
         leg = np.arange(4)[:, None, None]
@@ -366,6 +373,7 @@ class ExternalForceObserver:
         self.attitude.reset()
         self._v_mom_started = False
         self._split_started = False
+        self._have_prev = False
         self._time = 0.0
         self._started = False
 
@@ -479,6 +487,7 @@ class ExternalForceObserver:
 
         # --- kinematics and base velocity
         J = self.kinematics.compute(q)
+        J_int, R_int = self._interval_geometry(J, R)
         kf = self.kf
         kf.predict(R, buf[39:42], step_dt, gyro)
         legs = kf.leg_measurements(J, gyro, dq_pin)
@@ -513,7 +522,7 @@ class ExternalForceObserver:
                 contacts[i] = c
                 confidence[i] = 1.0 if c else 0.0
         else:
-            fz = self._contact_forces(J, r, h, has_interval)
+            fz = self._contact_forces(J_int, r, h, has_interval)
             f_on, f_off = self.contact_force_on, self.contact_force_off
             span = f_on - f_off
             was_down = contacts.copy()
@@ -532,7 +541,7 @@ class ExternalForceObserver:
         # --- contact QP
         if self.split == "interval":
             sol, solved = self._interval_split(
-                J, R, untrusted, sample.contacts, h, step_dt, has_interval
+                J_int, R_int, untrusted, sample.contacts, h, step_dt, has_interval
             )
         else:
             sol = self.qp.solve_unchecked(r, J, R, contacts, untrusted)
@@ -583,6 +592,33 @@ class ExternalForceObserver:
         )
         self._last = est
         return est
+
+    def _interval_geometry(self, J: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contact Jacobians (4, 3, nv) and trunk orientation (3, 3) of the interval
+        that ends with this sample, for splitting its ``tau_ext_k``: those of the
+        interval's START, the previous sample (this sample's after a (re)start).
+
+        The interval's generalized force is what the feet and the push applied over
+        it, and a simulator's step applies its contact forces at the configuration it
+        starts from. A trotting leg turns ~0.05 rad in a 5 ms step: split with this
+        sample's Jacobians instead, the stance feet's load leaked into the trunk force
+        along the walking direction (x bias -2.2 N at 1 m/s, RMSE 2.6 N; with the
+        start's, -0.5 N and 1.35 N; ``benchmarks/bench_observer_walking.py --speed
+        1.0``). At the policy rate (a 20 ms interval, trapezoid quadrature) the start
+        measured better too than the mean of both ends (x RMSE 2.5 against 3.2-4.2 N).
+        Returns internal buffers (overwritten by the next call).
+        """
+        J_int, R_int = self._J_int, self._R_int
+        if self._have_prev:
+            J_int[:] = self._J_prev
+            R_int[:] = self._R_prev
+        else:
+            J_int[:] = J
+            R_int[:] = R
+            self._have_prev = True
+        self._J_prev[:] = J
+        self._R_prev[:] = R
+        return J_int, R_int
 
     def _interval_split(self, J, R, untrusted, flags, h: float, step_dt, has_interval: bool):
         """Split this interval's unfiltered ``tau_ext_k`` and low-pass the split.

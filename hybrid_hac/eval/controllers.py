@@ -204,8 +204,10 @@ class HacAnalyticController:
 
     One :class:`~hybrid_hac.estimation.ExternalForceObserver` per robot is fed every
     physics sample of ``env.proprio()`` (200 Hz); its trunk-frame force goes through
-    the :class:`~hybrid_hac.compliance.AdmittanceLaw`, and the correction is written to
-    ``env.command_offset`` before the step (``feed_back=True``) or only recorded. The
+    the :class:`~hybrid_hac.compliance.AdmittanceLaw`, and the correction, cut to the
+    command ranges the low level was trained on, is written to ``env.command_offset``
+    before the step (``feed_back=True``), or the law's own output is only recorded
+    (as :class:`HacController` records the learned policy's proposal). The
     low level sees the offset in the next observation (one policy step later, as the
     environment adds the offset when it builds the observation). While the observer is
     unhealthy (settling after a reset, QP failure) the correction is zero (mode
@@ -245,12 +247,19 @@ class HacAnalyticController:
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         f_obs, v_obs, healthy = self.observers.observe(env)
-        residual = np.zeros((env.num_envs, 3))
+        proposal = np.zeros((env.num_envs, 3))
         if healthy.any():
-            residual[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
-        # Inside the command ranges the low level was trained on (as HybridController).
-        residual = limit_residual(env.commands, residual, env.cfg.commands.ranges)
-        env.command_offset[:] = residual if self.feed_back else 0.0
+            proposal[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
+        if self.feed_back:
+            # Applied inside the command ranges the low level was trained on (as
+            # HybridController) and recorded as applied.
+            residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
+            env.command_offset[:] = residual
+        else:
+            # Only recorded: the law's own output, as HacController records the learned
+            # policy's proposal (a cut would mix the heading into the correction).
+            residual = proposal
+            env.command_offset[:] = 0.0
         actions, f, v = _low_step(self.policy, obs["history"])
         return actions, {
             "force_learned_body": f,

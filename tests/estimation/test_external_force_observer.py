@@ -318,3 +318,37 @@ def test_auto_quadrature_follows_the_sample_period(robot):
     assert (fast.quadrature, fast.observer.quadrature, fast.kf.quadrature) == ("left",) * 3
     assert (slow.quadrature, slow.observer.quadrature, slow.kf.quadrature) == ("trapezoid",) * 3
     assert ExternalForceObserver(robot, dt=0.02, quadrature="left").observer.quadrature == "left"
+
+
+def test_walking_robot_load_does_not_leak_into_the_trunk_force():
+    """A trotting Go1 with no push: the observer's trunk force has no drag-like bias.
+
+    Splitting an interval's generalized force with the Jacobians of its END (0.05 rad
+    of leg swing later) read -2.2 N along the walking direction at 1 m/s; with the
+    interval's start the bias is about -0.3 N (``benchmarks/bench_observer_walking.py``).
+    """
+    from hybrid_hac.eval import scenario_from_dict
+    from hybrid_hac.eval.controllers import make_controller
+    from hybrid_hac.eval.runner import record_controller
+
+    sc = scenario_from_dict(
+        {
+            "name": "observer-walking-no-push",
+            "num_envs": 2,
+            "episode_length": 3.0,
+            "seed": 0,
+            "noise": False,
+            "randomization": False,
+            "terrain": {"types": ["flat"]},
+            "commands": [{"start": 0.0, "command": [1.0, 0.0, 0.0]}],
+            "controllers": ["hac-analytic"],
+            "high_level": {"feed_back": False},
+        }
+    )
+    rec = record_controller(sc, make_controller("hac-analytic", sc), num_envs=2)
+    ok = rec.valid & ~rec.failures & (rec.time >= 1.0)[:, None]
+    assert ok.sum() >= 150  # both robots walked
+    assert rec.velocity_body[..., 0][ok].mean() > 0.6
+    bias = rec.est["force_observer_body"][ok].mean(axis=0)
+    assert abs(bias[0]) < 1.0, bias
+    assert abs(bias[1]) < 1.0, bias

@@ -1,0 +1,62 @@
+"""The analytic controller's correction: cut when applied, the law's own when recorded."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_hac.compliance import AdmittanceLaw
+from hybrid_hac.eval.controllers import HacAnalyticController
+
+
+class _StillPolicy:
+    """Stands in for the low level: zero actions and estimates, shapes of the real one."""
+
+    config = SimpleNamespace(force_scale=20.0)
+
+    def eval(self):
+        return self
+
+    def estimator_forward(self, h):
+        n = h.shape[0]
+        return SimpleNamespace(
+            latent=torch.zeros(n, 22),
+            force_scaled=torch.zeros(n, 3),
+            velocity_body=torch.zeros(n, 3),
+        )
+
+    def action_mean(self, obs, latent):
+        return torch.zeros(obs.shape[0], 12)
+
+
+def _env(n: int = 2):
+    ranges = ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
+    return SimpleNamespace(
+        num_envs=n,
+        commands=np.tile([1.0, 0.0, 0.5], (n, 1)),
+        command_offset=np.zeros((n, 3)),
+        cfg=SimpleNamespace(commands=SimpleNamespace(ranges=ranges)),
+    )
+
+
+@pytest.mark.parametrize("feed_back", [True, False])
+def test_analytic_correction_is_cut_when_applied_and_recorded_whole_when_not(feed_back):
+    # Continuous law, alpha 10 N, beta 10 N s/m: 30 N along trunk x -> (30 - 10) / 10 =
+    # 2.0 m/s; robot 1 is pushed along -x -> -2.0 m/s. Command vx 1.0 in (-2, 2): applied
+    # 1.0 + 2.0 = 3.0 is cut to 2.0 (a' = 1.0); 1.0 - 2.0 = -1.0 is inside (a' = -2.0).
+    law = AdmittanceLaw(alpha=10.0, beta=10.0, form="continuous")
+    ctrl = HacAnalyticController(_StillPolicy(), law, feed_back=feed_back)
+    env = _env()
+    force = np.array([[30.0, 0.0, 0.0], [-30.0, 0.0, 0.0]])
+    ctrl.observers.observe = lambda env: (force, np.zeros((2, 3)), np.ones(2, bool))
+    _, rec = ctrl.act({"history": np.zeros((2, 10, 4), np.float32)}, env)
+    if feed_back:
+        np.testing.assert_allclose(rec["residual"], [[1.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
+        np.testing.assert_allclose(env.command_offset, rec["residual"])
+    else:
+        np.testing.assert_allclose(rec["residual"], [[2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
+        np.testing.assert_allclose(env.command_offset, 0.0)
+    np.testing.assert_array_equal(rec["mode"], [0, 0])
