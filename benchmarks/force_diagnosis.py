@@ -61,23 +61,19 @@ def main() -> None:
         "force_rmse_per_axis": np.sqrt(np.mean(e_f[ok] ** 2, axis=0)).tolist(),
         "force_bias": np.mean(e_f[ok], axis=0).tolist(),
         "velocity_rmse": _rmse(e_v[ok]),
-        "by_magnitude": [],
-        "by_time_since_redraw": [],
         "force_fit": [],
         "velocity_fit": [],
     }
-    for lo, hi in MAGNITUDE_BINS:
-        s = ok & (mag >= lo) & (mag < hi)
-        out["by_magnitude"].append(
-            {"range_N": [lo, hi], "samples": int(s.sum()), "force_rmse": _rmse(e_f[s]),
-             "velocity_rmse": _rmse(e_v[s])}
-        )  # fmt: skip
-    for lo, hi in SINCE_BINS:
-        s = ok & (since >= lo) & (since < hi)
-        out["by_time_since_redraw"].append(
-            {"range_s": [lo, hi], "samples": int(s.sum()), "force_rmse": _rmse(e_f[s]),
-             "velocity_rmse": _rmse(e_v[s])}
-        )  # fmt: skip
+    for key, unit, value, bins in (
+        ("by_magnitude", "range_N", mag, MAGNITUDE_BINS),
+        ("by_time_since_redraw", "range_s", since, SINCE_BINS),
+    ):
+        out[key] = []
+        for lo, hi in bins:
+            s = ok & (value >= lo) & (value < hi)
+            row = {unit: [lo, hi], "samples": int(s.sum())}
+            row.update(force_rmse=_rmse(e_f[s]), velocity_rmse=_rmse(e_v[s]))
+            out[key].append(row)
     for key, truth, est in (
         ("force_fit", f_true, rec.est["force_learned_body"]),
         ("velocity_fit", v_true, rec.est["velocity_learned_body"]),
