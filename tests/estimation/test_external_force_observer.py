@@ -15,6 +15,7 @@ from hybrid_hac.estimation import (
     Estimator,
     ExternalForceObserver,
     ForceEstimate,
+    env_proprio_samples,
     sample_from_mujoco,
     step_and_sample,
 )
@@ -321,15 +322,21 @@ def test_auto_quadrature_follows_the_sample_period(robot):
 
 
 def test_walking_robot_load_does_not_leak_into_the_trunk_force():
-    """A trotting Go1 with no push: the observer's trunk force has no drag-like bias.
+    """Trotting Go1s with no push: the split with each interval's START geometry has a
+    far smaller drag-like bias than the split with the geometry of the sample that
+    ends the interval (the pre-session-7 observer), on the same samples.
 
-    Splitting an interval's generalized force with the Jacobians of its END (0.05 rad
-    of leg swing later) read -2.2 N along the walking direction at 1 m/s; with the
-    interval's start the bias is about -0.3 N (``benchmarks/bench_observer_walking.py``).
+    The simulator applies a step's contact forces at the configuration it starts from;
+    a trotting leg turns ~0.05 rad per 5 ms step, so the end's Jacobians leak the
+    stance load into the trunk force along the walking direction (-2.2 N at 1 m/s with
+    the session-6 policy, ``benchmarks/bench_observer_walking.py``).
     """
-    from hybrid_hac.eval import scenario_from_dict
-    from hybrid_hac.eval.controllers import make_controller
-    from hybrid_hac.eval.runner import record_controller
+    import torch
+
+    from hybrid_hac.eval import build_script, scenario_env_config, scenario_from_dict
+    from hybrid_hac.rl import load_low_level_policy
+    from hybrid_hac.rl.checkpoint import resolve_checkpoint
+    from hybrid_hac.sim import LocomotionEnv
 
     sc = scenario_from_dict(
         {
@@ -341,14 +348,34 @@ def test_walking_robot_load_does_not_leak_into_the_trunk_force():
             "randomization": False,
             "terrain": {"types": ["flat"]},
             "commands": [{"start": 0.0, "command": [1.0, 0.0, 0.0]}],
-            "controllers": ["hac-analytic"],
-            "high_level": {"feed_back": False},
+            "controllers": ["hac-low"],
         }
     )
-    rec = record_controller(sc, make_controller("hac-analytic", sc), num_envs=2)
-    ok = rec.valid & ~rec.failures & (rec.time >= 1.0)[:, None]
-    assert ok.sum() >= 150  # both robots walked
-    assert rec.velocity_body[..., 0][ok].mean() > 0.6
-    bias = rec.est["force_observer_body"][ok].mean(axis=0)
-    assert abs(bias[0]) < 1.0, bias
-    assert abs(bias[1]) < 1.0, bias
+    cfg = dataclasses.replace(scenario_env_config(sc), initial_yaw=0.0, num_threads=1)
+    env = LocomotionEnv(cfg, seed=0)
+    env.set_disturbance_script(build_script(sc, 2))
+    policy, _, _ = load_low_level_policy(resolve_checkpoint("go1_low"))
+    start = [ExternalForceObserver(env.robot, dt=cfg.physics_dt) for _ in range(2)]
+    end = [ExternalForceObserver(env.robot, dt=cfg.physics_dt) for _ in range(2)]
+    for o in end:  # the interval split with the ending sample's own geometry
+        o._interval_geometry = lambda J, R: (J, R)
+    est = {"start": [], "end": []}
+    obs = env.reset()
+    with torch.inference_mode():
+        for k in range(round(3.0 / env.dt)):
+            h = torch.from_numpy(np.ascontiguousarray(obs["history"], dtype=np.float32))
+            obs, _, _, info = env.step(policy.act_inference(h).numpy().astype(np.float64))
+            assert not info["failures"].any()
+            p = env.proprio()
+            for i in range(2):
+                for s in env_proprio_samples(p, i):
+                    a, b = start[i].update(s), end[i].update(s)
+                if k * env.dt >= 1.0:  # walking, observers settled
+                    est["start"].append(a.force_world)
+                    est["end"].append(b.force_world)
+    env.close()
+    bias_start = np.mean(est["start"], axis=0)  # world x = walking direction
+    bias_end = np.mean(est["end"], axis=0)
+    assert bias_end[0] < -1.0, bias_end  # the leak this test guards against
+    assert abs(bias_start[0]) < 0.5 * abs(bias_end[0]), (bias_start, bias_end)
+    assert abs(bias_start[1]) < 1.0, bias_start
