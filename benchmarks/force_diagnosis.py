@@ -93,20 +93,17 @@ def main() -> None:
     )
     for g in out["force_fit"]:
         print(f"  axis {g['axis']}: f_hat = {g['gain']:.3f} f, correlation {g['correlation']:.3f}")
-    print("  |f| [N]       samples  force RMSE [N]  velocity RMSE [m/s]")
-    for b in out["by_magnitude"]:
-        lo, hi = b["range_N"]
-        print(
-            f"  {lo:>4.0f}-{hi:<4.0f}   {b['samples']:>9d}  {b['force_rmse']:>14.2f}"
-            f"  {b['velocity_rmse']:>19.3f}"
-        )
-    print("  since re-draw [s]  force RMSE [N]  velocity RMSE [m/s]")
-    for b in out["by_time_since_redraw"]:
-        lo, hi = b["range_s"]
-        print(
-            f"  {lo:>4.1f}-{hi:<4.1f}          {b['force_rmse']:>14.2f}"
-            f"  {b['velocity_rmse']:>19.3f}"
-        )
+    for key, unit, head, f in (
+        ("by_magnitude", "range_N", "|f| [N]   ", ".0f"),
+        ("by_time_since_redraw", "range_s", "since re-draw [s]", ".1f"),
+    ):
+        print(f"  {head:<17s}  samples  force RMSE [N]  velocity RMSE [m/s]")
+        for row in out[key]:
+            lo, hi = row[unit]
+            print(
+                f"  {f'{lo:{f}}-{hi:{f}}':<17s} {row['samples']:>8d}  {row['force_rmse']:>14.2f}"
+                f"  {row['velocity_rmse']:>19.3f}"
+            )
     for g in out["velocity_fit"]:
         print(
             f"  velocity axis {g['axis']}: v_hat = {g['gain']:.3f} v, corr {g['correlation']:.3f}"

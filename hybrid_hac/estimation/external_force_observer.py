@@ -608,17 +608,16 @@ class ExternalForceObserver:
         measured better too than the mean of both ends (x RMSE 2.5 against 3.2-4.2 N).
         Returns internal buffers (overwritten by the next call).
         """
-        J_int, R_int = self._J_int, self._R_int
-        if self._have_prev:
-            J_int[:] = self._J_prev
-            R_int[:] = self._R_prev
-        else:
-            J_int[:] = J
-            R_int[:] = R
-            self._have_prev = True
+        # Two buffers swap roles: the previous sample's become the interval's, and the
+        # other takes this sample's (one copy per call).
+        self._J_int, self._J_prev = self._J_prev, self._J_int
+        self._R_int, self._R_prev = self._R_prev, self._R_int
         self._J_prev[:] = J
         self._R_prev[:] = R
-        return J_int, R_int
+        if not self._have_prev:
+            self._have_prev = True
+            return self._J_prev, self._R_prev
+        return self._J_int, self._R_int
 
     def _interval_split(self, J, R, untrusted, flags, h: float, step_dt, has_interval: bool):
         """Split this interval's unfiltered ``tau_ext_k`` and low-pass the split.
