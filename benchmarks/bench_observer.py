@@ -17,6 +17,12 @@ loop measured in the same run) as a reference: ``update / crba`` is comparable a
 machines and loads. Run at 200 Hz (every physics step) and at 50 Hz (every 4th),
 with the SAME observer settings (the observer is rate independent).
 
+Engines (``--engines``, default both): every sample goes to one observer per engine,
+the compiled one (``engine="compiled"``, numba) and the NumPy reference, in
+alternating order, each timed on its own; the estimates are the first engine's (the
+two agree to rounding, ``tests/estimation/test_compiled_observer.py``; the run checks
+it on every sample). The time columns are per engine.
+
 Sample k is taken as the simulator's ``LocomotionEnv.proprio()`` takes it: the state
 at the start of physics step k with the sensor values MuJoCo computes there
 (``mj_forward``), and its truth is the force applied during that step. (Right after
@@ -113,7 +119,7 @@ def noisy(sample, rng, accel_noise):
     )
 
 
-def run_profile(robot, name, rate_hz, rng, accel_noise):
+def run_profile(robot, name, rate_hz, rng, accel_noise, engines=("compiled", "numpy")):
     fn, changes, step_axis = PROFILES[name]
     m = robot.mujoco_model()
     d = mujoco.MjData(m)
@@ -121,8 +127,13 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
     d.qpos[:] = robot.default_mujoco_qpos()
     d.ctrl[:] = robot.default_joint_pos
     every = round(1.0 / (rate_hz * m.opt.timestep))
-    obs = ExternalForceObserver(robot, dt=every * m.opt.timestep, **SETTINGS[rate_hz])
-    ts, est, ref, wall = [], [], [], []
+    observers = [
+        ExternalForceObserver(robot, dt=every * m.opt.timestep, engine=e, **SETTINGS[rate_hz])
+        for e in engines
+    ]
+    ts, est, ref = [], [], []
+    wall = {e: [] for e in engines}
+    worst_diff = 0.0
     touch = layout.sensors["foot_touch"]
     liftoff, max_pitch = float("nan"), 0.0
     n = round((SETTLE + DURATION) / m.opt.timestep)
@@ -139,9 +150,15 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
             # This state's sample, with the torque and accelerometer of the step that
             # follows (as LocomotionEnv.proprio()); the step is taken here.
             s = noisy(step_and_sample(robot, m, d, timestamp=t), rng, accel_noise)
-            t0 = time.perf_counter()
-            e = obs.update(s)
-            wall.append(time.perf_counter() - t0)
+            outs = [None] * len(engines)
+            order = range(len(engines)) if len(ts) % 2 == 0 else reversed(range(len(engines)))
+            for j in order:
+                t0 = time.perf_counter()
+                outs[j] = observers[j].update(s)
+                wall[engines[j]].append(time.perf_counter() - t0)
+            e = outs[0]
+            for o in outs[1:]:
+                worst_diff = max(worst_diff, float(np.abs(o.force_world - e.force_world).max()))
             ts.append(t)
             est.append(e.force_world)
             ref.append(f)
@@ -165,15 +182,25 @@ def run_profile(robot, name, rate_hz, rng, accel_noise):
             sel = np.flatnonzero(ts >= c)
             crossed = sel[np.sign(after - before) * (est[sel, step_axis] - target) >= 0]
             rise.append(float(ts[crossed[0]] - c) if len(crossed) else float("nan"))
-    wall_us = np.array(wall[round(0.2 * rate_hz) :]) * 1e6
+    skip = round(0.2 * rate_hz)
+    timing = {}
+    for eng, w in wall.items():
+        wall_us = np.array(w[skip:]) * 1e6
+        timing[eng] = {
+            "update_median_us": float(np.median(wall_us)),
+            "update_p99_us": float(np.percentile(wall_us, 99)),
+        }
     return {
         "profile": name,
         "rate_hz": rate_hz,
         "rmse_N": rmse.tolist(),
         "bias_N": bias.tolist(),
         "rise_time_90_s": rise,
-        "update_median_us": float(np.median(wall_us)),
-        "update_p99_us": float(np.percentile(wall_us, 99)),
+        "engines": list(engines),
+        "timing": timing,
+        "update_median_us": timing[engines[0]]["update_median_us"],
+        "update_p99_us": timing[engines[0]]["update_p99_us"],
+        "engines_max_force_difference_N": worst_diff,
         "first_liftoff_s": liftoff,
         "max_pitch_rad": max_pitch,
         "settings": SETTINGS[rate_hz],
@@ -203,6 +230,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--accel-noise", type=float, default=0.1, help="uniform +- [m/s^2]")
     ap.add_argument("--rates", type=int, nargs="+", default=[200, 50], choices=[200, 50])
+    ap.add_argument(
+        "--engines",
+        nargs="+",
+        default=["compiled", "numpy"],
+        choices=["compiled", "numpy"],
+        help="observer engines, timed side by side (the first gives the estimates)",
+    )
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -212,14 +246,17 @@ def main() -> None:
     for rate in args.rates:
         for name in PROFILES:
             ref_before = crba_reference_us(robot)
-            r = run_profile(robot, name, rate, rng, args.accel_noise)
+            r = run_profile(robot, name, rate, rng, args.accel_noise, tuple(args.engines))
             r["crba_reference_us"] = 0.5 * (ref_before + crba_reference_us(robot))
             r["update_over_crba"] = r["update_median_us"] / r["crba_reference_us"]
+            for t in r["timing"].values():
+                t["update_over_crba"] = t["update_median_us"] / r["crba_reference_us"]
             results.append(r)
     header = (
         f"{'profile':18s} {'rate':>5s} {'RMSE x/y/z [N]':>20s} {'bias x/y/z [N]':>20s} "
-        f"{'rise90 [ms]':>12s} {'med [us]':>9s} {'p99 [us]':>9s} {'crba [us]':>9s} "
-        f"{'med/crba':>8s} {'lift-off':>8s} {'pitch':>6s}"
+        f"{'rise90 [ms]':>12s} "
+        + "".join(f"{e[:4] + ' med':>10s} {e[:4] + ' p99':>9s} " for e in args.engines)
+        + f"{'crba [us]':>9s} {'med/crba':>8s} {'lift-off':>8s} {'pitch':>6s}"
     )
     print(header)
     print("-" * len(header))
@@ -229,8 +266,11 @@ def main() -> None:
             f"{r['profile']:18s} {r['rate_hz']:5d} "
             f"{'/'.join(f'{x:.2f}' for x in r['rmse_N']):>20s} "
             f"{'/'.join(f'{x:+.2f}' for x in r['bias_N']):>20s} {rise:>12s} "
-            f"{r['update_median_us']:9.1f} {r['update_p99_us']:9.1f} "
-            f"{r['crba_reference_us']:9.2f} {r['update_over_crba']:8.1f} "
+            + "".join(
+                f"{t['update_median_us']:10.1f} {t['update_p99_us']:9.1f} "
+                for t in (r["timing"][e] for e in args.engines)
+            )
+            + f"{r['crba_reference_us']:9.2f} {r['update_over_crba']:8.1f} "
             f"{r['first_liftoff_s']:8.2f} {r['max_pitch_rad']:6.3f}"
         )
     meta = {

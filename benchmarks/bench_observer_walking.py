@@ -17,7 +17,9 @@ have not fallen (samples from 0.5 s before a fall on are dropped: a robot tippin
 over is not walking). Per profile and rate it prints the RMSE per axis, the bias, the
 share of scored samples, and the same RMSE of the policy's learned force head on the
 same samples for comparison (in the trunk frame, against the force of the step its
-history ends with, the quantity it is trained on).
+history ends with, the quantity it is trained on), and the RMSE of the observer's
+trunk velocity (its velocity filter, world frame, against the true velocity at the
+step's end, one physics step after the step's last sample).
 
     python benchmarks/bench_observer_walking.py --out bench_observer_walking.json
 """
@@ -82,14 +84,26 @@ def _scenario(name: str, n: int, speed: float, seed: int) -> dict:
     }
 
 
-def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noise: float):
+def run(
+    policy,
+    name: str,
+    rate: int,
+    n: int,
+    speed: float,
+    seed: int,
+    accel_noise: float,
+    observer_options: dict | None = None,
+):
     sc = scenario_from_dict(_scenario(name, n, speed, seed))
     cfg = dataclasses.replace(scenario_env_config(sc), initial_yaw=0.0, num_threads=1)
     env = LocomotionEnv(cfg, seed=seed)
     env.set_disturbance_script(build_script(sc, n))
     every = 1 if rate == 200 else cfg.decimation
     observers = [
-        ExternalForceObserver(env.robot, dt=cfg.physics_dt * every, strict=False) for _ in range(n)
+        ExternalForceObserver(
+            env.robot, dt=cfg.physics_dt * every, strict=False, **(observer_options or {})
+        )
+        for _ in range(n)
     ]
     rng = np.random.default_rng(seed)
     steps = round((SETTLE + DURATION) / env.dt)
@@ -97,6 +111,7 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
     est = np.full((steps, n, 3), np.nan)
     learned_err = np.zeros((steps, n, 3))  # trunk frame, against the force it estimates
     truth = np.zeros((steps, n, 3))
+    vel_err = np.full((steps, n, 3), np.nan)  # observer's velocity filter, world frame
     alive = np.ones((steps, n), bool)
     healthy = np.zeros((steps, n), bool)
     obs = env.reset()
@@ -121,6 +136,8 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
                         e = observers[i].update(noisy(s, rng, accel_noise))
                     est[k, i] = e.force_world
                     healthy[k, i] = e.healthy
+                    # (the step's last sample is one physics step before the truth)
+                    vel_err[k, i] = e.base_velocity_world - tr.base_lin_vel_world[i]
             newly = info["failures"] & ~np.isfinite(fell_at)
             fell_at[newly] = t[k]
             alive[k] = ~np.isfinite(fell_at)
@@ -135,6 +152,8 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
     scored &= t[:, None] < fell_at[None, :] - BEFORE_FALL
     e_o = (est - truth)[scored]
     e_l = learned_err[scored]
+    e_v = vel_err[scored]
+    nan3 = [np.nan] * 3
     return {
         "profile": name,
         "rate_hz": rate,
@@ -145,6 +164,8 @@ def run(policy, name: str, rate: int, n: int, speed: float, seed: int, accel_noi
         "rmse_N": np.sqrt(np.mean(e_o**2, axis=0)).tolist() if len(e_o) else [np.nan] * 3,
         "bias_N": np.mean(e_o, axis=0).tolist() if len(e_o) else [np.nan] * 3,
         "learned_rmse_N": np.sqrt(np.mean(e_l**2, axis=0)).tolist() if len(e_l) else [np.nan] * 3,
+        "velocity_rmse_mps": np.sqrt(np.mean(e_v**2, axis=0)).tolist() if len(e_v) else nan3,
+        "velocity_bias_mps": np.mean(e_v, axis=0).tolist() if len(e_v) else nan3,
     }
 
 
@@ -157,19 +178,28 @@ def main() -> None:
     ap.add_argument("--accel-noise", type=float, default=0.1)
     ap.add_argument("--rates", type=int, nargs="+", default=[200, 50], choices=[200, 50])
     ap.add_argument("--out", default="bench_observer_walking.json")
+    ap.add_argument(
+        "--confidence-force",
+        type=float,
+        default=None,
+        help="ExternalForceObserver confidence_force [N] (default: the observer's; "
+        "6 = before session 8: full weight from contact_force_on)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     path = resolve_checkpoint(args.low, "go1_low", "low-level")
     policy, _, meta = load_low_level_policy(path)
+    opts = {} if args.confidence_force is None else {"confidence_force": args.confidence_force}
     results = [
-        run(policy, name, rate, args.num_envs, args.speed, args.seed, args.accel_noise)
+        run(policy, name, rate, args.num_envs, args.speed, args.seed, args.accel_noise, opts)
         for rate in args.rates
         for name in PROFILES
     ]
     print(f"checkpoint {path.name}: {meta.get('samples', 0):,} samples")
     header = (
         f"{'profile':18s} {'rate':>5s} {'observer RMSE x/y/z [N]':>24s} "
-        f"{'bias x/y/z [N]':>20s} {'learned RMSE x/y/z [N]':>23s} {'scored':>7s} {'falls':>6s}"
+        f"{'bias x/y/z [N]':>20s} {'learned RMSE x/y/z [N]':>23s} "
+        f"{'velocity RMSE [m/s]':>20s} {'scored':>7s} {'falls':>6s}"
     )
     print(header)
     print("-" * len(header))
@@ -179,6 +209,7 @@ def main() -> None:
             f"{'/'.join(f'{x:.2f}' for x in r['rmse_N']):>24s} "
             f"{'/'.join(f'{x:+.2f}' for x in r['bias_N']):>20s} "
             f"{'/'.join(f'{x:.2f}' for x in r['learned_rmse_N']):>23s} "
+            f"{'/'.join(f'{x:.3f}' for x in r['velocity_rmse_mps']):>20s} "
             f"{r['scored_share']:7.2f} {r['falls']:3d}/{r['num_robots']}"
         )
     meta_out = {
@@ -186,6 +217,7 @@ def main() -> None:
         "checkpoint": str(path),
         "samples": meta.get("samples"),
         "accel_noise_uniform": args.accel_noise,
+        "observer_options": opts,
     }
     with open(args.out, "w") as fh:
         json.dump({"meta": meta_out, "results": results}, fh, indent=2)

@@ -135,7 +135,8 @@ def analyse(robot, rec, true_velocity: bool) -> dict:
         scored = t < r["fell"] - 0.5
         for c in changes:
             scored &= ~((t >= c) & (t < c + 0.3))
-        obs = ExternalForceObserver(robot, dt=0.005, strict=False)
+        # The reference engine: the true-velocity run replaces its filter's correction.
+        obs = ExternalForceObserver(robot, dt=0.005, strict=False, engine="numpy")
         if true_velocity:
             obs.momentum_velocity_tau = 0.0
             correct = obs.kf.correct

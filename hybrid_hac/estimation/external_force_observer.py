@@ -15,7 +15,9 @@ One :meth:`ExternalForceObserver.update` per proprioception sample:
 6. per-leg foot forces from the leg's joint rows alone (``f_i = J_leg,i^-T r_leg,i``,
    which holds when nothing but the ground touches the legs) give the vertical force
    used for the contact state (hysteresis between ``contact_force_off`` and
-   ``contact_force_on``), unless the sample carries contact flags;
+   ``contact_force_on``), unless the sample carries contact flags, and each stance
+   foot's weight in the velocity filter (growing with its load up to
+   ``confidence_force``);
 7. :class:`ContactWrenchQP` splits into foot forces and the trunk force (world frame,
    at the trunk centre of mass) either the filtered residual ``r`` (``split=
    "residual"``, the textbook order) or, by default (``split="interval"``), each
@@ -23,6 +25,11 @@ One :meth:`ExternalForceObserver.update` per proprioception sample:
    (:attr:`MomentumObserver.external_force_mean`), every foot a candidate, and the
    split is then low-passed with the observer's own ``exp(-gain h)``;
 8. optionally a first-order low-pass on the trunk force (``force_filter_tau``).
+
+Steps 2 to 8 run either on the parts' own classes (``engine="numpy"``, the reference)
+or, by default, as the compiled kernels of
+:mod:`~hybrid_hac.estimation.compiled_observer` (same numbers, about a third of the
+time).
 
 Why split before filtering: on a walking robot the split of the lagged residual with
 the CURRENT Jacobians is wrong by the change of the legs' Jacobians over the lag
@@ -47,8 +54,10 @@ import logging
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.estimation import compiled_observer
 from hybrid_hac.estimation.base_velocity_kf import BaseVelocityKF
 from hybrid_hac.estimation.contact_qp import ContactKinematics, ContactWrenchQP
 from hybrid_hac.estimation.momentum_observer import MomentumObserver
@@ -117,46 +126,17 @@ class AttitudeFilter:
             return self._q
         pgx, pgy, pgz = self._gyro
         self._gyro = (gx, gy, gz)
-        # Propagate: q <- q * exp(omega_mean h / 2).
+        # Propagate by the mean gyro rate, then correct toward the measurement.
         rx, ry, rz = 0.5 * (gx + pgx) * h, 0.5 * (gy + pgy) * h, 0.5 * (gz + pgz) * h
-        w, x, y, z = _quat_mul_exp(prev, rx, ry, rz)
-        # Error rotation e = conj(q) * q_meas (trunk frame), as a rotation vector.
-        ew = w * mw + x * mx + y * my + z * mz
-        ex = w * mx - x * mw - y * mz + z * my
-        ey = w * my + x * mz - y * mw - z * mx
-        ez = w * mz - x * my + y * mx - z * mw
-        if ew < 0.0:
-            ew, ex, ey, ez = -ew, -ex, -ey, -ez
-        sn = math.sqrt(ex * ex + ey * ey + ez * ez)
-        scale = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
         if self._alpha_cache[0] != h:
             self._alpha_cache = (h, 1.0 - math.exp(-h / self.tau))
-        scale *= self._alpha_cache[1]
-        w, x, y, z = _quat_mul_exp((w, x, y, z), ex * scale, ey * scale, ez * scale)
-        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        self._q = (w * n, x * n, y * n, z * n)
+        self._q = compiled_observer.attitude_update(
+            *prev, mw, mx, my, mz, rx, ry, rz, self._alpha_cache[1]
+        )
         return self._q
 
 
 _NO_LEG_AT_LIMIT = (False, False, False, False)
-
-
-def _quat_mul_exp(q, rx: float, ry: float, rz: float):
-    """``q * exp(r)`` for a rotation vector ``r`` (trunk frame) [rad], floats (w, x, y, z)."""
-    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if angle > 1e-12:
-        s = math.sin(0.5 * angle) / angle
-        dw = math.cos(0.5 * angle)
-    else:
-        s, dw = 0.5, 1.0
-    dx, dy, dz = rx * s, ry * s, rz * s
-    w, x, y, z = q
-    return (
-        w * dw - x * dx - y * dy - z * dz,
-        w * dx + x * dw + y * dz - z * dy,
-        w * dy - x * dz + y * dw + z * dx,
-        w * dz + x * dy - y * dx + z * dw,
-    )
 
 
 class ExternalForceObserver:
@@ -177,6 +157,14 @@ class ExternalForceObserver:
             (0: none).
         contact_force_on: vertical foot force above which a foot enters stance [N].
         contact_force_off: vertical foot force below which it leaves stance [N].
+        confidence_force: vertical foot force at which a stance foot's velocity
+            measurement gets its full weight [N] (default ``None``: the robot's
+            weight); below it the weight ramps linearly from zero at
+            ``contact_force_off``. A foot about to lift off (or just touched down)
+            carries little load and already moves: on the shipped policy's 1 m/s trot
+            the legs below 30 N read the trunk 0.5-2 m/s slow. Weighted by load, the
+            velocity filter's x RMSE fell from 0.35 to 0.11 m/s and the trunk force's
+            from 1.95 to 0.79 N (8 robots, x steps; a full weight from 6 N before).
         settle_time: how long after a reset the estimate is unhealthy [s] (default
             ``3 / gain``).
         max_force: a larger trunk force marks the estimate unhealthy [N] (default 5
@@ -214,6 +202,12 @@ class ExternalForceObserver:
         limit_hold_time: in the interval split, how long a joint may stay at its limit
             while the split holds its value [s]; after that the split leaves the
             joint's row out (as the residual split does).
+        engine: ``"auto"`` (default: compiled when the configuration allows it),
+            ``"compiled"`` (:mod:`~hybrid_hac.estimation.compiled_observer`, numba;
+            a :class:`ConfigError` says why when it cannot) or ``"numpy"`` (the
+            reference implementation of the parts: :attr:`kf`, :attr:`observer`,
+            :attr:`qp`, :attr:`attitude` hold its state). Both give the same
+            estimates to rounding.
         momentum_velocity_tau: time constant [s] with which the trunk velocity that
             the momentum observer uses follows the KF's (0: the KF's as it is). In
             between it integrates the accelerometer alone. The residual responds to
@@ -236,6 +230,7 @@ class ExternalForceObserver:
         force_filter_tau: float = 0.02,
         contact_force_on: float = 6.0,
         contact_force_off: float = 2.0,
+        confidence_force: float | None = None,
         settle_time: float | None = None,
         max_force: float | None = None,
         trunk_wrench: str = "force",
@@ -250,6 +245,7 @@ class ExternalForceObserver:
         quadrature: str = "auto",
         hold_period: float = 0.005,
         limit_hold_time: float = 0.3,
+        engine: str = "auto",
     ) -> None:
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
@@ -293,6 +289,13 @@ class ExternalForceObserver:
         self.gain = float(np.max(self.observer.gain))
         self.force_filter_tau = float(force_filter_tau)
         self.contact_force_on = float(contact_force_on)
+        if confidence_force is None:
+            confidence_force = robot.total_mass * 9.81
+        if not confidence_force > contact_force_off:
+            raise ConfigError(
+                f"confidence_force: expected > contact_force_off [N]; got {confidence_force!r}"
+            )
+        self.confidence_force = float(confidence_force)
         self.contact_force_off = float(contact_force_off)
         self.settle_time = 3.0 / self.gain if settle_time is None else float(settle_time)
         self.max_force = 5.0 * robot.total_mass * 9.81 if max_force is None else float(max_force)
@@ -342,6 +345,19 @@ class ExternalForceObserver:
         # dq in Pinocchio's joint order from the sample buffer (joint_vel at 12:24).
         self._dq_pin_from_buf = 12 + np.argsort(self._idx_v)
         self._f_filter_a = self._filter_coefficient(self.dt)
+        if engine not in ("auto", "compiled", "numpy"):
+            raise ConfigError(f"engine: expected 'auto', 'compiled' or 'numpy'; got {engine!r}")
+        why = compiled_observer.supports(self) if engine != "numpy" else "engine='numpy'"
+        if engine == "compiled" and why is not None:
+            raise ConfigError(f"engine='compiled' is not available: {why}")
+        self.engine = "numpy" if why is not None else "compiled"
+        """The engine in use: ``"compiled"`` or ``"numpy"``."""
+        self._core = compiled_observer.CompiledObserverState(self) if why is None else None
+        if self._core is not None:
+            self._pin_data = self.kinematics.data
+            self._pin_data_dyn = self.observer.data
+            self._frame_ids = tuple(self.kinematics.frame_ids)
+            self._no_flags = np.zeros(4)
         self.reset()
 
     def _filter_coefficient(self, h: float) -> float:
@@ -363,7 +379,10 @@ class ExternalForceObserver:
         self._was_at_limit = False
         self._limit_time = 0.0
         self._fz_filtered = [0.0] * 4
+        self._split_x[:] = 0.0
         self._last: ForceEstimate | None = None
+        if self._core is not None:
+            self._core.reset()
 
     def _restart(self) -> None:
         """Restart the filters that integrate over time (after a reset, a long gap in
@@ -376,6 +395,8 @@ class ExternalForceObserver:
         self._have_prev = False
         self._time = 0.0
         self._started = False
+        if self._core is not None:
+            self._core.restart()
 
     # ---------------------------------------------------------- validation
     def _problems(self, sample: ProprioSample) -> list[str]:
@@ -469,6 +490,8 @@ class ExternalForceObserver:
             h = self.dt
         step_dt = None if self._missed == 0 else h
         self._missed = 0
+        if self._core is not None:
+            return self._update_compiled(sample, h, step_dt is None)
 
         # --- orientation (filtered) and configuration (Pinocchio's convention)
         w, x, y, z = self.attitude.step(buf[42:46].tolist(), buf[36:39].tolist(), h)
@@ -524,7 +547,7 @@ class ExternalForceObserver:
         else:
             fz = self._contact_forces(J_int, r, h, has_interval)
             f_on, f_off = self.contact_force_on, self.contact_force_off
-            span = f_on - f_off
+            span = self.confidence_force - f_off
             was_down = contacts.copy()
             for i in range(4):
                 if leg_at_limit[i]:
@@ -587,6 +610,60 @@ class ExternalForceObserver:
             contacts=contacts.copy(),
             base_velocity_world=v_world.copy(),
             residual=r.copy(),
+            source="observer",
+            problems=tuple(problems_out),
+        )
+        self._last = est
+        return est
+
+    def _update_compiled(self, sample: ProprioSample, h: float, nominal: bool) -> ForceEstimate:
+        """The rest of :meth:`update` on the compiled engine (a checked sample in
+        ``_buf``; ``h`` the time since the previous good sample)."""
+        core, buf = self._core, self._buf
+        core.pre(buf, h)
+        q = core.q
+        data = self._pin_data
+        pin.computeJointJacobians(self.kinematics.model, data, q)
+        f0, f1, f2, f3 = self._frame_ids
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        model = self.kinematics.model
+        core.mid(
+            pin.getFrameJacobian(model, data, f0, lwa),
+            pin.getFrameJacobian(model, data, f1, lwa),
+            pin.getFrameJacobian(model, data, f2, lwa),
+            pin.getFrameJacobian(model, data, f3, lwa),
+            buf,
+            h,
+        )
+        dyn = self._pin_data_dyn
+        M = pin.crba(model, dyn, q)
+        nle = pin.nonLinearEffects(model, dyn, q, core.v)
+        flags = sample.contacts
+        if flags is None:
+            solved, fmax = core.post(M, nle, buf, self._no_flags, False, h, nominal)
+        else:
+            fl = np.asarray(flags, dtype=np.float64)
+            solved, fmax = core.post(M, nle, buf, fl, True, h, nominal)
+        fw = core.fw
+        problems_out: list[str] = []
+        if core.s[compiled_observer.S_TIME] < self.settle_time:
+            problems_out.append("observer settling after a reset")
+        if not solved:
+            problems_out.append("contact QP not solved")
+        if not fmax <= self.max_force:
+            problems_out.append("force estimate diverged")
+            if not math.isfinite(fmax):
+                fw[:] = 0.0
+                self._restart()
+                core.reset_kf()
+        est = ForceEstimate(
+            force_world=fw.copy(),
+            force_body=fw @ core.R,
+            healthy=not problems_out,
+            foot_forces_world=core.split_x[0:12].reshape(4, 3).copy(),
+            contacts=core.contacts != 0.0,
+            base_velocity_world=core.kf_x.copy(),
+            residual=core.r.copy(),
             source="observer",
             problems=tuple(problems_out),
         )

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_hac.errors import InputError
+from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.estimation import (
     Estimator,
     ExternalForceObserver,
@@ -99,6 +99,33 @@ def test_zero_force_feet_carry_the_weight(robot):
     # Unhealthy while settling after the reset, healthy afterwards.
     assert not ests[0].healthy and "settling" in ests[0].problems[0]
     assert ests[-1].healthy
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_stance_confidence_ramps_with_the_foot_load(robot, engine):
+    """The velocity filter weighs a stance foot by (f_z - f_off) / (F - f_off), capped
+    at 1: standing, each foot carries about a quarter of the weight."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    weight = robot.total_mass * 9.81
+    for full, expect in ((None, None), (20.0, 1.0)):
+        obs = ExternalForceObserver(robot, dt=m.opt.timestep, confidence_force=full, engine=engine)
+        d.qpos[:] = robot.default_mujoco_qpos()
+        d.qvel[:] = 0.0
+        for _ in range(300):
+            est = obs.update(step_and_sample(robot, m, d))
+        assert obs.confidence_force == pytest.approx(weight if full is None else full)
+        conf = np.array(obs._confidence if engine == "numpy" else obs._core.confidence)
+        fz = est.foot_forces_world[:, 2]
+        if expect is None:  # ~31 N of ~125 N: about 0.23 each, following the load
+            np.testing.assert_allclose(conf, (fz - 2.0) / (weight - 2.0), atol=0.03)
+            assert 0.15 < conf.min() and conf.max() < 0.35
+        else:  # every foot above 20 N: full weight
+            np.testing.assert_allclose(conf, expect)
+    with pytest.raises(ConfigError, match="confidence_force"):
+        ExternalForceObserver(robot, dt=0.005, confidence_force=1.0)
 
 
 def test_given_contact_flags_are_used(robot):
@@ -356,8 +383,10 @@ def test_walking_robot_load_does_not_leak_into_the_trunk_force():
     env.set_disturbance_script(build_script(sc, 2))
     policy, _, _ = load_low_level_policy(resolve_checkpoint("go1_low"))
     start = [ExternalForceObserver(env.robot, dt=cfg.physics_dt) for _ in range(2)]
-    end = [ExternalForceObserver(env.robot, dt=cfg.physics_dt) for _ in range(2)]
-    for o in end:  # the interval split with the ending sample's own geometry
+    # The reference engine, patched: the interval split with the ending sample's own
+    # geometry (the default engine above is the compiled one where numba is present).
+    end = [ExternalForceObserver(env.robot, dt=cfg.physics_dt, engine="numpy") for _ in range(2)]
+    for o in end:
         o._interval_geometry = lambda J, R: (J, R)
     est = {"start": [], "end": []}
     obs = env.reset()

@@ -1,0 +1,728 @@
+"""The compiled hot path of :meth:`ExternalForceObserver.update` (numba).
+
+The NumPy implementation in :mod:`~hybrid_hac.estimation.external_force_observer`
+(the attitude filter, :class:`BaseVelocityKF`, :class:`MomentumObserver`,
+:class:`ContactWrenchQP`) is the reference: readable, one class per part, ~110 us per
+sample of which ~8 us are Pinocchio's and the rest is the interpreter's cost of about
+150 small NumPy calls. This module runs the same arithmetic for the default
+configuration as three compiled kernels around the five Pinocchio calls:
+
+1. :func:`_pre`: the attitude filter, the configuration ``q`` and ``R``;
+2. (Pinocchio: ``computeJointJacobians``, four ``getFrameJacobian``, ``crba``)
+3. :func:`_mid`: contact-point Jacobians, the interval's geometry, the velocity
+   filter's prediction and correction, the momentum observer's trunk velocity ``v``;
+4. (Pinocchio: ``nonLinearEffects(q, v)``)
+5. :func:`_post`: the momentum observer's step, joints at a limit, the contact state,
+   the interval split (a Cholesky solve of the 15 x 15 normal equations with the
+   swing feet fixed) and its low-pass, the output low-pass.
+
+What it covers (:func:`supports`): ``split="interval"`` with ``contact_filter_tau``
+set, ``trunk_wrench="force"``, unit residual weights, a scalar observer gain and the
+velocity filter's closed form (``fast=True``), i.e. the observer's defaults; any other
+configuration runs the reference. The two agree to rounding on every path (dropped
+samples, restarts, joints at a limit, contact flags, both quadratures):
+``tests/estimation/test_compiled_observer.py`` compares them sample by sample.
+
+State lives in plain float64 arrays (:class:`CompiledObserverState`); the scalar
+state and the constants are packed in two vectors indexed by the ``S_*`` and ``P_*``
+names below. The kernels are cached on disk by numba (``cache=True``): the first
+process compiles them (about 10 s), later ones load them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - numba is a dependency; the reference runs without it
+    numba = None
+    HAVE_NUMBA = False
+
+__all__ = ["HAVE_NUMBA", "CompiledObserverState", "attitude_update", "quat_mul_exp", "supports"]
+
+
+def _njit(fn):
+    if not HAVE_NUMBA:  # pragma: no cover
+        return fn
+    return numba.njit(cache=True, nogil=True)(fn)
+
+
+# Scalar state (vector ``s``): flags are 0.0 / 1.0.
+S_ATT_HAS = 0  # attitude filter has an estimate
+S_KF_HAVE_ACC = 1  # the velocity filter holds the previous world acceleration
+S_KF_HAVE_LEVER = 2  # ... and the previous lever-arm velocity
+S_KF_P = 3  # the velocity filter's covariance, P = p I [m^2/s^2]
+S_HAVE_PREV = 4  # the previous sample's contact geometry exists
+S_MOM_INIT = 5  # the momentum observer took its first sample
+S_VMOM_STARTED = 6  # the momentum velocity follower started
+S_SPLIT_STARTED = 7  # the interval split's low-pass started
+S_TIME = 8  # time since the (re)start [s]
+S_STARTED = 9  # the output low-pass started
+S_WAS_AT_LIMIT = 10  # the previous sample had a joint at its limit
+S_LIMIT_TIME = 11  # how long joints have been at a limit [s]
+N_STATE = 12
+
+# Constants (vector ``p``).
+P_DT = 0  # nominal sample period [s]
+P_ATT_TAU = 1  # attitude filter time constant [s]
+P_RADIUS = 2  # foot sphere radius [m]
+P_ACC_Q = 3  # accel_noise_density^2
+P_LEG_VAR = 4  # leg_velocity_noise^2
+P_TRANS_TIME = 5  # transition_time [s]
+P_TRANS_SCALE = 6  # transition_noise_scale
+P_GATE = 7  # outlier gate (< 0: none)
+P_LEFT = 8  # 1: left-rule quadrature, 0: trapezoid
+P_VMOM_TAU = 9  # momentum_velocity_tau [s]
+P_GAIN = 10  # observer gain [1/s]
+P_FRICTION = 11  # 1: subtract the joint friction model
+P_INV_EPS = 12  # 1 / friction_eps [s/rad]
+P_CONTACT_TAU = 13  # contact_filter_tau [s]
+P_F_ON = 14  # contact_force_on [N]
+P_F_OFF = 15  # contact_force_off [N]
+P_HOLD = 16  # limit_hold_time [s]
+P_SPLIT_A = 17  # exp(-gain dt)
+P_FORCE_TAU = 18  # force_filter_tau [s]
+P_F_FILTER_A = 19  # output filter coefficient at the nominal period
+P_REG = 20  # the split's Tikhonov regularization
+P_UNTRUSTED_W = 21  # weight of an untrusted residual row
+P_CRBA_FULL = 22  # 1: crba returns the full symmetric matrix
+P_GRAVITY = 23  # gravity acceleration [m/s^2] (world -z)
+P_CONF_FORCE = 24  # confidence_force [N]
+N_PARAM = 25
+
+
+def supports(observer) -> str | None:
+    """Why ``observer`` (an :class:`ExternalForceObserver`) cannot run compiled, or None."""
+    if not HAVE_NUMBA:
+        return "numba is not installed"
+    if observer.split != "interval":
+        return "split='residual'"
+    if observer.contact_filter_tau is None:
+        return "contact_filter_tau=None"
+    qp = observer.qp
+    if qp.trunk_wrench != "force":
+        return "trunk_wrench='wrench'"
+    if not qp._unit_weights:
+        return "residual_weights other than 1"
+    if not observer.observer._scalar_gain:
+        return "a per-coordinate observer gain"
+    if not observer.kf.fast:
+        return "kf_options fast=False"
+    return None
+
+
+class CompiledObserverState:
+    """Every array the compiled kernels read and write, for one observer.
+
+    Built from an :class:`ExternalForceObserver` (its constants are copied); the
+    observer calls :meth:`reset` / :meth:`restart` where its reference parts would
+    reset.
+    """
+
+    def __init__(self, observer) -> None:
+        robot = observer.robot
+        kf, mom, qp = observer.kf, observer.observer, observer.qp
+        nq, nv = robot.pin_model.nq, robot.pin_model.nv
+        p = np.zeros(N_PARAM)
+        p[P_DT] = observer.dt
+        p[P_ATT_TAU] = observer.attitude.tau
+        p[P_RADIUS] = observer.kinematics.radius
+        p[P_ACC_Q] = kf.accel_noise_density**2
+        p[P_LEG_VAR] = kf.leg_velocity_noise**2
+        p[P_TRANS_TIME] = kf.transition_time
+        p[P_TRANS_SCALE] = kf.transition_noise_scale
+        p[P_GATE] = -1.0 if kf.outlier_gate is None else kf.outlier_gate
+        p[P_LEFT] = 1.0 if observer.quadrature == "left" else 0.0
+        p[P_VMOM_TAU] = observer.momentum_velocity_tau
+        p[P_GAIN] = float(mom.gain[0])
+        p[P_FRICTION] = 1.0 if mom.friction_model else 0.0
+        p[P_INV_EPS] = mom._inv_eps
+        p[P_CONTACT_TAU] = observer.contact_filter_tau
+        p[P_F_ON] = observer.contact_force_on
+        p[P_F_OFF] = observer.contact_force_off
+        p[P_CONF_FORCE] = observer.confidence_force
+        p[P_HOLD] = observer.limit_hold_time
+        p[P_SPLIT_A] = observer._split_a
+        p[P_FORCE_TAU] = observer.force_filter_tau
+        p[P_F_FILTER_A] = observer._f_filter_a
+        p[P_REG] = qp.regularization
+        from hybrid_hac.estimation.contact_qp import UNTRUSTED_ROW_WEIGHT
+
+        p[P_UNTRUSTED_W] = UNTRUSTED_ROW_WEIGHT
+        p[P_CRBA_FULL] = 1.0 if mom._crba_full else 0.0
+        from hybrid_hac.estimation.base_velocity_kf import GRAVITY_WORLD
+
+        p[P_GRAVITY] = -float(GRAVITY_WORLD[2])
+        self.p = p
+        self.kf_p0 = kf.initial_velocity_std**2
+        # Index and constant arrays.
+        self.idx_q = np.ascontiguousarray(observer._idx_q, dtype=np.int64)
+        self.idx_v = np.ascontiguousarray(observer._idx_v, dtype=np.int64)
+        self.dq_src = np.ascontiguousarray(observer._dq_pin_from_buf, dtype=np.int64)
+        self.q_low = np.ascontiguousarray(observer._q_low, dtype=np.float64)
+        self.q_high = np.ascontiguousarray(observer._q_high, dtype=np.float64)
+        self.coulomb = np.ascontiguousarray(mom._coulomb, dtype=np.float64)
+        self.viscous = np.ascontiguousarray(mom._viscous, dtype=np.float64)
+        self.imu = np.ascontiguousarray(kf.imu_position, dtype=np.float64)
+        self.skew_c = np.ascontiguousarray(qp._skew_c, dtype=np.float64)
+        # State.
+        self.s = np.zeros(N_STATE)
+        self.att_q = np.zeros(4)
+        self.att_g = np.zeros(3)
+        self.kf_x = np.zeros(3)
+        self.acc_prev = np.zeros(3)
+        self.lever = np.zeros(3)
+        self.since_td = np.full(4, np.inf)
+        self.was_stance = np.zeros(4)
+        self.leg_std = np.full(4, np.inf)
+        self.contacts = np.zeros(4)
+        self.confidence = np.zeros(4)
+        self.fzf = np.zeros(4)
+        self.v_mom = np.zeros(3)
+        self.M_prev = np.zeros((nv, nv))
+        self.v_prev = np.zeros(nv)
+        self.b_prev = np.zeros(nv)
+        self.ext = np.zeros(nv)
+        self.r = np.zeros(nv)
+        self.J_prev = np.zeros((4, 3, nv))
+        self.R_prev = np.eye(3)
+        self.split_x = np.zeros(qp.n)
+        self.fw = np.zeros(3)
+        # Scratch and per-sample outputs.
+        self.q = np.zeros(nq)
+        self.R = np.eye(3)
+        self.dq_pin = np.zeros(12)
+        self.v = np.zeros(nv)
+        self.J = np.zeros((4, 3, nv))
+        self.J_int = np.zeros((4, 3, nv))
+        self.R_int = np.eye(3)
+        self.last_inc = np.zeros(3)
+        self.w = np.zeros(4)
+        self.no_flags = np.zeros(4)
+        self.work = np.zeros((nv, qp.n))  # A
+        self.H = np.zeros((qp.n, qp.n))
+        self.g = np.zeros(qp.n)
+        self.reset()
+
+    def restart(self) -> None:
+        """As :meth:`ExternalForceObserver._restart`: the filters that integrate restart."""
+        s = self.s
+        for k in (
+            S_ATT_HAS,
+            S_MOM_INIT,
+            S_VMOM_STARTED,
+            S_SPLIT_STARTED,
+            S_HAVE_PREV,
+            S_TIME,
+            S_STARTED,
+        ):
+            s[k] = 0.0
+        self.r[:] = 0.0
+        self.ext[:] = 0.0
+
+    def reset_kf(self) -> None:
+        """As :meth:`BaseVelocityKF.reset` (zero velocity, the initial covariance)."""
+        self.kf_x[:] = 0.0
+        self.s[S_KF_P] = self.kf_p0
+        self.since_td[:] = np.inf
+        self.was_stance[:] = 0.0
+        self.leg_std[:] = np.inf
+        self.s[S_KF_HAVE_ACC] = 0.0
+        self.s[S_KF_HAVE_LEVER] = 0.0
+
+    def reset(self) -> None:
+        """As :meth:`ExternalForceObserver.reset`."""
+        self.restart()
+        self.reset_kf()
+        self.contacts[:] = 0.0
+        self.confidence[:] = 0.0
+        self.fw[:] = 0.0
+        self.fzf[:] = 0.0
+        self.split_x[:] = 0.0
+        self.s[S_WAS_AT_LIMIT] = 0.0
+        self.s[S_LIMIT_TIME] = 0.0
+
+    # The three kernels, with this state's arrays.
+    def pre(self, buf: np.ndarray, h: float) -> None:
+        """Attitude filter and configuration: fills :attr:`q`, :attr:`R`, :attr:`dq_pin`."""
+        _pre(
+            buf, h, self.s, self.p, self.att_q, self.att_g, self.q, self.R,
+            self.dq_pin, self.idx_q, self.dq_src,
+        )  # fmt: skip
+
+    def mid(self, J6_0, J6_1, J6_2, J6_3, buf: np.ndarray, h: float) -> None:
+        """Kinematics and velocity: fills :attr:`J`, :attr:`J_int`, :attr:`kf_x`, :attr:`v`."""
+        _mid(
+            J6_0, J6_1, J6_2, J6_3, buf, h, self.s, self.p, self.R, self.dq_pin, self.J,
+            self.J_prev, self.R_prev, self.J_int, self.R_int, self.kf_x, self.acc_prev,
+            self.lever, self.since_td, self.was_stance, self.leg_std, self.w,
+            self.confidence, self.imu, self.v_mom, self.v, self.last_inc,
+        )  # fmt: skip
+
+    def post(self, M, nle, buf, flags, has_flags: bool, h: float, nominal: bool):
+        """Momentum step, contacts, split, output filter. Returns ``(solved, fmax)``."""
+        return _post(
+            M, nle, buf, flags, has_flags, h, nominal, self.s, self.p, self.v, self.M_prev,
+            self.v_prev, self.b_prev, self.ext, self.r, self.idx_v, self.coulomb,
+            self.viscous, self.q_low, self.q_high, self.J_int, self.R_int, self.contacts,
+            self.confidence, self.fzf, self.split_x, self.fw, self.skew_c, self.work,
+            self.H, self.g,
+        )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------
+# Kernels (each mirrors the reference method named in its docstring)
+# --------------------------------------------------------------------------------------
+
+
+@_njit
+def quat_mul_exp(w, x, y, z, rx, ry, rz):
+    """``q * exp(r)`` for a unit quaternion ``q = (w, x, y, z)`` and a rotation vector
+    ``r`` in its body frame [rad]; returns (w, x, y, z)."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle > 1e-12:
+        s = math.sin(0.5 * angle) / angle
+        dw = math.cos(0.5 * angle)
+    else:
+        s, dw = 0.5, 1.0
+    dx, dy, dz = rx * s, ry * s, rz * s
+    return (
+        w * dw - x * dx - y * dy - z * dz,
+        w * dx + x * dw + y * dz - z * dy,
+        w * dy - x * dz + y * dw + z * dx,
+        w * dz + x * dy - y * dx + z * dw,
+    )
+
+
+@_njit
+def attitude_update(w, x, y, z, mw, mx, my, mz, rx, ry, rz, alpha):
+    """One step of :class:`AttitudeFilter` (the math of both engines).
+
+    Rotate the estimate ``(w, x, y, z)`` by the rotation vector ``(rx, ry, rz)`` (the
+    interval's mean gyro rate times its length, trunk frame), then move it a fraction
+    ``alpha`` of the way to the measured ``(mw, mx, my, mz)`` along the error rotation.
+    Returns the unit quaternion (w, x, y, z).
+    """
+    w, x, y, z = quat_mul_exp(w, x, y, z, rx, ry, rz)
+    # Error rotation e = conj(q) * q_meas (trunk frame), as a rotation vector.
+    ew = w * mw + x * mx + y * my + z * mz
+    ex = w * mx - x * mw - y * mz + z * my
+    ey = w * my + x * mz - y * mw - z * mx
+    ez = w * mz - x * my + y * mx - z * mw
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+    scale = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
+    scale *= alpha
+    w, x, y, z = quat_mul_exp(w, x, y, z, ex * scale, ey * scale, ez * scale)
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    return w * n, x * n, y * n, z * n
+
+
+@_njit
+def _pre(buf, h, s, p, att_q, att_g, q, R, dq_pin, idx_q, dq_src):
+    """:meth:`AttitudeFilter.step`, then ``q``, ``R`` and ``dq`` in Pinocchio's order."""
+    mw, mx, my, mz = buf[42], buf[43], buf[44], buf[45]
+    gx, gy, gz = buf[36], buf[37], buf[38]
+    tau = p[P_ATT_TAU]
+    if s[S_ATT_HAS] == 0.0 or tau == 0.0:
+        w, x, y, z = mw, mx, my, mz
+        s[S_ATT_HAS] = 1.0
+    else:
+        rx = 0.5 * (gx + att_g[0]) * h
+        ry = 0.5 * (gy + att_g[1]) * h
+        rz = 0.5 * (gz + att_g[2]) * h
+        alpha = 1.0 - math.exp(-h / tau)
+        w, x, y, z = attitude_update(
+            att_q[0], att_q[1], att_q[2], att_q[3], mw, mx, my, mz, rx, ry, rz, alpha
+        )
+    att_q[0], att_q[1], att_q[2], att_q[3] = w, x, y, z
+    att_g[0], att_g[1], att_g[2] = gx, gy, gz
+    q[3], q[4], q[5], q[6] = x, y, z, w
+    for i in range(12):
+        q[idx_q[i]] = buf[i]
+        dq_pin[i] = buf[dq_src[i]]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@_njit
+def _contact_jacobian(J6, radius, J, i):
+    """Row block ``i`` of :meth:`ContactKinematics.compute` from a frame's (6, nv) Jacobian."""
+    nv = J.shape[2]
+    for c in range(nv):
+        J[i, 0, c] = J6[0, c] + (-radius) * J6[4, c]
+        J[i, 1, c] = J6[1, c] + radius * J6[3, c]
+        J[i, 2, c] = J6[2, c]
+
+
+@_njit
+def _mid(
+    J6_0, J6_1, J6_2, J6_3, buf, h, s, p, R, dq_pin, J, J_prev, R_prev, J_int, R_int,
+    kf_x, acc_prev, lever, since_td, was_stance, leg_std, w, confidence, imu, v_mom, v,
+    last_inc,
+):  # fmt: skip
+    """Contact Jacobians, :meth:`ExternalForceObserver._interval_geometry`,
+    :meth:`BaseVelocityKF.predict` / ``leg_measurements`` / ``correct`` (closed form),
+    :meth:`ExternalForceObserver._momentum_velocity` and the observer's ``v``."""
+    radius = p[P_RADIUS]
+    _contact_jacobian(J6_0, radius, J, 0)
+    _contact_jacobian(J6_1, radius, J, 1)
+    _contact_jacobian(J6_2, radius, J, 2)
+    _contact_jacobian(J6_3, radius, J, 3)
+    # --- the interval's geometry: the previous sample's (this one's after a restart)
+    if s[S_HAVE_PREV] != 0.0:
+        J_int[:] = J_prev
+        R_int[:] = R_prev
+    else:
+        J_int[:] = J
+        R_int[:] = R
+        s[S_HAVE_PREV] = 1.0
+    J_prev[:] = J
+    R_prev[:] = R
+    # --- velocity filter: predict with the accelerometer
+    ax, ay, az = buf[39], buf[40], buf[41]
+    a0 = R[0, 0] * ax + R[0, 1] * ay + R[0, 2] * az
+    a1 = R[1, 0] * ax + R[1, 1] * ay + R[1, 2] * az
+    a2 = R[2, 0] * ax + R[2, 1] * ay + R[2, 2] * az - p[P_GRAVITY]
+    if s[S_KF_HAVE_ACC] != 0.0:
+        if p[P_LEFT] != 0.0:
+            m0, m1, m2 = acc_prev[0], acc_prev[1], acc_prev[2]
+        else:
+            m0 = (a0 + acc_prev[0]) * 0.5
+            m1 = (a1 + acc_prev[1]) * 0.5
+            m2 = (a2 + acc_prev[2]) * 0.5
+    else:
+        m0, m1, m2 = a0, a1, a2
+        s[S_KF_HAVE_ACC] = 1.0
+    acc_prev[0], acc_prev[1], acc_prev[2] = a0, a1, a2
+    i0, i1, i2 = m0 * h, m1 * h, m2 * h
+    wx, wy, wz = buf[36], buf[37], buf[38]
+    c0 = wy * imu[2] - wz * imu[1]
+    c1 = wz * imu[0] - wx * imu[2]
+    c2 = wx * imu[1] - wy * imu[0]
+    l0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
+    l1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
+    l2 = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
+    if s[S_KF_HAVE_LEVER] != 0.0:
+        i0 = i0 - l0 + lever[0]
+        i1 = i1 - l1 + lever[1]
+        i2 = i2 - l2 + lever[2]
+    lever[0], lever[1], lever[2] = l0, l1, l2
+    s[S_KF_HAVE_LEVER] = 1.0
+    last_inc[0], last_inc[1], last_inc[2] = i0, i1, i2
+    kf_x[0] += i0
+    kf_x[1] += i1
+    kf_x[2] += i2
+    s[S_KF_P] += p[P_ACC_Q] * h
+    for i in range(4):
+        since_td[i] += h
+    # --- per-leg velocity measurements: -J_c[:, 3:] (gyro, dq)
+    nv = J.shape[2]
+    legs = np.empty((4, 3))
+    for i in range(4):
+        for ax_ in range(3):
+            acc = 0.0
+            for cc in range(3):
+                acc += J[i, ax_, 3 + cc] * buf[36 + cc]
+            for cc in range(nv - 6):
+                acc += J[i, ax_, 6 + cc] * dq_pin[cc]
+            legs[i, ax_] = -acc
+    # --- correct with the stance legs (confidence of the previous sample's contacts)
+    sigma2 = p[P_LEG_VAR]
+    wsum = 0.0
+    for i in range(4):
+        c = min(confidence[i], 1.0)
+        if c > 0.0:
+            if was_stance[i] == 0.0:
+                since_td[i] = 0.0
+                was_stance[i] = 1.0
+            var = sigma2 / c
+            if since_td[i] < p[P_TRANS_TIME]:
+                var *= p[P_TRANS_SCALE]
+            w[i] = 1.0 / var
+            wsum += w[i]
+            leg_std[i] = math.sqrt(var)
+        else:
+            was_stance[i] = 0.0
+            w[i] = 0.0
+            leg_std[i] = np.inf
+    if wsum != 0.0:
+        gate = p[P_GATE]
+        pk = s[S_KF_P]
+        if gate > 0.0:
+            bound = gate * gate * 3.0
+            n_out = 0
+            n_in = 0
+            out = np.zeros(4, dtype=np.bool_)
+            for i in range(4):
+                if w[i] > 0.0:
+                    n_in += 1
+                    d2 = (
+                        (legs[i, 0] - kf_x[0]) ** 2
+                        + (legs[i, 1] - kf_x[1]) ** 2
+                        + (legs[i, 2] - kf_x[2]) ** 2
+                    )
+                    if d2 > bound * (pk + 1.0 / w[i]):
+                        out[i] = True
+                        n_out += 1
+            if n_out > 0 and n_out < n_in:
+                for i in range(4):
+                    if out[i]:
+                        w[i] = 0.0
+                        leg_std[i] = np.inf
+                wsum = w[0] + w[1] + w[2] + w[3]
+        r_var = 1.0 / wsum
+        k = pk / (pk + r_var)
+        for j in range(3):
+            z = w[0] * legs[0, j] + w[1] * legs[1, j] + w[2] * legs[2, j] + w[3] * legs[3, j]
+            z /= wsum
+            kf_x[j] += (z - kf_x[j]) * k
+        s[S_KF_P] = (1.0 - k) * pk
+    # --- the momentum observer's trunk velocity
+    tau = p[P_VMOM_TAU]
+    if tau == 0.0:
+        v_mom[:] = kf_x
+    elif s[S_VMOM_STARTED] == 0.0:
+        v_mom[:] = kf_x
+        s[S_VMOM_STARTED] = 1.0
+    else:
+        tau = min(tau, max(s[S_TIME], h))
+        a = 1.0 - math.exp(-h / tau)
+        for j in range(3):
+            v_mom[j] += last_inc[j]
+            v_mom[j] += a * (kf_x[j] - v_mom[j])
+    for j in range(3):
+        v[j] = R[0, j] * v_mom[0] + R[1, j] * v_mom[1] + R[2, j] * v_mom[2]
+        v[3 + j] = buf[36 + j]
+    for cc in range(nv - 6):
+        v[6 + cc] = dq_pin[cc]
+
+
+@_njit
+def _cholesky_solve(H, g):
+    """Solve ``H x = g`` for a symmetric positive-definite ``H`` (in place: ``H`` holds
+    its Cholesky factor afterwards). Returns ``(x, ok)``; ``ok`` False when ``H`` is
+    not positive definite (LAPACK's ``dposv`` ``info > 0``)."""
+    n = H.shape[0]
+    x = g.copy()
+    for j in range(n):
+        d = H[j, j]
+        for k in range(j):
+            d -= H[j, k] * H[j, k]
+        if not d > 0.0:
+            return x, False
+        d = math.sqrt(d)
+        H[j, j] = d
+        for i in range(j + 1, n):
+            acc = H[i, j]
+            for k in range(j):
+                acc -= H[i, k] * H[j, k]
+            H[i, j] = acc / d
+    for i in range(n):
+        acc = x[i]
+        for k in range(i):
+            acc -= H[i, k] * x[k]
+        x[i] = acc / H[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for k in range(i + 1, n):
+            acc -= H[k, i] * x[k]
+        x[i] = acc / H[i, i]
+    return x, True
+
+
+@_njit
+def _post(
+    M, nle, buf, flags, has_flags, h, nominal, s, p, v, M_prev, v_prev, b_prev, ext, r,
+    idx_v, coulomb, viscous, q_low, q_high, J_int, R_int, contacts, confidence, fzf,
+    split_x, fw, skew_c, A, H, g,
+):  # fmt: skip
+    """:meth:`MomentumObserver.step`, the limit check, the contact state
+    (:meth:`ExternalForceObserver._contact_forces` and the hysteresis),
+    :meth:`ExternalForceObserver._interval_split` with
+    :meth:`ContactWrenchQP.solve_least_squares`, and the output low-pass.
+    Returns ``(solved, max |force_world|)``."""
+    nv = M.shape[0]
+    # --- momentum observer
+    if p[P_CRBA_FULL] == 0.0:
+        for i in range(nv):
+            for j in range(i):
+                M[i, j] = M[j, i]
+    b = np.empty(nv)
+    for i in range(nv):
+        b[i] = nle[i]
+    for j in range(12):
+        tj = buf[24 + j]
+        if p[P_FRICTION] != 0.0:
+            dq = v[idx_v[j]]
+            tj = tj - (math.tanh(dq * p[P_INV_EPS]) * coulomb[j] + dq * viscous[j])
+        b[idx_v[j]] -= tj
+    has_interval = s[S_MOM_INIT] != 0.0
+    if has_interval:
+        dv = np.empty(nv)
+        for i in range(nv):
+            dv[i] = v[i] - v_prev[i]
+        left = p[P_LEFT] != 0.0
+        for i in range(nv):
+            acc = 0.0
+            if left:
+                for j in range(nv):
+                    acc += M_prev[i, j] * dv[j]
+                ext[i] = acc * (1.0 / h) + b_prev[i]
+            else:
+                for j in range(nv):
+                    acc += (M[i, j] + M_prev[i, j]) * dv[j]
+                ext[i] = acc * (0.5 / h) + 0.5 * b[i] + 0.5 * b_prev[i]
+        a = p[P_SPLIT_A] if nominal else math.exp(-p[P_GAIN] * h)
+        for i in range(nv):
+            r[i] = ext[i] + a * (r[i] - ext[i])
+    else:
+        s[S_MOM_INIT] = 1.0
+    M_prev[:] = M
+    v_prev[:] = v
+    b_prev[:] = b
+    # --- joints at a position limit
+    at_limit = np.zeros(12, dtype=np.bool_)
+    leg_at_limit = np.zeros(4, dtype=np.bool_)
+    any_limit = False
+    for j in range(12):
+        if buf[j] > q_high[j] or buf[j] < q_low[j]:
+            at_limit[j] = True
+            leg_at_limit[j // 3] = True
+            any_limit = True
+    # --- contact state
+    if has_flags:
+        for i in range(4):
+            c = flags[i] != 0.0
+            contacts[i] = 1.0 if c else 0.0
+            confidence[i] = 1.0 if c else 0.0
+    else:
+        if has_interval:
+            tau = p[P_CONTACT_TAU]
+            a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+            for i in range(4):
+                # M_i = J_leg,i^T (3 x 3), f_z by Cramer's rule from M_i f = ext_leg,i.
+                c0, c1, c2 = idx_v[3 * i], idx_v[3 * i + 1], idx_v[3 * i + 2]
+                m00, m01, m02 = J_int[i, 0, c0], J_int[i, 1, c0], J_int[i, 2, c0]
+                m10, m11, m12 = J_int[i, 0, c1], J_int[i, 1, c1], J_int[i, 2, c1]
+                m20, m21, m22 = J_int[i, 0, c2], J_int[i, 1, c2], J_int[i, 2, c2]
+                r0, r1, r2 = ext[c0], ext[c1], ext[c2]
+                det = (
+                    m00 * (m11 * m22 - m12 * m21)
+                    - m01 * (m10 * m22 - m12 * m20)
+                    + m02 * (m10 * m21 - m11 * m20)
+                )
+                num = (
+                    m00 * (m11 * r2 - r1 * m21)
+                    - m01 * (m10 * r2 - r1 * m20)
+                    + r0 * (m10 * m21 - m11 * m20)
+                )
+                raw = num / det if det != 0.0 and math.isfinite(det) else 0.0
+                fzf[i] += a * (raw - fzf[i])
+        f_on, f_off = p[P_F_ON], p[P_F_OFF]
+        span = p[P_CONF_FORCE] - f_off
+        for i in range(4):
+            if leg_at_limit[i]:
+                contacts[i] = 1.0
+                confidence[i] = 0.0
+                continue
+            f = fzf[i]
+            c = f > f_off if contacts[i] != 0.0 else f > f_on
+            contacts[i] = 1.0 if c else 0.0
+            confidence[i] = min((f - f_off) / span, 1.0) if c else 0.0
+    # --- the interval split
+    solved = True
+    touched = any_limit or s[S_WAS_AT_LIMIT] != 0.0
+    s[S_WAS_AT_LIMIT] = 1.0 if any_limit else 0.0
+    s[S_LIMIT_TIME] = s[S_LIMIT_TIME] + h if any_limit else 0.0
+    hold = not has_interval or (touched and (s[S_LIMIT_TIME] <= p[P_HOLD] or not any_limit))
+    if not hold:
+        n = split_x.shape[0]
+        # A = [J_1^T .. J_4^T, J_trunk^T]; J_trunk^T: R^T on the force rows, [c]x R^T
+        # on the torque rows, zero on the joint rows.
+        for col in range(nv):
+            for i in range(4):
+                for k in range(3):
+                    A[col, 3 * i + k] = J_int[i, k, col]
+            for k in range(3):
+                A[col, 12 + k] = 0.0
+        for a_ in range(3):
+            for k in range(3):
+                A[a_, 12 + k] = R_int[k, a_]
+                A[3 + a_, 12 + k] = (
+                    skew_c[a_, 0] * R_int[k, 0]
+                    + skew_c[a_, 1] * R_int[k, 1]
+                    + skew_c[a_, 2] * R_int[k, 2]
+                )
+        wrow = np.ones(nv)
+        if touched:  # held past limit_hold_time: the limit rows are not trusted
+            for j in range(12):
+                if at_limit[j]:
+                    wrow[idx_v[j]] = p[P_UNTRUSTED_W]
+        for i in range(n):
+            acc = 0.0
+            for row in range(nv):
+                acc += A[row, i] * wrow[row] * ext[row]
+            g[i] = acc
+            for j in range(i + 1):
+                acc = 0.0
+                for row in range(nv):
+                    acc += A[row, i] * wrow[row] * A[row, j]
+                H[i, j] = acc
+                H[j, i] = acc
+            H[i, i] += p[P_REG]
+        # Swing feet (contact flags) are fixed at zero.
+        if has_flags:
+            for i in range(4):
+                if flags[i] == 0.0:
+                    for k in range(3):
+                        jj = 3 * i + k
+                        for m in range(n):
+                            H[jj, m] = 0.0
+                            H[m, jj] = 0.0
+                        H[jj, jj] = 1.0
+                        g[jj] = 0.0
+        sol, ok = _cholesky_solve(H, g)
+        if not ok:
+            solved = False
+        elif s[S_SPLIT_STARTED] == 0.0:
+            split_x[:] = sol
+            s[S_SPLIT_STARTED] = 1.0
+        else:
+            a = p[P_SPLIT_A] if nominal else math.exp(-p[P_GAIN] * h)
+            for i in range(n):
+                split_x[i] = sol[i] + a * (split_x[i] - sol[i])
+    # --- output low-pass
+    s[S_TIME] += h
+    if s[S_STARTED] != 0.0:
+        tau = p[P_FORCE_TAU]
+        if nominal:
+            a = p[P_F_FILTER_A]
+        else:
+            a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+        for k in range(3):
+            fw[k] += a * (split_x[12 + k] - fw[k])
+    else:
+        for k in range(3):
+            fw[k] = split_x[12 + k]
+        s[S_STARTED] = 1.0 if (s[S_MOM_INIT] != 0.0 and s[S_TIME] > 1.5 * p[P_DT]) else 0.0
+    fmax = 0.0
+    for k in range(3):
+        av = abs(fw[k])
+        if math.isnan(av):
+            return solved, av
+        fmax = max(fmax, av)
+    return solved, fmax

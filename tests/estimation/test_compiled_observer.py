@@ -1,0 +1,173 @@
+"""The compiled engine of ExternalForceObserver against the NumPy reference, sample by sample.
+
+Both engines take the same samples (recorded once from MuJoCo) and must give the same
+estimate on every path of ``update``: the standing robot under pushes, legs stepping
+(contacts that change, the velocity filter's gate), both quadratures (200 Hz left
+rule, 50 Hz trapezoid), dropped samples and a gap long enough to restart, contact
+flags from foot sensors, a joint held at its limit (the split holds, then leaves the
+joint's row out), a diverging estimate, and a reset in the middle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from hybrid_hac.errors import ConfigError
+from hybrid_hac.estimation import ExternalForceObserver, step_and_sample
+from hybrid_hac.estimation.compiled_observer import HAVE_NUMBA
+from hybrid_hac.robot import load_robot
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+
+FIELDS = ("force_world", "force_body", "foot_forces_world", "base_velocity_world", "residual")
+TOL = 1e-8  # relative to 1 + the field's largest value: rounding (the kernels sum in
+# another order than BLAS; a diverged estimate reaches 1e7 N)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("go1")
+
+
+def _record(robot, seconds: float, stepping: bool, seed: int = 0):
+    """Samples of the Go1 under PD (200 Hz), pushed by a varying trunk force; with
+    ``stepping`` the diagonal leg pairs lift in turn (the calf target swings)."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    rng = np.random.default_rng(seed)
+    trunk = robot.mujoco_layout.trunk_body
+    out = []
+    for k in range(round(seconds / m.opt.timestep)):
+        t = k * m.opt.timestep
+        target = robot.default_joint_pos.copy()
+        if stepping and t > 0.5:
+            phase = np.sin(2 * np.pi * 2.0 * t)
+            lift = 0.5 * np.array([max(phase, 0), max(-phase, 0), max(-phase, 0), max(phase, 0)])
+            target[2::3] -= lift  # calf joints of FR, FL, RR, RL
+        d.ctrl[:] = target
+        d.xfrc_applied[trunk, :3] = (20.0 * (t > 1.0), 10.0 * np.sin(3 * t), 0.0)
+        s = step_and_sample(robot, m, d, timestamp=t)
+        out.append(
+            dataclasses.replace(
+                s,
+                joint_vel=s.joint_vel + rng.uniform(-0.05, 0.05, 12),
+                accel=s.accel + rng.uniform(-0.2, 0.2, 3),
+            )
+        )
+    return out
+
+
+@pytest.fixture(scope="module")
+def standing(robot):
+    return _record(robot, 2.0, stepping=False)
+
+
+@pytest.fixture(scope="module")
+def stepping(robot):
+    return _record(robot, 2.5, stepping=True, seed=1)
+
+
+def _compare(robot, samples, dt=0.005, every=1, edit=None, **kw):
+    """Feed both engines; assert equal estimates; return the number of healthy ones."""
+    fast = ExternalForceObserver(robot, dt=dt, engine="compiled", **kw)
+    ref = ExternalForceObserver(robot, dt=dt, engine="numpy", **kw)
+    assert (fast.engine, ref.engine) == ("compiled", "numpy")
+    healthy = 0
+    for k, s in enumerate(samples[::every]):
+        if edit is not None:
+            s = edit(k, s, (fast, ref))
+            if s is None:
+                continue
+        a, b = fast.update(s), ref.update(s)
+        assert a.healthy == b.healthy and a.problems == b.problems, (k, a.problems, b.problems)
+        np.testing.assert_array_equal(a.contacts, b.contacts, err_msg=f"sample {k}")
+        for f in FIELDS:
+            x, y = getattr(a, f), getattr(b, f)
+            err = float(np.abs(x - y).max()) / (1.0 + float(np.abs(y).max()))
+            assert err <= TOL, (k, f, err)
+        healthy += a.healthy
+    return healthy
+
+
+def test_standing_under_pushes(robot, standing):
+    healthy = _compare(robot, standing)
+    assert healthy > 0.9 * len(standing)
+
+
+def test_stepping_legs_change_contacts(robot, stepping):
+    ref = ExternalForceObserver(robot, dt=0.005, engine="numpy")
+    n_changes = 0
+    prev = None
+    for s in stepping:
+        c = ref.update(s).contacts
+        n_changes += prev is not None and bool((c != prev).any())
+        prev = c
+    assert n_changes >= 8  # the recording does exercise the contact hysteresis
+    _compare(robot, stepping)
+
+
+def test_policy_rate_trapezoid(robot, stepping):
+    obs = ExternalForceObserver(robot, dt=0.02)
+    assert obs.quadrature == "trapezoid"
+    _compare(robot, stepping, dt=0.02, every=4)
+
+
+def test_dropped_samples_and_a_restart(robot, stepping):
+    def edit(k, s, _):
+        if k % 97 in (5, 6):  # two dropped samples: one longer interval
+            return dataclasses.replace(s, joint_torque=np.full(12, np.nan))
+        if 300 <= k < 330:  # 0.15 s without a good sample: past max_gap, a restart
+            return dataclasses.replace(s, quat_wxyz=np.array([2.0, 0.0, 0.0, 0.0]))
+        return s
+
+    _compare(robot, stepping, edit=edit, strict=False)
+
+
+def test_contact_flags(robot, stepping):
+    def edit(k, s, _):
+        # Flags of a simple stance detector: the feet with the foot lower than 2 cm
+        # above the lowest one; here simply alternate every 0.25 s (what the flags say
+        # is the user's truth, right or wrong).
+        flags = np.array([True, False, False, True]) if (k // 50) % 2 else np.ones(4, bool)
+        return dataclasses.replace(s, contacts=flags)
+
+    _compare(robot, stepping, edit=edit)
+
+
+def test_joint_held_at_its_limit(robot, standing):
+    high = robot.pin_model.upperPositionLimit[robot.pin_joint_q_index]
+
+    def edit(k, s, _):
+        if 100 <= k < 110 or 200 <= k < 320:  # a short touch (held), then 0.6 s (rows out)
+            jp = s.joint_pos.copy()
+            jp[4] = high[4] + 0.005  # FL thigh past its stop
+            return dataclasses.replace(s, joint_pos=jp)
+        return s
+
+    _compare(robot, standing, edit=edit)
+
+
+def test_divergence_and_reset(robot, standing):
+    def edit(k, s, observers):
+        if k == 150:
+            return dataclasses.replace(s, joint_torque=np.full(12, 1e7))  # diverges
+        if k == 250:
+            for o in observers:
+                o.reset()
+        return s
+
+    _compare(robot, standing, edit=edit, strict=False)
+
+
+def test_engine_choice_errors_name_the_reason(robot):
+    with pytest.raises(ConfigError, match="engine"):
+        ExternalForceObserver(robot, dt=0.005, engine="fortran")
+    with pytest.raises(ConfigError, match="split='residual'"):
+        ExternalForceObserver(robot, dt=0.005, split="residual", engine="compiled")
+    assert ExternalForceObserver(robot, dt=0.005, split="residual").engine == "numpy"
+    assert ExternalForceObserver(robot, dt=0.005).engine == "compiled"
