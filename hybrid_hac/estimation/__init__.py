@@ -8,7 +8,9 @@ The model-based chain (no torch needed)::
 
 Parts, usable alone: :class:`MomentumObserver` (residual r (18,)),
 :class:`ContactWrenchQP` (r -> foot forces + trunk force), :class:`BaseVelocityKF`
-(trunk linear velocity, world frame).
+(trunk linear velocity, world frame). They are the reference implementation; by
+default the observer runs the same arithmetic compiled (numba,
+:mod:`hybrid_hac.estimation.compiled_observer`; ``engine="numpy"`` selects the parts).
 """
 
 from hybrid_hac.estimation.base_velocity_kf import BaseVelocityKF
