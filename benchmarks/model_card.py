@@ -4,10 +4,12 @@
                                     [--card docs/model_card_go1_low.md]
 
 Runs, with the project's evaluation code and the ``hac-low`` controller, the shipped
-scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s), ``model-card-force``
-(persistent forces up to 50 N re-drawn every 4 s), ``table2-instant`` and
-``table2-constant``; prints a table of every figure against its target, and writes
-it with the checkpoint's training record into the model card.
+scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s; and
+``model-card-flat-nominal``, the same without randomization and noise),
+``model-card-force`` (persistent forces up to 50 N re-drawn every 4 s),
+``table2-instant``, ``table2-constant`` and ``compliance``; prints a table of every
+figure against its target, and writes it with the checkpoint's training record into
+the model card.
 """
 
 from __future__ import annotations
@@ -54,6 +56,20 @@ TARGETS = [
         "",
         None,
     ),
+    (
+        "survival, flat, nominal robot, no noise (%)",
+        "model-card-flat-nominal",
+        ("survival_rate",),
+        "",
+        None,
+    ),
+    (
+        "forward-velocity tracking RMSE at 1 m/s, nominal robot (m/s)",
+        "model-card-flat-nominal",
+        ("tracking", "vx_rmse"),
+        "",
+        None,
+    ),
     ("survival, Table II instant (%)", "table2-instant", ("survival_rate",), ">=", 89.0),
     ("survival, Table II constant (%)", "table2-constant", ("survival_rate",), ">=", 85.0),
     (
@@ -64,6 +80,8 @@ TARGETS = [
         None,
     ),
     ("mean power, Table II constant (W)", "table2-constant", ("mean_power",), "", None),
+    # What stage two stands on: walking and turning under 15 then 30 N (Section IV-D).
+    ("survival, compliance scenario (%)", "compliance", ("survival_rate",), "", None),
 ]
 
 

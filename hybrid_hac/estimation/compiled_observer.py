@@ -35,6 +35,9 @@ import math
 
 import numpy as np
 
+from hybrid_hac.estimation.base_velocity_kf import GRAVITY_WORLD
+from hybrid_hac.estimation.contact_qp import UNTRUSTED_ROW_WEIGHT
+
 try:
     import numba
 
@@ -151,12 +154,8 @@ class CompiledObserverState:
         p[P_FORCE_TAU] = observer.force_filter_tau
         p[P_F_FILTER_A] = observer._f_filter_a
         p[P_REG] = qp.regularization
-        from hybrid_hac.estimation.contact_qp import UNTRUSTED_ROW_WEIGHT
-
         p[P_UNTRUSTED_W] = UNTRUSTED_ROW_WEIGHT
         p[P_CRBA_FULL] = 1.0 if mom._crba_full else 0.0
-        from hybrid_hac.estimation.base_velocity_kf import GRAVITY_WORLD
-
         p[P_GRAVITY] = -float(GRAVITY_WORLD[2])
         self.p = p
         self.kf_p0 = kf.initial_velocity_std**2

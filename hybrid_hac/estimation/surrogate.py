@@ -3,16 +3,19 @@
 Stage two can let the residual policy read the external force estimated by the
 model-based :class:`~hybrid_hac.estimation.ExternalForceObserver` (the observer is
 the better estimator above ~10 N on a walking Go1, docs/benchmarks.md). Running one
-Pinocchio observer per robot inside a 500-robot training loop costs ~0.6 ms per robot
-and policy step, so training reads a surrogate with the observer's measured
-behaviour instead, and deployment feeds the real observer:
+Pinocchio observer per robot inside a 500-robot training loop costs ~0.2 ms per robot
+and policy step (four compiled updates; 0.6 ms with the NumPy reference), more than
+the environment's own step, so training reads a surrogate with the observer's
+measured behaviour instead, and deployment feeds the real observer:
 
 * lag: the observer is a first-order filter of the true force (its momentum-residual
   gain), measured rise 95-120 ms (10-90 %) on a standing Go1 and a ~58 ms lag on a
   walking one: a first-order low-pass with time constant ``tau`` [s] drawn per robot
   and episode from ``time_constant``;
-* error: 1.3-2.8 N RMS per axis on a trotting Go1 at 200 Hz (foot impacts, model
-  error): white noise of standard deviation drawn per robot and episode from
+* error: 1.3-2.8 N RMS per axis on a trotting Go1 at 200 Hz when the stage-two
+  policies were trained (0.6-1.7 N since the load-weighted velocity filter of session
+  8; foot impacts, model error): white noise of standard deviation drawn per robot
+  and episode from
   ``noise_std`` [N], plus a per-episode constant bias of standard deviation
   ``bias_std`` [N] (the contact-model and mass-model error);
 * start: zero after a reset, as the observer's estimate is zero until it has run.
