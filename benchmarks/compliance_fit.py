@@ -113,7 +113,17 @@ def run_fit(
     r = fit(res, rec.force_body_prev, rec.time, valid)
     r["law_slope"] = 1.0 / beta
     r["slope_over_law"] = r["slope"] / r["law_slope"]
-    r["survival"] = float(1.0 - rec.failures.any(axis=0).mean())
+    fell = rec.failures.any(axis=0)
+    r["survival"] = float(1.0 - fell.mean())
+    # The same fit on the robots that do not fall: the policy's response alone, without
+    # the seconds in which a falling robot's estimate and correction are meaningless.
+    s = fit(res, rec.force_body_prev, rec.time, valid & ~fell[None, :])
+    r["survivors"] = {
+        "r2": s["r2"],
+        "slope": s["slope"],
+        "slope_over_law": s["slope"] / r["law_slope"],
+        "samples": s["samples"],
+    }
     return r
 
 
@@ -154,7 +164,9 @@ def main() -> None:
             f"{name:14s} beta {args.beta:g} alpha {args.alpha:g} feed_back {args.feed_back}: "
             f"slope {r['slope']:.4f} (law {r['law_slope']:.4f}, ratio {r['slope_over_law']:.2f}), "
             f"intercept {r['intercept']:+.3f}, R^2 {r['r2']:.3f}, {r['samples']} samples, "
-            f"mean along-force correction {r.get('mean_along_by_window')}"
+            f"mean along-force correction {r.get('mean_along_by_window')}; robots that do "
+            f"not fall: R^2 {r['survivors']['r2']:.3f}, slope ratio "
+            f"{r['survivors']['slope_over_law']:.2f}, survival {r['survival']:.2f}"
         )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"args": vars(args), "results": results}, indent=2))

@@ -167,6 +167,13 @@ def summary(res: dict) -> list[str]:
         rows.append(
             f"| beta = {beta}: R^2 (recorded) | {r['r2']:.3f} | >= 0.9 | {_ok(r['r2'] >= 0.9)} |"
         )
+        sv = r.get("survivors")
+        if sv is not None:
+            rows.append(
+                f"| beta = {beta}: R^2, slope / law on the robots that do not fall "
+                f"(recorded; survival {100 * r['survival']:.0f} %) | {sv['r2']:.3f}, "
+                f"{sv['slope_over_law']:.2f} | | |"
+            )
         f = fits[f"{key}_fed"]
         rows.append(
             f"| beta = {beta}: slope / law, R^2, survival (fed back) | "
@@ -186,6 +193,8 @@ def summary(res: dict) -> list[str]:
                 f"| conditioned (10, {beta}) slope / dedicated | {c / d:.2f} | 0.85-1.15 | "
                 f"{_ok(abs(c / d - 1) <= 0.15)} |"
             )
+            c_law = cond[f"{beta:g}"]["slope_over_law"]
+            rows.append(f"| conditioned (10, {beta}) slope / law slope | {c_law:.2f} | | |")
         slopes = [cond[f"{b:g}"]["slope"] for b in BETAS]
         mono = bool(np.all(np.diff(slopes) < 0))
         rows.append(
