@@ -171,3 +171,12 @@ def test_engine_choice_errors_name_the_reason(robot):
         ExternalForceObserver(robot, dt=0.005, split="residual", engine="compiled")
     assert ExternalForceObserver(robot, dt=0.005, split="residual").engine == "numpy"
     assert ExternalForceObserver(robot, dt=0.005).engine == "compiled"
+
+
+def test_without_numba_the_reference_runs(robot, monkeypatch):
+    from hybrid_hac.estimation import compiled_observer
+
+    monkeypatch.setattr(compiled_observer, "HAVE_NUMBA", False)
+    assert ExternalForceObserver(robot, dt=0.005).engine == "numpy"
+    with pytest.raises(ConfigError, match="numba is not installed"):
+        ExternalForceObserver(robot, dt=0.005, engine="compiled")
