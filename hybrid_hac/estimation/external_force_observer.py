@@ -357,7 +357,6 @@ class ExternalForceObserver:
             self._pin_data = self.kinematics.data
             self._pin_data_dyn = self.observer.data
             self._frame_ids = tuple(self.kinematics.frame_ids)
-            self._no_flags = np.zeros(4)
         self.reset()
 
     def _filter_coefficient(self, h: float) -> float:
@@ -590,25 +589,37 @@ class ExternalForceObserver:
             fw[:] = force_qp
             self._started = self.observer.initialized and self._time > 1.5 * self.dt
 
+        return self._estimate(
+            fw, R, float(np.abs(fw).max()), solved, self._time, sol, contacts, v_world.copy(), r
+        )
+
+    def _estimate(self, fw, R, fmax, solved, time, split, contacts, v_world, r) -> ForceEstimate:
+        """The :class:`ForceEstimate` of this sample, with its health (both engines).
+
+        ``fw`` (3,) the filtered trunk force (zeroed here, with a restart, when it is
+        not finite), ``fmax`` its largest magnitude, ``time`` [s] since the (re)start,
+        ``split`` the split's (n,) solution, ``v_world`` a copy of the velocity.
+        """
         problems_out: list[str] = []
-        if self._time < self.settle_time:
+        if time < self.settle_time:
             problems_out.append("observer settling after a reset")
         if not solved:
             problems_out.append("contact QP not solved")
-        fmax = float(np.abs(fw).max())
         if not fmax <= self.max_force:
             problems_out.append("force estimate diverged")
             if not math.isfinite(fmax):
                 fw[:] = 0.0
                 self._restart()
                 self.kf.reset()
+                if self._core is not None:
+                    self._core.reset_kf()
         est = ForceEstimate(
             force_world=fw.copy(),
             force_body=fw @ R,
             healthy=not problems_out,
-            foot_forces_world=sol[0:12].reshape(4, 3).copy(),
-            contacts=contacts.copy(),
-            base_velocity_world=v_world.copy(),
+            foot_forces_world=split[0:12].reshape(4, 3).copy(),
+            contacts=np.array(contacts, dtype=bool),
+            base_velocity_world=v_world,
             residual=r.copy(),
             source="observer",
             problems=tuple(problems_out),
@@ -622,11 +633,10 @@ class ExternalForceObserver:
         core, buf = self._core, self._buf
         core.pre(buf, h)
         q = core.q
-        data = self._pin_data
-        pin.computeJointJacobians(self.kinematics.model, data, q)
+        model, data = self.kinematics.model, self._pin_data
+        pin.computeJointJacobians(model, data, q)
         f0, f1, f2, f3 = self._frame_ids
         lwa = pin.LOCAL_WORLD_ALIGNED
-        model = self.kinematics.model
         core.mid(
             pin.getFrameJacobian(model, data, f0, lwa),
             pin.getFrameJacobian(model, data, f1, lwa),
@@ -640,35 +650,21 @@ class ExternalForceObserver:
         nle = pin.nonLinearEffects(model, dyn, q, core.v)
         flags = sample.contacts
         if flags is None:
-            solved, fmax = core.post(M, nle, buf, self._no_flags, False, h, nominal)
+            solved, fmax = core.post(M, nle, buf, core.no_flags, False, h, nominal)
         else:
             fl = np.asarray(flags, dtype=np.float64)
             solved, fmax = core.post(M, nle, buf, fl, True, h, nominal)
-        fw = core.fw
-        problems_out: list[str] = []
-        if core.s[compiled_observer.S_TIME] < self.settle_time:
-            problems_out.append("observer settling after a reset")
-        if not solved:
-            problems_out.append("contact QP not solved")
-        if not fmax <= self.max_force:
-            problems_out.append("force estimate diverged")
-            if not math.isfinite(fmax):
-                fw[:] = 0.0
-                self._restart()
-                core.reset_kf()
-        est = ForceEstimate(
-            force_world=fw.copy(),
-            force_body=fw @ core.R,
-            healthy=not problems_out,
-            foot_forces_world=core.split_x[0:12].reshape(4, 3).copy(),
-            contacts=core.contacts != 0.0,
-            base_velocity_world=core.kf_x.copy(),
-            residual=core.r.copy(),
-            source="observer",
-            problems=tuple(problems_out),
+        return self._estimate(
+            core.fw,
+            core.R,
+            fmax,
+            solved,
+            core.s[compiled_observer.S_TIME],
+            core.split_x,
+            core.contacts != 0.0,
+            core.kf_x.copy(),
+            core.r,
         )
-        self._last = est
-        return est
 
     def _interval_geometry(self, J: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Contact Jacobians (4, 3, nv) and trunk orientation (3, 3) of the interval
