@@ -92,7 +92,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
         from hybrid_hac.rl.high_level import high_level_layout, load_high_level_policy
 
         high, meta = load_high_level_policy(_resolve(args.high))
-        lay = high_level_layout(low.latent_size, bool(meta.get("impedance_conditioned", False)))
+        lay = high_level_layout(
+            low.latent_size,
+            bool(meta.get("impedance_conditioned", False)),
+            force_input=meta["force_input"],
+        )
         paths.update(
             {f"high_{k}": v for k, v in export_high_level(high, robot, lay, args.out).items()}
         )
@@ -118,6 +122,8 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
     )
     if args.conditioned:
         changes["conditioned"] = True
+    if args.law_prior:
+        changes["law_prior"] = True
     if args.num_envs is not None:
         changes["env"] = replace(cfg.env, num_envs=args.num_envs)
     cfg = replace(cfg, **changes)
@@ -180,6 +186,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="latent: the paper's o'_t; observer: also the model-based observer's force",
     )
     p.add_argument("--conditioned", action="store_true", help="(alpha, beta) in the observation")
+    p.add_argument(
+        "--law-prior",
+        action="store_true",
+        help="mean = admittance law on the observer's force + learned residual "
+        "(needs --force-input observer)",
+    )
     p.add_argument("--samples", type=int, help="total robot-steps")
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seed", type=int)

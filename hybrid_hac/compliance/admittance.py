@@ -63,6 +63,7 @@ __all__ = [
     "AdmittanceLaw",
     "admittance_correction",
     "compliance_reward",
+    "law_correction_unchecked",
 ]
 
 AdmittanceForm = Literal["paper", "continuous"]
@@ -193,14 +194,33 @@ def admittance_correction(
     _check_law_params(alpha, beta, form, threshold_on, max_correction)
     f = _as_float(force, "force")
     _check_last_dim(f, (2, 3), "force", "N")
+    if threshold_on == "xyz" and f.shape[-1] != 3:
+        raise InputError(
+            "force: threshold_on='xyz' needs the vertical component: expected shape "
+            f"(..., 3) [N], got {tuple(f.shape)}"
+        )
+    return law_correction_unchecked(f, alpha, beta, form, threshold_on, max_correction)
+
+
+def law_correction_unchecked(
+    f: Any,
+    alpha: Any,
+    beta: Any,
+    form: AdmittanceForm = "paper",
+    threshold_on: ThresholdOn = "xy",
+    max_correction: float | None = None,
+) -> Any:
+    """:func:`admittance_correction`'s arithmetic without its checks.
+
+    For graphs that are traced or exported (a network whose mean is the law plus a
+    learned residual: :class:`hybrid_hac.rl.high_level.LawPrior`), where a check on a
+    tensor's values would be frozen into the graph. ``f`` must be a floating array or
+    tensor of shape (..., 2) or (..., 3) (3 for ``threshold_on="xyz"``); the caller
+    validates the parameters once (:func:`admittance_correction` does both).
+    """
     fx, fy = f[..., 0], f[..., 1]
     sq_xy = fx * fx + fy * fy
     if threshold_on == "xyz":
-        if f.shape[-1] != 3:
-            raise InputError(
-                "force: threshold_on='xyz' needs the vertical component: expected shape "
-                f"(..., 3) [N], got {tuple(f.shape)}"
-            )
         sq_threshold = sq_xy + f[..., 2] * f[..., 2]
     else:
         sq_threshold = sq_xy

@@ -30,6 +30,7 @@ __all__ = [
     "ForceInputFilter",
     "HighLevelActorCritic",
     "HighLevelConfig",
+    "LawPrior",
     "high_level_critic_layout",
     "high_level_layout",
     "high_level_observation",
@@ -126,6 +127,69 @@ def high_level_observation(
 
 
 @dataclass(frozen=True)
+class LawPrior:
+    """The admittance law on the policy's own force input, as the prior of its mean.
+
+    A policy with a prior outputs ``a' = [law(f^obs_t), 0] + residual``: the analytic
+    law (:func:`hybrid_hac.compliance.admittance.admittance_correction`, the one
+    implementation) evaluated inside the network on the observer's force that o'_t
+    holds (part ``force_observer``, trunk frame [N]), and the learned residual on top
+    (bounded by ``max_residual``). At initialisation the residual is ~0, so the policy
+    starts AT the law on its input, and PPO learns what the law does not give (below
+    the threshold, yaw, stability, effort). The law's output is cut to
+    ``max_correction`` [m/s] (direction kept); the observer's force is zero while it is
+    not healthy, so then the prior is zero too (the robot resists).
+
+    Attributes:
+        force_index: position of ``force_observer``'s first entry in o'_t.
+        alpha: threshold [N] of a fixed-impedance policy.
+        beta: impedance [N s/m] of a fixed-impedance policy.
+        impedance_index: position of ``impedance`` = [alpha, beta] in o'_t of an
+            impedance-conditioned policy (then ``alpha``, ``beta`` are unused), else None.
+        form: the law's form (``"paper"`` or ``"continuous"``).
+        threshold_on: ``"xy"`` or ``"xyz"``.
+        max_correction: bound of the law's output [m/s].
+    """
+
+    force_index: int
+    alpha: float = 10.0
+    beta: float = 10.0
+    impedance_index: int | None = None
+    form: str = "continuous"
+    threshold_on: str = "xy"
+    max_correction: float = 3.0
+
+    def __post_init__(self) -> None:
+        from hybrid_hac.compliance.admittance import AdmittanceLaw
+
+        # Validates the law's parameters (naming the bad one).
+        AdmittanceLaw(self.alpha, self.beta, self.form, self.threshold_on, self.max_correction)
+        for name in ("force_index", "impedance_index"):
+            i = getattr(self, name)
+            if i is None and name == "impedance_index":
+                continue
+            if not (isinstance(i, int) and i >= 0):
+                raise ConfigError(f"LawPrior.{name}: expected an int >= 0, got {i!r}")
+
+    def correction(self, obs: torch.Tensor) -> torch.Tensor:
+        """[B, 3] ``[law_x, law_y, 0]`` [m/s] from raw o'_t [B, D]."""
+        from hybrid_hac.compliance.admittance import law_correction_unchecked
+
+        f = obs[:, self.force_index : self.force_index + 3]
+        if self.impedance_index is None:
+            alpha, beta = self.alpha, self.beta
+        else:
+            alpha = obs[:, self.impedance_index]
+            # The caller's beta is checked where it is set; the floor keeps a zero
+            # (a robot not yet given its impedance) from dividing by zero.
+            beta = obs[:, self.impedance_index + 1].clamp_min(1e-3)
+        xy = law_correction_unchecked(
+            f, alpha, beta, self.form, self.threshold_on, self.max_correction
+        )
+        return torch.cat([xy, torch.zeros_like(xy[:, :1])], dim=1)
+
+
+@dataclass(frozen=True)
 class HighLevelConfig:
     """Sizes of the high-level networks.
 
@@ -147,6 +211,10 @@ class HighLevelConfig:
             (alpha, beta)): the law's correction is linear in 1/beta, not in beta.
             ``None``: the networks read beta as given (the session-4 conditioned
             policy).
+        law_prior: the mean is the admittance law on the policy's force input plus
+            the learned residual (:class:`LawPrior`; needs ``force_input="observer"``),
+            or ``None``: the learned residual alone (the paper; the session-8
+            policies).
     """
 
     obs_dim: int
@@ -159,6 +227,7 @@ class HighLevelConfig:
     force_filter_tau: float = 0.0
     beta_index: int | None = None
     critic_beta_index: int | None = None
+    law_prior: LawPrior | None = None
 
     def __post_init__(self) -> None:
         for name, dim in (("beta_index", self.obs_dim), ("critic_beta_index", self.critic_obs_dim)):
@@ -184,6 +253,19 @@ class HighLevelConfig:
                 f"HighLevelConfig.force_input: expected one of {FORCE_INPUTS}, "
                 f"got {self.force_input!r}"
             )
+        prior = self.law_prior
+        if prior is not None:
+            if self.force_input != "observer":
+                raise ConfigError(
+                    "HighLevelConfig.law_prior: needs force_input='observer' (the law reads "
+                    f"the observer's force in o'_t), got force_input={self.force_input!r}"
+                )
+            last = max(prior.force_index + 3, (prior.impedance_index or 0) + 2)
+            if last > self.obs_dim:
+                raise ConfigError(
+                    f"HighLevelConfig.law_prior: its indices reach {last - 1}, "
+                    f"expected <= obs_dim - 1 = {self.obs_dim - 1}"
+                )
 
 
 class ForceInputFilter(BatchLowPass):
@@ -231,7 +313,10 @@ class HighLevelActorCritic(nn.Module):
         """Mean residual [B, 3] of raw o'_t [B, obs_dim]."""
         self._check(obs, self.config.obs_dim, "high-level obs")
         raw = self.actor(self.obs_normalizer(self._admittance(obs, self.config.beta_index)))
-        return self.config.max_residual * torch.tanh(raw / self.config.max_residual)
+        mean = self.config.max_residual * torch.tanh(raw / self.config.max_residual)
+        if self.config.law_prior is not None:
+            mean = mean + self.config.law_prior.correction(obs)
+        return mean
 
     @property
     def action_std(self) -> torch.Tensor:

@@ -46,6 +46,7 @@ from hybrid_hac.rl.high_level import (
     ForceInputFilter,
     HighLevelActorCritic,
     HighLevelConfig,
+    LawPrior,
     high_level_critic_layout,
     high_level_layout,
     high_level_observation,
@@ -100,6 +101,11 @@ class HighLevelTrainConfig:
             half of the range's corrections that are large; the session-4 policy
             (uniform, beta read as given) reached 0.39 of the dedicated beta = 10
             policy's slope and 0.97 of the beta = 30 one's. Log-uniform: 30 %.
+        law_prior: the policy's mean is the admittance law (this config's alpha,
+            beta or the drawn ones, form, threshold) on its observer-force input plus
+            the learned residual (:class:`~hybrid_hac.rl.high_level.LawPrior`); needs
+            ``force_input="observer"``. Default False (the residual alone, as the
+            paper and the session-8 policies).
         admittance_input: the conditioned networks read 1/beta in beta's place
             (:class:`~hybrid_hac.rl.high_level.HighLevelConfig` ``beta_index``).
         actor_hidden: residual-policy hidden layers.
@@ -140,6 +146,7 @@ class HighLevelTrainConfig:
     beta_range: tuple[float, float] = (5.0, 50.0)
     beta_draw: Literal["uniform", "log_uniform"] = "log_uniform"
     admittance_input: bool = True
+    law_prior: bool = False
     actor_hidden: tuple[int, ...] = (128, 64)
     critic_hidden: tuple[int, ...] = (256, 128)
     init_noise_std: float = 0.3
@@ -172,6 +179,29 @@ def _beta_indices(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> dict:
         return {}
     i = env.obs_layout.slice("impedance").start + 1
     return {"beta_index": i, "critic_beta_index": env.critic_layout.slice("impedance").start + 1}
+
+
+def _law_prior(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> LawPrior | None:
+    """The network's :class:`~hybrid_hac.rl.high_level.LawPrior` (``cfg.law_prior``):
+    the reward's own law (alpha, beta or the conditioned slot, form, threshold) on the
+    ``force_observer`` part, cut at ``max_residual``."""
+    if not cfg.law_prior:
+        return None
+    if cfg.force_input != "observer":
+        raise ConfigError(
+            "law_prior: needs force_input='observer' (the law reads the observer's "
+            f"force in o'_t), got force_input={cfg.force_input!r}"
+        )
+    lay = env.obs_layout
+    return LawPrior(
+        force_index=lay.slice("force_observer").start,
+        alpha=cfg.alpha,
+        beta=cfg.beta,
+        impedance_index=lay.slice("impedance").start if cfg.conditioned else None,
+        form=cfg.form,
+        threshold_on=cfg.threshold_on,
+        max_correction=cfg.max_residual,
+    )
 
 
 class HighLevelEnv:
@@ -560,6 +590,7 @@ def train_high(
         max_residual=cfg.max_residual,
         force_input=cfg.force_input,
         force_filter_tau=cfg.force_filter_tau if cfg.force_input == "observer" else 0.0,
+        law_prior=_law_prior(cfg, env),
         **_beta_indices(cfg, env),
     )
     net = HighLevelActorCritic(net_cfg)

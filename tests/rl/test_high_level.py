@@ -390,3 +390,68 @@ def test_applied_command_stays_in_the_trained_ranges_and_the_reward_scores_the_p
     np.testing.assert_allclose(info["compliance_reward"], expect)
     np.testing.assert_allclose(env.residual, a)  # o'_{t+1} carries the policy's own a'_t
     env.env.close()
+
+
+def _without_prior(net: HighLevelActorCritic) -> HighLevelActorCritic:
+    import dataclasses
+
+    raw = HighLevelActorCritic(dataclasses.replace(net.config, law_prior=None))
+    raw.load_state_dict(net.state_dict())
+    return raw.eval()
+
+
+def test_law_prior_adds_the_law_on_the_policys_own_force_input(low_ckpt, tmp_path):
+    """With ``law_prior`` the mean is the admittance law on the force_observer slot
+    (hand-worked: continuous form, alpha 10 N, beta 10 N s/m, cut at max_residual
+    3 m/s) plus the learned residual; the checkpoint, TorchScript and ONNX graphs
+    all carry it; a conditioned policy reads (alpha, beta) from its impedance slot."""
+    from hybrid_hac.errors import ConfigError
+    from hybrid_hac.rl.export import export_high_level
+    from hybrid_hac.rl.train import load_low_level_policy
+    from hybrid_hac.robot import load_robot
+
+    latent = load_low_level_policy(low_ckpt)[0].latent_size
+    p = train_high(
+        _cfg(low_ckpt, force_input="observer", form="continuous", law_prior=True),
+        tmp_path / "p",
+        progress=False,
+    )
+    net, _ = load_high_level_policy(p)
+    prior = net.config.law_prior
+    lay = high_level_layout(latent, False, 12, "observer")
+    assert prior.force_index == lay.slice("force_observer").start and prior.beta == 10.0
+    torch.manual_seed(3)
+    x = torch.randn(5, net.config.obs_dim)
+    forces = [[30.0, 0, 0], [0, -25.0, 4.0], [5.0, 0, 0], [0, 50.0, 0], [-12.0, 16.0, 0]]
+    x[:, lay.slice("force_observer")] = torch.tensor(forces)
+    # (|f| - 10) / 10 along f, zero under 10 N, at most 3 m/s: |[-12, 16]| = 20 -> 1 m/s
+    law = torch.tensor([[2.0, 0, 0], [0, -1.5, 0], [0, 0, 0], [0, 3.0, 0], [-0.6, 0.8, 0]])
+    with torch.no_grad():
+        torch.testing.assert_close(net(x) - _without_prior(net)(x), law)
+        out = net(x)
+    files = export_high_level(net, load_robot("go1"), lay, tmp_path / "exp")
+    ts = torch.jit.load(str(files["torchscript"]))
+    torch.testing.assert_close(ts(x), out, atol=1e-5, rtol=1e-5)
+    ort = pytest.importorskip("onnxruntime")
+    sess = ort.InferenceSession(str(files["onnx"]), providers=["CPUExecutionProvider"])
+    (onnx_out,) = sess.run(None, {"obs": x.numpy()})
+    np.testing.assert_allclose(onnx_out, out.numpy(), atol=1e-5)
+
+    pc = train_high(
+        _cfg(low_ckpt, force_input="observer", form="continuous", law_prior=True, conditioned=True),
+        tmp_path / "c",
+        progress=False,
+    )
+    netc, _ = load_high_level_policy(pc)
+    layc = high_level_layout(latent, True, 12, "observer")
+    assert netc.config.law_prior.impedance_index == layc.slice("impedance").start
+    xc = torch.zeros(2, netc.config.obs_dim)
+    xc[:, layc.slice("force_observer")] = torch.tensor([[25.0, 0, 0], [25.0, 0, 0]])
+    xc[:, layc.slice("impedance")] = torch.tensor([[5.0, 20.0], [20.0, 5.0]])
+    with torch.no_grad():
+        d = netc(xc) - _without_prior(netc)(xc)
+    # (25 - 5) / 20 = 1.0 and (25 - 20) / 5 = 1.0, both along x
+    torch.testing.assert_close(d, torch.tensor([[1.0, 0, 0], [1.0, 0, 0]]))
+
+    with pytest.raises(ConfigError, match="law_prior"):
+        train_high(_cfg(low_ckpt, law_prior=True), tmp_path / "bad", progress=False)
