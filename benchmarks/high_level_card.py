@@ -91,6 +91,10 @@ def record(path: str) -> dict:
         "beta": c.get("beta"),
         "conditioned": bool(c.get("impedance_conditioned", False)),
         "low_level": c.get("low_level"),
+        "law_prior": c["network"].get("law_prior") is not None,
+        "compliance_weight": (((c.get("config") or {}).get("env") or {}).get("rewards") or {}).get(
+            "compliance"
+        ),
     }
 
 
@@ -241,24 +245,29 @@ def card(res: dict, args, rows: list[str]) -> list[str]:
         "model-based observer's trunk-frame force (`force_input = observer`; a surrogate",
         "of it in training, the real observer at run time), is warm-started by DAgger",
         "behaviour cloning toward the admittance law on the true force, then trained by",
-        "PPO with the paper's reward (compliance weight 20, continuous law form,",
+        "PPO with the paper's reward (compliance weight: the table below; continuous law form,",
         "`max_residual` 3 m/s), disturbances at their maxima (forces <= 50 N, impulses",
         "<= 1.5 m/s). The low level is frozen and gets c + a' inside the command ranges",
         "it was trained on (vx +-2, vy +-1, wz +-2; the compliance reward scores the",
         "policy's own a'). The conditioned policy draws beta log-uniformly over [5, 50]",
         "and alpha uniformly over [5, 30] N per episode; its networks read 1/beta.",
+        "A policy with the law prior outputs the admittance law on its own observer-force",
+        "input plus the learned residual (`hybrid-hac train high --law-prior`).",
         "",
         "## Checkpoints",
         "",
-        "| | samples | wall time | force input | form | (alpha, beta) | low level |",
-        "|---|---|---|---|---|---|---|",
+        "| | samples | wall time | force input | law prior | compliance weight | form "
+        "| (alpha, beta) | low level |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for key, c in res["checkpoints"].items():
         imp = "drawn per episode" if c["conditioned"] else f"({c['alpha']:g}, {c['beta']:g})"
         low = c.get("low_level") or {}
         lines.append(
             f"| {key} | {c['samples'] / 1e6:.2f} M | {c['wall_time_s'] / 60:.1f} min | "
-            f"{c['force_input']} | {c['form']} | {imp} | {Path(str(low.get('path'))).name} "
+            f"{c['force_input']} | {'yes' if c.get('law_prior') else 'no'} | "
+            f"{c.get('compliance_weight')} | {c['form']} | {imp} | "
+            f"{Path(str(low.get('path'))).name} "
             f"({(low.get('samples') or 0) / 1e6:.1f} M samples) |"
         )
     lines += ["", "## Figures of issue #7", "", *rows, ""]

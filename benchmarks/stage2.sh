@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Train the three shipped stage-two policies on a low-level checkpoint, then card them.
+#
+#   bash benchmarks/stage2.sh [LOW] [OUT]      # LOW default go1_low, OUT default runs/stage2
+#
+# The recipe of the shipped go1_high_*.pt (session 9): the observer's force in o'_t, the
+# admittance law on it as the prior of the policy's mean (--law-prior), the continuous
+# law form, compliance weight 50, 512 robots; 2 M samples for beta = 10, 3 M for
+# beta = 30, 8 M for the impedance-conditioned policy (about 4.5 / 6.5 / 19 min on the
+# 2-core VM with nothing else running). Then benchmarks/high_level_card.py on the three
+# (about 12 min), its card in OUT/card.md. Copy the policies into hybrid_hac/assets/ with
+# `python -c "from hybrid_hac.rl.train import policy_checkpoint; ..."` (see
+# docs/model_card_go1_high.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+LOW="${1:-go1_low}"
+OUT="${2:-runs/stage2}"
+mkdir -p "$OUT"
+common=(--low "$LOW" --form continuous --force-input observer --num-envs 512 --no-progress
+  --law-prior --set env.rewards.compliance=50)
+hybrid-hac train high "${common[@]}" --alpha 10 --beta 10 --samples 2000000 \
+  --out "$OUT/high_b10" >"$OUT/high_b10.log" 2>&1
+hybrid-hac train high "${common[@]}" --alpha 10 --beta 30 --samples 3000000 \
+  --out "$OUT/high_b30" >"$OUT/high_b30.log" 2>&1
+hybrid-hac train high "${common[@]}" --conditioned --samples 8000000 \
+  --out "$OUT/high_conditioned" >"$OUT/high_conditioned.log" 2>&1
+low_args=()
+[[ "$LOW" != go1_low ]] && low_args=(--low "$LOW")
+python benchmarks/high_level_card.py --b10 "$OUT/high_b10/checkpoint.pt" \
+  --b30 "$OUT/high_b30/checkpoint.pt" --conditioned "$OUT/high_conditioned/checkpoint.pt" \
+  "${low_args[@]}" --num-envs-fit 16 --num-envs-table 64 --out "$OUT/card" \
+  --card "$OUT/card.md" >"$OUT/card.log" 2>&1
+tail -n 30 "$OUT/card.log"
