@@ -137,7 +137,12 @@ class SupervisorConfig:
             before the supervisor returns to it [s].
         max_force: physical bound on an estimate's force norm [N]; above it the
             estimate is unusable.
-        max_residual_xy: bound on the policy's horizontal residual ``|a'_xy|`` [m/s].
+        max_residual_xy: bound on the policy's horizontal residual ``|a'_xy|`` [m/s]:
+            3 m/s, the bound stage two trains with (``HighLevelTrainConfig.max_residual``;
+            a law-prior policy's law part is cut there too). At 2 m/s the beta = 10
+            policy's 2.0-2.1 m/s under the compliance experiment's 30 N (the law: 2.0)
+            sent ``hac-hybrid`` to ANALYTIC for 50 % of the run instead of 24 %
+            (session 9, 32 robots).
         max_residual_yaw: bound on the policy's yaw-rate residual ``|a'_wz|`` [rad/s].
         stale_timeout: how long samples may stay not-fresh before ``SAFE`` [s].
         max_identical_samples: :class:`StreamMonitor` calls a stream frozen after this
@@ -159,7 +164,7 @@ class SupervisorConfig:
     immediate_disagreement: float = 20.0
     recovery_dwell: float = 0.5
     max_force: float = 300.0
-    max_residual_xy: float = 2.0
+    max_residual_xy: float = 3.0
     max_residual_yaw: float = 2.0
     stale_timeout: float = 0.1
     max_identical_samples: int | None = 5

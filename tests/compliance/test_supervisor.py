@@ -86,7 +86,7 @@ def test_nan_learned_estimate_leaves_learned_in_the_same_step():
         (est(20.0, healthy=False), A_PRIME, "learned estimate unhealthy"),
         (est(350.0), A_PRIME, "exceeds the bound 300.0 N"),
         (None, np.array([np.nan, 0.0, 0.0]), "policy output: holds NaN or inf"),
-        (None, np.array([1.8, 1.0, 0.0]), "|a'_xy| = 2.059 m/s exceeds the bound 2.0 m/s"),
+        (None, np.array([2.4, 2.0, 0.0]), "|a'_xy| = 3.124 m/s exceeds the bound 3.0 m/s"),
         (None, np.array([0.0, 0.0, -2.5]), "|a'_wz| = 2.500 rad/s exceeds"),
         (None, np.zeros(2), "policy output: expected shape (3,), got (2,)"),
     ],
