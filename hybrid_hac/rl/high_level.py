@@ -336,8 +336,15 @@ class HighLevelActorCritic(nn.Module):
         return a, dist.log_prob(a).sum(-1), dist.mean, dist.stddev
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic residual [B, 3] (deployment and export)."""
-        return self.action_mean(obs)
+        """Deterministic residual [B, 3] (deployment and export), each entry inside
+        ``+-max_residual`` as stage two executes it (``HighLevelEnv.step`` clips the
+        sampled action so). The mean alone is bounded that way only without a
+        :class:`LawPrior`: with one, where the law asks for more than the bound, every
+        executed action is cut to it, the reward is flat above it and PPO lets the mean
+        drift there (the session-9 beta = 10 policy: ~4.9 m/s at 50 N), so the output
+        is cut here, once for the controllers, the evaluation and the exported graphs."""
+        mr = self.config.max_residual
+        return self.action_mean(obs).clamp(-mr, mr)
 
     def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
         """Value [B]."""

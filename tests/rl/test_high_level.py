@@ -3,6 +3,8 @@ regression of the residual PPO against the admittance target, train/resume/load.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -427,8 +429,22 @@ def test_law_prior_adds_the_law_on_the_policys_own_force_input(low_ckpt, tmp_pat
     # (|f| - 10) / 10 along f, zero under 10 N, at most 3 m/s: |[-12, 16]| = 20 -> 1 m/s
     law = torch.tensor([[2.0, 0, 0], [0, -1.5, 0], [0, 0, 0], [0, 3.0, 0], [-0.6, 0.8, 0]])
     with torch.no_grad():
-        torch.testing.assert_close(net(x) - _without_prior(net)(x), law)
+        mean = net.action_mean(x)
+        torch.testing.assert_close(mean - _without_prior(net).action_mean(x), law)
         out = net(x)
+        # The deployed output is cut to +-max_residual per entry, as training executes it.
+        torch.testing.assert_close(out, mean.clamp(-3.0, 3.0))
+        # A residual of 3 tanh(0.5 / 3) = 0.4954 m/s on the law's 3 m/s: mean 3.4954, output 3.
+        biased = copy.deepcopy(net)
+        last = [m for m in biased.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+        last.weight.zero_()
+        last.bias.fill_(0.5)
+        far = x.clone()
+        far[:, lay.slice("force_observer")] = torch.tensor([0.0, 200.0, 0.0])
+        torch.testing.assert_close(
+            biased.action_mean(far)[:, 1], torch.full((5,), 3.49542), atol=1e-4, rtol=0
+        )
+        torch.testing.assert_close(biased(far)[:, 1], torch.full((5,), 3.0))
     files = export_high_level(net, load_robot("go1"), lay, tmp_path / "exp")
     ts = torch.jit.load(str(files["torchscript"]))
     torch.testing.assert_close(ts(x), out, atol=1e-5, rtol=1e-5)
@@ -449,7 +465,7 @@ def test_law_prior_adds_the_law_on_the_policys_own_force_input(low_ckpt, tmp_pat
     xc[:, layc.slice("force_observer")] = torch.tensor([[25.0, 0, 0], [25.0, 0, 0]])
     xc[:, layc.slice("impedance")] = torch.tensor([[5.0, 20.0], [20.0, 5.0]])
     with torch.no_grad():
-        d = netc(xc) - _without_prior(netc)(xc)
+        d = netc.action_mean(xc) - _without_prior(netc).action_mean(xc)
     # (25 - 5) / 20 = 1.0 and (25 - 20) / 5 = 1.0, both along x
     torch.testing.assert_close(d, torch.tensor([[1.0, 0, 0], [1.0, 0, 0]]))
 
