@@ -20,6 +20,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from hybrid_hac.compliance.admittance import AdmittanceLaw, law_correction_unchecked
 from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.estimation.surrogate import BatchLowPass
 from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
@@ -160,21 +161,17 @@ class LawPrior:
     max_correction: float = 3.0
 
     def __post_init__(self) -> None:
-        from hybrid_hac.compliance.admittance import AdmittanceLaw
-
         # Validates the law's parameters (naming the bad one).
         AdmittanceLaw(self.alpha, self.beta, self.form, self.threshold_on, self.max_correction)
-        for name in ("force_index", "impedance_index"):
-            i = getattr(self, name)
-            if i is None and name == "impedance_index":
-                continue
+        indices = {"force_index": self.force_index}
+        if self.impedance_index is not None:
+            indices["impedance_index"] = self.impedance_index
+        for name, i in indices.items():
             if not (isinstance(i, int) and i >= 0):
                 raise ConfigError(f"LawPrior.{name}: expected an int >= 0, got {i!r}")
 
     def correction(self, obs: torch.Tensor) -> torch.Tensor:
         """[B, 3] ``[law_x, law_y, 0]`` [m/s] from raw o'_t [B, D]."""
-        from hybrid_hac.compliance.admittance import law_correction_unchecked
-
         f = obs[:, self.force_index : self.force_index + 3]
         if self.impedance_index is None:
             alpha, beta = self.alpha, self.beta

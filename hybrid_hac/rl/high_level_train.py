@@ -171,6 +171,11 @@ class HighLevelTrainConfig:
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
                 raise ConfigError(f"{name}: expected 0 < low <= high, got ({lo}, {hi})")
+        if self.law_prior and self.force_input != "observer":
+            raise ConfigError(
+                "law_prior: needs force_input='observer' (the law reads the observer's "
+                f"force in o'_t), got force_input={self.force_input!r}"
+            )
 
 
 def _beta_indices(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> dict:
@@ -187,11 +192,6 @@ def _law_prior(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> LawPrior | None:
     ``force_observer`` part, cut at ``max_residual``."""
     if not cfg.law_prior:
         return None
-    if cfg.force_input != "observer":
-        raise ConfigError(
-            "law_prior: needs force_input='observer' (the law reads the observer's "
-            f"force in o'_t), got force_input={cfg.force_input!r}"
-        )
     lay = env.obs_layout
     return LawPrior(
         force_index=lay.slice("force_observer").start,
