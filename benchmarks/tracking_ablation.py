@@ -2,7 +2,8 @@
 
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
-        [--eval-only] [--shipped] [--ship] [--json FILE] [--md FILE]
+        [--init-from TRAINING_STATE] [--eval-only] [--shipped] [--ship] [--json FILE]
+        [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -17,6 +18,14 @@ judged on the tracking RMSE over the whole episode). ``--ship`` writes the four
 policies (weights and provenance, no training state) as
 ``hybrid_hac/assets/go1_low_ablation_<variant>.pt``; ``--eval-only --shipped``
 evaluates those (no training, e.g. on a fresh clone).
+
+``--init-from TRAINING_STATE`` is the cheaper study this machine can afford: the four
+variants all start from one stage-one training state (weights, optimizer, normalizer,
+curriculum, RNG: the full policy's run at that point) with the variant's switch turned
+on, and each trains ``--samples`` more (the same seed and budget for all four; the
+``full`` variant is the unchanged run continued). This measures what each estimate is
+worth to a policy that may re-learn without it for that budget, not a policy trained
+from scratch without it; the results say which study they are (``init_from``).
 """
 
 from __future__ import annotations
@@ -55,14 +64,38 @@ def _samples_of(ckpt: Path) -> int:
     return _record(ckpt)["samples"]
 
 
+def _init_from(state: Path, variant: str, ckpt: Path) -> dict:
+    """``state`` with ``variant`` switched on, as ``ckpt`` (``switch_ablation``); its
+    provenance is written to ``init.json`` beside ``ckpt`` and returned."""
+    from hybrid_hac.rl.train import switch_ablation
+
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    prov = switch_ablation(state, variant, ckpt)
+    (ckpt.parent / "init.json").write_text(json.dumps(prov, indent=2))
+    return prov
+
+
+def _init_record(ckpt: Path) -> dict | None:
+    f = ckpt.parent / "init.json"
+    return json.loads(f.read_text()) if f.exists() else None
+
+
 def train(variant: str, args) -> Path:
     out = Path(args.out) / variant
     ckpt = out / "checkpoint.pt"
     saved = Path(args.resume_from) / f"{variant}.pt" if args.resume_from else None
-    if not ckpt.exists() and saved is not None and saved.exists():
+    budget = args.samples
+    if args.init_from:
+        prov = (
+            _init_record(ckpt) if ckpt.exists() else _init_from(Path(args.init_from), variant, ckpt)
+        )
+        if prov is None:
+            raise SystemExit(f"{ckpt} exists but was not started with --init-from")
+        budget = prov["samples"] + args.samples
+    elif not ckpt.exists() and saved is not None and saved.exists():
         out.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(saved, ckpt)  # continue the committed training state
-    cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(args.samples)]
+    cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(budget)]
     if ckpt.exists():
         rec = _record(ckpt)
         if (rec["seed"], rec["num_envs"], rec["ablation"]) != (args.seed, args.num_envs, variant):
@@ -71,7 +104,7 @@ def train(variant: str, args) -> Path:
                 f"ablation {rec['ablation']} (its config wins over --seed/--num-envs)",
                 file=sys.stderr,
             )
-        if rec["samples"] >= args.samples:
+        if rec["samples"] >= budget:
             return ckpt
         cmd += ["--resume", str(ckpt)]
     else:
@@ -101,6 +134,11 @@ def main() -> None:
         help="folder of <variant>.pt training states to continue when OUT has none",
     )
     ap.add_argument("--eval-envs", type=int, default=32)
+    ap.add_argument(
+        "--init-from",
+        help="start all four from this stage-one training state; --samples is then the "
+        "budget each trains beyond it",
+    )
     ap.add_argument("--eval-only", action="store_true", help="use the checkpoints as they are")
     ap.add_argument(
         "--shipped", action="store_true", help="with --eval-only: the shipped ablation policies"
@@ -130,6 +168,12 @@ def main() -> None:
                 f"tracking ablation '{rec['ablation']}': {rec['samples']} samples, seed "
                 f"{rec['seed']}, {rec['num_envs']} robots (benchmarks/tracking_ablation.py)"
             )
+            init = _init_record(ck)
+            if init is not None:
+                note += (
+                    f"; started from the full policy's training state at {init['samples']} "
+                    f"samples ({init['path']}) with the switch on"
+                )
             policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", {"note": note})
     sc = load_scenario("tracking-ablation")
     results = {}
@@ -139,6 +183,7 @@ def main() -> None:
         )
         r = rep["controllers"]["hac-low"]
         r["samples"] = _samples_of(ck)
+        r["init_from"] = _init_record(ck) if not args.shipped else None
         results[v] = r
 
     from hybrid_hac.rl.train import ABLATIONS
@@ -168,6 +213,11 @@ def main() -> None:
         ("velocity-head RMSE (m/s)", lambda r, v: learned(r, "velocity", v), 3),
         ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
         ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
+        (
+            "of which with the switch on (M)",
+            lambda r, v: (r["samples"] - (r["init_from"] or {}).get("samples", 0)) / 1e6,
+            2,
+        ),
     ):
         vals = [_fmt(get(results[v], v), nd) for v in VARIANTS]
         lines.append(f"| {label} | " + " | ".join(vals) + " |")

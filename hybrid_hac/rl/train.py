@@ -71,6 +71,7 @@ __all__ = [
     "build_actor_critic",
     "load_low_level_policy",
     "policy_checkpoint",
+    "switch_ablation",
     "train_low",
 ]
 
@@ -458,3 +459,43 @@ def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = Non
     out.setdefault("metrics", {})
     out.update(extra or {})
     return save_checkpoint(out, dst)
+
+
+def switch_ablation(src: str | Path, variant: str, dst: str | Path) -> dict:
+    """Write the stage-one training state ``src`` as ``dst`` with ``variant`` switched on.
+
+    Resuming ``dst`` (``train_low(..., resume=dst)``, ``hybrid-hac train low --resume``)
+    continues the same run (weights, optimizer, normalizer, curriculum, simulator and
+    RNG state, sample count) with that head's output replaced by zeros and its loss
+    weight zero from the next iteration on: the network's shapes do not depend on the
+    ablation, only the config's ``ablation`` field changes. This is the fine-tuning
+    form of the paper's Fig. 5 study (every variant from one common state, the same
+    further budget and seed); an ablated head's weights stay as they were (no
+    gradient reaches them).
+
+    Args:
+        src: a stage-one training checkpoint (not a deployable policy: it needs the
+            optimizer and simulator state).
+        variant: a key of :data:`ABLATIONS`.
+        dst: where to write it (atomically).
+
+    Returns:
+        The provenance ``{"path", "samples", "iteration", "from_ablation"}`` of ``src``.
+    """
+    if variant not in ABLATIONS:
+        raise ValueError(f"variant must be one of {sorted(ABLATIONS)}, got {variant!r}")
+    ckpt = load_checkpoint(src)
+    if ckpt.get("stage") != "low":
+        raise CheckpointError(f"{src} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+    missing = [k for k in ("config", "model", "ppo", "env", "obs") if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"{src} is not a training state: it lacks {missing}")
+    prov = {
+        "path": str(src),
+        "samples": int(ckpt["samples"]),
+        "iteration": int(ckpt["iteration"]),
+        "from_ablation": ckpt["config"].get("ablation", "full"),
+    }
+    ckpt["config"]["ablation"] = variant
+    save_checkpoint(ckpt, dst)
+    return prov

@@ -100,3 +100,42 @@ def test_not_a_checkpoint(tmp_path):
         load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_switch_ablation_continues_the_run_with_the_head_frozen_and_zeroed(tmp_path):
+    """The fine-tuning ablation: a full run's state, the force head switched off, one
+    more iteration: the count goes on, the head's weights stay exactly as they were
+    (no gradient reaches them), every other part trains, and the estimate is zero."""
+    from hybrid_hac.rl.train import switch_ablation
+
+    per_iter = 8 * 8
+    first = train_low(_tiny(per_iter), tmp_path / "a", progress=False)
+    dst = tmp_path / "b" / "checkpoint.pt"
+    dst.parent.mkdir()
+    prov = switch_ablation(first, "no-force", dst)
+    assert prov == {
+        "path": str(first),
+        "samples": per_iter,
+        "iteration": 1,
+        "from_ablation": "full",
+    }
+    resumed = train_low(_tiny(2 * per_iter), tmp_path / "b", resume=dst, progress=False)
+    a, b = load_checkpoint(first), load_checkpoint(resumed)
+    assert b["config"]["ablation"] == "no-force" and b["samples"] == 2 * per_iter
+    heads = [k for k in a["model"] if k.startswith("force_head.")]
+    assert heads
+    for k in heads:
+        torch.testing.assert_close(b["model"][k], a["model"][k], rtol=0, atol=0, msg=k)
+    for k in ("velocity_head.0.weight", "encoder.0.weight", "actor.0.weight"):
+        assert not torch.equal(b["model"][k], a["model"][k]), k
+    ac, cfg, _ = load_low_level_policy(resumed)
+    _, f_hat, _ = ac.estimate(torch.randn(4, *ac.history_shape))
+    assert cfg.ablation == "no-force" and torch.equal(f_hat, torch.zeros(4, 3))
+    with pytest.raises(ValueError, match="variant must be one of"):
+        switch_ablation(first, "no-head", tmp_path / "c.pt")
+    policy = tmp_path / "policy.pt"
+    from hybrid_hac.rl.train import policy_checkpoint
+
+    policy_checkpoint(first, policy)
+    with pytest.raises(CheckpointError, match="not a training state"):
+        switch_ablation(policy, "no-vel", tmp_path / "d.pt")
