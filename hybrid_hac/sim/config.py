@@ -6,6 +6,7 @@ paper is silent the choice is legged_gym's and is said so in the field's docstri
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -242,6 +243,11 @@ class DomainRandConfig:
         inertia_scale: trunk inertia scale range.
         com_displacement: trunk COM displacement per axis [m].
         friction: ground friction coefficient range.
+        friction_skew: friction is drawn as ``lo + (hi - lo) * u ** friction_skew`` with
+            ``u`` uniform in [0, 1]: 1 is uniform (Table III); above 1 the slippery end
+            comes more often, the range unchanged (a share ``q`` of the range from ``lo``
+            is drawn with probability ``q ** (1 / friction_skew)``: at 1.5 the lowest
+            6 % of the range 15 % of the time).
         restitution: ground restitution coefficient range (mapped to the contact
             damping ratio, see :mod:`hybrid_hac.sim.randomization`).
         kp_factor: joint Kp factor range.
@@ -255,11 +261,18 @@ class DomainRandConfig:
     inertia_scale: tuple[float, float] = (0.95, 1.05)
     com_displacement: tuple[float, float] = (-0.03, 0.03)
     friction: tuple[float, float] = (0.2, 1.2)
+    friction_skew: float = 1.0
     restitution: tuple[float, float] = (0.0, 0.2)
     kp_factor: tuple[float, float] = (0.8, 1.2)
     kd_factor: tuple[float, float] = (0.8, 1.2)
     motor_strength: tuple[float, float] = (0.9, 1.1)
     action_delay: tuple[float, float] = (0.0, 0.02)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.friction_skew) and self.friction_skew > 0):
+            raise ConfigError(
+                f"domain_rand.friction_skew: expected a finite number > 0, got {self.friction_skew}"
+            )
 
 
 @dataclass(frozen=True)

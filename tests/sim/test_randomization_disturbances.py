@@ -51,6 +51,26 @@ def test_every_parameter_stays_in_and_covers_its_range():
     assert set(np.unique(d)) == {0, 1, 2, 3, 4}
 
 
+def test_friction_skew_draws_the_slippery_end_more_often_in_the_same_range():
+    """P(f <= lo + q (hi - lo)) = q ** (1 / skew): at skew 2, the lowest quarter of
+    [0.2, 1.2] (f <= 0.45) half the time, the lowest 6 % (f <= 0.26) 24.5 %; skew 1 is
+    the uniform draw of Table III, draw for draw; a skew <= 0 is an error naming it."""
+    from hybrid_hac.errors import ConfigError
+
+    idx = PRIVILEGED_PARAMS.index("friction")
+    f = sample_params(DomainRandConfig(friction_skew=2.0), 40000, np.random.default_rng(1))[:, idx]
+    assert 0.2 <= f.min() and f.max() <= 1.2
+    assert abs(np.mean(f <= 0.45) - 0.5) < 0.01
+    assert abs(np.mean(f <= 0.26) - np.sqrt(0.06)) < 0.01
+    assert abs(f.mean() - (0.2 + 1.0 / 3.0)) < 0.005  # lo + (hi - lo) E[u^2]
+    uni = sample_params(DomainRandConfig(), 1000, np.random.default_rng(2))
+    ref = np.random.default_rng(2).uniform(0.2, 1.2, size=1000)
+    np.testing.assert_array_equal(uni[:, idx], ref)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ConfigError, match=r"domain_rand\.friction_skew"):
+            DomainRandConfig(friction_skew=bad)
+
+
 def test_parameters_are_written_into_the_model():
     robot = load_robot("go1")
     m = robot.mujoco_model()
