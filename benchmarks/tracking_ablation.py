@@ -2,8 +2,8 @@
 
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
-        [--init-from TRAINING_STATE] [--eval-only] [--shipped] [--ship] [--json FILE]
-        [--md FILE]
+        [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--eval-only] [--shipped]
+        [--ship] [--json FILE] [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -135,6 +135,11 @@ def main() -> None:
     )
     ap.add_argument("--eval-envs", type=int, default=32)
     ap.add_argument(
+        "--scenario",
+        default="tracking-ablation",
+        help="the scenario to evaluate on (a name or a TOML file, e.g. a copy with another seed)",
+    )
+    ap.add_argument(
         "--init-from",
         help="start all four from this stage-one training state; --samples is then the "
         "budget each trains beyond it",
@@ -175,11 +180,15 @@ def main() -> None:
                     f"samples ({init['path']}) with the switch on"
                 )
             policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", {"note": note})
-    sc = load_scenario("tracking-ablation")
+    sc = load_scenario(args.scenario)
     results = {}
     for v, ck in ckpts.items():
         rep = run_scenario(
-            sc, ["hac-low"], Path(args.out) / v / "eval", num_envs=args.eval_envs, low=ck
+            sc,
+            ["hac-low"],
+            Path(args.out) / v / f"eval-{sc.name}-{sc.seed}",
+            num_envs=args.eval_envs,
+            low=ck,
         )
         r = rep["controllers"]["hac-low"]
         r["samples"] = _samples_of(ck)

@@ -1,0 +1,96 @@
+"""Pool ``tracking_ablation.py --json`` results of several scenario seeds into one table.
+
+    python benchmarks/ablation_seeds.py RESULT.json [RESULT.json ...] [--md FILE]
+
+Each file is one evaluation of the four variants (the same checkpoints) on one
+terrain seed of the ``tracking-ablation`` scenario (``--scenario`` a copy of it with
+``seed`` changed). One seed is one terrain tile, and the figures move with it by more
+than the variants differ, so the table gives, per variant, the mean over the seeds
+and the range ``[min, max]``; the paper's ordering is judged on the mean whole-episode
+tracking RMSE and, seed by seed, counted (how many seeds have the full policy best, and
+both estimates removed worst).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+VARIANTS = ("full", "no-vel", "no-force", "no-both")
+LABELS = {
+    "full": "L-P",
+    "no-vel": "w/o vel-est",
+    "no-force": "w/o force-est",
+    "no-both": "w/o both",
+}
+
+
+def _cell(vals: list[float | None], nd: int) -> str:
+    xs = [v for v in vals if v is not None]
+    if not xs:
+        return "n/a"
+    mean = sum(xs) / len(xs)
+    return f"{mean:.{nd}f} [{min(xs):.{nd}f}, {max(xs):.{nd}f}]"
+
+
+def pool(runs: list[dict]) -> tuple[str, dict]:
+    """``(Markdown table, ordering)`` of the runs (``tracking_ablation.py`` JSON dicts)."""
+    for r in runs:
+        missing = [v for v in VARIANTS if v not in r["results"]]
+        if missing:
+            raise SystemExit(f"a result lacks the variants {missing}")
+    phases = runs[0]["results"]["full"]["phases"]
+    lines = [
+        "| mean [min, max] over seeds | " + " | ".join(LABELS[v] for v in VARIANTS) + " |",
+        "| --- |" + " ---: |" * len(VARIANTS),
+    ]
+    for k, ph in enumerate(phases):
+        vals = {
+            v: [r["results"][v]["phases"][k].get("lin_vel_rmse") for r in runs] for v in VARIANTS
+        }
+        row = " | ".join(_cell(vals[v], 3) for v in VARIANTS)
+        lines.append(f"| {ph['start']:g}-{ph['end']:g} s tracking RMSE (m/s) | {row} |")
+    whole = {v: [r["results"][v]["tracking"]["lin_vel_rmse"] for r in runs] for v in VARIANTS}
+    surv = {v: [100.0 * r["results"][v]["survival_rate"] for r in runs] for v in VARIANTS}
+    lines.append(
+        "| whole episode tracking RMSE (m/s) | "
+        + " | ".join(_cell(whole[v], 3) for v in VARIANTS)
+        + " |"
+    )
+    lines.append("| survival (%) | " + " | ".join(_cell(surv[v], 1) for v in VARIANTS) + " |")
+    mean = {v: sum(whole[v]) / len(whole[v]) for v in VARIANTS}
+    per_seed_best = [min(VARIANTS, key=lambda v, i=i: whole[v][i]) for i in range(len(runs))]
+    per_seed_worst = [max(VARIANTS, key=lambda v, i=i: whole[v][i]) for i in range(len(runs))]
+    ordering = {
+        "seeds": len(runs),
+        "mean_best": min(mean, key=mean.get),
+        "mean_worst": max(mean, key=mean.get),
+        "seeds_full_best": per_seed_best.count("full"),
+        "seeds_both_removed_worst": per_seed_worst.count("no-both"),
+        "per_seed_best": per_seed_best,
+        "per_seed_worst": per_seed_worst,
+    }
+    return "\n".join(lines), ordering
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("results", nargs="+", help="tracking_ablation.py --json files")
+    ap.add_argument("--md", help="write the table here")
+    args = ap.parse_args()
+    runs = [json.loads(Path(f).read_text()) for f in args.results]
+    table, o = pool(runs)
+    print(table)
+    print(
+        f"\n{o['seeds']} seeds; by the mean whole-episode RMSE best: {o['mean_best']}, worst: "
+        f"{o['mean_worst']}; full best on {o['seeds_full_best']} seed(s), both removed worst "
+        f"on {o['seeds_both_removed_worst']} (per seed best {o['per_seed_best']}, worst "
+        f"{o['per_seed_worst']})"
+    )
+    if args.md:
+        Path(args.md).write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""Pooling the tracking ablation over terrain seeds (benchmarks/ablation_seeds.py)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from ablation_seeds import pool
+
+
+def _run(whole: dict, survival: dict, phase0: dict) -> dict:
+    return {
+        "results": {
+            v: {
+                "phases": [{"start": 0.0, "end": 2.0, "lin_vel_rmse": phase0[v]}],
+                "tracking": {"lin_vel_rmse": whole[v]},
+                "survival_rate": survival[v],
+            }
+            for v in whole
+        }
+    }
+
+
+def test_pool_gives_mean_and_range_and_counts_the_ordering_seed_by_seed():
+    # seed A: full best, no-both worst; seed B: no-force best, full worst.
+    a = _run(
+        {"full": 0.60, "no-vel": 0.70, "no-force": 0.65, "no-both": 0.80},
+        {"full": 0.5, "no-vel": 0.25, "no-force": 0.75, "no-both": 1.0},
+        {"full": 0.4, "no-vel": None, "no-force": 0.5, "no-both": 0.3},
+    )
+    b = _run(
+        {"full": 0.80, "no-vel": 0.70, "no-force": 0.55, "no-both": 0.62},
+        {"full": 1.0, "no-vel": 0.75, "no-force": 0.25, "no-both": 0.5},
+        {"full": 0.6, "no-vel": None, "no-force": 0.7, "no-both": 0.5},
+    )
+    table, o = pool([a, b])
+    rows = {line.split(" | ")[0]: line.split(" | ")[1:] for line in table.splitlines()}
+    # full: whole (0.60 + 0.80) / 2 = 0.70; no-both (0.80 + 0.62) / 2 = 0.71
+    assert rows["| whole episode tracking RMSE (m/s)"][0] == "0.700 [0.600, 0.800]"
+    assert rows["| whole episode tracking RMSE (m/s)"][3] == "0.710 [0.620, 0.800] |"
+    assert rows["| survival (%)"][0] == "75.0 [50.0, 100.0]"
+    assert rows["| 0-2 s tracking RMSE (m/s)"][1] == "n/a"  # no robot up in either seed
+    # means: full 0.70, no-vel 0.70, no-force 0.60, no-both 0.71
+    assert o["mean_best"] == "no-force" and o["mean_worst"] == "no-both"
+    assert o["per_seed_best"] == ["full", "no-force"]
+    assert o["per_seed_worst"] == ["no-both", "full"]
+    assert o["seeds_full_best"] == 1 and o["seeds_both_removed_worst"] == 1
