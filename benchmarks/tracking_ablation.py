@@ -3,7 +3,7 @@
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
         [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--eval-only] [--shipped]
-        [--ship] [--json FILE] [--md FILE]
+        [--ship] [--no-eval] [--json FILE] [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -19,7 +19,8 @@ policies (weights and provenance, no training state) as
 ``hybrid_hac/assets/go1_low_ablation_<variant>.pt``; ``--eval-only --shipped``
 evaluates those (no training, e.g. on a fresh clone).
 
-``--init-from TRAINING_STATE`` is the cheaper study this machine can afford: the four
+``--init-from TRAINING_STATE`` (whose seed and robot count win over ``--seed`` and
+``--num-envs``) is the cheaper study this machine can afford: the four
 variants all start from one stage-one training state (weights, optimizer, normalizer,
 curriculum, RNG: the full policy's run at that point) with the variant's switch turned
 on, and each trains ``--samples`` more (the same seed and budget for all four; the
@@ -57,6 +58,7 @@ def _record(ckpt: Path) -> dict:
         "seed": cfg.get("seed"),
         "num_envs": (cfg.get("env") or {}).get("num_envs"),
         "ablation": cfg.get("ablation"),
+        "init_from": c.get("init_from"),  # a shipped policy's record of --init-from
     }
 
 
@@ -98,7 +100,8 @@ def train(variant: str, args) -> Path:
     cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(budget)]
     if ckpt.exists():
         rec = _record(ckpt)
-        if (rec["seed"], rec["num_envs"], rec["ablation"]) != (args.seed, args.num_envs, variant):
+        mismatch = (rec["seed"], rec["num_envs"]) != (args.seed, args.num_envs)
+        if rec["ablation"] != variant or (mismatch and not args.init_from):
             print(
                 f"{ckpt}: continuing a run of seed {rec['seed']}, {rec['num_envs']} robots, "
                 f"ablation {rec['ablation']} (its config wins over --seed/--num-envs)",
@@ -149,6 +152,7 @@ def main() -> None:
         "--shipped", action="store_true", help="with --eval-only: the shipped ablation policies"
     )
     ap.add_argument("--ship", action="store_true", help="write the policies into the assets")
+    ap.add_argument("--no-eval", action="store_true", help="stop after training (and --ship)")
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--md", help="write the Markdown table here")
     args = ap.parse_args()
@@ -179,7 +183,10 @@ def main() -> None:
                     f"; started from the full policy's training state at {init['samples']} "
                     f"samples ({init['path']}) with the switch on"
                 )
-            policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", {"note": note})
+            extra = {"note": note, "init_from": init}
+            policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", extra)
+    if args.no_eval:
+        return
     sc = load_scenario(args.scenario)
     results = {}
     for v, ck in ckpts.items():
@@ -192,7 +199,7 @@ def main() -> None:
         )
         r = rep["controllers"]["hac-low"]
         r["samples"] = _samples_of(ck)
-        r["init_from"] = _init_record(ck) if not args.shipped else None
+        r["init_from"] = _init_record(ck) if not args.shipped else _record(ck)["init_from"]
         results[v] = r
 
     from hybrid_hac.rl.train import ABLATIONS
