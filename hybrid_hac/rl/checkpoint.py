@@ -109,8 +109,13 @@ def save_checkpoint(obj: dict, path: str | os.PathLike) -> Path:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """Load a checkpoint with ``torch.load(weights_only=True)``."""
+def load_checkpoint(path: str | os.PathLike, stage: str | None = None) -> dict:
+    """Load a checkpoint with ``torch.load(weights_only=True)``.
+
+    Args:
+        stage: when given (``"low"``, ``"high"``), a checkpoint of another stage is a
+            :class:`CheckpointError` naming both.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
@@ -124,6 +129,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise CheckpointError(
             f"{path} has format {ckpt['format_version']}; this code reads up to {FORMAT_VERSION}"
         )
+    if stage is not None and ckpt.get("stage") != stage:
+        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not {stage!r}")
     return ckpt
 
 
@@ -138,9 +145,7 @@ def resume_config(path, stage: str, config_cls, cfg):
     """
     from hybrid_hac.config import from_dict, replace, to_dict
 
-    ckpt = load_checkpoint(path)
-    if ckpt.get("stage") != stage:
-        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not {stage!r}")
+    ckpt = load_checkpoint(path, stage)
     saved = from_dict(config_cls, ckpt["config"])
     new_keys = _missing_keys(ckpt["config"], to_dict(saved))
     if new_keys:

@@ -363,12 +363,9 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     ``config.force_input``), ``alpha``, ``beta``, ``form``, ``layouts``.
     """
     from hybrid_hac.config import from_dict
-    from hybrid_hac.errors import CheckpointError
     from hybrid_hac.rl.checkpoint import load_checkpoint
 
-    ckpt = load_checkpoint(path)
-    if ckpt.get("stage") != "high":
-        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not 'high'")
+    ckpt = load_checkpoint(path, "high")
     net = HighLevelActorCritic(from_dict(HighLevelConfig, ckpt["network"]))
     net.load_state_dict(ckpt["model"])
     net.eval()

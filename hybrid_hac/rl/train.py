@@ -427,9 +427,7 @@ class _StopFlag:
 
 def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelConfig, dict]:
     """Load a low-level checkpoint's policy (eval mode), its config and metadata."""
-    ckpt = load_checkpoint(path)
-    if ckpt.get("stage") != "low":
-        raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+    ckpt = load_checkpoint(path, "low")
     if "config" not in ckpt or "model" not in ckpt:
         raise CheckpointError(f"{path} lacks its config or model weights")
     cfg = from_dict(LowLevelConfig, ckpt["config"])
@@ -484,9 +482,7 @@ def switch_ablation(src: str | Path, variant: str, dst: str | Path) -> dict:
     """
     if variant not in ABLATIONS:
         raise ValueError(f"variant must be one of {sorted(ABLATIONS)}, got {variant!r}")
-    ckpt = load_checkpoint(src)
-    if ckpt.get("stage") != "low":
-        raise CheckpointError(f"{src} is a {ckpt.get('stage')!r} checkpoint, not 'low'")
+    ckpt = load_checkpoint(src, "low")
     missing = [k for k in ("config", "model", "ppo", "env", "obs") if k not in ckpt]
     if missing:
         raise CheckpointError(f"{src} is not a training state: it lacks {missing}")

@@ -100,6 +100,13 @@ def test_not_a_checkpoint(tmp_path):
         load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+    other = tmp_path / "high.pt"
+    save_checkpoint({"stage": "high"}, other)
+    assert load_checkpoint(other, "high")["stage"] == "high"
+    with pytest.raises(CheckpointError, match="is a 'high' checkpoint, not 'low'"):
+        load_checkpoint(other, "low")
+    with pytest.raises(CheckpointError, match="is a 'high' checkpoint, not 'low'"):
+        load_low_level_policy(other)
 
 
 def test_switch_ablation_continues_the_run_with_the_head_frozen_and_zeroed(tmp_path):
