@@ -17,13 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-VARIANTS = ("full", "no-vel", "no-force", "no-both")
-LABELS = {
-    "full": "L-P",
-    "no-vel": "w/o vel-est",
-    "no-force": "w/o force-est",
-    "no-both": "w/o both",
-}
+from tracking_ablation import LABELS, VARIANTS
 
 
 def _cell(vals: list[float | None], nd: int) -> str:

@@ -47,8 +47,14 @@ LABELS = {
 }
 
 
+def _init_record(ckpt: Path) -> dict | None:
+    f = ckpt.parent / "init.json"
+    return json.loads(f.read_text()) if f.exists() else None
+
+
 def _record(ckpt: Path) -> dict:
-    """How a checkpoint was trained: samples, seed, robots, ablation (its own config)."""
+    """How a checkpoint was trained: samples, seed, robots, ablation (its own config), and
+    the ``--init-from`` provenance (a shipped policy's own, or the run's ``init.json``)."""
     from hybrid_hac.rl.checkpoint import load_checkpoint
 
     c = load_checkpoint(ckpt)
@@ -58,12 +64,8 @@ def _record(ckpt: Path) -> dict:
         "seed": cfg.get("seed"),
         "num_envs": (cfg.get("env") or {}).get("num_envs"),
         "ablation": cfg.get("ablation"),
-        "init_from": c.get("init_from"),  # a shipped policy's record of --init-from
+        "init_from": c.get("init_from") or _init_record(ckpt),
     }
-
-
-def _samples_of(ckpt: Path) -> int:
-    return _record(ckpt)["samples"]
 
 
 def _init_from(state: Path, variant: str, ckpt: Path) -> dict:
@@ -75,11 +77,6 @@ def _init_from(state: Path, variant: str, ckpt: Path) -> dict:
     prov = switch_ablation(state, variant, ckpt)
     (ckpt.parent / "init.json").write_text(json.dumps(prov, indent=2))
     return prov
-
-
-def _init_record(ckpt: Path) -> dict | None:
-    f = ckpt.parent / "init.json"
-    return json.loads(f.read_text()) if f.exists() else None
 
 
 def train(variant: str, args) -> Path:
@@ -177,7 +174,7 @@ def main() -> None:
                 f"tracking ablation '{rec['ablation']}': {rec['samples']} samples, seed "
                 f"{rec['seed']}, {rec['num_envs']} robots (benchmarks/tracking_ablation.py)"
             )
-            init = _init_record(ck)
+            init = rec["init_from"]
             if init is not None:
                 note += (
                     f"; started from the full policy's training state at {init['samples']} "
@@ -198,8 +195,8 @@ def main() -> None:
             low=ck,
         )
         r = rep["controllers"]["hac-low"]
-        r["samples"] = _samples_of(ck)
-        r["init_from"] = _init_record(ck) if not args.shipped else _record(ck)["init_from"]
+        rec = _record(ck)
+        r["samples"], r["init_from"] = rec["samples"], rec["init_from"]
         results[v] = r
 
     from hybrid_hac.rl.train import ABLATIONS

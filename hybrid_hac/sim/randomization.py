@@ -46,16 +46,13 @@ def nominal_params() -> np.ndarray:
 
 def sample_params(cfg: DomainRandConfig, n: int, rng: np.random.Generator) -> np.ndarray:
     """Draw ``[n, 11]`` parameters in their ranges (nominal when disabled): uniformly,
-    except friction under ``cfg.friction_skew != 1`` (see :class:`DomainRandConfig`)."""
+    friction skewed by ``cfg.friction_skew`` (1: uniform; see :class:`DomainRandConfig`)."""
     p = np.tile(nominal_params(), (n, 1))
     if not cfg.enabled:
         return p
     u = lambda r, size=n: rng.uniform(r[0], r[1], size=size)
-    if cfg.friction_skew == 1.0:
-        p[:, _IDX["friction"]] = u(cfg.friction)
-    else:
-        lo, hi = cfg.friction
-        p[:, _IDX["friction"]] = lo + (hi - lo) * rng.uniform(0.0, 1.0, size=n) ** cfg.friction_skew
+    lo, hi = cfg.friction  # u ** 1 is u: skew 1 is the uniform draw, draw for draw
+    p[:, _IDX["friction"]] = lo + (hi - lo) * rng.uniform(0.0, 1.0, size=n) ** cfg.friction_skew
     p[:, _IDX["restitution"]] = u(cfg.restitution)
     p[:, _IDX["trunk_mass_delta"]] = u(cfg.trunk_mass)
     for k in ("com_x", "com_y", "com_z"):
