@@ -3,12 +3,13 @@
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
         [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--eval-only] [--shipped]
-        [--ship] [--no-eval] [--json FILE] [--md FILE]
+        [--ship] [--no-eval] [--set KEY=VALUE ...] [--json FILE] [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
 --ablation VARIANT --samples N --num-envs E --seed S --out OUT/VARIANT`` in its own
-process, one after the other, with the default configuration otherwise; then runs the
+process, one after the other, with the default configuration otherwise (``--set
+KEY=VALUE``, repeatable, is passed to all four alike; a resumed run keeps it); then runs the
 shipped ``tracking-ablation`` scenario (1.5 m/s on rough ground, +2.5 m/s impulse at
 2 s, -30 N from 5 to 8 s) for each checkpoint with the ``hac-low`` controller and
 prints, per phase, the velocity-tracking RMSE and the learned heads' force and
@@ -109,6 +110,8 @@ def train(variant: str, args) -> Path:
         cmd += ["--resume", str(ckpt)]
     else:
         cmd += ["--ablation", variant, "--num-envs", str(args.num_envs), "--seed", str(args.seed)]
+    for override in args.set:
+        cmd += ["--set", override]  # on every call: a resumed run keeps it either way
     cmd += ["--out", str(out), "--no-progress"]
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "train.log", "a") as log:
@@ -132,6 +135,13 @@ def main() -> None:
         "--resume-from",
         default="checkpoints/ablation",
         help="folder of <variant>.pt training states to continue when OUT has none",
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override passed to every variant's `hybrid-hac train low` (repeatable)",
     )
     ap.add_argument("--eval-envs", type=int, default=32)
     ap.add_argument(
