@@ -20,8 +20,12 @@ Two forms are offered (``form``):
 
 Threshold choice (``threshold_on``): the paper switches its reward on the full 3D
 norm ``||f||`` but builds the target from ``f_xy``. We default to ``"xy"``: the
-threshold is on ``|f_xy|``, the plane the law acts in, so a purely vertical load (a
-payload, a hand pressing down) never produces a horizontal correction. ``"xyz"``
+threshold is on ``|f_xy|``, the plane the law acts in, so a load along the trunk's
+z axis (a payload, a hand pressing down on a level trunk) never produces a
+horizontal correction. (On a tilted trunk a world-vertical load has a trunk-frame
+horizontal part, ``|f| sin(pitch)``: 40 N at 20 deg is 13.7 N along x, above
+``alpha = 10``. The law acts on what it is given; the controller gives it the
+trunk-frame force, the frame of the command.) ``"xyz"``
 reproduces the paper's switch. Note what ``"xyz"`` does with the paper form: a
 force with ``||f|| > alpha`` but a small ``|f_xy|`` gets a correction of at least
 ``alpha / beta`` along the (noise-dominated) direction of ``f_xy``; with the
@@ -30,7 +34,8 @@ identical. A force with ``f_xy = 0`` exactly gets no correction in every case.
 
 Frames: the law is frame-agnostic in the horizontal plane; it returns the
 correction in the frame the force is given in. The low-level policy's command is in
-the trunk (yaw) frame, so the controller passes ``force_body``.
+the trunk frame (its velocity is tracked in the trunk frame in training), so the
+controller passes ``force_body``.
 
 Every function here accepts NumPy arrays and torch tensors (any device, autograd
 kept) through the same code: only operators, indexing, ``.sum`` and ``where`` are
@@ -380,10 +385,20 @@ class AdmittanceLaw:
 
 
 def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
-    """``residual`` cut so that ``command + residual`` is inside ``limits`` ((3, 2)
-    ranges, or ``None``: unchanged); the command itself is not changed. Shapes
-    ``[..., 3]``."""
+    """``residual`` cut so that ``command + residual`` stays inside ``limits`` ((3, 2)
+    ranges, or ``None``: unchanged). The command itself is the user's and is not
+    changed: where it is already outside a range, the residual may bring it back
+    toward the range but never pushes it further out (a zero residual stays zero).
+    Shapes ``[..., 3]``.
+
+    >>> limit_residual(np.array([1.5, 0, 0]), np.array([1.0, 0, 0]), [(-1, 2)] * 3)
+    array([0.5, 0. , 0. ])
+    >>> limit_residual(np.array([2.5, 0, 0]), np.zeros(3), [(-1, 2)] * 3)
+    array([0., 0., 0.])
+    """
     if limits is None:
         return residual
     lim = np.asarray(limits, dtype=np.float64)
-    return np.clip(command + residual, lim[:, 0], lim[:, 1]) - command
+    lo = np.minimum(lim[:, 0] - command, 0.0)
+    hi = np.maximum(lim[:, 1] - command, 0.0)
+    return np.clip(residual, lo, hi)

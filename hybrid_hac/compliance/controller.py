@@ -25,6 +25,7 @@ One step, in order:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,11 @@ from hybrid_hac.compliance.supervisor import (
     SupervisorConfig,
 )
 from hybrid_hac.errors import CheckpointError, InputError
-from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
+from hybrid_hac.estimation.external_force_observer import (
+    OBSERVER_GAIN,
+    OBSERVER_MU,
+    ExternalForceObserver,
+)
 from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
 from hybrid_hac.rl.checkpoint import resolve_checkpoint
@@ -50,9 +55,18 @@ from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.config import CommandConfig
 from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 
-__all__ = ["ControlOutput", "ControllerConfig", "HybridController", "limit_residual"]
+__all__ = [
+    "ControlOutput",
+    "ControllerConfig",
+    "HybridController",
+    "align_with_high_level",
+    "limit_residual",
+]
 
 log = logging.getLogger(__name__)
+
+_TRAINED_LAW = ("form", "threshold_on")
+_TRAINED_IMPEDANCE = ("alpha", "beta")
 
 
 @dataclass(frozen=True)
@@ -63,19 +77,25 @@ class ControllerConfig:
         alpha: force threshold of the admittance law [N].
         beta: virtual impedance [N s/m]; the law's slope is 1/beta.
         form: ``"paper"`` (jumps at the threshold) or ``"continuous"``.
+        threshold_on: ``"xy"`` (|f_xy| against alpha) or ``"xyz"`` (the paper's |f|).
         max_correction: bound on |a'_xy| of the law [m/s] (``None``: unbounded).
+            With a high-level policy, ``alpha``/``beta`` (a dedicated policy's),
+            ``form`` and ``threshold_on`` are the law it was trained against: see
+            :func:`align_with_high_level`, which :meth:`HybridController.from_pretrained`
+            applies.
         dt: control period [s] (50 Hz).
         action_scale: q* = q_default + action_scale * a [rad] (as in training).
         clip_actions: actions are clipped to +-clip_actions.
         clock_frequency: f of the clock signal [Hz] (as in training).
-        observer_gain: momentum-observer gain [1/s].
+        observer_gain: momentum-observer gain [1/s] (the observer's default).
         observer_substeps: sensor samples the observer gets per control period: the
             one :meth:`HybridController.step` takes plus ``observer_substeps - 1``
             earlier ones passed as ``intermediate`` (a driver with a 200 Hz state
             stream: 4). The observer runs at ``dt / observer_substeps``; at 50 Hz
             alone it misses what happens within a 20 ms interval (on a trotting Go1
             in MuJoCo: 7-13 N RMS at 50 Hz against 1.3-1.5 N at 200 Hz).
-        friction_coefficient: ground friction of the observer's contact QP.
+        friction_coefficient: ground friction of the observer's contact QP (the
+            observer's default).
         safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
         safe_kd: joint damping in SAFE mode [N m s/rad].
         inference: how the policies run at batch 1: ``"onnx"`` (ONNX Runtime, one
@@ -91,21 +111,22 @@ class ControllerConfig:
             (+-1 m/s): under the cable-pulley's 44 N pull an uncut residual asked for
             1.5 m/s sideways and every robot fell.
         apply_residual: add the residual to the command (the deployed behaviour);
-            False computes and reports it but walks on the user's command (an
-            evaluation that records the correction only).
+            False computes and reports it, uncut by ``command_limits``, but walks on
+            the user's command (an evaluation that records the correction only).
     """
 
     alpha: float = 10.0
     beta: float = 10.0
     form: Literal["paper", "continuous"] = "paper"
+    threshold_on: Literal["xy", "xyz"] = "xy"
     max_correction: float | None = 1.5
     dt: float = 0.02
     action_scale: float = 0.25
     clip_actions: float = 10.0
     clock_frequency: float = 2.5
-    observer_gain: float = 20.0
+    observer_gain: float = OBSERVER_GAIN
     observer_substeps: int = 1
-    friction_coefficient: float = 0.6
+    friction_coefficient: float = OBSERVER_MU
     safe_kp: float = 10.0
     safe_kd: float = 2.0
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
@@ -114,6 +135,47 @@ class ControllerConfig:
         default_factory=lambda: CommandConfig().ranges
     )
     apply_residual: bool = True
+
+
+def align_with_high_level(
+    config: ControllerConfig, meta: dict, warn: bool = True
+) -> ControllerConfig:
+    """``config`` with the admittance law a high-level checkpoint was trained against.
+
+    The analytic fallback must be the learned policy's own target law, or every switch
+    between ``LEARNED`` and ``ANALYTIC`` jumps the command (at 15 N a b10 policy trained
+    on the continuous law gives 0.5 m/s; the paper form at the same (10, 10) 2.5 m/s).
+    ``form`` and ``threshold_on`` are facts of every checkpoint's training; ``alpha``
+    and ``beta`` are those of a dedicated policy (an impedance-conditioned one takes
+    them as inputs: the config's are kept).
+
+    Args:
+        config: the requested settings.
+        meta: :func:`~hybrid_hac.rl.high_level.load_high_level_policy`'s metadata
+            (``impedance_conditioned``, ``alpha``, ``beta``, ``form``,
+            ``threshold_on``; a missing key leaves the config's value).
+        warn: log a warning for every setting replaced (an explicit config that
+            disagrees with the checkpoint); False logs at info level.
+
+    Returns:
+        the config with those settings replaced.
+    """
+    keys = _TRAINED_LAW
+    if not meta.get("impedance_conditioned", False):
+        keys = keys + _TRAINED_IMPEDANCE
+    changes = {
+        k: meta[k] for k in keys if meta.get(k) is not None and getattr(config, k) != meta[k]
+    }
+    for k, v in changes.items():
+        log.log(
+            logging.WARNING if warn else logging.INFO,
+            "ControllerConfig.%s: %r replaced by %r, the law the high-level policy was trained "
+            "against (its analytic fallback must be the same law)",
+            k,
+            getattr(config, k),
+            v,
+        )
+    return dataclasses.replace(config, **changes) if changes else config
 
 
 @dataclass(frozen=True)
@@ -125,7 +187,8 @@ class ControlOutput:
         kp, kd: (12,) PD gains to apply with them.
         action: (12,) low-level policy action a_t (zeros in SAFE).
         command: (3,) the user's command c_t.
-        residual: (3,) a'_t actually applied.
+        residual: (3,) a'_t applied (with ``apply_residual=False``: computed, not
+            applied, and not cut by ``command_limits``).
         final_command: (3,) c*_t = c_t + a'_t.
         learned: the learned estimate (from l_{t-1}), or None.
         observer: the model-based estimate.
@@ -184,6 +247,10 @@ class HybridController:
                 f"{self.layout.size} ({self.layout.signature()})"
             )
         self.history_length = hist_len
+        if self.high is not None:
+            from hybrid_hac.rl.high_level import check_low_level_pairing
+
+            check_low_level_pairing(self.high, impedance_conditioned, self.low)
         self._infer_low, self._infer_high = _inference_functions(
             self.low, self.high, hist_len, obs_dim, self._high_obs_dim(), cfg.inference
         )
@@ -214,28 +281,51 @@ class HybridController:
         config: ControllerConfig | None = None,
         robot: str = "go1",
     ) -> HybridController:
-        """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path."""
+        """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path.
+
+        With a high-level checkpoint the admittance law (the analytic fallback) is the
+        one it was trained against (:func:`align_with_high_level`; settings of an
+        explicit ``config`` that disagree are replaced with a warning).
+        """
         from hybrid_hac.rl.train import load_low_level_policy
 
         low_path = resolve_checkpoint(low, what="low-level")
-        low_policy, _, _ = load_low_level_policy(low_path)
+        low_policy, _, low_meta = load_low_level_policy(low_path)
         high_policy = None
         conditioned = False
         if high is not None:
-            from hybrid_hac.rl.high_level import load_high_level_policy
+            from hybrid_hac.rl.high_level import check_low_level_pairing, load_high_level_policy
 
             high_policy, meta = load_high_level_policy(resolve_checkpoint(high, what="high-level"))
             conditioned = bool(meta.get("impedance_conditioned", False))
+            check_low_level_pairing(high_policy, conditioned, low_policy, meta, low_meta)
+            config = align_with_high_level(config or ControllerConfig(), meta, config is not None)
         return cls(load_robot(robot), low_policy, high_policy, config, conditioned)
 
     def set_impedance(self, alpha: float, beta: float, form: str | None = None) -> None:
-        """Change (alpha, beta) live (the analytic law and a conditioned policy)."""
-        self.law = AdmittanceLaw(
+        """Change (alpha, beta) live: the analytic law and an impedance-conditioned
+        policy's inputs. A dedicated high-level policy keeps the impedance it was
+        trained with (only the fallback changes; logged as a warning)."""
+        law = AdmittanceLaw(
             alpha=alpha,
             beta=beta,
             form=form or self.config.form,
+            threshold_on=self.config.threshold_on,
             max_correction=self.config.max_correction,
         )
+        if (
+            self.high is not None
+            and not self.conditioned
+            and hasattr(self, "law")
+            and (law.alpha, law.beta, law.form) != (self.law.alpha, self.law.beta, self.law.form)
+        ):
+            log.warning(
+                "set_impedance(%s, %s): the high-level policy is not impedance-conditioned; "
+                "only the analytic fallback changes (the learned policy keeps its trained law)",
+                alpha,
+                beta,
+            )
+        self.law = law
 
     def reset(self) -> None:
         """Start over (a new episode): histories, estimators, supervisor."""
@@ -278,7 +368,9 @@ class HybridController:
             intermediate: the ``observer_substeps - 1`` samples since the previous
                 step, oldest first (the observer only; none when
                 ``observer_substeps == 1``). A bad one makes the observer's estimate
-                unhealthy for a while, as a bad ``sample`` does.
+                unhealthy for a while, as a bad ``sample`` does. Fewer are a gap the
+                observer bridges (its next interval is longer); of more, the oldest
+                surplus ones are dropped; either is noted in ``reason``.
 
         Raises:
             InputError: only for wrong shapes (a programming error); bad values in the
@@ -288,6 +380,17 @@ class HybridController:
         self._check_shapes(sample, command)
         cfg = self.config
         t = self.t
+        intermediate = list(intermediate)
+        expected = cfg.observer_substeps - 1
+        gap_note = ""
+        if len(intermediate) != expected:
+            # A jittery stream is a fault, not an error: the observer bridges the gap
+            # (missing samples widen its next interval; surplus old ones are dropped).
+            gap_note = f"intermediate: {len(intermediate)} samples, expected {expected}"
+            log.debug("t=%.3f s: %s", t, gap_note)
+            missing = expected - len(intermediate)
+            intermediate = intermediate[-expected:] if expected else []
+            self.observer.skip(abs(missing))
         problems = sample.problems()
         command_ok = bool(np.isfinite(command).all())
         if not command_ok:
@@ -295,11 +398,6 @@ class HybridController:
         sample_ok = not problems
         fresh = self.monitor.update(sample).fresh if sample_ok else False
 
-        if len(intermediate) != cfg.observer_substeps - 1:
-            raise InputError(
-                f"HybridController.step: intermediate: expected {cfg.observer_substeps - 1} "
-                f"samples (observer_substeps - 1), got {len(intermediate)}"
-            )
         for s in intermediate:
             self.observer.update(s)
         observer_est = self.observer.update(sample)
@@ -322,8 +420,11 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
-        residual = limit_residual(command, residual, cfg.command_limits)
-        final_command = command + residual if cfg.apply_residual else command
+        if cfg.apply_residual:
+            residual = limit_residual(command, residual, cfg.command_limits)
+            final_command = command + residual
+        else:
+            final_command = command
 
         kp = np.full(12, self.robot.kp)
         kd = np.full(12, self.robot.kd)
@@ -369,6 +470,8 @@ class HybridController:
         self.last_residual = proposal if learned else residual
         if not command_ok:
             reason = f"command not finite (zero used); {reason}"
+        if gap_note:
+            reason = f"{reason}; {gap_note}"
         self.t = t + cfg.dt
         return ControlOutput(
             joint_targets=targets,

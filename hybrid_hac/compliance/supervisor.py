@@ -24,9 +24,10 @@ Rules (``cfg`` is :class:`SupervisorConfig`):
    ``cfg.stale_timeout``, then ``SAFE``.
 2. An estimate is *usable* when it is present, ``healthy``, finite, and its force
    norm is at most ``cfg.max_force``. The policy output is *usable* when present,
-   of shape (3,), finite, ``|a'_xy| <= cfg.max_residual_xy`` and
-   ``|a'_wz| <= cfg.max_residual_yaw``. ``policy_output=None`` means "no learned
-   policy": the best mode is then ``ANALYTIC`` (that is not a fault).
+   of shape (3,), finite, ``|a'_x|, |a'_y| <= cfg.max_residual_xy`` and
+   ``|a'_wz| <= cfg.max_residual_yaw`` (the box stage two trains in).
+   ``policy_output=None`` means "no learned policy": the best mode is then
+   ``ANALYTIC`` (that is not a fault).
 3. ``LEARNED`` needs a usable learned estimate and a usable policy output; losing
    either leaves ``LEARNED`` in the same step.
 4. Cross-check: when both estimates are usable their disagreement
@@ -137,13 +138,15 @@ class SupervisorConfig:
             before the supervisor returns to it [s].
         max_force: physical bound on an estimate's force norm [N]; above it the
             estimate is unusable.
-        max_residual_xy: bound on the policy's horizontal residual ``|a'_xy|`` [m/s]:
-            3 m/s, the bound stage two trains with (``HighLevelTrainConfig.max_residual``;
-            a law-prior policy's law part is cut there too). At 2 m/s the beta = 10
-            policy's 2.0-2.1 m/s under the compliance experiment's 30 N (the law: 2.0)
-            sent ``hac-hybrid`` to ANALYTIC for 50 % of the run instead of 24 %
-            (session 9, 32 robots).
-        max_residual_yaw: bound on the policy's yaw-rate residual ``|a'_wz|`` [rad/s].
+        max_residual_xy: bound on each horizontal entry of the policy's residual,
+            ``|a'_x|`` and ``|a'_y|`` [m/s]: 3 m/s, the box stage two trains in (each
+            entry cut to ``HighLevelTrainConfig.max_residual``, as the deployed
+            network's output is; a law-prior policy's law part is cut there too). At
+            2 m/s the beta = 10 policy's 2.0-2.1 m/s under the compliance experiment's
+            30 N (the law: 2.0) sent ``hac-hybrid`` to ANALYTIC for 50 % of the run
+            instead of 24 % (session 9, 32 robots).
+        max_residual_yaw: bound on the policy's yaw-rate residual ``|a'_wz|`` [rad/s]
+            (3, the same box).
         stale_timeout: how long samples may stay not-fresh before ``SAFE`` [s].
         max_identical_samples: :class:`StreamMonitor` calls a stream frozen after this
             many consecutive samples bit-identical to their predecessor (``None``:
@@ -165,7 +168,7 @@ class SupervisorConfig:
     recovery_dwell: float = 0.5
     max_force: float = 300.0
     max_residual_xy: float = 3.0
-    max_residual_yaw: float = 2.0
+    max_residual_yaw: float = 3.0
     stale_timeout: float = 0.1
     max_identical_samples: int | None = 5
     dt: float = 0.02
@@ -280,9 +283,11 @@ def _policy_problem(a_prime: np.ndarray, cfg: SupervisorConfig) -> str | None:
         return f"expected shape (3,), got {arr.shape}"
     if not np.isfinite(arr).all():
         return "holds NaN or inf"
-    xy = float(np.hypot(arr[0], arr[1]))
-    if xy > cfg.max_residual_xy:
-        return f"|a'_xy| = {xy:.3f} m/s exceeds the bound {cfg.max_residual_xy} m/s"
+    for i, axis in enumerate("xy"):
+        if abs(arr[i]) > cfg.max_residual_xy:
+            return (
+                f"|a'_{axis}| = {abs(arr[i]):.3f} m/s exceeds the bound {cfg.max_residual_xy} m/s"
+            )
     if abs(arr[2]) > cfg.max_residual_yaw:
         return f"|a'_wz| = {abs(arr[2]):.3f} rad/s exceeds the bound {cfg.max_residual_yaw} rad/s"
     return None
@@ -567,7 +572,10 @@ class StreamMonitor:
         if last is None:
             self._identical = 0
             return StreamStatus(True, True, 0)
-        advanced = bool(sample.timestamp > last.timestamp)
+        if sample.timestamp is None or last.timestamp is None:
+            advanced = True  # no clock: the contents alone tell a frozen stream
+        else:
+            advanced = bool(sample.timestamp > last.timestamp)
         same = all(
             np.array_equal(np.asarray(getattr(sample, n)), np.asarray(getattr(last, n)))
             for n in _STREAM_FIELDS

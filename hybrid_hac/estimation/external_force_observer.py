@@ -65,6 +65,8 @@ from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
 from hybrid_hac.robot import RobotModel
 
 __all__ = [
+    "OBSERVER_GAIN",
+    "OBSERVER_MU",
     "AttitudeFilter",
     "ExternalForceObserver",
     "env_proprio_samples",
@@ -74,6 +76,12 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+OBSERVER_GAIN = 40.0
+"""Default momentum-observer gain [1/s] (the observer and the deployed controller)."""
+OBSERVER_MU = 1.0
+"""Default friction coefficient of the observer's contact QP (the observer and the
+deployed controller)."""
 
 _FIELDS: tuple[tuple[str, int], ...] = (
     ("joint_pos", 12),
@@ -222,8 +230,8 @@ class ExternalForceObserver:
         self,
         robot: RobotModel,
         dt: float,
-        gain: float = 40.0,
-        mu: float = 1.0,
+        gain: float = OBSERVER_GAIN,
+        mu: float = OBSERVER_MU,
         strict: bool = True,
         friction_model: bool = True,
         friction_eps: float = 0.05,
@@ -419,7 +427,7 @@ class ExternalForceObserver:
                 ok = (
                     math.isfinite(float(buf.sum()))
                     and abs(math.sqrt(qn) - 1.0) <= self.quat_tol
-                    and math.isfinite(sample.timestamp)
+                    and (sample.timestamp is None or math.isfinite(sample.timestamp))
                     and (sample.contacts is None or np.shape(sample.contacts) == (4,))
                 )
         except (AttributeError, TypeError, ValueError):
@@ -455,6 +463,14 @@ class ExternalForceObserver:
         )
 
     # -------------------------------------------------------------- update
+    def skip(self, count: int = 1) -> None:
+        """Note ``count`` samples that never arrived: the next good sample's interval
+        spans them (and a gap longer than ``max_gap`` restarts the observer), as after
+        bad samples."""
+        if count < 0:
+            raise InputError(f"count: expected >= 0 missing samples, got {count}")
+        self._missed += int(count)
+
     def update(self, sample: ProprioSample) -> ForceEstimate:
         """Consume one sample and return the current estimate.
 

@@ -41,7 +41,12 @@ class ProprioSample:
             (reads +9.81 along z when standing still and level).
         quat_wxyz: (4,) trunk orientation, world <- trunk, (w, x, y, z).
         timestamp: sample time [s]; a sample whose timestamp does not advance is stale.
+            ``None`` (the default): the driver has no clock, and staleness is judged
+            by the contents alone (:class:`~hybrid_hac.compliance.StreamMonitor`).
         contacts: optional (4,) foot contact flags from foot sensors, leg order.
+
+    Array fields given as lists or tuples are stored as float arrays (numbers that
+    cannot be converted are kept as given, for :meth:`problems` to name).
     """
 
     joint_pos: np.ndarray
@@ -50,8 +55,17 @@ class ProprioSample:
     gyro: np.ndarray
     accel: np.ndarray
     quat_wxyz: np.ndarray
-    timestamp: float = 0.0
+    timestamp: float | None = None
     contacts: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in SAMPLE_SHAPES:
+            value = getattr(self, name)
+            if not isinstance(value, np.ndarray):
+                try:
+                    object.__setattr__(self, name, np.asarray(value, dtype=np.float64))
+                except (TypeError, ValueError):
+                    pass  # problems() names it
 
     def problems(self, quat_tol: float = 1e-3) -> list[str]:
         """What is wrong with this record (empty when it is usable).
@@ -65,8 +79,13 @@ class ProprioSample:
                 out.append(f"{name}: expected shape {shape}, got {arr.shape}")
             elif not np.isfinite(arr).all():
                 out.append(f"{name}: holds NaN or inf")
-        if not np.isfinite(self.timestamp):
-            out.append("timestamp: not finite")
+        if self.timestamp is not None:
+            try:
+                finite = bool(np.isfinite(self.timestamp))
+            except TypeError:
+                finite = False
+            if not finite:
+                out.append(f"timestamp: expected a finite time [s] or None, got {self.timestamp!r}")
         quat = np.asarray(self.quat_wxyz)
         if quat.shape == (4,) and np.isfinite(quat).all():
             norm = float(np.linalg.norm(quat))

@@ -199,18 +199,29 @@ class ObserverBank:
         return f_body, v_body, healthy
 
 
+def _feed_back(env, history: np.ndarray, residual: np.ndarray) -> None:
+    """Apply ``residual`` (N, 3) from this step on: the environment's command offset
+    (the observations it builds next) and the newest observation of ``history``
+    (N, H, D) and of ``env.history``, so that the low level acts on ``c + a'`` in the
+    same step, as :class:`~hybrid_hac.compliance.HybridController` and stage-two
+    training do."""
+    cmd = env.obs_layout.slice("command")
+    env.command_offset[:] = residual
+    history[:, -1, cmd] = env.commands + residual
+    env.history[:, -1, cmd] = history[:, -1, cmd]
+
+
 class HacAnalyticController:
     """Low level + the admittance law on the model-based observer's force.
 
     One :class:`~hybrid_hac.estimation.ExternalForceObserver` per robot is fed every
     physics sample of ``env.proprio()`` (200 Hz); its trunk-frame force goes through
     the :class:`~hybrid_hac.compliance.AdmittanceLaw`, and the correction, cut to the
-    command ranges the low level was trained on, is written to ``env.command_offset``
-    before the step (``feed_back=True``), or the law's own output is only recorded
-    (as :class:`HacController` records the learned policy's proposal). The
-    low level sees the offset in the next observation (one policy step later, as the
-    environment adds the offset when it builds the observation). While the observer is
-    unhealthy (settling after a reset, QP failure) the correction is zero (mode
+    command ranges the low level was trained on, is applied in the same step (the
+    low level's newest observation carries ``c + a'``, as in :class:`HacController`;
+    ``feed_back=True``), or the law's own output is only recorded (as
+    :class:`HacController` records the learned policy's proposal). While the observer
+    is unhealthy (settling after a reset, QP failure) the correction is zero (mode
     ``no_compliance``).
 
     Args:
@@ -250,17 +261,18 @@ class HacAnalyticController:
         proposal = np.zeros((env.num_envs, 3))
         if healthy.any():
             proposal[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
+        history = np.array(obs["history"], dtype=np.float32)
         if self.feed_back:
             # Applied inside the command ranges the low level was trained on (as
             # HybridController) and recorded as applied.
             residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
-            env.command_offset[:] = residual
+            _feed_back(env, history, residual)
         else:
             # Only recorded: the law's own output, as HacController records the learned
             # policy's proposal (a cut would mix the heading into the correction).
             residual = proposal
             env.command_offset[:] = 0.0
-        actions, f, v = _low_step(self.policy, obs["history"])
+        actions, f, v = _low_step(self.policy, history)
         return actions, {
             "force_learned_body": f,
             "velocity_learned_body": v,
@@ -351,16 +363,13 @@ class HacController:
                 obs["policy"], env.commands, self.latent, self.residual, env.actions, imp, f_in
             )
             proposal = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
-        cmd = env.obs_layout.slice("command")
         residual = proposal
         if self.feed_back:
             # Applied inside the command ranges the low level was trained on (as in
             # stage-two training and HybridController) and recorded as applied; o'_t
             # carries the policy's own a'_{t-1}, as in training.
             residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
-            env.command_offset[:] = residual
-            history[:, -1, cmd] = env.commands + residual
-            env.history[:, -1, cmd] = history[:, -1, cmd]
+            _feed_back(env, history, residual)
         else:
             env.command_offset[:] = 0.0
         with torch.inference_mode():
@@ -512,14 +521,17 @@ def _make_hac(scenario, low, high, policy):
             f"controller 'hac' needs a trained high-level policy: {exc} "
             "(stage two is not trained yet; train it and pass --high)"
         ) from exc
-    from hybrid_hac.rl.high_level import load_high_level_policy
+    from hybrid_hac.rl.high_level import check_low_level_pairing, load_high_level_policy
 
     net, meta = load_high_level_policy(path)
     h = scenario.high_level
+    low_policy = _load_low(scenario, low, policy)
+    conditioned = bool(meta.get("impedance_conditioned", False))
+    check_low_level_pairing(net, conditioned, low_policy, meta)
     return HacController(
-        _load_low(scenario, low, policy),
+        low_policy,
         net,
-        bool(meta.get("impedance_conditioned", False)),
+        conditioned,
         h.alpha,
         h.beta,
         h.feed_back,
@@ -528,7 +540,11 @@ def _make_hac(scenario, low, high, policy):
 
 def _make_hybrid(scenario, low, high, policy):
     try:
-        from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+        from hybrid_hac.compliance.controller import (
+            ControllerConfig,
+            HybridController,
+            align_with_high_level,
+        )
     except ImportError as exc:
         raise ConfigError(
             "controller 'hac-hybrid' needs hybrid_hac.compliance.controller.HybridController, "
@@ -538,7 +554,7 @@ def _make_hybrid(scenario, low, high, policy):
     from hybrid_hac.robot import load_robot
 
     low_policy = _load_low(scenario, low, policy)
-    high_policy, conditioned = None, False
+    high_policy, conditioned, meta = None, False, None
     ref = high or scenario.high_checkpoint
     if ref is not None:  # an explicit high level must exist; the default may be absent
         high_policy, meta = load_high_level_policy(
@@ -560,6 +576,10 @@ def _make_hybrid(scenario, low, high, policy):
         observer_substeps=scenario_env_config(scenario).decimation,
         apply_residual=h.feed_back,
     )
+    if high_policy is not None:
+        # The fallback is the law the policy was trained against (the scenario's
+        # high_level settings are hac-analytic's and a conditioned policy's inputs).
+        cfg = align_with_high_level(cfg, meta, warn=False)
     robot = load_robot("go1")
 
     def factory():

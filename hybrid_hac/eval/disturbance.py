@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybrid_hac import seeding
 from hybrid_hac.eval.scenario import RandomProtocol, Scenario
 from hybrid_hac.sim.disturbances import (
     DisturbanceScript,
@@ -131,13 +132,15 @@ class PerRobotScript:
 def build_script(s: Scenario, num_envs: int) -> DisturbanceScript | PerRobotScript | None:
     """The object to pass to ``env.set_disturbance_script`` (``None``: no disturbance).
 
-    Random draws come from ``numpy.random.default_rng([seed, 1])``, independent of the
-    environment's own stream, so every controller meets the same disturbances.
+    Random draws come from their own stream (:data:`hybrid_hac.seeding.EVAL_DISTURBANCES`),
+    independent of the environment's streams (its sensor noise included), so every
+    controller meets the same disturbances. (Before session 11 they shared the sensor
+    noise's stream: figures made before then drew other disturbances.)
     """
     if s.disturbances.empty:
         return None
     shared = scripted_part(s)
     if s.disturbances.random is None:
         return shared
-    rng = np.random.default_rng([s.seed, 1])
+    rng = seeding.stream(s.seed, seeding.EVAL_DISTURBANCES)
     return PerRobotScript(shared, s.disturbances.random, num_envs, s.episode_length, rng)

@@ -242,8 +242,14 @@ def residual_metrics(
 
 
 def compliance_gain(residual: np.ndarray, force_body: np.ndarray, valid: np.ndarray) -> float:
-    """Least-squares slope ``k`` of ``a'_xy ~ k f_xy`` [(m/s)/N] (about ``1/beta`` for an
-    admittance-like response; the paper's compliance-characteristic figure).
+    """Least-squares slope ``k`` of ``a'_xy ~ k f_xy`` through the origin [(m/s)/N]: one
+    number for how much the controller yields per newton.
+
+    It is ``1/beta`` only for a law without a threshold. With ``alpha > 0`` the dead
+    zone pulls it below: for the continuous law at (10, 10) over equal time at 15 N
+    and 30 N it is ``(0.5 * 15 + 2 * 30) / (15**2 + 30**2) = 0.06``, not 0.1. The
+    slope of the law above its threshold is the fit with an intercept over the
+    steady parts (``benchmarks/compliance_fit.py``).
 
     Args:
         residual: ``[T, N, 3]``.

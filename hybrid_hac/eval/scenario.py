@@ -29,8 +29,11 @@ tracks only the first episode of each robot).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import logging
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -65,6 +68,8 @@ __all__ = [
     "scenario_env_config",
     "scenario_from_dict",
 ]
+
+log = logging.getLogger(__name__)
 
 CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid")
 """Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
@@ -222,6 +227,12 @@ class TerrainSpec:
 class HighLevelSpec:
     """The compliance layer's settings (``hac-analytic``, ``hac``, ``hac-hybrid``).
 
+    ``hac-analytic`` runs this law. ``hac`` and ``hac-hybrid`` with an
+    impedance-conditioned policy feed it ``(alpha, beta)``; with a dedicated policy
+    the trained impedance holds, and ``hac-hybrid``'s analytic fallback is the law the
+    policy was trained against (form and threshold too, for every policy:
+    :func:`~hybrid_hac.compliance.controller.align_with_high_level`).
+
     Attributes:
         alpha: force threshold of the admittance law [N].
         beta: virtual impedance [N s/m]; slope 1/beta [(m/s)/N].
@@ -314,7 +325,33 @@ def _err(key: str, msg: str) -> ConfigError:
     return ConfigError(f"{key}: {msg}")
 
 
+_MAY_BE_INFINITE = re.compile(r"disturbances\.segments\[\d+\]\.end")
+"""Keys whose value may be ``inf`` (a segment that lasts to the end)."""
+
+
+def _non_finite(value, key: str):
+    """The first key under ``value`` (a dataclass, tuple or number) whose number is
+    NaN or infinite (``inf`` allowed where :data:`_MAY_BE_INFINITE` says), or None."""
+    if dataclasses.is_dataclass(value):
+        for f in dataclasses.fields(value):
+            bad = _non_finite(getattr(value, f.name), f"{key}.{f.name}" if key else f.name)
+            if bad is not None:
+                return bad
+    elif isinstance(value, tuple | list):
+        for i, v in enumerate(value):
+            bad = _non_finite(v, f"{key}[{i}]")
+            if bad is not None:
+                return bad
+    elif isinstance(value, float) and not math.isfinite(value):
+        if not (value == math.inf and _MAY_BE_INFINITE.fullmatch(key)):
+            return key, value
+    return None
+
+
 def _validate(s: Scenario) -> None:
+    bad = _non_finite(s, "")
+    if bad is not None:
+        raise _err(bad[0], f"expected a finite number, got {bad[1]}")
     if not s.name:
         raise _err("name", "expected a non-empty string")
     if s.num_envs < 1:
@@ -333,6 +370,21 @@ def _validate(s: Scenario) -> None:
         a, b = s.commands[i - 1].start, s.commands[i].start
         if not b > a:
             raise _err(f"commands[{i}].start", f"expected after the previous phase's {a}, got {b}")
+    end = s.episode_length
+
+    def _in_episode(key: str, t: float) -> None:
+        # Not an error: a scenario cut short for a quick run keeps its later events.
+        if not t < end:
+            log.warning(
+                "scenario %r: %s = %g s is not before the episode's end (%g s): it never happens",
+                s.name,
+                key,
+                t,
+                end,
+            )
+
+    for i, c in enumerate(s.commands):
+        _in_episode(f"commands[{i}].start", c.start)
     if s.random_commands is not None:
         rc = s.random_commands
         for k in ("vx_range", "vy_range", "wz_range"):
@@ -352,15 +404,18 @@ def _validate(s: Scenario) -> None:
                 f"disturbances.segments[{i}].end",
                 f"must be after start ({seg.start} s), got {seg.end} s",
             )
+        _in_episode(f"disturbances.segments[{i}].start", seg.start)
     for i, imp in enumerate(d.impulses):
         if imp.time < 0:
             raise _err(f"disturbances.impulses[{i}].time", f"expected >= 0 [s], got {imp.time}")
+        _in_episode(f"disturbances.impulses[{i}].time", imp.time)
     if d.random is not None:
         r = d.random
         if not r.period > 0:
             raise _err("disturbances.random.period", f"expected > 0 [s], got {r.period}")
         if r.start < 0:
             raise _err("disturbances.random.start", f"expected >= 0 [s], got {r.start}")
+        _in_episode("disturbances.random.start", r.start)
         for k in ("force_max", "impulse_lin_max", "impulse_ang_max"):
             if getattr(r, k) < 0:
                 raise _err(f"disturbances.random.{k}", f"expected >= 0, got {getattr(r, k)}")

@@ -13,6 +13,7 @@ v_hat).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from hybrid_hac.compliance.admittance import AdmittanceLaw, law_correction_unchecked
-from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.errors import CheckpointError, ConfigError, InputError
 from hybrid_hac.estimation.surrogate import BatchLowPass
 from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
 from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
@@ -360,15 +361,53 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     """Load a stage-two checkpoint's residual policy (eval mode) and its metadata.
 
     Metadata: ``impedance_conditioned``, ``force_input`` (the network's
-    ``config.force_input``), ``alpha``, ``beta``, ``form``, ``layouts``.
+    ``config.force_input``), ``alpha``, ``beta``, ``form``, ``threshold_on``,
+    ``low_level`` (the low level it was trained on), ``layouts``.
+
+    Raises:
+        CheckpointError: not a stage-two checkpoint, or trained with another low-level
+            observation layout than this code builds (o'_t embeds it).
     """
     from hybrid_hac.config import from_dict
-    from hybrid_hac.rl.checkpoint import load_checkpoint
+    from hybrid_hac.rl.checkpoint import check_layout, load_checkpoint
 
     ckpt = load_checkpoint(path, "high")
+    check_layout(ckpt, "policy", policy_layout().signature(), str(path))
     net = HighLevelActorCritic(from_dict(HighLevelConfig, ckpt["network"]))
     net.load_state_dict(ckpt["model"])
     net.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
     meta["force_input"] = net.config.force_input
     return net, meta
+
+
+def check_low_level_pairing(high, conditioned: bool, low, meta: dict | None = None, low_meta=None):
+    """Refuse a high-level policy whose o'_t does not fit ``low``; warn when it was
+    trained on another low level than ``low``.
+
+    Args:
+        high: a :class:`HighLevelActorCritic`.
+        conditioned: it takes ``[alpha, beta]`` as inputs.
+        low: the low-level ``HacActorCritic`` it will read the latent of.
+        meta: the high-level checkpoint's metadata (its ``low_level`` record), or None.
+        low_meta: the low-level checkpoint's metadata (``samples``, ``code_version``),
+            or None.
+
+    Raises:
+        CheckpointError: the input size differs (another latent size, or another
+            conditioning or force input than the network was built for).
+    """
+    lay = high_level_layout(low.latent_size, conditioned, force_input=high.config.force_input)
+    if high.config.obs_dim != lay.size:
+        raise CheckpointError(
+            f"high-level policy expects {high.config.obs_dim} inputs; with this low level "
+            f"(latent {low.latent_size}) o'_t has {lay.size} ({lay.signature()})"
+        )
+    trained_on = (meta or {}).get("low_level") or {}
+    if low_meta is not None and trained_on.get("samples") not in (None, low_meta.get("samples")):
+        logging.getLogger(__name__).warning(
+            "the high-level policy was trained on a low level of %s samples; this one has %s "
+            "(its latent may mean other things: retrain stage two on it)",
+            trained_on.get("samples"),
+            low_meta.get("samples"),
+        )

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from hybrid_hac import seeding
 from hybrid_hac.compliance.admittance import compliance_reward, limit_residual
 from hybrid_hac.config import to_dict
 from hybrid_hac.errors import ConfigError
@@ -230,14 +231,13 @@ class HighLevelEnv:
         self._cmd = self.env.obs_layout.slice("command")
         crit = self.env.critic_obs_layout
         self._priv = slice(crit.slice("base_lin_vel").start, crit.size)
-        self.rng = np.random.default_rng([cfg.seed, 2])
+        self.rng = seeding.stream(cfg.seed, seeding.HIGH_LEVEL_IMPEDANCE)
         self.latent = np.zeros((n, lat), np.float32)
         self.residual = np.zeros((n, 3))
         self.alpha = np.full(n, cfg.alpha)
         self.beta = np.full(n, cfg.beta)
-        self.surrogate = ObserverSurrogate(
-            n, self.env.dt, cfg.observer_surrogate, np.random.default_rng([cfg.seed, 3])
-        )
+        surrogate_rng = seeding.stream(cfg.seed, seeding.OBSERVER_SURROGATE)
+        self.surrogate = ObserverSurrogate(n, self.env.dt, cfg.observer_surrogate, surrogate_rng)
         self.force_filter = ForceInputFilter(n, cfg.force_filter_tau, self.env.dt)
         self.force_observer = np.zeros((n, 3))
         self._obs: dict | None = None

@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from hybrid_hac import seeding
 from hybrid_hac.errors import InputError
 from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.backend import MujocoBackend
@@ -45,6 +46,8 @@ from hybrid_hac.sim.rewards import (
     RewardInputs,
     clock_swing_target,
     compute_rewards,
+    tracking_ang_vel,
+    tracking_lin_vel,
 )
 from hybrid_hac.sim.sensors import actuator_parameters, realized_readings
 from hybrid_hac.sim.terrain import HFIELD_Z_RANGE, TerrainBank, tile_shape
@@ -109,7 +112,7 @@ class LocomotionEnv:
         self.rng = np.random.default_rng(seed)
         # Sensor noise has its own stream, so that what a controller does (and when
         # robots reset) does not change the noise another controller sees.
-        self.noise_rng = np.random.default_rng([seed, 1])
+        self.noise_rng = seeding.stream(seed, seeding.SENSOR_NOISE)
         self.robot = load_robot(cfg.robot)
         r = self.robot
         n = cfg.num_envs
@@ -368,12 +371,10 @@ class LocomotionEnv:
         for name, val in parts.items():
             self.ep_sums.setdefault(name, np.zeros(n))
             self.ep_sums[name] += val
-        self.ep_tracking[:, 0] += np.exp(
-            -np.sum((cmd_seen[:, :2] - v_body[:, :2]) ** 2, axis=1) / cfg.rewards.tracking_sigma
-        )
-        self.ep_tracking[:, 1] += np.exp(
-            -((cmd_seen[:, 2] - w_body[:, 2]) ** 2) / cfg.rewards.tracking_sigma
-        )
+        # The curricula's tracking score: the tracking terms' kernels, unweighted.
+        sigma = cfg.rewards.tracking_sigma
+        self.ep_tracking[:, 0] += tracking_lin_vel(cmd_seen[:, :2], v_body[:, :2], sigma)
+        self.ep_tracking[:, 1] += tracking_ang_vel(cmd_seen[:, 2], w_body[:, 2], sigma)
 
         force_body = np.einsum("nji,nj->ni", R, self.force_world)
         self.force_history = np.roll(self.force_history, -1, axis=1)

@@ -183,6 +183,15 @@ def test_non_finite_command_is_zeroed_not_raised(robot, stream):
     assert "command not finite" in out.reason
 
 
+def test_a_high_level_policy_that_does_not_fit_the_low_level_is_refused(robot):
+    torch.manual_seed(0)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    lay = high_level_layout(low.latent_size)
+    wrong = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size + 2, critic_obs_dim=10))
+    with pytest.raises(CheckpointError, match=f"expects {lay.size + 2} inputs.*has {lay.size}"):
+        HybridController(robot, low, wrong, ControllerConfig(inference="eager"))
+
+
 def test_from_pretrained_names_missing_checkpoint():
     with pytest.raises(CheckpointError, match=r"low-level checkpoint .nope. not found"):
         HybridController.from_pretrained("nope")
@@ -230,7 +239,8 @@ def test_onnx_export_matches_torch(robot, tmp_path):
 
 def test_observer_substeps_feed_the_observer_at_the_sensor_rate(robot):
     """observer_substeps = 4: the observer runs at 200 Hz on the intermediate samples
-    and recovers a 20 N push on the standing Go1; a wrong count is an error."""
+    and recovers a 20 N push on the standing Go1; a sample that never came is a gap
+    the observer bridges (a jittery stream is a fault, not an error)."""
     from hybrid_hac.estimation import step_and_sample
 
     torch.manual_seed(0)
@@ -250,8 +260,19 @@ def test_observer_substeps_feed_the_observer_at_the_sensor_rate(robot):
         batch = [step_and_sample(robot, m, d, timestamp=d.time) for _ in range(4)]
         out = ctrl.step(batch[-1], np.zeros(3), batch[:-1])
     np.testing.assert_allclose(out.observer.force_world, [20.0, 0.0, 0.0], atol=1.5)
-    with pytest.raises(InputError, match="intermediate: expected 3"):
-        ctrl.step(batch[-1], np.zeros(3))
+    # The driver drops one sample of each period from now on (3 instead of 4): no
+    # error, the gap is noted, and the estimate still holds the push.
+    for _ in range(25):
+        batch = [step_and_sample(robot, m, d, timestamp=d.time) for _ in range(4)]
+        out = ctrl.step(batch[-1], np.zeros(3), batch[1:-1])
+    assert "intermediate: 2 samples, expected 3" in out.reason
+    assert out.observer.healthy
+    np.testing.assert_allclose(out.observer.force_world, [20.0, 0.0, 0.0], atol=2.5)
+    # A surplus old sample is dropped the same way; the state is unchanged by the
+    # check (the monitor still sees each sample once: the stream stays fresh).
+    batch = [step_and_sample(robot, m, d, timestamp=d.time) for _ in range(5)]
+    out = ctrl.step(batch[-1], np.zeros(3), batch[:-1])
+    assert "intermediate: 4 samples, expected 3" in out.reason and out.mode is Mode.ANALYTIC
 
 
 def test_apply_residual_false_reports_the_correction_but_walks_the_command(robot, stream):
@@ -293,3 +314,83 @@ def test_limit_residual_keeps_the_command_in_the_trained_ranges():
     c = CommandConfig()
     assert ControllerConfig().command_limits == (c.vx_range, c.vy_range, c.wz_range)
     assert c.ranges == ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
+    # A user command already outside a range is the user's: a zero residual stays
+    # zero (not -0.5, which would clamp vx = 2.5 to 2.0); a residual may bring it back
+    # (-1.0 -> 1.5 m/s) but not push it further out (+0.3 -> 0).
+    np.testing.assert_allclose(limit_residual(np.array([2.5, 0, 0]), np.zeros(3), lim), 0.0)
+    out = limit_residual(np.array([2.5, 0, 0]), np.array([-1.0, 0, 0]), lim)
+    np.testing.assert_allclose(out, [-1.0, 0, 0])
+    out = limit_residual(np.array([2.5, 0, 0]), np.array([0.3, 0, 0]), lim)
+    np.testing.assert_allclose(out, [0.0, 0, 0])
+
+
+def test_a_recorded_only_correction_is_not_cut(robot, stream):
+    """apply_residual=False reports the law's own output: alpha 0, beta 0.001 makes the
+    correction of the observer's few newtons far larger than the trained ranges."""
+    torch.manual_seed(0)
+    low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    cfg = ControllerConfig(
+        alpha=0.0,
+        beta=0.001,
+        form="continuous",
+        max_correction=None,
+        apply_residual=False,
+        supervisor=SupervisorConfig(max_identical_samples=None),
+    )
+    ctrl = HybridController(robot, low, None, cfg)
+    o = _run(ctrl, stream[:60])[-1]
+    assert o.mode is Mode.ANALYTIC
+    np.testing.assert_allclose(o.residual, ctrl.law.correction(o.observer.force_body))
+    assert np.abs(o.residual[:2]).max() > 2.0  # beyond every trained range: not cut
+
+
+def test_align_with_high_level_takes_the_trained_law():
+    """A dedicated policy's (alpha, beta, form, threshold) replace the config's; a
+    conditioned policy keeps the config's (alpha, beta) (its inputs) but not its form.
+    Hand-worked: at 15 N along x the b30 continuous law gives (15 - 10) / 30 m/s."""
+    from hybrid_hac.compliance import AdmittanceLaw
+    from hybrid_hac.compliance.controller import align_with_high_level
+
+    cfg = ControllerConfig(alpha=10.0, beta=10.0, form="paper")
+    meta = {
+        "impedance_conditioned": False,
+        "alpha": 10.0,
+        "beta": 30.0,
+        "form": "continuous",
+        "threshold_on": "xy",
+    }
+    got = align_with_high_level(cfg, meta)
+    assert (got.alpha, got.beta, got.form, got.threshold_on) == (10.0, 30.0, "continuous", "xy")
+    assert got.max_correction == cfg.max_correction
+    law = AdmittanceLaw(got.alpha, got.beta, got.form, got.threshold_on, got.max_correction)
+    np.testing.assert_allclose(law.correction(np.array([15.0, 0, 0])), [5 / 30, 0, 0])
+    cond = align_with_high_level(
+        ControllerConfig(alpha=5.0, beta=40.0), {**meta, "impedance_conditioned": True}
+    )
+    assert (cond.alpha, cond.beta, cond.form) == (5.0, 40.0, "continuous")
+    assert align_with_high_level(got, meta) is got  # nothing to replace
+
+
+def test_from_pretrained_fallback_is_the_shipped_policy_s_law(robot):
+    ctrl = HybridController.from_pretrained("go1_low", "go1_high_b30")
+    assert (ctrl.law.alpha, ctrl.law.beta, ctrl.law.form) == (10.0, 30.0, "continuous")
+    assert ctrl.config.threshold_on == "xy"
+
+
+def test_a_sample_without_timestamp_is_fresh_and_list_fields_are_arrays(robot, stream):
+    """The default ProprioSample has no clock (timestamp None): the monitor judges by
+    contents, so the controller reaches LEARNED; list fields become float arrays."""
+    ctrl = _controller(robot)
+    outs = [
+        ctrl.step(
+            dataclasses.replace(s, timestamp=None, joint_pos=list(s.joint_pos)),
+            np.array([0.5, 0, 0]),
+        )
+        for s in stream[:60]
+    ]
+    assert outs[-1].mode is Mode.LEARNED and outs[-1].observer.healthy
+    s = dataclasses.replace(stream[0], gyro=(0.0, 0.1, 0.2))
+    assert isinstance(s.gyro, np.ndarray) and s.gyro.dtype == np.float64
+    assert "timestamp: expected a finite time" in " ".join(
+        dataclasses.replace(stream[0], timestamp=float("nan")).problems()
+    )

@@ -86,8 +86,8 @@ def test_nan_learned_estimate_leaves_learned_in_the_same_step():
         (est(20.0, healthy=False), A_PRIME, "learned estimate unhealthy"),
         (est(350.0), A_PRIME, "exceeds the bound 300.0 N"),
         (None, np.array([np.nan, 0.0, 0.0]), "policy output: holds NaN or inf"),
-        (None, np.array([2.4, 2.0, 0.0]), "|a'_xy| = 3.124 m/s exceeds the bound 3.0 m/s"),
-        (None, np.array([0.0, 0.0, -2.5]), "|a'_wz| = 2.500 rad/s exceeds"),
+        (None, np.array([2.4, -3.1, 0.0]), "|a'_y| = 3.100 m/s exceeds the bound 3.0 m/s"),
+        (None, np.array([0.0, 0.0, -3.5]), "|a'_wz| = 3.500 rad/s exceeds"),
         (None, np.zeros(2), "policy output: expected shape (3,), got (2,)"),
     ],
 )
@@ -98,6 +98,14 @@ def test_unusable_learned_path_falls_to_analytic_immediately(learned, policy, ca
     assert d.mode is Mode.ANALYTIC and d.force_source == "observer"
     assert cause in sup.transitions[-1].cause
     assert sup.transitions[-1].t == pytest.approx(DT)
+
+
+def test_the_policy_output_bound_is_the_box_stage_two_trains_in():
+    # (2.5, 2.5, 2.5): every entry inside +-3 (the training cut), |a'_xy| = 3.54 > 3.
+    sup = make()
+    for k in range(40):
+        d = step(sup, k, policy=np.array([2.5, 2.5, 2.5]))
+    assert d.mode is Mode.LEARNED and sup.transitions == []
 
 
 def test_disagreement_switches_to_analytic_after_the_dwell_not_before():

@@ -73,11 +73,12 @@ def stepping(robot):
 
 
 def _compare(robot, samples, dt=0.005, every=1, edit=None, **kw):
-    """Feed both engines; assert equal estimates; return the number of healthy ones."""
+    """Feed both engines; assert equal estimates; return ``healthy`` per sample fed
+    (a bool array, both engines agree on it)."""
     fast = ExternalForceObserver(robot, dt=dt, engine="compiled", **kw)
     ref = ExternalForceObserver(robot, dt=dt, engine="numpy", **kw)
     assert (fast.engine, ref.engine) == ("compiled", "numpy")
-    healthy = 0
+    healthy = []
     for k, s in enumerate(samples[::every]):
         if edit is not None:
             s = edit(k, s, (fast, ref))
@@ -90,13 +91,13 @@ def _compare(robot, samples, dt=0.005, every=1, edit=None, **kw):
             x, y = getattr(a, f), getattr(b, f)
             err = float(np.abs(x - y).max()) / (1.0 + float(np.abs(y).max()))
             assert err <= TOL, (k, f, err)
-        healthy += a.healthy
-    return healthy
+        healthy.append(a.healthy)
+    return np.array(healthy)
 
 
 def test_standing_under_pushes(robot, standing):
     healthy = _compare(robot, standing)
-    assert healthy > 0.9 * len(standing)
+    assert healthy.sum() > 0.9 * len(standing)
 
 
 def test_stepping_legs_change_contacts(robot, stepping):
@@ -125,7 +126,13 @@ def test_dropped_samples_and_a_restart(robot, stepping):
             return dataclasses.replace(s, quat_wxyz=np.array([2.0, 0.0, 0.0, 0.0]))
         return s
 
-    _compare(robot, stepping, edit=edit, strict=False)
+    healthy = _compare(robot, stepping, edit=edit, strict=False)
+    k = np.arange(len(healthy))
+    dropped = np.isin(k % 97, (5, 6)) | ((k >= 300) & (k < 330))
+    assert not healthy[dropped].any()  # a bad sample is never passed on as healthy
+    assert healthy[(k >= 100) & (k < 300) & ~dropped].all()  # a short gap is bridged
+    assert not healthy[330:340].any()  # the restart settles first
+    assert healthy[(k >= 450) & ~dropped].all()  # then healthy again
 
 
 def test_contact_flags(robot, stepping):
@@ -161,7 +168,11 @@ def test_divergence_and_reset(robot, standing):
                 o.reset()
         return s
 
-    _compare(robot, standing, edit=edit, strict=False)
+    healthy = _compare(robot, standing, edit=edit, strict=False)
+    assert healthy[140:150].all()
+    assert not healthy[150:160].all()  # the diverged sample is not passed on as healthy
+    assert not healthy[250]  # the reset starts over (settling)
+    assert healthy[-20:].all()
 
 
 def test_engine_choice_errors_name_the_reason(robot):

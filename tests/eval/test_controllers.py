@@ -21,6 +21,7 @@ class _StillPolicy:
         return self
 
     def estimator_forward(self, h):
+        self.seen = h.numpy().copy()
         n = h.shape[0]
         return SimpleNamespace(
             latent=torch.zeros(n, 22),
@@ -39,6 +40,8 @@ def _env(n: int = 2):
         commands=np.tile([1.0, 0.0, 0.5], (n, 1)),
         command_offset=np.zeros((n, 3)),
         cfg=SimpleNamespace(commands=SimpleNamespace(ranges=ranges)),
+        obs_layout=SimpleNamespace(slice=lambda name: {"command": slice(1, 4)}[name]),
+        history=np.zeros((n, 10, 4), np.float32),
     )
 
 
@@ -48,7 +51,8 @@ def test_analytic_correction_is_cut_when_applied_and_recorded_whole_when_not(fee
     # 2.0 m/s; robot 1 is pushed along -x -> -2.0 m/s. Command vx 1.0 in (-2, 2): applied
     # 1.0 + 2.0 = 3.0 is cut to 2.0 (a' = 1.0); 1.0 - 2.0 = -1.0 is inside (a' = -2.0).
     law = AdmittanceLaw(alpha=10.0, beta=10.0, form="continuous")
-    ctrl = HacAnalyticController(_StillPolicy(), law, feed_back=feed_back)
+    policy = _StillPolicy()
+    ctrl = HacAnalyticController(policy, law, feed_back=feed_back)
     env = _env()
     force = np.array([[30.0, 0.0, 0.0], [-30.0, 0.0, 0.0]])
     ctrl.observers.observe = lambda env: (force, np.zeros((2, 3)), np.ones(2, bool))
@@ -56,7 +60,12 @@ def test_analytic_correction_is_cut_when_applied_and_recorded_whole_when_not(fee
     if feed_back:
         np.testing.assert_allclose(rec["residual"], [[1.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
         np.testing.assert_allclose(env.command_offset, rec["residual"])
+        # The low level acts on c + a' in this very step (its newest observation).
+        want = env.commands + rec["residual"]
+        np.testing.assert_allclose(policy.seen[:, -1, 1:4], want)
+        np.testing.assert_allclose(env.history[:, -1, 1:4], want)
     else:
         np.testing.assert_allclose(rec["residual"], [[2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
         np.testing.assert_allclose(env.command_offset, 0.0)
+        np.testing.assert_allclose(policy.seen[:, -1, 1:4], 0.0)  # the history as given
     np.testing.assert_array_equal(rec["mode"], [0, 0])

@@ -197,6 +197,7 @@ def _random_high_checkpoint(path, conditioned=False):
             "network": to_dict(cfg),
             "model": net.state_dict(),
             "impedance_conditioned": conditioned,
+            "layouts": {"policy": policy_layout().signature(), "high_level": lay.signature()},
         },
         path,
     )
@@ -221,4 +222,11 @@ def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back):
     hac = report["controllers"]["hac"]
     # The residual policy's output (about 0.2 m/s along x) is recorded either way.
     assert hac["residual"]["max_abs_xy"] > 0.1
-    assert "hac-hybrid" in report["controllers"]
+    hyb = report["controllers"]["hac-hybrid"]
+    shares = hyb["mode_shares"]
+    assert sum(shares.values()) == pytest.approx(1.0)
+    # 0.6 s is within the supervisor's 0.5 s warm-up plus the observer's settling: the
+    # hybrid starts in NO_COMPLIANCE (a' = 0) and is never in SAFE on a clean stream.
+    assert shares["no_compliance"] > 0.5 and shares.get("safe", 0.0) == 0.0
+    assert hyb["survival_rate"] == pytest.approx(hac["survival_rate"])
+    assert set(hyb["estimation"]) == {"learned", "observer"}

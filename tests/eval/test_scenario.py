@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -84,6 +86,42 @@ def test_other_inconsistencies_name_the_key():
         scenario_from_dict({"name": "x", "controllers": ["pid"]})
     with pytest.raises(ConfigError, match=r"high_level\.beta"):
         scenario_from_dict({"name": "x", "high_level": {"beta": 0.0}})
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"commands": [{"command": [float("nan"), 0.0, 0.0]}]}, r"commands\[0\]\.command\[0\]"),
+        (
+            {"disturbances": {"segments": [{"force": [0.0, float("inf"), 0.0]}]}},
+            r"disturbances\.segments\[0\]\.force\[1\]",
+        ),
+        ({"disturbances": {"impulses": [{"time": float("nan")}]}}, r"impulses\[0\]\.time"),
+        ({"high_level": {"alpha": float("nan")}}, r"high_level\.alpha"),
+        ({"high_level": {"beta": float("inf")}}, r"high_level\.beta"),
+        ({"episode_length": float("inf")}, r"episode_length"),
+    ],
+)
+def test_nan_and_inf_name_the_key(data, key):
+    with pytest.raises(ConfigError, match=key + ": expected a finite number"):
+        scenario_from_dict({"name": "x", **data})
+
+
+def test_a_segment_may_last_to_the_end_and_events_after_it_are_named(caplog):
+    ok = scenario_from_dict(
+        {"name": "x", "episode_length": 6.0, "disturbances": {"segments": [{"start": 1.0}]}}
+    )
+    assert ok.disturbances.segments[0].end == float("inf")
+    late = [
+        ({"disturbances": {"segments": [{"start": 10.0}]}}, r"segments\[0\]\.start"),
+        ({"disturbances": {"impulses": [{"time": 6.0}]}}, r"impulses\[0\]\.time"),
+        ({"commands": [{"start": 0.0}, {"start": 7.0}]}, r"commands\[1\]\.start"),
+        ({"disturbances": {"random": {"start": 6.5}}}, r"disturbances\.random\.start"),
+    ]
+    for data, key in late:
+        caplog.clear()
+        scenario_from_dict({"name": "x", "episode_length": 6.0, **data})
+        assert re.search(key + r" = [\d.]+ s is not before the episode's end \(6 s\)", caplog.text)
 
 
 def test_file_errors_name_the_file_and_key(tmp_path):

@@ -263,10 +263,16 @@ def test_train_resume_and_load(low_ckpt, tmp_path):
     torch.testing.assert_close(net3(x), net(x))
     assert meta3["force_input"] == meta["force_input"]
 
-    from hybrid_hac.compliance.controller import HybridController
+    from hybrid_hac.compliance.controller import ControllerConfig, HybridController
 
-    ctrl = HybridController.from_pretrained(low_ckpt, p2)
-    assert ctrl.high is not None
+    # An explicit config that disagrees with the trained law: the checkpoint's law
+    # (alpha 10, beta 10, paper form) becomes the fallback; the policy is the same.
+    ctrl = HybridController.from_pretrained(
+        low_ckpt, p2, ControllerConfig(beta=25.0, form="continuous", inference="eager")
+    )
+    assert (ctrl.law.alpha, ctrl.law.beta, ctrl.law.form) == (10.0, 10.0, "paper")
+    x = torch.randn(3, net.config.obs_dim)
+    torch.testing.assert_close(ctrl.high(x), net(x))
 
 
 def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
