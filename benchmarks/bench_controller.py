@@ -32,7 +32,11 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+    from hybrid_hac.compliance.controller import (
+        ControllerConfig,
+        HybridController,
+        align_with_high_level,
+    )
     from hybrid_hac.compliance.supervisor import SupervisorConfig
     from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
     from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
@@ -47,13 +51,16 @@ def main() -> None:
 
     robot = load_robot("go1")
     low, _, meta = load_low_level_policy(_resolve(args.low))
+    cfg = ControllerConfig(supervisor=SupervisorConfig(max_identical_samples=None))
+    conditioned = False
     if args.high:
-        high, _ = load_high_level_policy(_resolve(args.high))
+        high, high_meta = load_high_level_policy(_resolve(args.high))
+        conditioned = bool(high_meta.get("impedance_conditioned", False))
+        cfg = align_with_high_level(cfg, high_meta, warn=False)
     else:
         lay = high_level_layout(low.latent_size)
         high = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size, critic_obs_dim=10))
-    cfg = ControllerConfig(supervisor=SupervisorConfig(max_identical_samples=None))
-    ctrl = HybridController(robot, low, high, cfg)
+    ctrl = HybridController(robot, low, high, cfg, conditioned)
 
     m = robot.mujoco_model()
     d = mujoco.MjData(m)

@@ -4,6 +4,12 @@ Each consumer draws from ``numpy.random.default_rng([seed, STREAM])`` with its o
 ``STREAM``, so that the streams are independent of each other and of the
 environment's main stream ``default_rng(seed)`` (domain randomization, commands,
 resets): what one part draws does not shift what another sees.
+
+Known exception: the terrain tiles (:class:`~hybrid_hac.sim.terrain.TerrainBank`) are
+drawn from ``default_rng(seed)`` too, once, when the environment is built; the main
+stream is a fresh ``default_rng(seed)`` of its own, so its first draws repeat the
+terrain's. Kept as it is so that the terrain of every earlier result (the tracking
+ablation's rough ground above all) is reproduced.
 """
 
 from __future__ import annotations

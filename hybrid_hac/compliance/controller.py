@@ -2,10 +2,10 @@
 
 A robot driver calls :meth:`HybridController.step` once per control period with one
 :class:`~hybrid_hac.estimation.ProprioSample` and the user's velocity command
-``c = [vx, vy, wz]`` (trunk yaw frame); it returns the joint position targets (and
-the PD gains to apply) plus a record of what every part estimated and decided. The
-controller holds all history itself (observation history, last actions, the
-observer's state).
+``c = [vx, vy, wz]`` (trunk frame, as the low level was trained); it returns the joint
+position targets (and the PD gains to apply) plus a record of what every part
+estimated and decided. The controller holds all history itself (observation history,
+last actions, the observer's state).
 
 One step, in order:
 
@@ -65,7 +65,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_TRAINED_LAW = ("form", "threshold_on")
+_TRAINED_LAW = ("form", "threshold_on", "max_correction")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
 
@@ -80,9 +80,10 @@ class ControllerConfig:
         threshold_on: ``"xy"`` (|f_xy| against alpha) or ``"xyz"`` (the paper's |f|).
         max_correction: bound on |a'_xy| of the law [m/s] (``None``: unbounded).
             With a high-level policy, ``alpha``/``beta`` (a dedicated policy's),
-            ``form`` and ``threshold_on`` are the law it was trained against: see
+            ``form``, ``threshold_on`` and ``max_correction`` (the policy's output
+            bound, ``max_residual``) are the law it was trained against: see
             :func:`align_with_high_level`, which :meth:`HybridController.from_pretrained`
-            applies.
+            applies. The applied command's safety bound is ``command_limits``.
         dt: control period [s] (50 Hz).
         action_scale: q* = q_default + action_scale * a [rad] (as in training).
         clip_actions: actions are clipped to +-clip_actions.
@@ -105,11 +106,13 @@ class ControllerConfig:
             are exported from the same modules; a test checks all modes agree.
         supervisor: the supervisor's thresholds.
         command_limits: ``((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi))``: the
-            residual is cut so that ``command + residual`` stays inside the ranges the
-            low level was trained on (default: :class:`CommandConfig`'s); ``None``:
-            no cut. The law's 1.5 m/s bound exceeds the trained lateral range
-            (+-1 m/s): under the cable-pulley's 44 N pull an uncut residual asked for
-            1.5 m/s sideways and every robot fell.
+            applied residual is cut so that ``command + residual`` stays inside the
+            ranges the low level was trained on (default: :class:`CommandConfig`'s; a
+            user command already outside them is left as it is, and the residual does
+            not push it further out: :func:`limit_residual`); ``None``: no cut. The
+            law's bound exceeds the trained lateral range (+-1 m/s): under the
+            cable-pulley's 44 N pull an uncut residual asked for 1.5 m/s sideways and
+            every robot fell.
         apply_residual: add the residual to the command (the deployed behaviour);
             False computes and reports it, uncut by ``command_limits``, but walks on
             the user's command (an evaluation that records the correction only).
@@ -144,31 +147,40 @@ def align_with_high_level(
 
     The analytic fallback must be the learned policy's own target law, or every switch
     between ``LEARNED`` and ``ANALYTIC`` jumps the command (at 15 N a b10 policy trained
-    on the continuous law gives 0.5 m/s; the paper form at the same (10, 10) 2.5 m/s).
-    ``form`` and ``threshold_on`` are facts of every checkpoint's training; ``alpha``
-    and ``beta`` are those of a dedicated policy (an impedance-conditioned one takes
-    them as inputs: the config's are kept).
+    on the continuous law gives 0.5 m/s; the paper form at the same (10, 10) 2.5 m/s;
+    at 30 N the policy gives 2 m/s where a 1.5 m/s bound would cut the law).
+    ``form``, ``threshold_on`` and the bound (``max_correction``: the network's
+    ``max_residual``, to which its output and its law prior are cut) are facts of every
+    checkpoint's training; ``alpha`` and ``beta`` are those of a dedicated policy (an
+    impedance-conditioned one takes them as inputs: the config's are kept).
 
     Args:
         config: the requested settings.
         meta: :func:`~hybrid_hac.rl.high_level.load_high_level_policy`'s metadata
             (``impedance_conditioned``, ``alpha``, ``beta``, ``form``,
-            ``threshold_on``; a missing key leaves the config's value).
-        warn: log a warning for every setting replaced (an explicit config that
-            disagrees with the checkpoint); False logs at info level.
+            ``threshold_on``, ``network.max_residual``; a missing key leaves the
+            config's value).
+        warn: log a warning for each replaced setting the config set away from its
+            default (the user asked for something else); the others, and all with
+            False, are logged at info level.
 
     Returns:
         the config with those settings replaced.
     """
+    trained = {**meta, "max_correction": (meta.get("network") or {}).get("max_residual")}
     keys = _TRAINED_LAW
     if not meta.get("impedance_conditioned", False):
         keys = keys + _TRAINED_IMPEDANCE
     changes = {
-        k: meta[k] for k in keys if meta.get(k) is not None and getattr(config, k) != meta[k]
+        k: trained[k]
+        for k in keys
+        if trained.get(k) is not None and getattr(config, k) != trained[k]
     }
+    default = ControllerConfig()
     for k, v in changes.items():
+        asked = getattr(config, k) != getattr(default, k)
         log.log(
-            logging.WARNING if warn else logging.INFO,
+            logging.WARNING if warn and asked else logging.INFO,
             "ControllerConfig.%s: %r replaced by %r, the law the high-level policy was trained "
             "against (its analytic fallback must be the same law)",
             k,
@@ -290,15 +302,18 @@ class HybridController:
         from hybrid_hac.rl.train import load_low_level_policy
 
         low_path = resolve_checkpoint(low, what="low-level")
-        low_policy, _, low_meta = load_low_level_policy(low_path)
+        low_policy, _, _ = load_low_level_policy(low_path)
         high_policy = None
         conditioned = False
         if high is not None:
-            from hybrid_hac.rl.high_level import check_low_level_pairing, load_high_level_policy
+            from hybrid_hac.rl.high_level import (
+                load_high_level_policy,
+                warn_if_trained_on_another_low_level,
+            )
 
             high_policy, meta = load_high_level_policy(resolve_checkpoint(high, what="high-level"))
             conditioned = bool(meta.get("impedance_conditioned", False))
-            check_low_level_pairing(high_policy, conditioned, low_policy, meta, low_meta)
+            warn_if_trained_on_another_low_level(meta, low_policy)
             config = align_with_high_level(config or ControllerConfig(), meta, config is not None)
         return cls(load_robot(robot), low_policy, high_policy, config, conditioned)
 
@@ -344,6 +359,7 @@ class HybridController:
         self._force_filter.reset()
         self.supervisor.reset()
         self.monitor.reset()
+        self._gaps = 0
 
     # ------------------------------------------------------------------ step
     def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
@@ -373,8 +389,9 @@ class HybridController:
                 surplus ones are dropped; either is noted in ``reason``.
 
         Raises:
-            InputError: only for wrong shapes (a programming error); bad values in the
-                sample are faults handled by the supervisor.
+            InputError: only for programming errors, before any state changes: wrong
+                shapes, or ``intermediate`` samples with ``observer_substeps == 1``;
+                bad values in the sample are faults handled by the supervisor.
         """
         command = np.asarray(command, dtype=np.float64)
         self._check_shapes(sample, command)
@@ -382,12 +399,21 @@ class HybridController:
         t = self.t
         intermediate = list(intermediate)
         expected = cfg.observer_substeps - 1
+        if intermediate and not expected:
+            raise InputError(
+                f"HybridController.step: intermediate: {len(intermediate)} samples given, but "
+                "observer_substeps = 1 (set ControllerConfig.observer_substeps to the sensor "
+                "samples per control period)"
+            )
         gap_note = ""
         if len(intermediate) != expected:
             # A jittery stream is a fault, not an error: the observer bridges the gap
-            # (missing samples widen its next interval; surplus old ones are dropped).
+            # (missing samples widen its next interval; surplus old ones are dropped and
+            # counted as elapsed sample periods).
             gap_note = f"intermediate: {len(intermediate)} samples, expected {expected}"
-            log.debug("t=%.3f s: %s", t, gap_note)
+            self._gaps += 1
+            level = logging.WARNING if self._gaps in (1, 100, 10000) else logging.DEBUG
+            log.log(level, "t=%.3f s: %s (%d periods so far)", t, gap_note, self._gaps)
             missing = expected - len(intermediate)
             intermediate = intermediate[-expected:] if expected else []
             self.observer.skip(abs(missing))

@@ -151,7 +151,8 @@ class SupervisorConfig:
         max_identical_samples: :class:`StreamMonitor` calls a stream frozen after this
             many consecutive samples bit-identical to their predecessor (``None``:
             content not checked, only timestamps). Noise-free simulators at rest may
-            need ``None``.
+            need ``None``; then samples without timestamps cannot be told frozen at all
+            (the monitor warns once).
         dt: nominal control period [s] (50 Hz); also sets the tolerance of time
             comparisons (``1e-3 * dt``).
         require_cross_check: if True, ``LEARNED`` needs a usable observer too.
@@ -555,6 +556,7 @@ class StreamMonitor:
     max_identical_samples: int | None = 5
     _last: ProprioSample | None = field(default=None, init=False, repr=False)
     _identical: int = field(default=0, init=False, repr=False)
+    _blind: bool = field(default=False, init=False, repr=False)
 
     @classmethod
     def from_config(cls, config: SupervisorConfig) -> StreamMonitor:
@@ -567,8 +569,18 @@ class StreamMonitor:
         self._identical = 0
 
     def update(self, sample: ProprioSample) -> StreamStatus:
-        """Compare ``sample`` with the previous one; the first sample is fresh."""
+        """Compare ``sample`` with the previous one; the first sample is fresh.
+
+        A sample without a timestamp (``None``) is judged by its contents alone; with
+        ``max_identical_samples=None`` as well nothing can tell it frozen (logged once).
+        """
         last, self._last = self._last, sample
+        if sample.timestamp is None and self.max_identical_samples is None and not self._blind:
+            self._blind = True
+            logger.warning(
+                "StreamMonitor: samples without timestamps and max_identical_samples=None: "
+                "a frozen stream cannot be detected"
+            )
         if last is None:
             self._identical = 0
             return StreamStatus(True, True, 0)

@@ -521,13 +521,18 @@ def _make_hac(scenario, low, high, policy):
             f"controller 'hac' needs a trained high-level policy: {exc} "
             "(stage two is not trained yet; train it and pass --high)"
         ) from exc
-    from hybrid_hac.rl.high_level import check_low_level_pairing, load_high_level_policy
+    from hybrid_hac.rl.high_level import (
+        check_low_level_pairing,
+        load_high_level_policy,
+        warn_if_trained_on_another_low_level,
+    )
 
     net, meta = load_high_level_policy(path)
     h = scenario.high_level
     low_policy = _load_low(scenario, low, policy)
     conditioned = bool(meta.get("impedance_conditioned", False))
-    check_low_level_pairing(net, conditioned, low_policy, meta)
+    check_low_level_pairing(net, conditioned, low_policy)
+    warn_if_trained_on_another_low_level(meta, low_policy)
     return HacController(
         low_policy,
         net,
@@ -579,7 +584,10 @@ def _make_hybrid(scenario, low, high, policy):
     if high_policy is not None:
         # The fallback is the law the policy was trained against (the scenario's
         # high_level settings are hac-analytic's and a conditioned policy's inputs).
+        from hybrid_hac.rl.high_level import warn_if_trained_on_another_low_level
+
         cfg = align_with_high_level(cfg, meta, warn=False)
+        warn_if_trained_on_another_low_level(meta, low_policy)
     robot = load_robot("go1")
 
     def factory():

@@ -83,7 +83,7 @@ class CommandPhase:
 
     Attributes:
         start: episode time the command starts [s]; it holds until the next phase.
-        command: ``[vx, vy, wz]`` in the trunk yaw frame [m/s, m/s, rad/s].
+        command: ``[vx, vy, wz]`` in the trunk frame [m/s, m/s, rad/s].
     """
 
     start: float = 0.0

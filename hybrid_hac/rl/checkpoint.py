@@ -10,6 +10,7 @@ whose layout differs from the code's, naming the difference.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import subprocess
@@ -32,6 +33,7 @@ __all__ = [
     "resume_config",
     "save_checkpoint",
     "to_storable",
+    "weights_digest",
 ]
 
 FORMAT_VERSION = 1
@@ -180,6 +182,19 @@ def check_layout(ckpt: dict, key: str, expected_signature: str, path: str = "") 
         raise CheckpointError(
             f"checkpoint {path} was trained with another {key!r} observation layout: {diff}"
         )
+
+
+def weights_digest(state_dict: dict) -> str:
+    """SHA-1 of a module's weights (every tensor of ``state_dict``, in key order, as
+    float32 bytes): one policy's fingerprint, the same on every machine."""
+    h = hashlib.sha1()
+    for key in sorted(state_dict):
+        t = state_dict[key]
+        if not isinstance(t, torch.Tensor):
+            continue
+        h.update(key.encode())
+        h.update(t.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def code_version() -> str:

@@ -381,17 +381,13 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
     return net, meta
 
 
-def check_low_level_pairing(high, conditioned: bool, low, meta: dict | None = None, low_meta=None):
-    """Refuse a high-level policy whose o'_t does not fit ``low``; warn when it was
-    trained on another low level than ``low``.
+def check_low_level_pairing(high, conditioned: bool, low) -> None:
+    """Refuse a high-level policy whose o'_t does not fit the low level ``low``.
 
     Args:
         high: a :class:`HighLevelActorCritic`.
         conditioned: it takes ``[alpha, beta]`` as inputs.
         low: the low-level ``HacActorCritic`` it will read the latent of.
-        meta: the high-level checkpoint's metadata (its ``low_level`` record), or None.
-        low_meta: the low-level checkpoint's metadata (``samples``, ``code_version``),
-            or None.
 
     Raises:
         CheckpointError: the input size differs (another latent size, or another
@@ -403,11 +399,30 @@ def check_low_level_pairing(high, conditioned: bool, low, meta: dict | None = No
             f"high-level policy expects {high.config.obs_dim} inputs; with this low level "
             f"(latent {low.latent_size}) o'_t has {lay.size} ({lay.signature()})"
         )
-    trained_on = (meta or {}).get("low_level") or {}
-    if low_meta is not None and trained_on.get("samples") not in (None, low_meta.get("samples")):
-        logging.getLogger(__name__).warning(
-            "the high-level policy was trained on a low level of %s samples; this one has %s "
-            "(its latent may mean other things: retrain stage two on it)",
-            trained_on.get("samples"),
-            low_meta.get("samples"),
-        )
+
+
+def warn_if_trained_on_another_low_level(meta: dict, low) -> bool:
+    """Log a warning when the high-level checkpoint (``meta``, its ``low_level``
+    record) was trained on another low level than ``low`` (a ``HacActorCritic``).
+
+    The record's ``weights_digest`` (:func:`~hybrid_hac.rl.checkpoint.weights_digest`
+    of the low level's weights) is compared when present; a checkpoint without it
+    cannot be checked (nothing is logged). Returns True when it warned.
+    """
+    from hybrid_hac.rl.checkpoint import weights_digest
+
+    want = ((meta or {}).get("low_level") or {}).get("weights_digest")
+    if want is None:
+        return False
+    got = weights_digest(low.state_dict())
+    if got == want:
+        return False
+    logging.getLogger(__name__).warning(
+        "the high-level policy was trained on another low level (%s, %s samples: weights "
+        "%s, these are %s); its latent inputs may mean other things: retrain stage two on it",
+        meta["low_level"].get("path"),
+        meta["low_level"].get("samples"),
+        want[:12],
+        got[:12],
+    )
+    return True

@@ -42,6 +42,7 @@ from hybrid_hac.rl.checkpoint import (
     resume_config,
     save_checkpoint,
     to_storable,
+    weights_digest,
 )
 from hybrid_hac.rl.high_level import (
     ForceInputFilter,
@@ -580,6 +581,7 @@ def train_high(
     torch.manual_seed(cfg.seed)
     low_path = _resolve(cfg.low_checkpoint)
     low, _, low_meta = load_low_level_policy(low_path)
+    low_digest = weights_digest(low.state_dict())
     env = HighLevelEnv(cfg, low)
     net_cfg = HighLevelConfig(
         obs_dim=env.obs_layout.size,
@@ -643,6 +645,7 @@ def train_high(
                 "path": str(low_path),
                 "samples": low_meta.get("samples"),
                 "code_version": low_meta.get("code_version"),
+                "weights_digest": low_digest,
             },
             "model": net.state_dict(),
             "ppo": ppo.state_dict(),

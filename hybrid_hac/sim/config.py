@@ -131,7 +131,8 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class CommandConfig:
-    """Velocity commands c = [vx, vy, wz] in the trunk's yaw frame.
+    """Velocity commands c = [vx, vy, wz] in the trunk frame (the tracking rewards
+    compare them with the trunk-frame velocity).
 
     Attributes:
         vx_range: [m/s] maximum range (paper: [-2, 2]).

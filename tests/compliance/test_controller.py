@@ -13,6 +13,7 @@ from hybrid_hac.compliance.controller import ControllerConfig, HybridController
 from hybrid_hac.compliance.supervisor import Mode, SupervisorConfig
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
+from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.rl.high_level import HighLevelActorCritic, HighLevelConfig, high_level_layout
 from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
 from hybrid_hac.robot import load_robot
@@ -369,12 +370,57 @@ def test_align_with_high_level_takes_the_trained_law():
     )
     assert (cond.alpha, cond.beta, cond.form) == (5.0, 40.0, "continuous")
     assert align_with_high_level(got, meta) is got  # nothing to replace
+    # The bound is the network's output bound (max_residual), to which its law prior
+    # and its output are cut: at 30 N the b10 law's 2 m/s is not cut to 1.5.
+    wide = align_with_high_level(cfg, {**meta, "beta": 10.0, "network": {"max_residual": 3.0}})
+    assert wide.max_correction == 3.0
+    law = AdmittanceLaw(wide.alpha, wide.beta, wide.form, wide.threshold_on, wide.max_correction)
+    np.testing.assert_allclose(law.correction(np.array([30.0, 0, 0])), [2.0, 0, 0])
 
 
-def test_from_pretrained_fallback_is_the_shipped_policy_s_law(robot):
+def test_align_warns_only_for_settings_the_user_chose(caplog):
+    from hybrid_hac.compliance.controller import align_with_high_level
+
+    meta = {"impedance_conditioned": False, "alpha": 10.0, "beta": 30.0, "form": "continuous"}
+    with caplog.at_level("INFO", logger="hybrid_hac.compliance.controller"):
+        align_with_high_level(ControllerConfig(beta=25.0), meta)
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    informed = [r.getMessage() for r in caplog.records if r.levelname == "INFO"]
+    # beta was asked for (25, not the default): a warning; form was the default: info.
+    assert len(warned) == 1 and "ControllerConfig.beta: 25.0 replaced by 30.0" in warned[0]
+    assert any("ControllerConfig.form: 'paper' replaced by 'continuous'" in m for m in informed)
+
+
+def test_from_pretrained_fallback_is_the_shipped_policy_s_law(robot, caplog):
     ctrl = HybridController.from_pretrained("go1_low", "go1_high_b30")
     assert (ctrl.law.alpha, ctrl.law.beta, ctrl.law.form) == (10.0, 30.0, "continuous")
-    assert ctrl.config.threshold_on == "xy"
+    assert ctrl.config.threshold_on == "xy" and ctrl.law.max_correction == 3.0
+    # The shipped pair matches (the low level's weights digest); another low level
+    # under the same high level is named in a warning.
+    from hybrid_hac.rl.high_level import (
+        load_high_level_policy,
+        warn_if_trained_on_another_low_level,
+    )
+    from hybrid_hac.rl.train import load_low_level_policy
+
+    _, meta = load_high_level_policy(resolve_checkpoint("go1_high_b30"))
+    assert not warn_if_trained_on_another_low_level(meta, ctrl.low)
+    other, _, _ = load_low_level_policy(resolve_checkpoint("go1_low_ablation_full"))
+    assert warn_if_trained_on_another_low_level(meta, other)
+    assert "trained on another low level" in caplog.text
+
+
+def test_programming_errors_raise_before_any_state_changes(robot, stream):
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:30])
+    before = (ctrl.monitor._last, ctrl.observer._missed, ctrl.steps, ctrl.t)
+    with pytest.raises(InputError, match="observer_substeps = 1"):
+        ctrl.step(stream[30], np.zeros(3), [stream[29]])
+    with pytest.raises(InputError, match=r"gyro: expected shape \(3,\)"):
+        ctrl.step(dataclasses.replace(stream[30], gyro=np.zeros(2)), np.zeros(3))
+    assert (ctrl.monitor._last, ctrl.observer._missed, ctrl.steps, ctrl.t) == before
+    out = ctrl.step(stream[30], np.zeros(3))  # the same sample is still fresh
+    assert "not fresh" not in out.reason and out.mode is ctrl.supervisor.mode
 
 
 def test_a_sample_without_timestamp_is_fresh_and_list_fields_are_arrays(robot, stream):

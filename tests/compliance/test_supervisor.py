@@ -343,6 +343,26 @@ def test_property_modes_follow_the_script(script):
             assert sup.transitions[-1].t == k * DT and sup.transitions[-1].cause
 
 
+def test_stream_monitor_without_timestamps_judges_contents_and_warns_when_blind(caplog):
+    def sample(seed):
+        r = np.random.default_rng(seed)
+        return ProprioSample(
+            joint_pos=r.normal(size=12),
+            joint_vel=r.normal(size=12),
+            joint_torque=r.normal(size=12),
+            gyro=r.normal(size=3),
+            accel=np.array([0.0, 0.0, 9.81]),
+            quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        )
+
+    mon = StreamMonitor(max_identical_samples=2)
+    assert [mon.update(sample(k)).fresh for k in range(5)] == [True] * 5
+    assert [mon.update(sample(9)).fresh for _ in range(4)] == [True, True, False, False]
+    blind = StreamMonitor(max_identical_samples=None)
+    assert all(blind.update(sample(9)).fresh for _ in range(3))
+    assert caplog.text.count("a frozen stream cannot be detected") == 1
+
+
 def test_stream_monitor_timestamps_and_frozen_contents():
     rng = np.random.default_rng(0)
 
