@@ -343,17 +343,22 @@ def test_property_modes_follow_the_script(script):
             assert sup.transitions[-1].t == k * DT and sup.transitions[-1].cause
 
 
+def _random_sample(r: np.random.Generator, timestamp=None) -> ProprioSample:
+    """A level, upright sample with random joint readings from ``r``."""
+    return ProprioSample(
+        joint_pos=r.normal(size=12),
+        joint_vel=r.normal(size=12),
+        joint_torque=r.normal(size=12),
+        gyro=r.normal(size=3),
+        accel=np.array([0.0, 0.0, 9.81]),
+        quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        timestamp=timestamp,
+    )
+
+
 def test_stream_monitor_without_timestamps_judges_contents_and_warns_when_blind(caplog):
     def sample(seed):
-        r = np.random.default_rng(seed)
-        return ProprioSample(
-            joint_pos=r.normal(size=12),
-            joint_vel=r.normal(size=12),
-            joint_torque=r.normal(size=12),
-            gyro=r.normal(size=3),
-            accel=np.array([0.0, 0.0, 9.81]),
-            quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
-        )
+        return _random_sample(np.random.default_rng(seed))
 
     mon = StreamMonitor(max_identical_samples=2)
     assert [mon.update(sample(k)).fresh for k in range(5)] == [True] * 5
@@ -367,16 +372,7 @@ def test_stream_monitor_timestamps_and_frozen_contents():
     rng = np.random.default_rng(0)
 
     def sample(t, seed=None):
-        r = np.random.default_rng(seed) if seed is not None else rng
-        return ProprioSample(
-            joint_pos=r.normal(size=12),
-            joint_vel=r.normal(size=12),
-            joint_torque=r.normal(size=12),
-            gyro=r.normal(size=3),
-            accel=np.array([0.0, 0.0, 9.81]),
-            quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
-            timestamp=t,
-        )
+        return _random_sample(np.random.default_rng(seed) if seed is not None else rng, t)
 
     mon = StreamMonitor.from_config(SupervisorConfig(max_identical_samples=3))
     assert mon.update(sample(0.0)).fresh
