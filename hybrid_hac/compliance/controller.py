@@ -65,7 +65,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_TRAINED_LAW = ("form", "threshold_on", "max_correction")
+_TRAINED_LAW = ("form", "threshold_on")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
 
@@ -80,10 +80,12 @@ class ControllerConfig:
         threshold_on: ``"xy"`` (|f_xy| against alpha) or ``"xyz"`` (the paper's |f|).
         max_correction: bound on |a'_xy| of the law [m/s] (``None``: unbounded).
             With a high-level policy, ``alpha``/``beta`` (a dedicated policy's),
-            ``form``, ``threshold_on`` and ``max_correction`` (the policy's output
-            bound, ``max_residual``) are the law it was trained against: see
+            ``form`` and ``threshold_on`` are the law it was trained against: see
             :func:`align_with_high_level`, which :meth:`HybridController.from_pretrained`
-            applies. The applied command's safety bound is ``command_limits``.
+            applies. This bound is not aligned: it is the fallback's own safety bound,
+            tighter than the policy's 3 m/s output box (with 3 m/s the supervised
+            hybrid kept 28 of 32 robots under the cable-pulley's 44 N pull instead of
+            32; session 11).
         dt: control period [s] (50 Hz).
         action_scale: q* = q_default + action_scale * a [rad] (as in training).
         clip_actions: actions are clipped to +-clip_actions.
@@ -147,19 +149,18 @@ def align_with_high_level(
 
     The analytic fallback must be the learned policy's own target law, or every switch
     between ``LEARNED`` and ``ANALYTIC`` jumps the command (at 15 N a b10 policy trained
-    on the continuous law gives 0.5 m/s; the paper form at the same (10, 10) 2.5 m/s;
-    at 30 N the policy gives 2 m/s where a 1.5 m/s bound would cut the law).
-    ``form``, ``threshold_on`` and the bound (``max_correction``: the network's
-    ``max_residual``, to which its output and its law prior are cut) are facts of every
-    checkpoint's training; ``alpha`` and ``beta`` are those of a dedicated policy (an
-    impedance-conditioned one takes them as inputs: the config's are kept).
+    on the continuous law gives 0.5 m/s; the paper form at the same (10, 10) 2.5 m/s).
+    ``form`` and ``threshold_on`` are facts of every checkpoint's training; ``alpha``
+    and ``beta`` are those of a dedicated policy (an impedance-conditioned one takes
+    them as inputs: the config's are kept). The law's bound (``max_correction``) stays
+    the config's: a safety bound of the fallback, tighter than the policy's output box
+    (above it a switch to the fallback steps the command down, toward resisting).
 
     Args:
         config: the requested settings.
         meta: :func:`~hybrid_hac.rl.high_level.load_high_level_policy`'s metadata
             (``impedance_conditioned``, ``alpha``, ``beta``, ``form``,
-            ``threshold_on``, ``network.max_residual``; a missing key leaves the
-            config's value).
+            ``threshold_on``; a missing key leaves the config's value).
         warn: log a warning for each replaced setting the config set away from its
             default (the user asked for something else); the others, and all with
             False, are logged at info level.
@@ -167,7 +168,7 @@ def align_with_high_level(
     Returns:
         the config with those settings replaced.
     """
-    trained = {**meta, "max_correction": (meta.get("network") or {}).get("max_residual")}
+    trained = meta
     keys = _TRAINED_LAW
     if not meta.get("impedance_conditioned", False):
         keys = keys + _TRAINED_IMPEDANCE

@@ -370,12 +370,9 @@ def test_align_with_high_level_takes_the_trained_law():
     )
     assert (cond.alpha, cond.beta, cond.form) == (5.0, 40.0, "continuous")
     assert align_with_high_level(got, meta) is got  # nothing to replace
-    # The bound is the network's output bound (max_residual), to which its law prior
-    # and its output are cut: at 30 N the b10 law's 2 m/s is not cut to 1.5.
-    wide = align_with_high_level(cfg, {**meta, "beta": 10.0, "network": {"max_residual": 3.0}})
-    assert wide.max_correction == 3.0
-    law = AdmittanceLaw(wide.alpha, wide.beta, wide.form, wide.threshold_on, wide.max_correction)
-    np.testing.assert_allclose(law.correction(np.array([30.0, 0, 0])), [2.0, 0, 0])
+    # The fallback's bound is its own safety bound, not the network's output box.
+    kept = align_with_high_level(cfg, {**meta, "network": {"max_residual": 3.0}})
+    assert kept.max_correction == cfg.max_correction == 1.5
 
 
 def test_align_warns_only_for_settings_the_user_chose(caplog):
@@ -394,7 +391,7 @@ def test_align_warns_only_for_settings_the_user_chose(caplog):
 def test_from_pretrained_fallback_is_the_shipped_policy_s_law(robot, caplog):
     ctrl = HybridController.from_pretrained("go1_low", "go1_high_b30")
     assert (ctrl.law.alpha, ctrl.law.beta, ctrl.law.form) == (10.0, 30.0, "continuous")
-    assert ctrl.config.threshold_on == "xy" and ctrl.law.max_correction == 3.0
+    assert ctrl.config.threshold_on == "xy" and ctrl.law.max_correction == 1.5
     # The shipped pair matches (the low level's weights digest); another low level
     # under the same high level is named in a warning.
     from hybrid_hac.rl.high_level import (
