@@ -168,14 +168,11 @@ def align_with_high_level(
     Returns:
         the config with those settings replaced.
     """
-    trained = meta
     keys = _TRAINED_LAW
     if not meta.get("impedance_conditioned", False):
         keys = keys + _TRAINED_IMPEDANCE
     changes = {
-        k: trained[k]
-        for k in keys
-        if trained.get(k) is not None and getattr(config, k) != trained[k]
+        k: meta[k] for k in keys if meta.get(k) is not None and getattr(config, k) != meta[k]
     }
     default = ControllerConfig()
     for k, v in changes.items():
@@ -416,7 +413,7 @@ class HybridController:
             level = logging.WARNING if self._gaps in (1, 100, 10000) else logging.DEBUG
             log.log(level, "t=%.3f s: %s (%d periods so far)", t, gap_note, self._gaps)
             missing = expected - len(intermediate)
-            intermediate = intermediate[-expected:] if expected else []
+            intermediate = intermediate[-expected:]  # expected >= 1 here (checked above)
             self.observer.skip(abs(missing))
         problems = sample.problems()
         command_ok = bool(np.isfinite(command).all())
