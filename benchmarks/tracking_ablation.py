@@ -2,8 +2,9 @@
 
     python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
-        [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--eval-only] [--shipped]
-        [--ship] [--no-eval] [--set KEY=VALUE ...] [--json FILE] [--md FILE]
+        [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--seeds S [S ...]]
+        [--eval-only] [--shipped] [--ship] [--no-eval] [--set KEY=VALUE ...] [--json FILE]
+        [--md FILE]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -15,7 +16,11 @@ shipped ``tracking-ablation`` scenario (1.5 m/s on rough ground, +2.5 m/s impuls
 prints, per phase, the velocity-tracking RMSE and the learned heads' force and
 velocity RMSE ("n/a" where a head is ablated or no robot is left in the phase),
 the survival, and whether the paper's ordering holds (full best, both removed worst,
-judged on the tracking RMSE over the whole episode). ``--ship`` writes the four
+judged on the tracking RMSE over the whole episode). One scenario seed is one terrain
+tile, and the figures move with it by more than the variants differ: ``--seeds 7 8 9
+10`` evaluates on each seed (the scenario with only ``seed`` changed) and pools them
+(``ablation_seeds.py``: mean and range per variant, the ordering counted seed by seed);
+``--json`` then holds every seed's results and the pooled table. ``--ship`` writes the four
 policies (weights and provenance, no training state) as
 ``hybrid_hac/assets/go1_low_ablation_<variant>.pt``; ``--eval-only --shipped``
 evaluates those (no training, e.g. on a fresh clone).
@@ -33,6 +38,7 @@ from scratch without it; the results say which study they are (``init_from``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -123,8 +129,78 @@ def _fmt(x, nd=3) -> str:
     return "n/a" if x is None else f"{x:.{nd}f}"
 
 
+def head_rmse(r: dict, key: str, variant: str) -> float | None:
+    """The learned ``key`` head's RMSE ("force" [N] or "velocity" [m/s]) in ``r``, a
+    run's or a phase's metrics; ``None`` where ``variant`` ablates that head (its output
+    is zero: no estimate) or no robot is up."""
+    from hybrid_hac.rl.train import ABLATIONS
+
+    use_vel, use_force = ABLATIONS[variant]
+    if not (use_force if key == "force" else use_vel):
+        return None
+    e = (r.get("estimation") or {}).get("learned") or {}
+    return (e.get(key) or {}).get("rmse")
+
+
+def evaluate(ckpts: dict[str, Path], sc, out: Path, num_envs: int) -> dict[str, dict]:
+    """``{variant: hac-low metrics}`` of each checkpoint on scenario ``sc`` (its report
+    in ``out/<variant>/eval-<name>-<seed>``), with the training record's samples."""
+    from hybrid_hac.eval import run_scenario
+
+    results = {}
+    for v, ck in ckpts.items():
+        rep = run_scenario(
+            sc, ["hac-low"], out / v / f"eval-{sc.name}-{sc.seed}", num_envs=num_envs, low=ck
+        )
+        r = rep["controllers"]["hac-low"]
+        rec = _record(ck)
+        r["samples"], r["init_from"] = rec["samples"], rec["init_from"]
+        results[v] = r
+    return results
+
+
+def table_and_ordering(results: dict[str, dict]) -> tuple[str, dict]:
+    """The per-phase Markdown table of one evaluation (variants as columns) and the
+    paper's ordering judged on the whole-episode tracking RMSE."""
+    phases = results["full"]["phases"]
+    head = "| phase | " + " | ".join(LABELS[v] for v in VARIANTS) + " |"
+    lines = [head, "| --- |" + " ---: |" * len(VARIANTS)]
+    for k, ph in enumerate(phases):
+        span = f"{ph['start']:g}-{ph['end']:g} s"
+        for label, get, nd in (
+            ("tracking RMSE (m/s)", lambda p, v: p.get("lin_vel_rmse"), 3),
+            ("force-head RMSE (N)", lambda p, v: head_rmse(p, "force", v), 2),
+            ("velocity-head RMSE (m/s)", lambda p, v: head_rmse(p, "velocity", v), 3),
+        ):
+            vals = [_fmt(get(results[v]["phases"][k], v), nd) for v in VARIANTS]
+            lines.append(f"| {span} {label} | " + " | ".join(vals) + " |")
+    for label, get, nd in (
+        ("whole episode tracking RMSE (m/s)", lambda r, v: r["tracking"]["lin_vel_rmse"], 3),
+        ("force-head RMSE (N)", lambda r, v: head_rmse(r, "force", v), 2),
+        ("velocity-head RMSE (m/s)", lambda r, v: head_rmse(r, "velocity", v), 3),
+        ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
+        ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
+        (
+            "of which with the switch on (M)",
+            lambda r, v: (r["samples"] - (r["init_from"] or {}).get("samples", 0)) / 1e6,
+            2,
+        ),
+    ):
+        vals = [_fmt(get(results[v], v), nd) for v in VARIANTS]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    rmse = {v: results[v]["tracking"]["lin_vel_rmse"] for v in VARIANTS}
+    best, worst = min(rmse, key=rmse.get), max(rmse, key=rmse.get)
+    ordering = {
+        "full_best": best == "full",
+        "both_removed_worst": worst == "no-both",
+        "best": best,
+        "worst": worst,
+    }
+    return "\n".join(lines), ordering
+
+
 def main() -> None:
-    from hybrid_hac.eval import load_scenario, run_scenario
+    from hybrid_hac.eval import load_scenario
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, default=4_000_000, help="budget of each variant")
@@ -147,7 +223,14 @@ def main() -> None:
     ap.add_argument(
         "--scenario",
         default="tracking-ablation",
-        help="the scenario to evaluate on (a name or a TOML file, e.g. a copy with another seed)",
+        help="the scenario to evaluate on (a name or a TOML file)",
+    )
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        help="evaluate on each of these scenario seeds (terrain tiles and noise) and pool "
+        "them (ablation_seeds.py); default: the scenario's own seed",
     )
     ap.add_argument(
         "--init-from",
@@ -194,76 +277,44 @@ def main() -> None:
             policy_checkpoint(ck, ASSETS_DIR / f"go1_low_ablation_{v}.pt", extra)
     if args.no_eval:
         return
-    sc = load_scenario(args.scenario)
-    results = {}
-    for v, ck in ckpts.items():
-        rep = run_scenario(
-            sc,
-            ["hac-low"],
-            Path(args.out) / v / f"eval-{sc.name}-{sc.seed}",
-            num_envs=args.eval_envs,
-            low=ck,
+    base = load_scenario(args.scenario)
+    runs = []
+    for seed in args.seeds or [base.seed]:
+        sc = dataclasses.replace(base, seed=seed)
+        results = evaluate(ckpts, sc, Path(args.out), args.eval_envs)
+        table, ordering = table_and_ordering(results)
+        print(f"{sc.name}, seed {seed} ({args.eval_envs} robots per variant):\n{table}")
+        print(
+            f"\npaper's ordering: full best: {ordering['full_best']} (best: {ordering['best']}); "
+            f"both removed worst: {ordering['both_removed_worst']} (worst: {ordering['worst']})\n"
         )
-        r = rep["controllers"]["hac-low"]
-        rec = _record(ck)
-        r["samples"], r["init_from"] = rec["samples"], rec["init_from"]
-        results[v] = r
+        runs.append(
+            {
+                "args": vars(args),
+                "seed": seed,
+                "table": table,
+                "results": results,
+                "ordering": ordering,
+            }
+        )
+    if len(runs) == 1:
+        table, out = runs[0]["table"], runs[0]
+    else:
+        from ablation_seeds import pool, summary
 
-    from hybrid_hac.rl.train import ABLATIONS
-
-    def learned(r, key, variant):
-        use_vel, use_force = ABLATIONS[variant]
-        if not (use_force if key == "force" else use_vel):
-            return None  # the head is ablated (its output is zero): no estimate
-        e = (r.get("estimation") or {}).get("learned") or {}
-        return (e.get(key) or {}).get("rmse")
-
-    phases = results["full"]["phases"]
-    head = "| phase | " + " | ".join(LABELS[v] for v in VARIANTS) + " |"
-    lines = [head, "| --- |" + " ---: |" * len(VARIANTS)]
-    for k, ph in enumerate(phases):
-        span = f"{ph['start']:g}-{ph['end']:g} s"
-        for label, get, nd in (
-            ("tracking RMSE (m/s)", lambda p, v: p.get("lin_vel_rmse"), 3),
-            ("force-head RMSE (N)", lambda p, v: learned(p, "force", v), 2),
-            ("velocity-head RMSE (m/s)", lambda p, v: learned(p, "velocity", v), 3),
-        ):
-            vals = [_fmt(get(results[v]["phases"][k], v), nd) for v in VARIANTS]
-            lines.append(f"| {span} {label} | " + " | ".join(vals) + " |")
-    for label, get, nd in (
-        ("whole episode tracking RMSE (m/s)", lambda r, v: r["tracking"]["lin_vel_rmse"], 3),
-        ("force-head RMSE (N)", lambda r, v: learned(r, "force", v), 2),
-        ("velocity-head RMSE (m/s)", lambda r, v: learned(r, "velocity", v), 3),
-        ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
-        ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
-        (
-            "of which with the switch on (M)",
-            lambda r, v: (r["samples"] - (r["init_from"] or {}).get("samples", 0)) / 1e6,
-            2,
-        ),
-    ):
-        vals = [_fmt(get(results[v], v), nd) for v in VARIANTS]
-        lines.append(f"| {label} | " + " | ".join(vals) + " |")
-    rmse = {v: results[v]["tracking"]["lin_vel_rmse"] for v in VARIANTS}
-    best, worst = min(rmse, key=rmse.get), max(rmse, key=rmse.get)
-    ordering = {
-        "full_best": best == "full",
-        "both_removed_worst": worst == "no-both",
-        "best": best,
-        "worst": worst,
-    }
-    table = "\n".join(lines)
-    print(table)
-    print(
-        f"\npaper's ordering: full best: {ordering['full_best']} (best: {best}); "
-        f"both removed worst: {ordering['both_removed_worst']} (worst: {worst})"
-    )
+        table, pooled = pool(runs)
+        print(f"pooled over seeds {[r['seed'] for r in runs]}:\n{table}\n\n{summary(pooled)}")
+        out = {
+            "args": vars(args),
+            "seeds": [r["seed"] for r in runs],
+            "runs": runs,
+            "table": table,
+            "ordering": pooled,
+        }
     if args.md:
         Path(args.md).write_text(table + "\n")
     if args.json:
-        Path(args.json).write_text(
-            json.dumps({"args": vars(args), "results": results, "ordering": ordering}, indent=2)
-        )
+        Path(args.json).write_text(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -44,3 +45,46 @@ def test_no_overrides_gives_no_set_option(tmp_path, monkeypatch):
     monkeypatch.setattr(subprocess, "run", lambda cmd, **kw: calls.append(cmd))
     tracking_ablation.train("no-vel", _args(tmp_path, []))
     assert "--set" not in calls[0]
+
+
+def _metrics(whole: float) -> dict:
+    est = {"learned": {"force": {"rmse": 5.0}, "velocity": {"rmse": 0.2}}}
+    return {
+        "phases": [{"start": 0.0, "end": 10.0, "lin_vel_rmse": whole, "estimation": est}],
+        "tracking": {"lin_vel_rmse": whole},
+        "estimation": est,
+        "survival_rate": 1.0,
+        "samples": 1000,
+        "init_from": None,
+    }
+
+
+def test_seeds_evaluates_each_seed_and_pools_them(tmp_path, monkeypatch):
+    # seed 7: full best, no-both worst; seed 8: no-vel best, full worst
+    rmse = {
+        7: {"full": 0.5, "no-vel": 0.6, "no-force": 0.7, "no-both": 0.8},
+        8: {"full": 0.9, "no-vel": 0.4, "no-force": 0.6, "no-both": 0.7},
+    }
+    seen = []
+
+    def evaluate(ckpts, sc, out, num_envs):
+        seen.append((sc.name, sc.seed, num_envs))
+        return {v: _metrics(rmse[sc.seed][v]) for v in ckpts}
+
+    monkeypatch.setattr(tracking_ablation, "evaluate", evaluate)
+    out = tmp_path / "res.json"
+    argv = ["tracking_ablation.py", "--eval-only", "--out", str(tmp_path), "--seeds", "7", "8"]
+    monkeypatch.setattr(sys, "argv", argv + ["--eval-envs", "4", "--json", str(out)])
+    tracking_ablation.main()
+    assert seen == [("tracking-ablation", 7, 4), ("tracking-ablation", 8, 4)]
+    res = json.loads(out.read_text())
+    assert res["seeds"] == [7, 8]
+    assert [r["ordering"]["best"] for r in res["runs"]] == ["full", "no-vel"]
+    # pooled means: full 0.70, no-vel 0.50, no-force 0.65, no-both 0.75
+    assert res["ordering"]["mean_best"] == "no-vel"
+    assert res["ordering"]["mean_worst"] == "no-both"
+    assert res["ordering"]["seeds_full_best"] == 1
+    assert "| whole episode tracking RMSE (m/s) | 0.700 [0.500, 0.900] |" in res["table"]
+    # the no-force column has no force-head figure on either seed
+    row = next(x for x in res["table"].splitlines() if x.startswith("| 0-10 s force-head"))
+    assert row.split(" | ")[3] == "n/a"
