@@ -5,8 +5,8 @@ Runs the ``model-card-flat`` scenario (flat ground, no disturbances, 1 m/s forwa
 20 s, the training's noise and domain randomization) with ``hac-low`` and prints the
 survival, the steady forward speed (per robot, mean after 5 s, robots that have not
 fallen), the velocity head's bias, the correlation of falls and of speed with each
-randomized parameter (``hybrid_hac.sim.observations.PRIVILEGED_PARAMS``), and the
-ground friction of every robot that fell.
+randomized parameter (``hybrid_hac.sim.observations.PRIVILEGED_PARAMS``), and, for
+every robot that fell, its ground friction, when it fell and its speed just before.
 
     python benchmarks/flat_diagnosis.py --low go1_low --num-envs 256 [--command 1.0]
 """
@@ -71,6 +71,7 @@ def main() -> None:
     v_head = rec.est["velocity_learned_body"][..., 0] - rec.velocity_body_prev[..., 0]
     bias = float(np.nanmean(np.where(steady, v_head, np.nan)))
     params = spy.params
+    before = max(round(1.0 / float(rec.time[1] - rec.time[0])), 1)  # steps in 1 s
     out = {
         "low": args.low,
         "num_robots": len(fell),
@@ -90,6 +91,21 @@ def main() -> None:
             for j, name in enumerate(PRIVILEGED_PARAMS)
         },
         "friction_of_fallen": np.sort(params[fell, PRIVILEGED_PARAMS.index("friction")]).tolist(),
+        # per fallen robot, by friction: when [s] and how fast it went in the 1 s before
+        "falls": [
+            {
+                "friction": float(params[i, PRIVILEGED_PARAMS.index("friction")]),
+                "time": float(rec.time[t]),
+                "vx_before": float(rec.velocity_body[max(t - before, 0) : t, i, 0].mean()),
+            }
+            for i, t in sorted(
+                (
+                    (i, int(np.argmax(rec.failures[:, i] & valid[:, i])))
+                    for i in np.flatnonzero(fell)
+                ),
+                key=lambda it: params[it[0], PRIVILEGED_PARAMS.index("friction")],
+            )
+        ],
     }
     print(f"{args.low}: survival {out['survival']:.3f} of {out['num_robots']} robots")
     s = out["steady_vx"]
@@ -99,7 +115,9 @@ def main() -> None:
     )
     for name, c in out["correlation"].items():
         print(f"  {name:18s} corr(fell) {c['fell']:+.2f}  corr(vx) {c['vx']:+.2f}")
-    print("friction of the robots that fell:", np.round(out["friction_of_fallen"], 2).tolist())
+    print("robots that fell (friction, time [s], forward speed in the second before [m/s]):")
+    for f in out["falls"]:
+        print(f"  {f['friction']:.2f}  {f['time']:5.2f}  {f['vx_before']:+.2f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)
