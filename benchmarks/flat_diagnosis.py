@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 
 import numpy as np
@@ -47,6 +48,19 @@ def _corr(x: np.ndarray, y: np.ndarray) -> float:
     if x.std() < 1e-12 or y.std() < 1e-12:
         return float("nan")
     return float(np.corrcoef(x, y)[0, 1])
+
+
+FRICTION_BANDS = (0.0, 0.3, 0.5, 0.8, float("inf"))
+
+
+def _by_band(friction: np.ndarray, fell: np.ndarray) -> list[dict]:
+    """Robots and survival per ground-friction band (``FRICTION_BANDS``)."""
+    out = []
+    for lo, hi in itertools.pairwise(FRICTION_BANDS):
+        m = (friction >= lo) & (friction < hi)
+        surv = float(1.0 - fell[m].mean()) if m.any() else None
+        out.append({"friction": [lo, hi], "robots": int(m.sum()), "survival": surv})
+    return out
 
 
 def main() -> None:
@@ -91,6 +105,7 @@ def main() -> None:
             for j, name in enumerate(PRIVILEGED_PARAMS)
         },
         "friction_of_fallen": np.sort(params[fell, PRIVILEGED_PARAMS.index("friction")]).tolist(),
+        "survival_by_friction": _by_band(params[:, PRIVILEGED_PARAMS.index("friction")], fell),
         # per fallen robot, by friction: when [s] and how fast it went in the 1 s before
         "falls": [
             {
@@ -115,6 +130,10 @@ def main() -> None:
     )
     for name, c in out["correlation"].items():
         print(f"  {name:18s} corr(fell) {c['fell']:+.2f}  corr(vx) {c['vx']:+.2f}")
+    for b in out["survival_by_friction"]:
+        lo, hi = b["friction"]
+        surv = "n/a" if b["survival"] is None else f"{100 * b['survival']:.1f} %"
+        print(f"  friction [{lo:.1f}, {hi:.1f}): {b['robots']:4d} robots, survival {surv}")
     print("robots that fell (friction, time [s], forward speed in the second before [m/s]):")
     for f in out["falls"]:
         print(f"  {f['friction']:.2f}  {f['time']:5.2f}  {f['vx_before']:+.2f}")
