@@ -1,0 +1,214 @@
+"""How well CAN a force head read the external force from the low level's 10-step history?
+
+The model card's force figure (the learned head's RMSE under the ``model-card-force``
+protocol: persistent forces up to 50 N, a vertical share up to 0.3, re-drawn every 4 s,
+the training's noise and domain randomization) misses its 5 N target by a wide margin
+(12 N). This probe asks whether that is the head's training or the information in its
+input: it records the policy's own input (the observation history, ``[H, D]``) and the
+true trunk-frame force while the shipped policy walks that protocol, fits estimators
+from the history alone on other runs (``--train-seeds``, the scenario with only ``seed``
+changed) and scores them, beside the policy's head, on another (the card's seed):
+
+* ``head``: the policy's force head (what the card reports);
+* ``ridge``: ridge regression on the flattened, standardized history (closed form);
+* ``mlp``: an MLP trained offline with Adam on the same input (``--hidden``), i.e. the
+  encoder and head's job with the supervised loss alone and far more passes over the
+  data than PPO gives it.
+
+Per estimator: RMSE (norm of the 3D error) on the scored samples, per trunk axis, over
+the horizontal axes alone, and by the time since the last re-draw. If an offline fit
+from the same input does much better than the head, the head is under-trained; if not,
+the figure is bounded by what the history carries (e.g. a vertical push against the
+trunk-mass randomization, the first steps after a re-draw).
+
+    python benchmarks/force_probe.py --low go1_low --num-envs 256 [--train-seeds 100 ...]
+        [--nominal] [--epochs 30] [--hidden 512 256 128] [--json FILE]
+
+``--nominal`` runs the protocol on the nominal robot (no domain randomization): what the
+randomized parameters cost the estimate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from hybrid_hac.eval.controllers import make_controller
+from hybrid_hac.eval.runner import record_controller
+from hybrid_hac.eval.scenario import load_scenario
+
+SINCE_BINS = ((0.0, 0.2), (0.2, 0.5), (0.5, 1.0), (1.0, 4.0))  # [s] after a re-draw
+
+
+class _HistorySpy:
+    """A controller wrapper that keeps every step's policy input and force label."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.modes = getattr(inner, "modes", ())
+        self.history: list[np.ndarray] = []  # per step [N, H, D] float32
+        self.force: list[np.ndarray] = []  # per step [N, 3] trunk frame [N]
+
+    def reset(self, env) -> None:
+        self.inner.reset(env)
+
+    def act(self, obs, env):
+        self.history.append(np.asarray(obs["history"], dtype=np.float32).copy())
+        self.force.append(np.asarray(obs["force_body"], dtype=np.float32).copy())
+        return self.inner.act(obs, env)
+
+
+def collect(sc, low: str, num_envs: int) -> dict[str, np.ndarray]:
+    """Scored samples of one run: ``x`` [S, H*D], ``f`` [S, 3], ``head`` [S, 3],
+    ``since`` [S] (time since the last re-draw [s])."""
+    spy = _HistorySpy(make_controller("hac-low", sc, low=low))
+    rec = record_controller(sc, spy, num_envs=num_envs)
+    rnd = sc.disturbances.random
+    ok = rec.valid & ~rec.failures & (rec.time >= rnd.start)[:, None]  # [T, N]
+    hist = np.stack(spy.history[: len(rec.time)])  # [T, N, H, D]
+    since = ((rec.time - rnd.start) % rnd.period)[:, None] * np.ones(ok.shape)
+    return {
+        "x": hist[ok].reshape(int(ok.sum()), -1),
+        "f": np.stack(spy.force[: len(rec.time)])[ok],
+        "head": rec.est["force_learned_body"][ok],
+        "since": since[ok],
+    }
+
+
+def _rmse(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=-1)))) if len(e) else float("nan")
+
+
+def scores(pred: np.ndarray, data: dict) -> dict:
+    e = pred - data["f"]
+    out = {
+        "rmse": _rmse(e),
+        "rmse_horizontal": _rmse(e[:, :2]),
+        "rmse_axis": [float(np.sqrt(np.mean(e[:, k] ** 2))) for k in range(3)],
+        "by_since": {},
+    }
+    for lo, hi in SINCE_BINS:
+        m = (data["since"] >= lo) & (data["since"] < hi)
+        out["by_since"][f"{lo:g}-{hi:g} s"] = {"share": float(m.mean()), "rmse": _rmse(e[m])}
+    return out
+
+
+def fit_ridge(train: dict, lam: float) -> callable:
+    mu, sd = train["x"].mean(0), train["x"].std(0) + 1e-6
+    xs = np.hstack([(train["x"] - mu) / sd, np.ones((len(train["x"]), 1))])
+    a = xs.T @ xs + lam * np.eye(xs.shape[1])
+    w = np.linalg.solve(a, xs.T @ train["f"])
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        return np.hstack([(x - mu) / sd, np.ones((len(x), 1))]) @ w
+
+    return predict
+
+
+def fit_mlp(train: dict, hidden: list[int], epochs: int, seed: int) -> callable:
+    torch.manual_seed(seed)
+    mu, sd = train["x"].mean(0), train["x"].std(0) + 1e-6
+    x = torch.from_numpy(((train["x"] - mu) / sd).astype(np.float32))
+    y = torch.from_numpy(train["f"].astype(np.float32)) / 20.0  # O(1) targets
+    layers, n_in = [], x.shape[1]
+    for h in hidden:
+        layers += [nn.Linear(n_in, h), nn.ELU()]
+        n_in = h
+    net = nn.Sequential(*layers, nn.Linear(n_in, 3))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    steps = epochs * (len(x) // 4096 + 1)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(epochs):
+        perm = torch.randperm(len(x), generator=g)
+        for i in range(0, len(x), 4096):
+            idx = perm[i : i + 4096]
+            loss = ((net(x[idx]) - y[idx]) ** 2).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+
+    def predict(xn: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            z = torch.from_numpy(((xn - mu) / sd).astype(np.float32))
+            return (net(z) * 20.0).numpy()
+
+    return predict
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--low", default="go1_low")
+    ap.add_argument("--num-envs", type=int, default=256)
+    ap.add_argument(
+        "--train-seeds",
+        type=int,
+        nargs="+",
+        default=[100],
+        help="scenario seeds of the runs the fits learn from (one run per seed)",
+    )
+    ap.add_argument(
+        "--nominal",
+        action="store_true",
+        help="the protocol on the nominal robot (no domain randomization) in every run",
+    )
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--hidden", type=int, nargs="+", default=[512, 256, 128])
+    ap.add_argument("--ridge", type=float, default=10.0, help="ridge penalty (standardized)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    sc = load_scenario("model-card-force")
+    if args.nominal:
+        sc = dataclasses.replace(sc, randomization=False)
+    t0 = time.perf_counter()
+    test = collect(sc, args.low, args.num_envs)
+    runs = [
+        collect(dataclasses.replace(sc, seed=s), args.low, args.num_envs) for s in args.train_seeds
+    ]
+    train = {k: np.concatenate([r[k] for r in runs]) for k in runs[0]}
+    del runs
+    t_collect = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fits = {
+        "head": lambda x: test["head"],
+        "ridge": fit_ridge(train, args.ridge),
+        "mlp": fit_mlp(train, args.hidden, args.epochs, seed=0),
+    }
+    t_fit = time.perf_counter() - t0
+    res = {name: scores(f(test["x"]), test) for name, f in fits.items()}
+    res["train_mlp"] = scores(fits["mlp"](train["x"]), train)  # its fit on its own data
+    print(
+        f"{args.low}: {len(train['x'])} training / {len(test['x'])} scored samples "
+        f"(scenario seeds {args.train_seeds} / {sc.seed}"
+        f"{', nominal robot' if args.nominal else ''}); collect {t_collect:.0f} s, "
+        f"fit {t_fit:.0f} s"
+    )
+    print(
+        "| estimator | RMSE (N) | horizontal | x | y | z | "
+        + " | ".join(f"{k} after re-draw" for k in res["head"]["by_since"])
+        + " |"
+    )
+    print("| --- |" + " ---: |" * (5 + len(SINCE_BINS)))
+    for name, r in res.items():
+        cells = [r["rmse"], r["rmse_horizontal"], *r["rmse_axis"]]
+        cells += [b["rmse"] for b in r["by_since"].values()]
+        print(f"| {name} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(
+                {"args": vars(args), "samples": [len(train["x"]), len(test["x"])], "results": res},
+                f,
+                indent=2,
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""The offline force probe's fits and scores (benchmarks/force_probe.py)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from force_probe import fit_ridge, scores
+
+
+def test_ridge_recovers_an_exact_linear_map():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2000, 6)) * [1.0, 2.0, 0.5, 3.0, 1.0, 1.0] + 4.0
+    a = rng.normal(size=(6, 3))
+    f = x @ a + [1.0, -2.0, 0.5]
+    predict = fit_ridge({"x": x, "f": f}, lam=1e-9)
+    xt = rng.normal(size=(50, 6))
+    np.testing.assert_allclose(predict(xt), xt @ a + [1.0, -2.0, 0.5], atol=1e-6)
+
+
+def test_scores_split_the_error_by_axis_and_time_since_the_redraw():
+    f = np.zeros((4, 3))
+    # errors: (3, 4, 0) at 0.1 s, then (0, 0, 2) at 0.3, 0.7 and 2.0 s after the re-draw
+    pred = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, 2.0], [0.0, 0.0, 2.0]])
+    data = {"f": f, "since": np.array([0.1, 0.3, 0.7, 2.0])}
+    s = scores(pred, data)
+    assert s["rmse"] == pytest.approx(np.sqrt((25 + 3 * 4) / 4))
+    assert s["rmse_horizontal"] == pytest.approx(np.sqrt(25 / 4))
+    assert s["rmse_axis"] == pytest.approx([np.sqrt(9 / 4), np.sqrt(16 / 4), np.sqrt(12 / 4)])
+    assert s["by_since"]["0-0.2 s"] == {"share": 0.25, "rmse": pytest.approx(5.0)}
+    assert s["by_since"]["1-4 s"]["rmse"] == pytest.approx(2.0)
