@@ -4,7 +4,7 @@
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
         [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--seeds S [S ...]]
         [--eval-only] [--shipped] [--ship] [--no-eval] [--set KEY=VALUE ...] [--json FILE]
-        [--md FILE]
+        [--md FILE] [--plot PNG]
 
 Trains (or resumes, or skips when already at the budget) the ``full``, ``no-vel``,
 ``no-force`` and ``no-both`` variants of stage one, each with ``hybrid-hac train low
@@ -20,7 +20,9 @@ judged on the tracking RMSE over the whole episode). One scenario seed is one te
 tile, and the figures move with it by more than the variants differ: ``--seeds 7 8 9
 10`` evaluates on each seed (the scenario with only ``seed`` changed) and pools them
 (``ablation_seeds.py``: mean and range per variant, the ordering counted seed by seed);
-``--json`` then holds every seed's results and the pooled table. ``--ship`` writes the four
+``--json`` then holds every seed's results and the pooled table; ``--plot`` draws the
+first seed as the paper's Fig. 5 (forward velocity, velocity head, force head over time,
+per variant). ``--ship`` writes the four
 policies (weights and provenance, no training state) as
 ``hybrid_hac/assets/go1_low_ablation_<variant>.pt``; ``--eval-only --shipped``
 evaluates those (no training, e.g. on a fresh clone).
@@ -43,6 +45,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 VARIANTS = ("full", "no-vel", "no-force", "no-both")
@@ -199,6 +202,61 @@ def table_and_ordering(results: dict[str, dict]) -> tuple[str, dict]:
     return "\n".join(lines), ordering
 
 
+def plot_variants(out: Path, sc, path: Path) -> None:
+    """The paper's Fig. 5 as one PNG: per variant, the median over the saved robots
+    still up (``series_hac-low.npz``, up to 8 robots) of the forward velocity (against
+    the command), of the velocity head's error and of the force head's error along the
+    trunk x axis (estimate minus truth; an ablated head is not drawn), on scenario ``sc``
+    (its seed's evaluation in ``out/<variant>/eval-<name>-<seed>``). A line ends where
+    the variant's last saved robot fell; the impulse is marked, the force window shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from hybrid_hac.rl.train import ABLATIONS
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for v in VARIANTS:
+        d = np.load(out / v / f"eval-{sc.name}-{sc.seed}" / "series_hac-low.npz")
+        up = d["valid"] & ~d["failures"]  # [T, R]
+
+        def med(x, up=up):
+            with warnings.catch_warnings():  # a step with no robot up: NaN, drawn as a gap
+                warnings.simplefilter("ignore", RuntimeWarning)
+                return np.nanmedian(np.where(up, x, np.nan), axis=1)
+
+        t = d["time"]
+        (line,) = axes[0].plot(t, med(d["velocity_body"][..., 0]), label=LABELS[v])
+        use_vel, use_force = ABLATIONS[v]
+        for ax, used, est, truth in (
+            (axes[1], use_vel, "est_velocity_learned_body", "velocity_body_prev"),
+            (axes[2], use_force, "est_force_learned_body", "force_body_prev"),
+        ):
+            if used:
+                ax.plot(t, med(d[est][..., 0] - d[truth][..., 0]), color=line.get_color())
+    t_all = np.linspace(0.0, sc.episode_length, 501)
+    axes[0].plot(t_all, [sc.command_at(x)[0] for x in t_all], "k--", lw=1, label="command")
+    for ax in axes:
+        for imp in sc.disturbances.impulses:
+            ax.axvline(imp.time, color="0.5", lw=1)
+        for seg in sc.disturbances.segments:
+            ax.axvspan(seg.start, min(seg.end, sc.episode_length), color="0.9")
+    axes[1].axhline(0.0, color="k", lw=0.5)
+    axes[2].axhline(0.0, color="k", lw=0.5)
+    axes[0].set_ylabel("forward velocity (m/s)")
+    axes[1].set_ylabel("velocity-head error x (m/s)")
+    axes[2].set_ylabel("force-head error x (N)")
+    axes[2].set_xlabel("time (s)")
+    axes[2].set_xlim(0.0, sc.episode_length)
+    axes[0].legend(fontsize=8, ncol=5)
+    axes[0].set_title(f"{sc.name}, seed {sc.seed}: median of the saved robots still up")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     from hybrid_hac.eval import load_scenario
 
@@ -245,6 +303,7 @@ def main() -> None:
     ap.add_argument("--no-eval", action="store_true", help="stop after training (and --ship)")
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--md", help="write the Markdown table here")
+    ap.add_argument("--plot", help="write the Fig. 5-style PNG of the first seed here")
     args = ap.parse_args()
 
     from hybrid_hac.rl.checkpoint import resolve_checkpoint
@@ -296,6 +355,10 @@ def main() -> None:
                 "results": results,
                 "ordering": ordering,
             }
+        )
+    if args.plot:
+        plot_variants(
+            Path(args.out), dataclasses.replace(base, seed=runs[0]["seed"]), Path(args.plot)
         )
     if len(runs) == 1:
         table, out = runs[0]["table"], runs[0]
