@@ -67,6 +67,25 @@ def pool(runs: list[dict]) -> tuple[str, dict]:
             f"| whole episode {label} | " + " | ".join(_cell(vals[v], nd) for v in VARIANTS) + " |"
         )
     lines.append("| survival (%) | " + " | ".join(_cell(surv[v], 1) for v in VARIANTS) + " |")
+    # the checkpoints' own record: the same on every seed, so the first run's
+    first = runs[0]["results"]
+    for label, get, nd in (
+        ("training samples (M)", lambda r: r.get("samples", 0) / 1e6, 2),
+        (
+            "trained forward command edge (m/s)",
+            lambda r: (r.get("reach") or {}).get("forward_edge"),
+            2,
+        ),
+        (
+            "trained disturbance level (of 1)",
+            lambda r: (r.get("reach") or {}).get("disturbance_level"),
+            2,
+        ),
+        ("trained mean terrain level", lambda r: (r.get("reach") or {}).get("terrain_level"), 1),
+    ):
+        vals = [get(first[v]) for v in VARIANTS]
+        cells = ["n/a" if x is None else f"{x:.{nd}f}" for x in vals]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     mean = {v: sum(whole[v]) / len(whole[v]) for v in VARIANTS}
     per_seed_best = [min(VARIANTS, key=lambda v, i=i: whole[v][i]) for i in range(len(runs))]
     per_seed_worst = [max(VARIANTS, key=lambda v, i=i: whole[v][i]) for i in range(len(runs))]

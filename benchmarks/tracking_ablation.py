@@ -70,11 +70,39 @@ def _record(ckpt: Path) -> dict:
     c = load_checkpoint(ckpt)
     cfg = c.get("config") or {}
     return {
+        **_reach(c),
         "samples": int(c.get("samples") or 0),
         "seed": cfg.get("seed"),
         "num_envs": (cfg.get("env") or {}).get("num_envs"),
         "ablation": cfg.get("ablation"),
         "init_from": c.get("init_from") or _init_record(ckpt),
+    }
+
+
+def _reach(c: dict) -> dict:
+    """What a training state's curricula had opened: the forward command edge [m/s]
+    (``VelocityCurriculum.vx_reach``), the disturbance level (share of the range) and the
+    mean terrain level; ``None`` each for a policy-only checkpoint (no training state)."""
+    import numpy as np
+
+    from hybrid_hac.config import from_dict
+    from hybrid_hac.sim.config import CommandConfig
+    from hybrid_hac.sim.curriculum import VelocityCurriculum
+
+    metrics = c.get("metrics") or {}
+    vc = (c.get("env") or {}).get("velocity_curriculum")
+    edge = None
+    if vc is not None:
+        cmd_cfg = from_dict(
+            CommandConfig, ((c.get("config") or {}).get("env") or {}).get("commands") or {}
+        )
+        cur = VelocityCurriculum(cmd_cfg, np.random.default_rng(0))
+        cur.load_state_dict(vc)
+        edge = cur.vx_reach[1]
+    return {
+        "forward_edge": edge,
+        "disturbance_level": metrics.get("episode/disturbance_level"),
+        "terrain_level": metrics.get("episode/terrain_level"),
     }
 
 
@@ -158,6 +186,7 @@ def evaluate(ckpts: dict[str, Path], sc, out: Path, num_envs: int) -> dict[str, 
         r = rep["controllers"]["hac-low"]
         rec = _record(ck)
         r["samples"], r["init_from"] = rec["samples"], rec["init_from"]
+        r["reach"] = {k: rec[k] for k in ("forward_edge", "disturbance_level", "terrain_level")}
         results[v] = r
     return results
 
@@ -183,6 +212,17 @@ def table_and_ordering(results: dict[str, dict]) -> tuple[str, dict]:
         ("velocity-head RMSE (m/s)", lambda r, v: head_rmse(r, "velocity", v), 3),
         ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
         ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
+        (
+            "trained forward command edge (m/s)",
+            lambda r, v: (r.get("reach") or {}).get("forward_edge"),
+            2,
+        ),
+        (
+            "trained disturbance level (of 1)",
+            lambda r, v: (r.get("reach") or {}).get("disturbance_level"),
+            2,
+        ),
+        ("trained mean terrain level", lambda r, v: (r.get("reach") or {}).get("terrain_level"), 1),
         (
             "of which with the switch on (M)",
             lambda r, v: (r["samples"] - (r["init_from"] or {}).get("samples", 0)) / 1e6,

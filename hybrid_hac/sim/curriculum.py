@@ -89,6 +89,13 @@ class VelocityCurriculum:
         rows = np.where(self.enabled.any(axis=1))[0]
         return float(max(abs(self.vx_edges[rows[0]]), abs(self.vx_edges[rows[-1] + 1])))
 
+    @property
+    def vx_reach(self) -> tuple[float, float]:
+        """(most negative, most positive) vx bin edge enabled [m/s]: the backward and
+        forward speeds the curriculum has opened so far."""
+        rows = np.where(self.enabled.any(axis=1))[0]
+        return float(self.vx_edges[rows[0]]), float(self.vx_edges[rows[-1] + 1])
+
     def state_dict(self) -> dict:
         return {"enabled": self.enabled.copy()}
 

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 import tracking_ablation
 
@@ -88,3 +90,24 @@ def test_seeds_evaluates_each_seed_and_pools_them(tmp_path, monkeypatch):
     # the no-force column has no force-head figure on either seed
     row = next(x for x in res["table"].splitlines() if x.startswith("| 0-10 s force-head"))
     assert row.split(" | ")[3] == "n/a"
+
+
+def test_reach_reads_the_curricula_of_a_training_state():
+    import numpy as np
+
+    enabled = np.zeros((21, 21), bool)
+    enabled[5:17, 8:13] = True  # rows 5..16: vx edges -2 + 5 * 4/21 .. -2 + 17 * 4/21
+    state = {
+        "config": {"env": {"commands": {}}},
+        "env": {"velocity_curriculum": {"enabled": enabled}},
+        "metrics": {"episode/disturbance_level": 0.5, "episode/terrain_level": 2.5},
+    }
+    r = tracking_ablation._reach(state)
+    assert r["forward_edge"] == pytest.approx(26 / 21)
+    assert (r["disturbance_level"], r["terrain_level"]) == (0.5, 2.5)
+    # a policy-only checkpoint has no training state to read
+    assert tracking_ablation._reach({"config": {}}) == {
+        "forward_edge": None,
+        "disturbance_level": None,
+        "terrain_level": None,
+    }

@@ -199,6 +199,16 @@ def test_velocity_curriculum_grows_from_good_bins():
     assert cur.coverage == c2
 
 
+def test_velocity_curriculum_reach_is_the_outer_enabled_bin_edge():
+    cur = VelocityCurriculum(CommandConfig(), np.random.default_rng(0))
+    # 21 bins of 4/21 m/s over [-2, 2]; the centres within +-1 are rows 5..15, whose outer
+    # edges are -2 + 5 * 4/21 = -22/21 and -2 + 16 * 4/21 = 22/21
+    assert cur.vx_reach == pytest.approx((-22 / 21, 22 / 21))
+    # a well-tracked episode in the top row (15) opens row 16: forward edge 26/21
+    cur.update(np.array([[15, 10]]), np.array([0.9]), np.array([0.9]))
+    assert cur.vx_reach == pytest.approx((-22 / 21, 26 / 21))
+
+
 def test_terrain_curriculum_promotes_and_demotes():
     cfg = TerrainConfig(initial_max_level=0)
     cur = TerrainCurriculum(cfg, 10, np.random.default_rng(0))
