@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from tracking_ablation import LABELS, VARIANTS, head_rmse
+from tracking_ablation import LABELS, REACH_ROWS, VARIANTS, head_rmse
 
 
 def _cell(vals: list[float | None], nd: int) -> str:
@@ -71,17 +71,10 @@ def pool(runs: list[dict]) -> tuple[str, dict]:
     first = runs[0]["results"]
     for label, get, nd in (
         ("training samples (M)", lambda r: r.get("samples", 0) / 1e6, 2),
-        (
-            "trained forward command edge (m/s)",
-            lambda r: (r.get("reach") or {}).get("forward_edge"),
-            2,
+        *(
+            (label, lambda r, key=key: (r.get("reach") or {}).get(key), nd)
+            for label, key, nd in REACH_ROWS
         ),
-        (
-            "trained disturbance level (of 1)",
-            lambda r: (r.get("reach") or {}).get("disturbance_level"),
-            2,
-        ),
-        ("trained mean terrain level", lambda r: (r.get("reach") or {}).get("terrain_level"), 1),
     ):
         vals = [get(first[v]) for v in VARIANTS]
         cells = ["n/a" if x is None else f"{x:.{nd}f}" for x in vals]

@@ -85,6 +85,7 @@ def main() -> None:
     v_head = rec.est["velocity_learned_body"][..., 0] - rec.velocity_body_prev[..., 0]
     bias = float(np.nanmean(np.where(steady, v_head, np.nan)))
     params = spy.params
+    friction = params[:, PRIVILEGED_PARAMS.index("friction")]
     before = max(round(1.0 / float(rec.time[1] - rec.time[0])), 1)  # steps in 1 s
     out = {
         "low": args.low,
@@ -104,12 +105,12 @@ def main() -> None:
             }
             for j, name in enumerate(PRIVILEGED_PARAMS)
         },
-        "friction_of_fallen": np.sort(params[fell, PRIVILEGED_PARAMS.index("friction")]).tolist(),
-        "survival_by_friction": _by_band(params[:, PRIVILEGED_PARAMS.index("friction")], fell),
+        "friction_of_fallen": np.sort(friction[fell]).tolist(),
+        "survival_by_friction": _by_band(friction, fell),
         # per fallen robot, by friction: when [s] and how fast it went in the 1 s before
         "falls": [
             {
-                "friction": float(params[i, PRIVILEGED_PARAMS.index("friction")]),
+                "friction": float(friction[i]),
                 "time": float(rec.time[t]),
                 "vx_before": float(rec.velocity_body[max(t - before, 0) : t, i, 0].mean()),
             }
@@ -118,7 +119,7 @@ def main() -> None:
                     (i, int(np.argmax(rec.failures[:, i] & valid[:, i])))
                     for i in np.flatnonzero(fell)
                 ),
-                key=lambda it: params[it[0], PRIVILEGED_PARAMS.index("friction")],
+                key=lambda it: friction[it[0]],
             )
         ],
     }

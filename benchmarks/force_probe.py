@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 import torch
+from force_diagnosis import _rmse  # norm-of-the-3D-error RMSE, defined once
 from torch import nn
 
 from hybrid_hac.eval.controllers import make_controller
@@ -79,10 +80,6 @@ def collect(sc, low: str, num_envs: int) -> dict[str, np.ndarray]:
         "head": rec.est["force_learned_body"][ok],
         "since": since[ok],
     }
-
-
-def _rmse(e: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=-1)))) if len(e) else float("nan")
 
 
 def scores(pred: np.ndarray, data: dict) -> dict:

@@ -79,6 +79,13 @@ def _record(ckpt: Path) -> dict:
     }
 
 
+REACH_ROWS = (  # (table label, key of _reach, decimals)
+    ("trained forward command edge (m/s)", "forward_edge", 2),
+    ("trained disturbance level (of 1)", "disturbance_level", 2),
+    ("trained mean terrain level", "terrain_level", 1),
+)
+
+
 def _reach(c: dict) -> dict:
     """What a training state's curricula had opened: the forward command edge [m/s]
     (``VelocityCurriculum.vx_reach``), the disturbance level (share of the range) and the
@@ -186,7 +193,7 @@ def evaluate(ckpts: dict[str, Path], sc, out: Path, num_envs: int) -> dict[str, 
         r = rep["controllers"]["hac-low"]
         rec = _record(ck)
         r["samples"], r["init_from"] = rec["samples"], rec["init_from"]
-        r["reach"] = {k: rec[k] for k in ("forward_edge", "disturbance_level", "terrain_level")}
+        r["reach"] = {key: rec[key] for _, key, _ in REACH_ROWS}
         results[v] = r
     return results
 
@@ -212,17 +219,10 @@ def table_and_ordering(results: dict[str, dict]) -> tuple[str, dict]:
         ("velocity-head RMSE (m/s)", lambda r, v: head_rmse(r, "velocity", v), 3),
         ("survival (%)", lambda r, v: 100.0 * r["survival_rate"], 1),
         ("training samples (M)", lambda r, v: r["samples"] / 1e6, 2),
-        (
-            "trained forward command edge (m/s)",
-            lambda r, v: (r.get("reach") or {}).get("forward_edge"),
-            2,
+        *(
+            (label, lambda r, v, key=key: (r.get("reach") or {}).get(key), nd)
+            for label, key, nd in REACH_ROWS
         ),
-        (
-            "trained disturbance level (of 1)",
-            lambda r, v: (r.get("reach") or {}).get("disturbance_level"),
-            2,
-        ),
-        ("trained mean terrain level", lambda r, v: (r.get("reach") or {}).get("terrain_level"), 1),
         (
             "of which with the switch on (M)",
             lambda r, v: (r["samples"] - (r["init_from"] or {}).get("samples", 0)) / 1e6,

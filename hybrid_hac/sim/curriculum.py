@@ -86,8 +86,8 @@ class VelocityCurriculum:
     @property
     def max_vx(self) -> float:
         """Largest |vx| bin edge enabled [m/s]."""
-        rows = np.where(self.enabled.any(axis=1))[0]
-        return float(max(abs(self.vx_edges[rows[0]]), abs(self.vx_edges[rows[-1] + 1])))
+        lo, hi = self.vx_reach
+        return max(abs(lo), abs(hi))
 
     @property
     def vx_reach(self) -> tuple[float, float]:
