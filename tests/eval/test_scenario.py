@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,3 +190,33 @@ def test_scripted_only_gives_a_shared_script():
     fw, ft = script.force_at(np.array([1.0, 2.5, 9.0]))
     np.testing.assert_allclose(fw[:, 1], [0.0, 44.1, 44.1])  # world frame: a fixed pulley
     np.testing.assert_allclose(ft, 0.0)
+
+
+BENCH_SCENARIOS = Path(__file__).resolve().parents[2] / "benchmarks" / "scenarios"
+
+
+@pytest.mark.parametrize(
+    ("stem", "command", "impulse_vx"),
+    [
+        ("tracking-ablation-in-range", 1.5, 1.5),
+        ("tracking-ablation-within-reach", 1.0, 1.5),
+    ],
+)
+def test_benchmark_copies_of_tracking_ablation_differ_only_where_they_say(
+    stem, command, impulse_vx
+):
+    """The benchmark's scenario copies are the shipped Fig. 5 scenario with the command
+    and the impulse changed, and nothing else (so their tables compare with its)."""
+    shipped = load_scenario("tracking-ablation")
+    copy = load_scenario(BENCH_SCENARIOS / f"{stem}.toml")
+    assert copy.name == stem
+    assert copy.commands[0].command == (command, 0.0, 0.0)
+    assert copy.disturbances.impulses[0].lin_vel == (impulse_vx, 0.0, 0.0)
+    restored = dataclasses.replace(
+        copy,
+        name=shipped.name,
+        description=shipped.description,
+        commands=shipped.commands,
+        disturbances=dataclasses.replace(copy.disturbances, impulses=shipped.disturbances.impulses),
+    )
+    assert restored == shipped
