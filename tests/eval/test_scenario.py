@@ -196,27 +196,30 @@ BENCH_SCENARIOS = Path(__file__).resolve().parents[2] / "benchmarks" / "scenario
 
 
 @pytest.mark.parametrize(
-    ("stem", "command", "impulse_vx"),
+    ("stem", "command", "impulse_vx", "terrain_level"),
     [
-        ("tracking-ablation-in-range", 1.5, 1.5),
-        ("tracking-ablation-within-reach", 1.0, 1.5),
+        ("tracking-ablation-in-range", 1.5, 1.5, 5),
+        ("tracking-ablation-within-reach", 1.0, 1.5, 2),
     ],
 )
 def test_benchmark_copies_of_tracking_ablation_differ_only_where_they_say(
-    stem, command, impulse_vx
+    stem, command, impulse_vx, terrain_level
 ):
-    """The benchmark's scenario copies are the shipped Fig. 5 scenario with the command
-    and the impulse changed, and nothing else (so their tables compare with its)."""
+    """The benchmark's scenario copies are the shipped Fig. 5 scenario with the command,
+    the impulse and the terrain level changed, and nothing else (so their tables compare
+    with its)."""
     shipped = load_scenario("tracking-ablation")
     copy = load_scenario(BENCH_SCENARIOS / f"{stem}.toml")
     assert copy.name == stem
     assert copy.commands[0].command == (command, 0.0, 0.0)
     assert copy.disturbances.impulses[0].lin_vel == (impulse_vx, 0.0, 0.0)
+    assert copy.terrain.level == terrain_level
     restored = dataclasses.replace(
         copy,
         name=shipped.name,
         description=shipped.description,
         commands=shipped.commands,
+        terrain=dataclasses.replace(copy.terrain, level=shipped.terrain.level),
         disturbances=dataclasses.replace(copy.disturbances, impulses=shipped.disturbances.impulses),
     )
     assert restored == shipped
