@@ -124,10 +124,22 @@ def _init_from(state: Path, variant: str, ckpt: Path) -> dict:
     return prov
 
 
+def eval_checkpoint(variant: str, args) -> Path:
+    """The state ``--eval-only`` evaluates: ``OUT/<variant>/checkpoint.pt``, or where OUT
+    has none and ``--resume-from`` is given, ``<resume-from>/<variant>.pt`` (e.g. the
+    committed ``checkpoints/ablation_scratch``, on a fresh clone)."""
+    ckpt = Path(args.out) / variant / "checkpoint.pt"
+    if not ckpt.exists() and args.resume_from:
+        ckpt = Path(args.resume_from) / f"{variant}.pt"
+    if not ckpt.exists():
+        raise SystemExit(f"--eval-only: no checkpoint for variant '{variant}' at {ckpt}")
+    return ckpt
+
+
 def train(variant: str, args) -> Path:
     out = Path(args.out) / variant
     ckpt = out / "checkpoint.pt"
-    saved = Path(args.resume_from) / f"{variant}.pt" if args.resume_from else None
+    saved = Path(args.resume_from or "checkpoints/ablation") / f"{variant}.pt"
     budget = args.samples
     if args.init_from:
         prov = (
@@ -136,7 +148,7 @@ def train(variant: str, args) -> Path:
         if prov is None:
             raise SystemExit(f"{ckpt} exists but was not started with --init-from")
         budget = prov["samples"] + args.samples
-    elif not ckpt.exists() and saved is not None and saved.exists():
+    elif not ckpt.exists() and saved.exists():
         out.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(saved, ckpt)  # continue the committed training state
     cmd = [sys.executable, "-m", "hybrid_hac.cli", "train", "low", "--samples", str(budget)]
@@ -307,8 +319,9 @@ def main() -> None:
     ap.add_argument("--out", default="runs/ablation")
     ap.add_argument(
         "--resume-from",
-        default="checkpoints/ablation",
-        help="folder of <variant>.pt training states to continue when OUT has none",
+        default=None,
+        help="folder of <variant>.pt training states to continue when OUT has none "
+        "(training: default checkpoints/ablation; --eval-only: evaluated where OUT has none)",
     )
     ap.add_argument(
         "--set",
@@ -354,7 +367,7 @@ def main() -> None:
         if args.eval_only and args.shipped:
             ckpts[v] = resolve_checkpoint(f"go1_low_ablation_{v}", what="ablation")
         elif args.eval_only:
-            ckpts[v] = Path(args.out) / v / "checkpoint.pt"
+            ckpts[v] = eval_checkpoint(v, args)
         else:
             ckpts[v] = train(v, args)
     if args.ship:

@@ -17,7 +17,7 @@ import tracking_ablation
 def _args(tmp_path: Path, overrides: list[str]) -> argparse.Namespace:
     return argparse.Namespace(
         out=str(tmp_path),
-        resume_from=None,
+        resume_from=str(tmp_path / "no_saved_states"),
         samples=1000,
         init_from=None,
         num_envs=8,
@@ -49,6 +49,22 @@ def test_no_overrides_gives_no_set_option(tmp_path, monkeypatch):
     assert "--set" not in calls[0]
 
 
+def test_eval_only_takes_the_out_state_then_the_saved_one_else_names_the_path(tmp_path):
+    out, saved = tmp_path / "out", tmp_path / "saved"
+    saved.mkdir()
+    (saved / "no-vel.pt").write_bytes(b"")
+    args = argparse.Namespace(out=str(out), resume_from=str(saved))
+    assert tracking_ablation.eval_checkpoint("no-vel", args) == saved / "no-vel.pt"
+    (out / "no-vel").mkdir(parents=True)
+    (out / "no-vel" / "checkpoint.pt").write_bytes(b"")
+    assert tracking_ablation.eval_checkpoint("no-vel", args) == out / "no-vel" / "checkpoint.pt"
+    with pytest.raises(SystemExit, match=r"variant 'full' at .*saved/full\.pt"):
+        tracking_ablation.eval_checkpoint("full", args)
+    no_saved = argparse.Namespace(out=str(out), resume_from=None)
+    with pytest.raises(SystemExit, match=r"out/full/checkpoint\.pt"):
+        tracking_ablation.eval_checkpoint("full", no_saved)
+
+
 def _metrics(whole: float) -> dict:
     est = {"learned": {"force": {"rmse": 5.0}, "velocity": {"rmse": 0.2}}}
     return {
@@ -74,6 +90,9 @@ def test_seeds_evaluates_each_seed_and_pools_them(tmp_path, monkeypatch):
         return {v: _metrics(rmse[sc.seed][v]) for v in ckpts}
 
     monkeypatch.setattr(tracking_ablation, "evaluate", evaluate)
+    for v in tracking_ablation.VARIANTS:  # --eval-only needs a state per variant to exist
+        (tmp_path / v).mkdir()
+        (tmp_path / v / "checkpoint.pt").write_bytes(b"")
     out = tmp_path / "res.json"
     argv = ["tracking_ablation.py", "--eval-only", "--out", str(tmp_path), "--seeds", "7", "8"]
     monkeypatch.setattr(sys, "argv", argv + ["--eval-envs", "4", "--json", str(out)])
