@@ -9,6 +9,12 @@ randomized parameter (``hybrid_hac.sim.observations.PRIVILEGED_PARAMS``), and, f
 every robot that fell, its ground friction, when it fell and its speed just before.
 
     python benchmarks/flat_diagnosis.py --low go1_low --num-envs 256 [--command 1.0]
+
+``--friction LO HI`` draws every robot's ground friction uniformly from ``[LO, HI]``
+instead of the training's range (an icy-ground study: all robots in the slippery band
+instead of the tenth of them that the card's draw puts there); ``--seed`` changes the
+scenario's seed (other robots, other draws); ``--cone pyramidal`` runs MuJoCo's
+pyramidal friction cone (the figures of sessions 1-13) instead of the elliptic one.
 """
 
 from __future__ import annotations
@@ -68,12 +74,33 @@ def main() -> None:
     ap.add_argument("--low", default="go1_low")
     ap.add_argument("--num-envs", type=int, default=256)
     ap.add_argument("--command", type=float, default=1.0, help="forward command [m/s]")
+    ap.add_argument(
+        "--friction",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="ground friction range drawn uniformly (default: the training's range)",
+    )
+    ap.add_argument("--seed", type=int, default=None, help="scenario seed (default: the card's)")
+    ap.add_argument(
+        "--cone",
+        choices=("elliptic", "pyramidal"),
+        default=None,
+        help="MuJoCo friction cone (default: the scenario's, elliptic)",
+    )
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args()
 
     sc = load_scenario("model-card-flat")
     cmds = tuple(dataclasses.replace(c, command=(args.command, 0.0, 0.0)) for c in sc.commands)
-    sc = dataclasses.replace(sc, commands=cmds)
+    sc = dataclasses.replace(
+        sc,
+        commands=cmds,
+        friction=None if args.friction is None else tuple(args.friction),
+        seed=sc.seed if args.seed is None else args.seed,
+        friction_cone=args.cone or sc.friction_cone,
+    )
     spy = _ParamsSpy(make_controller("hac-low", sc, low=args.low))
     rec = record_controller(sc, spy, num_envs=args.num_envs)
     valid = rec.valid
@@ -91,6 +118,9 @@ def main() -> None:
         "low": args.low,
         "num_robots": len(fell),
         "command": args.command,
+        "friction_range": sc.friction,
+        "seed": sc.seed,
+        "friction_cone": sc.friction_cone,
         "survival": float(1.0 - fell.mean()),
         "steady_vx": {
             "median": float(np.median(vx[has])),

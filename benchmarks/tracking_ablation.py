@@ -49,6 +49,8 @@ import warnings
 from pathlib import Path
 
 VARIANTS = ("full", "no-vel", "no-force", "no-both")
+TRAIN_RESUME_FROM = "checkpoints/ablation"
+"""Where training continues from when ``--resume-from`` is not given."""
 LABELS = {
     "full": "L-P",
     "no-vel": "w/o vel-est",
@@ -139,7 +141,7 @@ def eval_checkpoint(variant: str, args) -> Path:
 def train(variant: str, args) -> Path:
     out = Path(args.out) / variant
     ckpt = out / "checkpoint.pt"
-    saved = Path(args.resume_from or "checkpoints/ablation") / f"{variant}.pt"
+    saved = Path(args.resume_from or TRAIN_RESUME_FROM) / f"{variant}.pt"
     budget = args.samples
     if args.init_from:
         prov = (
@@ -321,7 +323,7 @@ def main() -> None:
         "--resume-from",
         default=None,
         help="folder of <variant>.pt training states to continue when OUT has none "
-        "(training: default checkpoints/ablation; --eval-only: evaluated where OUT has none)",
+        f"(training: default {TRAIN_RESUME_FROM}; --eval-only: evaluated where OUT has none)",
     )
     ap.add_argument(
         "--set",

@@ -33,9 +33,11 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from hybrid_hac.errors import InputError, RobotModelError
+from hybrid_hac.errors import ConfigError, InputError, RobotModelError
 
 __all__ = [
+    "DEFAULT_FRICTION_CONE",
+    "FRICTION_CONES",
     "LEG_NAMES",
     "JOINT_KINDS",
     "ROBOTS",
@@ -52,6 +54,19 @@ JOINT_LIMIT_SOLREF = (0.01, 1.0)
 """MuJoCo ``solref`` of the joint stops (time constant [s], damping ratio)."""
 JOINT_LIMIT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 """MuJoCo ``solimp`` of the joint stops."""
+FRICTION_CONES: dict[str, int] = {
+    "elliptic": int(mujoco.mjtCone.mjCONE_ELLIPTIC),
+    "pyramidal": int(mujoco.mjtCone.mjCONE_PYRAMIDAL),
+}
+"""MuJoCo friction-cone models by name. ``"elliptic"`` is Coulomb's circular cone:
+a contact holds any tangential force up to ``mu`` times the normal force, in every
+direction. MuJoCo's default ``"pyramidal"`` cone (condim 3) has four edges along the
+contact frame's tangent axes, ``|f_x| + |f_y| <= mu f_n``: it holds ``mu`` along those
+axes but only ``mu / sqrt(2)`` diagonally (0.14 at Table III's lowest 0.2), so the
+friction a foot gets depends on its heading in the world (``tests/test_robot.py``)."""
+DEFAULT_FRICTION_CONE = "elliptic"
+"""The cone of :meth:`RobotModel.mujoco_spec` and of the environment (sessions 1-13
+trained and evaluated on ``"pyramidal"``; ``EnvConfig.friction_cone`` selects it)."""
 
 LEG_NAMES: tuple[str, ...] = ("FR", "FL", "RR", "RL")
 """Canonical (Unitree) leg order."""
@@ -457,6 +472,7 @@ class RobotModel:
         hfield_shape: tuple[int, int] | None = None,
         hfield_size: tuple[float, float, float, float] | None = None,
         timestep: float = 0.005,
+        friction_cone: str = DEFAULT_FRICTION_CONE,
     ) -> mujoco.MjSpec:
         """A MuJoCo spec of the robot built from the same URDF as :attr:`pin_model`.
 
@@ -476,11 +492,17 @@ class RobotModel:
                 ``hfield_size`` (x half, y half, z top, z bottom); its data are set
                 after compiling), or ``"none"``.
             timestep: physics step [s].
+            friction_cone: a name of :data:`FRICTION_CONES`.
         """
+        if friction_cone not in FRICTION_CONES:
+            raise ConfigError(
+                f"friction_cone: expected one of {list(FRICTION_CONES)}, got {friction_cone!r}"
+            )
         spec = mujoco.MjSpec.from_string(self.urdf_xml)
         spec.modelname = self.name
         spec.option.timestep = timestep
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        spec.option.cone = FRICTION_CONES[friction_cone]
         spec.compiler.fusestatic = True
         trunk = spec.body(self.trunk_name)
         trunk.add_freejoint(name="root")

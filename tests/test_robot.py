@@ -240,3 +240,54 @@ def test_joint_stops_are_hard(robot):
     assert d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
     assert stop_torque > 5.0  # the stop really carries the PD's push [N m]
     assert 0.0 < q - upper < 0.03
+
+
+def _box_speed_under_push(robot, cone: str, mu: float, ratio: float, angle_deg: float) -> float:
+    """A 3 kg box beside the robot, in the robot's own MuJoCo model (its options and
+    contact model), on the plane at friction ``mu``, pushed horizontally for 1 s by
+    ``ratio * mu * m g`` at ``angle_deg`` to the world x axis: its speed then [m/s]."""
+    spec = robot.mujoco_spec(floor="plane", friction_cone=cone)
+    box = spec.worldbody.add_body(name="box", pos=[3.0, 0.0, 0.05])
+    box.add_freejoint()
+    box.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.05, 0.05], mass=3.0, condim=3)
+    m = spec.compile()
+    m.geom_friction[:, 0] = mu  # MuJoCo takes the larger of the two geoms' frictions
+    d = mujoco.MjData(m)
+    d.qpos[:19] = robot.default_mujoco_qpos()  # the robot's free joint and 12 joints first
+    b = m.body("box").id
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    f = ratio * mu * 3.0 * 9.81
+    a = np.radians(angle_deg)
+    d.xfrc_applied[b, :3] = [f * np.cos(a), f * np.sin(a), 0.0]
+    for _ in range(int(1.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    return float(np.linalg.norm(d.qvel[m.jnt_dofadr[m.body_jntadr[b]] :][:2]))
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 45.0])
+def test_default_friction_cone_is_coulomb_in_every_direction(angle):
+    """Coulomb: a push below mu m g holds, above it slides at (F / m - mu g) t, whatever
+    the direction. MuJoCo's pyramidal cone holds only mu / sqrt(2) diagonally."""
+    robot = load_robot("go1")
+    mu = 0.2
+    assert _box_speed_under_push(robot, "elliptic", mu, 0.9, angle) < 0.01
+    # Sliding: a = (1.1 - 1) mu g = 0.196 m/s^2 for 1 s.
+    v = _box_speed_under_push(robot, "elliptic", mu, 1.1, angle)
+    assert v == pytest.approx(0.1 * mu * 9.81, rel=0.1)
+    pyramid = _box_speed_under_push(robot, "pyramidal", mu, 0.9, angle)
+    if angle == 45.0:  # 0.9 mu > mu / sqrt(2): slides at (0.9 - 0.707) mu g
+        assert pyramid == pytest.approx((0.9 - 2**-0.5) * mu * 9.81, rel=0.15)
+    elif angle == 0.0:
+        assert pyramid < 0.01
+
+
+def test_friction_cone_name_is_checked():
+    from hybrid_hac.errors import ConfigError
+    from hybrid_hac.robot import DEFAULT_FRICTION_CONE, FRICTION_CONES
+    from hybrid_hac.sim.config import EnvConfig
+
+    assert EnvConfig().friction_cone == DEFAULT_FRICTION_CONE == "elliptic"
+    assert load_robot("go1").mujoco_model().opt.cone == FRICTION_CONES["elliptic"]
+    with pytest.raises(ConfigError, match=r"friction_cone: expected one of"):
+        load_robot("go1").mujoco_spec(friction_cone="round")

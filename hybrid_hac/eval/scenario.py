@@ -266,6 +266,12 @@ class Scenario:
         disturbances: forces and impulses on the trunk.
         noise: sensor noise on the policy observation (training's levels).
         randomization: domain randomization (training's ranges).
+        friction: ground friction range ``[low, high]`` drawn uniformly per robot in
+            place of the training's range (with ``randomization``; e.g. an icy-ground
+            study); ``None`` keeps the training's range and skew.
+        friction_cone: MuJoCo friction cone of the contacts, ``"elliptic"`` (Coulomb's)
+            or ``"pyramidal"`` (the figures of sessions 1-13), see
+            :class:`hybrid_hac.sim.config.EnvConfig`.
         controllers: names from :data:`CONTROLLER_NAMES`, run one after the other on
             the same seeds.
         high_level: compliance-layer settings.
@@ -290,6 +296,8 @@ class Scenario:
     disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     noise: bool = True
     randomization: bool = True
+    friction: tuple[float, float] | None = None
+    friction_cone: Literal["elliptic", "pyramidal"] = "elliptic"
     controllers: tuple[str, ...] = ("hac-low",)
     high_level: HighLevelSpec = field(default_factory=HighLevelSpec)
     low_checkpoint: str | None = None
@@ -421,6 +429,12 @@ def _validate(s: Scenario) -> None:
                 raise _err(f"disturbances.random.{k}", f"expected >= 0, got {getattr(r, k)}")
         if not 0.0 <= r.force_vertical_ratio <= 1.0:
             raise _err("disturbances.random.force_vertical_ratio", "expected in [0, 1]")
+    if s.friction is not None:
+        lo, hi = s.friction
+        if not 0.0 < lo <= hi:
+            raise _err("friction", f"expected [low, high] with 0 < low <= high, got [{lo}, {hi}]")
+        if not s.randomization:
+            raise _err("friction", "needs randomization = true (it replaces the training's range)")
     t = s.terrain
     unknown = [x for x in t.types if x not in TERRAIN_TYPES]
     if unknown or not t.types:
@@ -556,10 +570,15 @@ def scenario_env_config(s: Scenario, num_envs: int | None = None) -> EnvConfig:
         num_threads=s.num_threads,
         terrain=terrain,
         commands=commands,
-        domain_rand=DomainRandConfig(enabled=s.randomization),
+        domain_rand=(
+            DomainRandConfig(enabled=s.randomization)
+            if s.friction is None
+            else DomainRandConfig(enabled=s.randomization, friction=tuple(s.friction))
+        ),
         noise=NoiseConfig(enabled=s.noise),
         disturbances=DisturbanceConfig(
             mode="none" if s.disturbances.empty else "scripted", curriculum=False
         ),
         initial_yaw=s.initial_yaw,
+        friction_cone=s.friction_cone,
     )

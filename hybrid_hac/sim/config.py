@@ -373,6 +373,10 @@ class EnvConfig:
         solver_iterations: MuJoCo Newton iterations per physics step (4: converged
             for this contact-rich but small problem, and 40 % faster than 100).
         ls_iterations: line-search iterations.
+        friction_cone: MuJoCo friction cone, ``"elliptic"`` (Coulomb's, the same
+            friction in every direction) or ``"pyramidal"`` (MuJoCo's default: a diamond,
+            ``mu / sqrt(2)`` diagonally; sessions 1-13 trained on it); see
+            :data:`hybrid_hac.robot.FRICTION_CONES`.
         backend: physics engine: ``"mujoco"`` (CPU) or ``"warp"``.
         warp_device: ``"cuda"`` or ``"cpu"`` for the warp backend.
         terrain, commands, domain_rand, noise, disturbances, rewards: see each class.
@@ -395,6 +399,7 @@ class EnvConfig:
     num_threads: int = 0
     solver_iterations: int = 4
     ls_iterations: int = 8
+    friction_cone: Literal["elliptic", "pyramidal"] = "elliptic"
     backend: Literal["mujoco", "warp"] = "mujoco"
     warp_device: Literal["cuda", "cpu"] = "cuda"
     terrain: TerrainConfig = field(default_factory=TerrainConfig)

@@ -132,11 +132,14 @@ class LocomotionEnv:
                 hfield_shape=(ns, ns),
                 hfield_size=(half, half, HFIELD_Z_RANGE, 0.1),
                 timestep=cfg.physics_dt,
+                friction_cone=cfg.friction_cone,
             )
             spec.geom("floor").pos = [0, 0, -HFIELD_Z_RANGE / 2]
         else:
             self.terrain = None
-            spec = r.mujoco_spec(floor="plane", timestep=cfg.physics_dt)
+            spec = r.mujoco_spec(
+                floor="plane", timestep=cfg.physics_dt, friction_cone=cfg.friction_cone
+            )
         spec.option.iterations = cfg.solver_iterations
         spec.option.ls_iterations = cfg.ls_iterations
         base_model = spec.compile()

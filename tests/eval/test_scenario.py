@@ -223,3 +223,24 @@ def test_benchmark_copies_of_tracking_ablation_differ_only_where_they_say(
         disturbances=dataclasses.replace(copy.disturbances, impulses=shipped.disturbances.impulses),
     )
     assert restored == shipped
+
+
+def test_friction_override_replaces_the_training_range_and_only_it():
+    from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
+    from hybrid_hac.sim.randomization import sample_params
+
+    base = scenario_env_config(scenario_from_dict({"name": "x"})).domain_rand
+    ice = scenario_env_config(scenario_from_dict({"name": "x", "friction": [0.2, 0.3]}))
+    dr = ice.domain_rand
+    assert dr.friction == (0.2, 0.3)
+    assert dr.friction_skew == 1.0  # uniform in the given range, whatever the training's skew
+    assert dataclasses.replace(dr, friction=base.friction) == base
+    f = sample_params(dr, 20000, np.random.default_rng(0))[:, PRIVILEGED_PARAMS.index("friction")]
+    assert f.min() >= 0.2 and f.max() <= 0.3
+    assert abs(f.mean() - 0.25) < 0.002  # uniform: mean (lo + hi) / 2, sd 0.1 / sqrt(12 n)
+    with pytest.raises(ConfigError, match=r"friction: expected \[low, high\]"):
+        scenario_from_dict({"name": "x", "friction": [0.3, 0.2]})
+    with pytest.raises(ConfigError, match=r"friction: expected \[low, high\]"):
+        scenario_from_dict({"name": "x", "friction": [0.0, 0.2]})
+    with pytest.raises(ConfigError, match=r"friction: needs randomization"):
+        scenario_from_dict({"name": "x", "friction": [0.2, 0.3], "randomization": False})
