@@ -1,6 +1,7 @@
 """End-to-end stage-one training throughput, and env-only throughput in the same run.
 
     python benchmarks/bench_train.py --num-envs 1024 --iterations 4 [--json out.json]
+        [--friction-cone elliptic|pyramidal]
 
 Training samples/s count every robot-step of an iteration (rollout with policy
 inference, storage, normalizer updates, then the PPO + L_sup update) over its wall
@@ -37,11 +38,22 @@ def main() -> None:
         choices=["auto", "bf16", "fp32"],
         help="PPOConfig.update_precision (auto: bf16 on a CPU with AMX)",
     )
+    ap.add_argument(
+        "--friction-cone",
+        default="elliptic",
+        choices=["elliptic", "pyramidal"],
+        help="EnvConfig.friction_cone (pyramidal: the default until session 13)",
+    )
     ap.add_argument("--json")
     args = ap.parse_args()
     torch.set_num_threads(args.torch_threads)
     cfg = LowLevelConfig(
-        env=EnvConfig(num_envs=args.num_envs, backend=args.backend, warp_device=args.warp_device),
+        env=EnvConfig(
+            num_envs=args.num_envs,
+            backend=args.backend,
+            warp_device=args.warp_device,
+            friction_cone=args.friction_cone,
+        ),
         torch_threads=args.torch_threads,
         ppo=dataclasses.replace(LowLevelConfig().ppo, update_precision=args.update_precision),
     )
@@ -66,6 +78,7 @@ def main() -> None:
     res = {
         "num_envs": args.num_envs,
         "update_precision": run.ppo.precision,
+        "friction_cone": args.friction_cone,
         "samples_per_iteration": steps * args.num_envs,
         "train_samples_per_s": float(np.median(train)),
         "env_only_samples_per_s": float(np.median(env_rates)),

@@ -2,6 +2,7 @@
 
     python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
                                     [--card docs/model_card_go1_low.md]
+                                    [--friction-cone elliptic|pyramidal]
 
 Runs, with the project's evaluation code and the ``hac-low`` controller, the shipped
 scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s; and
@@ -15,6 +16,7 @@ the model card.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -103,6 +105,13 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=256)
     ap.add_argument("--out", default="runs/model_card")
     ap.add_argument("--card", help="write the model card markdown here")
+    ap.add_argument(
+        "--friction-cone",
+        choices=("elliptic", "pyramidal"),
+        default=None,
+        help="MuJoCo friction cone of every scenario (default: theirs, elliptic; "
+        "pyramidal: the cards of sessions 1-13)",
+    )
     args = ap.parse_args()
     path = _resolve(args.low)
     ckpt = load_checkpoint(path)
@@ -110,6 +119,8 @@ def main() -> None:
     results = {}
     for name in dict.fromkeys(t[1] for t in TARGETS):
         sc = load_scenario(name)
+        if args.friction_cone is not None:
+            sc = dataclasses.replace(sc, friction_cone=args.friction_cone)
         rep = run_scenario(
             sc, ["hac-low"], out / name, num_envs=args.num_envs, low=path, plots=False
         )

@@ -28,6 +28,13 @@ TABLE_ROWS: tuple[tuple[str, str, float, str], ...] = (
     ("Yaw-rate tracking RMSE (rad/s)", "tracking.yaw_rate_rmse", 1.0, "{:.3f}"),
     ("Force est. RMSE, learned (N)", "estimation.learned.force.rmse", 1.0, "{:.1f}"),
     ("Force est. RMSE, observer (N)", "estimation.observer.force.rmse", 1.0, "{:.1f}"),
+    ("Force est. RMSE, horizontal, learned (N)", "estimation.learned.force.rmse_xy", 1.0, "{:.1f}"),
+    (
+        "Force est. RMSE, horizontal, observer (N)",
+        "estimation.observer.force.rmse_xy",
+        1.0,
+        "{:.1f}",
+    ),
     ("Velocity est. RMSE, learned (m/s)", "estimation.learned.velocity.rmse", 1.0, "{:.3f}"),
     ("Velocity est. RMSE, observer (m/s)", "estimation.observer.velocity.rmse", 1.0, "{:.3f}"),
     ("Mean residual abs xy (m/s)", "residual.mean_abs_xy", 1.0, "{:.3f}"),

@@ -205,7 +205,7 @@ class WarpBackend:
         nconmax: contacts per world (default :data:`NCONMAX_PLANE` or
             :data:`NCONMAX_HFIELD`).
         njmax: constraint rows per world (default ``4 nconmax + njnt``: pyramidal
-            condim-3 contacts take 4 rows, joint limits one each).
+            condim-3 contacts take 4 rows, elliptic ones 3, joint limits one each).
         graph: capture the physics steps of a call into a graph and replay it (a CUDA
             graph on CUDA, Warp's CPU graph on the CPU); ``False`` launches every
             kernel from Python at every call.

@@ -244,3 +244,21 @@ def test_friction_override_replaces_the_training_range_and_only_it():
         scenario_from_dict({"name": "x", "friction": [0.0, 0.2]})
     with pytest.raises(ConfigError, match=r"friction: needs randomization"):
         scenario_from_dict({"name": "x", "friction": [0.2, 0.3], "randomization": False})
+
+
+def test_benchmark_copy_of_the_force_card_differs_only_in_the_observer_run():
+    """``model-card-force-observer`` is the card's force protocol (same seed, robots and
+    forces) with ``hac-analytic`` beside ``hac-low`` and the law not fed back, so the
+    observer and the head are scored on the same walk."""
+    shipped = load_scenario("model-card-force")
+    copy = load_scenario(BENCH_SCENARIOS / "model-card-force-observer.toml")
+    assert copy.controllers == ("hac-low", "hac-analytic")
+    assert copy.high_level.feed_back is False
+    restored = dataclasses.replace(
+        copy,
+        name=shipped.name,
+        description=shipped.description,
+        controllers=shipped.controllers,
+        high_level=shipped.high_level,
+    )
+    assert restored == shipped
