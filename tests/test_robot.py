@@ -284,10 +284,13 @@ def test_default_friction_cone_is_coulomb_in_every_direction(angle):
 
 def test_friction_cone_name_is_checked():
     from hybrid_hac.errors import ConfigError
+    from hybrid_hac.eval.scenario import Scenario
     from hybrid_hac.robot import DEFAULT_FRICTION_CONE, FRICTION_CONES
     from hybrid_hac.sim.config import EnvConfig
 
+    # One default, spelled in robot.py, EnvConfig and Scenario: they must agree.
     assert EnvConfig().friction_cone == DEFAULT_FRICTION_CONE == "elliptic"
+    assert Scenario(name="x").friction_cone == DEFAULT_FRICTION_CONE
     assert load_robot("go1").mujoco_model().opt.cone == FRICTION_CONES["elliptic"]
     with pytest.raises(ConfigError, match=r"friction_cone: expected one of"):
         load_robot("go1").mujoco_spec(friction_cone="round")
