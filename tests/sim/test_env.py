@@ -282,3 +282,28 @@ def test_rewards_read_joint_speeds_within_the_motor_limits(monkeypatch):
     assert np.all(np.abs(x.power) <= r.torque_limits * r.velocity_limits + 1e-9)
     assert np.isfinite(reward).all() and reward[0] >= env.cfg.rewards.step_reward_floor
     env.close()
+
+
+@pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
+@pytest.mark.parametrize("terrain", [("flat",), ("rough_slope",)])
+def test_every_robot_model_gets_the_configured_friction_cone(cone, terrain):
+    """``EnvConfig.friction_cone`` reaches every robot's model, on the plane and on the
+    height field; a name that is not a cone is refused by the config."""
+    import mujoco
+
+    want = {
+        "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
+        "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
+    }
+    cfg = _quiet(
+        num_envs=2,
+        friction_cone=cone,
+        terrain=TerrainConfig(types=terrain, proportions=(1.0,)),
+    )
+    env = LocomotionEnv(cfg, seed=0)
+    try:
+        assert [m.opt.cone for m in env.models] == [want[cone]] * 2
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="friction_cone"):
+        from_dict(EnvConfig, {"friction_cone": "round"})
