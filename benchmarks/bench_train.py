@@ -24,6 +24,7 @@ import torch
 
 def main() -> None:
     from hybrid_hac.rl.train import LowLevelConfig, _Run
+    from hybrid_hac.robot import FRICTION_CONES
     from hybrid_hac.sim import EnvConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -41,7 +42,7 @@ def main() -> None:
     ap.add_argument(
         "--friction-cone",
         default="elliptic",
-        choices=["elliptic", "pyramidal"],
+        choices=tuple(FRICTION_CONES),
         help="EnvConfig.friction_cone (pyramidal: the default until session 13)",
     )
     ap.add_argument("--json")

@@ -29,6 +29,7 @@ import numpy as np
 from hybrid_hac.eval.controllers import make_controller
 from hybrid_hac.eval.runner import record_controller
 from hybrid_hac.eval.scenario import load_scenario
+from hybrid_hac.robot import FRICTION_CONES
 from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
 
 STEADY_AFTER = 5.0  # [s]
@@ -85,7 +86,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=None, help="scenario seed (default: the card's)")
     ap.add_argument(
         "--cone",
-        choices=("elliptic", "pyramidal"),
+        choices=tuple(FRICTION_CONES),
         default=None,
         help="MuJoCo friction cone (default: the scenario's, elliptic)",
     )

@@ -99,6 +99,7 @@ def main() -> None:
     from hybrid_hac.eval import load_scenario, run_scenario
     from hybrid_hac.rl.checkpoint import load_checkpoint
     from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
+    from hybrid_hac.robot import FRICTION_CONES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--low", default="go1_low")
@@ -107,7 +108,7 @@ def main() -> None:
     ap.add_argument("--card", help="write the model card markdown here")
     ap.add_argument(
         "--friction-cone",
-        choices=("elliptic", "pyramidal"),
+        choices=tuple(FRICTION_CONES),
         default=None,
         help="MuJoCo friction cone of every scenario (default: theirs, elliptic; "
         "pyramidal: the cards of sessions 1-13)",

@@ -10,6 +10,7 @@ import pytest
 
 from hybrid_hac.config import from_dict
 from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.robot import FRICTION_CONES
 from hybrid_hac.sim import (
     DisturbanceConfig,
     DisturbanceScript,
@@ -284,17 +285,11 @@ def test_rewards_read_joint_speeds_within_the_motor_limits(monkeypatch):
     env.close()
 
 
-@pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
+@pytest.mark.parametrize("cone", sorted(FRICTION_CONES))
 @pytest.mark.parametrize("terrain", [("flat",), ("rough_slope",)])
 def test_every_robot_model_gets_the_configured_friction_cone(cone, terrain):
     """``EnvConfig.friction_cone`` reaches every robot's model, on the plane and on the
     height field; a name that is not a cone is refused by the config."""
-    import mujoco
-
-    want = {
-        "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
-        "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
-    }
     cfg = _quiet(
         num_envs=2,
         friction_cone=cone,
@@ -302,7 +297,7 @@ def test_every_robot_model_gets_the_configured_friction_cone(cone, terrain):
     )
     env = LocomotionEnv(cfg, seed=0)
     try:
-        assert [m.opt.cone for m in env.models] == [want[cone]] * 2
+        assert [m.opt.cone for m in env.models] == [FRICTION_CONES[cone]] * 2
     finally:
         env.close()
     with pytest.raises(ConfigError, match="friction_cone"):
