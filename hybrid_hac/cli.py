@@ -24,12 +24,30 @@ def _cmd_robot(args: argparse.Namespace) -> int:
 
 
 def _load_toml(path: str | None) -> dict:
+    """A ``--config`` file: a TOML path, or the name of a shipped preset
+    (:func:`hybrid_hac.rl.presets.preset_path`)."""
     if path is None:
         return {}
     import tomllib
+    from pathlib import Path
 
-    with open(path, "rb") as f:
-        return tomllib.load(f)
+    from hybrid_hac.errors import ConfigError
+
+    p = Path(path)
+    if not p.exists():
+        from hybrid_hac.rl.presets import available_presets, preset_path
+
+        if path not in available_presets():
+            raise ConfigError(
+                f"--config: no file {path!r} and no preset of that name; presets: "
+                f"{', '.join(available_presets())}"
+            )
+        p = preset_path(path)
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"--config {path}: not valid TOML: {exc}") from exc
 
 
 def _given(**values) -> dict:
@@ -153,7 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a policy stage")
     tsub = train.add_subparsers(dest="stage", required=True)
     p = tsub.add_parser("low", help="stage one: the low-level locomotion policy (PPO + L_sup)")
-    p.add_argument("--config", help="TOML file of LowLevelConfig fields (unknown keys are errors)")
+    p.add_argument(
+        "--config",
+        help="TOML file of LowLevelConfig fields (unknown keys are errors) or a shipped "
+        "preset's name (go1_low_v2)",
+    )
     p.add_argument("--samples", type=int, help="total robot-steps (default: the config's)")
     p.add_argument("--num-envs", type=int, help="robots in parallel")
     p.add_argument("--ablation", choices=["full", "no-vel", "no-force", "no-both"])

@@ -47,6 +47,7 @@ __all__ = [
     "available_robots",
     "quat_wxyz_to_xyzw",
     "quat_xyzw_to_wxyz",
+    "quat_multiply_wxyz",
     "quat_to_rotmat_wxyz",
 ]
 
@@ -160,6 +161,23 @@ def quat_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """Pinocchio (x, y, z, w) -> MuJoCo (w, x, y, z); works on ``[..., 4]``."""
     q = np.asarray(q)
     return np.concatenate([q[..., 3:4], q[..., 0:3]], axis=-1)
+
+
+def quat_multiply_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a b`` of (w, x, y, z) quaternions ``[..., 4]`` (broadcast):
+    the rotation ``b`` followed, in the outer frame, by ``a`` (``R(a b) = R(a) R(b)``)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def quat_to_rotmat_wxyz(q: np.ndarray) -> np.ndarray:

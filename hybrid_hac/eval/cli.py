@@ -27,13 +27,12 @@ def _random_policy(scenario, seed: int = 0):
     import torch
 
     from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
-    from hybrid_hac.sim.observations import critic_layout, policy_layout
+    from hybrid_hac.sim.observations import policy_layout
 
     torch.manual_seed(seed)
     cfg = LowLevelConfig()
     pol = policy_layout()
-    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
-    crit = critic_layout(12, cfg.env.history_length, n_scan)
+    crit = cfg.env.critic_layout()
     return build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12)).eval()
 
 

@@ -84,14 +84,14 @@ def high_level_critic_layout(
     history_length: int = 10,
     num_height_samples: int = 77,
     force_input: str = "latent",
+    actuator_params: bool = False,
 ) -> ObsLayout:
-    """Layout of the high level's privileged observation."""
-    low_crit = critic_layout(num_joints, history_length, num_height_samples)
-    extra = [
-        p
-        for p in low_crit.parts
-        if p[0] in ("base_lin_vel", "env_params", "force_history", "height_scan")
-    ]
+    """Layout of the high level's privileged observation: o'_t followed by the low
+    level's privileged parts (everything from ``base_lin_vel`` on, ``actuator_params``
+    included when the environment randomizes the actuators)."""
+    low_crit = critic_layout(num_joints, history_length, num_height_samples, actuator_params)
+    start = low_crit.names.index("base_lin_vel")
+    extra = list(low_crit.parts[start:])
     return ObsLayout(
         "high_level_critic",
         (*high_level_layout(latent_size, conditioned, num_joints, force_input).parts, *extra),

@@ -225,9 +225,14 @@ class HighLevelEnv:
         self.num_envs = n
         lat = self.low.latent_size
         self.obs_layout = high_level_layout(lat, cfg.conditioned, 12, cfg.force_input)
-        n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
         self.critic_layout = high_level_critic_layout(
-            lat, cfg.conditioned, 12, cfg.env.history_length, n_scan, cfg.force_input
+            lat,
+            cfg.conditioned,
+            12,
+            cfg.env.history_length,
+            cfg.env.num_height_samples,
+            cfg.force_input,
+            actuator_params=cfg.env.domain_rand.actuator.enabled,
         )
         self._cmd = self.env.obs_layout.slice("command")
         crit = self.env.critic_obs_layout

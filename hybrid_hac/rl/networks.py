@@ -3,8 +3,12 @@
 Data flow (``B`` = batch, ``H`` = ``history_len``, ``O`` = ``obs_dim``, ``A`` =
 ``num_actions``, ``Z`` = ``latent_dim``)::
 
-    history [B, H, O] (raw) --obs normalizer--> [B, H, O] --flatten--> [B, H*O]
-        --encoder E (encoder_hidden, ELU)--> z [B, Z]
+    history [B, H, O] (raw) --obs normalizer--> [B, H, O] --encoder E--> z [B, Z]
+        E = "mlp":    flatten [B, H*O] --MLP (encoder_hidden, ELU)--> z
+        E = "conv1d": per-step linear embedding [B, H, conv_embed] --1-D temporal
+                      convolutions over H (conv_channels / kernels / strides, ELU)
+                      --> flatten --MLP (encoder_hidden)--> z   (RMA's adaptation
+                      module; :class:`TemporalConvEncoder`)
     z --force head (head_hidden)-->    f_hat_scaled [B, 3]   (f_hat_body / force_scale)
     z --velocity head (head_hidden)--> v_hat_body   [B, 3]   [m/s], trunk frame
     l = [z, f_hat_scaled, v_hat_body]  [B, Z + 6]             (``latent_size``)
@@ -55,12 +59,18 @@ from hybrid_hac.errors import ConfigError, InputError
 
 __all__ = [
     "ACTIVATIONS",
+    "ENCODER_TYPES",
     "ActorCriticConfig",
     "EmpiricalNormalizer",
     "EstimatorOutput",
     "HacActorCritic",
+    "TemporalConvEncoder",
     "build_mlp",
+    "conv_output_length",
 ]
+
+ENCODER_TYPES: tuple[str, ...] = ("mlp", "conv1d")
+"""Encoder architectures :class:`ActorCriticConfig` accepts."""
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "elu": nn.ELU,
@@ -200,7 +210,18 @@ class ActorCriticConfig:
     num_actions: int = 12
     """Size of the action (joint position targets, canonical joint order)."""
     encoder_hidden: tuple[int, ...] = (256, 128)
-    """Hidden layer widths of the encoder E."""
+    """Hidden layer widths of the encoder E's MLP (over the flattened history for
+    ``"mlp"``, over the flattened convolution features for ``"conv1d"``)."""
+    encoder_type: str = "mlp"
+    """One of :data:`ENCODER_TYPES`: ``"mlp"`` (the paper's) or ``"conv1d"``."""
+    conv_embed: int = 32
+    """``"conv1d"``: width of the per-step linear embedding of each observation."""
+    conv_channels: tuple[int, ...] = (32, 32, 32)
+    """``"conv1d"``: output channels of each temporal convolution."""
+    conv_kernels: tuple[int, ...] = (8, 5, 5)
+    """``"conv1d"``: kernel sizes [steps] (one per convolution)."""
+    conv_strides: tuple[int, ...] = (4, 1, 1)
+    """``"conv1d"``: strides [steps] (one per convolution)."""
     latent_dim: int = 16
     """Size of the encoder feature z_t."""
     head_hidden: tuple[int, ...] = (64,)
@@ -229,6 +250,28 @@ class ActorCriticConfig:
             _check_sizes(name, getattr(self, name))
         for name in ("actor_hidden", "critic_hidden"):
             _check_sizes(name, getattr(self, name), allow_empty=False)
+        if self.encoder_type not in ENCODER_TYPES:
+            raise ConfigError(
+                f"ActorCriticConfig.encoder_type must be one of {list(ENCODER_TYPES)}, "
+                f"got {self.encoder_type!r}"
+            )
+        if self.encoder_type == "conv1d":
+            _check_positive_int("conv_embed", self.conv_embed)
+            for name in ("conv_channels", "conv_kernels", "conv_strides"):
+                _check_sizes(name, getattr(self, name), allow_empty=False)
+            if not len(self.conv_channels) == len(self.conv_kernels) == len(self.conv_strides):
+                raise ConfigError(
+                    "ActorCriticConfig.conv_channels, conv_kernels and conv_strides must "
+                    f"have one entry per convolution, got {self.conv_channels}, "
+                    f"{self.conv_kernels}, {self.conv_strides}"
+                )
+            length = conv_output_length(self.history_len, self.conv_kernels, self.conv_strides)
+            if length < 1:
+                raise ConfigError(
+                    f"ActorCriticConfig.history_len = {self.history_len} is too short for "
+                    f"conv_kernels {self.conv_kernels} with strides {self.conv_strides}: "
+                    f"the convolutions leave {length} steps (expected >= 1)"
+                )
         if self.activation not in ACTIVATIONS:
             raise ConfigError(
                 f"ActorCriticConfig.activation must be one of {sorted(ACTIVATIONS)}, "
@@ -281,6 +324,63 @@ def build_mlp(
     return nn.Sequential(*layers)
 
 
+def conv_output_length(length: int, kernels: Sequence[int], strides: Sequence[int]) -> int:
+    """Steps left after unpadded 1-D convolutions: ``L -> (L - k) // s + 1`` each
+    (may be < 1: the history is too short)."""
+    for k, s in zip(kernels, strides, strict=True):
+        length = (length - k) // s + 1
+        if length < 1:
+            return length
+    return length
+
+
+class TemporalConvEncoder(nn.Module):
+    """E over a long history: per-step embedding, 1-D convolutions in time, MLP.
+
+    ``[B, H, O]`` (normalized) ``--Linear(O, E), act-->`` ``[B, H, E]`` ``--transpose-->``
+    ``[B, E, H]`` ``--Conv1d(c_i, k_i, s_i), act (each)-->`` ``[B, C, L]``
+    ``--flatten-->`` ``[B, C L]`` ``--MLP(hidden)-->`` ``z [B, Z]``, with ``L`` =
+    :func:`conv_output_length`. The arrangement of RMA's and PA-LOCO's adaptation
+    modules (their 50-step history: embed 32, kernels 8 / 5 / 5, strides 4 / 1 / 1);
+    it reads a history 5x the paper's for about the cost of the paper's MLP over 10
+    steps. Initialisation as :func:`build_mlp` (orthogonal, gain sqrt(2), zero bias).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        history_len: int,
+        embed: int,
+        channels: Sequence[int],
+        kernels: Sequence[int],
+        strides: Sequence[int],
+        hidden: Sequence[int],
+        out_dim: int,
+        activation: str = "elu",
+    ) -> None:
+        super().__init__()
+        act = ACTIVATIONS[activation]
+        self.embed = nn.Linear(obs_dim, embed)
+        self.embed_act = act()
+        convs: list[nn.Module] = []
+        c_in = embed
+        for c, k, s in zip(channels, kernels, strides, strict=True):
+            conv = nn.Conv1d(c_in, c, kernel_size=k, stride=s)
+            convs += [conv, act()]
+            c_in = c
+        self.convs = nn.Sequential(*convs)
+        self.out_length = conv_output_length(history_len, kernels, strides)
+        self.mlp = build_mlp(c_in * self.out_length, hidden, out_dim, activation)
+        for m in (self.embed, *[c for c in convs if isinstance(c, nn.Conv1d)]):
+            nn.init.orthogonal_(m.weight, gain=math.sqrt(2.0))  # [out, in * k] flattened
+            nn.init.zeros_(m.bias)
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        """``history`` [B, H, O] (normalized) -> z [B, out_dim]."""
+        e = self.embed_act(self.embed(history)).transpose(1, 2)
+        return self.mlp(self.convs(e).flatten(start_dim=1))
+
+
 class EstimatorOutput(NamedTuple):
     """Everything the estimator computes from one history batch (``B`` = batch)."""
 
@@ -316,9 +416,22 @@ class HacActorCritic(nn.Module):
         c = config
         self.obs_normalizer = EmpiricalNormalizer(c.obs_dim)
         self.critic_obs_normalizer = EmpiricalNormalizer(c.critic_obs_dim)
-        self.encoder = build_mlp(
-            c.history_len * c.obs_dim, c.encoder_hidden, c.latent_dim, c.activation
-        )
+        if c.encoder_type == "conv1d":
+            self.encoder = TemporalConvEncoder(
+                c.obs_dim,
+                c.history_len,
+                c.conv_embed,
+                c.conv_channels,
+                c.conv_kernels,
+                c.conv_strides,
+                c.encoder_hidden,
+                c.latent_dim,
+                c.activation,
+            )
+        else:
+            self.encoder = build_mlp(
+                c.history_len * c.obs_dim, c.encoder_hidden, c.latent_dim, c.activation
+            )
         self.force_head = build_mlp(c.latent_dim, c.head_hidden, 3, c.activation)
         self.velocity_head = build_mlp(c.latent_dim, c.head_hidden, 3, c.activation)
         self.decoder = build_mlp(c.latent_size, c.decoder_hidden, c.obs_dim, c.activation)
@@ -363,8 +476,11 @@ class HacActorCritic(nn.Module):
     def estimator_forward(self, history: torch.Tensor) -> EstimatorOutput:
         """Run E and both heads on raw ``history`` [B, H, obs_dim]; see :class:`EstimatorOutput`."""
         self._check_history(history)
-        flat = self.obs_normalizer(history).flatten(start_dim=1)
-        z = self.encoder(flat)
+        normalized = self.obs_normalizer(history)
+        if self.config.encoder_type == "conv1d":
+            z = self.encoder(normalized)
+        else:
+            z = self.encoder(normalized.flatten(start_dim=1))
         if self.config.use_force_head:
             force_scaled = self.force_head(z)
         else:

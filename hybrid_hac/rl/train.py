@@ -94,7 +94,13 @@ class NetworkConfig:
     PPO update is then about as long as the rollout instead of twice as long.
 
     Attributes:
-        encoder_hidden: encoder E hidden layers over the flattened H x 71 history.
+        encoder_hidden: encoder E hidden layers (over the flattened H x 71 history for
+            ``encoder_type = "mlp"``, after the convolutions for ``"conv1d"``).
+        encoder_type: ``"mlp"`` (the paper's) or ``"conv1d"`` (per-step embedding and
+            temporal convolutions, for a long history; see
+            :class:`~hybrid_hac.rl.networks.TemporalConvEncoder`).
+        conv_embed, conv_channels, conv_kernels, conv_strides: the ``"conv1d"``
+            encoder's sizes.
         latent_dim: size of z.
         head_hidden: hidden layers of the force and velocity heads.
         decoder_hidden: hidden layers of the decoder D(l) -> o_{t+1}.
@@ -106,6 +112,11 @@ class NetworkConfig:
     """
 
     encoder_hidden: tuple[int, ...] = (256, 128)
+    encoder_type: Literal["mlp", "conv1d"] = "mlp"
+    conv_embed: int = 32
+    conv_channels: tuple[int, ...] = (32, 32, 32)
+    conv_kernels: tuple[int, ...] = (8, 5, 5)
+    conv_strides: tuple[int, ...] = (4, 1, 1)
     latent_dim: int = 16
     head_hidden: tuple[int, ...] = (64,)
     decoder_hidden: tuple[int, ...] = (64, 128)
@@ -164,6 +175,11 @@ def build_actor_critic(cfg: LowLevelConfig, env_or_dims) -> HacActorCritic:
         history_len=hist,
         num_actions=act,
         encoder_hidden=n.encoder_hidden,
+        encoder_type=n.encoder_type,
+        conv_embed=n.conv_embed,
+        conv_channels=n.conv_channels,
+        conv_kernels=n.conv_kernels,
+        conv_strides=n.conv_strides,
         latent_dim=n.latent_dim,
         head_hidden=n.head_hidden,
         decoder_hidden=n.decoder_hidden,
@@ -431,11 +447,10 @@ def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelCon
     if "config" not in ckpt or "model" not in ckpt:
         raise CheckpointError(f"{path} lacks its config or model weights")
     cfg = from_dict(LowLevelConfig, ckpt["config"])
-    from hybrid_hac.sim.observations import critic_layout, policy_layout
+    from hybrid_hac.sim.observations import policy_layout
 
     pol = policy_layout()
-    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
-    crit = critic_layout(12, cfg.env.history_length, n_scan)
+    crit = cfg.env.critic_layout()
     check_layout(ckpt, "policy", pol.signature(), str(path))
     check_layout(ckpt, "critic", crit.signature(), str(path))
     ac = build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12))

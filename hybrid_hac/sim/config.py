@@ -13,6 +13,7 @@ from typing import Literal
 from hybrid_hac.errors import ConfigError
 
 __all__ = [
+    "ActuatorRandConfig",
     "CommandConfig",
     "DisturbanceConfig",
     "DomainRandConfig",
@@ -234,6 +235,64 @@ class TerrainConfig:
             )
 
 
+def _check_range(name: str, r: tuple[float, float], low: float | None = 0.0) -> None:
+    ok = (
+        isinstance(r, tuple | list)
+        and len(r) == 2
+        and all(isinstance(v, int | float) and math.isfinite(v) for v in r)
+        and r[0] <= r[1]
+        and (low is None or r[0] >= low)
+    )
+    if not ok:
+        bound = "" if low is None else f" with lo >= {low}"
+        raise ConfigError(f"{name}: expected a range (lo, hi), lo <= hi{bound}, got {r!r}")
+
+
+@dataclass(frozen=True)
+class ActuatorRandConfig:
+    """Real-actuator randomization: what a real Go1's joints and IMU do that the URDF
+    does not say (beyond the paper's Table III, which randomizes none of it).
+
+    Each robot draws one value per parameter at every reset (the critic sees these,
+    :data:`hybrid_hac.sim.observations.ACTUATOR_PARAMS`); each joint then gets that
+    value times its own factor drawn uniformly in ``1 +- joint_spread``, so that the
+    joints of one robot differ as a real robot's do. The ranges cover an independent
+    Go1 model with joint damping 1-2 N m s/rad and rotor armature 0.01 kg m^2 (the
+    URDF: 0.01 N m s/rad and none) and the Coulomb friction of geared actuators.
+
+    Attributes:
+        enabled: master switch (off: the URDF's joints and an IMU where the URDF puts
+            it; the paper's configuration).
+        joint_damping: viscous joint damping [N m s/rad] (MuJoCo ``dof_damping``).
+        joint_friction: Coulomb (dry) joint friction [N m] (MuJoCo ``dof_frictionloss``).
+        armature: reflected rotor inertia [kg m^2] (MuJoCo ``dof_armature``).
+        joint_spread: per-joint relative spread around the robot's value.
+        imu_position: offset of the IMU from the URDF's ``imu_link`` per trunk axis [m]
+            (what the accelerometer reads; the policy does not read it).
+        imu_tilt: mounting error of the IMU about the trunk's x and y axes [rad]: the
+            gyro and the gravity direction the policy reads are rotated by it.
+    """
+
+    enabled: bool = False
+    joint_damping: tuple[float, float] = (0.0, 2.5)
+    joint_friction: tuple[float, float] = (0.0, 0.6)
+    armature: tuple[float, float] = (0.0, 0.02)
+    joint_spread: float = 0.25
+    imu_position: tuple[float, float] = (-0.03, 0.03)
+    imu_tilt: tuple[float, float] = (-0.035, 0.035)
+
+    def __post_init__(self) -> None:
+        for name in ("joint_damping", "joint_friction", "armature"):
+            _check_range(f"domain_rand.actuator.{name}", getattr(self, name))
+        for name in ("imu_position", "imu_tilt"):
+            _check_range(f"domain_rand.actuator.{name}", getattr(self, name), low=None)
+        if not (math.isfinite(self.joint_spread) and 0.0 <= self.joint_spread < 1.0):
+            raise ConfigError(
+                f"domain_rand.actuator.joint_spread: expected 0 <= spread < 1, "
+                f"got {self.joint_spread}"
+            )
+
+
 @dataclass(frozen=True)
 class DomainRandConfig:
     """Per-robot randomization, paper Table III; drawn at every reset.
@@ -255,6 +314,8 @@ class DomainRandConfig:
         kd_factor: joint Kd factor range.
         motor_strength: PD torque scale range.
         action_delay: action delay range [s], applied at physics-step resolution.
+        actuator: real-actuator randomization (joint damping, Coulomb friction,
+            armature, IMU offset); off by default (Table III has none of it).
     """
 
     enabled: bool = True
@@ -268,6 +329,7 @@ class DomainRandConfig:
     kd_factor: tuple[float, float] = (0.8, 1.2)
     motor_strength: tuple[float, float] = (0.9, 1.1)
     action_delay: tuple[float, float] = (0.0, 0.02)
+    actuator: ActuatorRandConfig = field(default_factory=ActuatorRandConfig)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.friction_skew) and self.friction_skew > 0):
@@ -419,6 +481,23 @@ class EnvConfig:
             raise ConfigError(f"decimation: expected >= 1, got {self.decimation}")
         if self.history_length < 1:
             raise ConfigError(f"history_length: expected >= 1, got {self.history_length}")
+
+    @property
+    def num_height_samples(self) -> int:
+        """Points of the critic's height scan."""
+        return len(self.height_scan_x) * len(self.height_scan_y)
+
+    def critic_layout(self, num_joints: int = 12):
+        """The :class:`~hybrid_hac.sim.observations.ObsLayout` of this environment's
+        privileged observation (the one place that derives it from the config)."""
+        from hybrid_hac.sim.observations import critic_layout
+
+        return critic_layout(
+            num_joints,
+            self.history_length,
+            self.num_height_samples,
+            actuator_params=self.domain_rand.actuator.enabled,
+        )
 
     @property
     def policy_dt(self) -> float:

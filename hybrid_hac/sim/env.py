@@ -23,7 +23,7 @@ import numpy as np
 
 from hybrid_hac import seeding
 from hybrid_hac.errors import InputError
-from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
+from hybrid_hac.robot import load_robot, quat_multiply_wxyz, quat_to_rotmat_wxyz
 from hybrid_hac.sim.backend import MujocoBackend
 from hybrid_hac.sim.config import EnvConfig
 from hybrid_hac.sim.curriculum import TerrainCurriculum, VelocityCurriculum
@@ -31,14 +31,17 @@ from hybrid_hac.sim.disturbances import DisturbanceScript, RandomDisturbances
 from hybrid_hac.sim.observations import (
     build_critic_obs,
     build_policy_obs,
-    critic_layout,
     policy_layout,
 )
 from hybrid_hac.sim.randomization import (
     ModelDefaults,
     apply_params,
     delay_steps,
+    imu_offset,
+    imu_quat_wxyz,
+    imu_rotation,
     nominal_params,
+    sample_joint_factors,
     sample_params,
 )
 from hybrid_hac.sim.rewards import (
@@ -146,7 +149,9 @@ class LocomotionEnv:
         self.layout = r.mujoco_layout
         self.models = [_copy_model(base_model) for _ in range(n)]
         self._scratch = mujoco.MjData(base_model)
-        self._defaults = ModelDefaults.from_model(base_model, self.layout.trunk_body, r.kp, r.kd)
+        self._defaults = ModelDefaults.from_model(
+            base_model, self.layout.trunk_body, r.kp, r.kd, joint_dofs=self.layout.qvel_joints
+        )
         if cfg.backend != "mujoco":
             from hybrid_hac.sim.warp_backend import make_warp_backend
 
@@ -157,8 +162,7 @@ class LocomotionEnv:
         self.nbody = base_model.nbody
 
         self.obs_layout = policy_layout(r.num_joints)
-        n_scan = len(cfg.height_scan_x) * len(cfg.height_scan_y)
-        self.critic_obs_layout = critic_layout(r.num_joints, cfg.history_length, n_scan)
+        self.critic_obs_layout = cfg.critic_layout(r.num_joints)
         sx, sy = np.meshgrid(np.asarray(cfg.height_scan_x), np.asarray(cfg.height_scan_y))
         self._scan_x, self._scan_y = sx.ravel(), sy.ravel()
 
@@ -177,7 +181,11 @@ class LocomotionEnv:
 
         j = r.num_joints
         self.state = np.zeros((n, self.sl.nstate))
-        self.params = np.tile(nominal_params(), (n, 1))
+        self._actuator_rand = cfg.domain_rand.actuator.enabled
+        self.params = np.tile(nominal_params(self._actuator_rand), (n, 1))
+        """[N, P] the drawn parameters (:func:`~hybrid_hac.sim.randomization.param_names`)."""
+        self.joint_factors = np.ones((n, 3, r.num_joints))
+        """[N, 3, 12] per-joint factors of damping, friction and armature."""
         self.delay = np.zeros(n, np.int64)
         self.tile_index = np.zeros((n, 3), np.int64)
         self.commands = np.zeros((n, 3))
@@ -468,6 +476,14 @@ class LocomotionEnv:
         dec = states.shape[1]
         motor_torque = sens[:, :, S["joint_torque"]].copy()
         params = tuple(p[:, None] for p in actuator_parameters(self.robot, self.models))
+        quat = qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True)
+        imu = {}
+        if self._actuator_rand:  # the tilted IMU's own orientation
+            quat = quat_multiply_wxyz(quat, imu_quat_wxyz(self.params)[:, None])
+            imu = {
+                "imu_position": (self.robot.imu_position + imu_offset(self.params))[:, None],
+                "imu_rotation": imu_rotation(self.params)[:, None],
+            }
         joint_torque, accel = realized_readings(
             self.robot,
             params,
@@ -477,6 +493,7 @@ class LocomotionEnv:
             states[:, :, sl.qpos],
             states[:, :, sl.qvel],
             self.cfg.physics_dt,
+            **imu,
         )
         return {
             "joint_pos": qpos[:, :, lay.qpos_joints],
@@ -485,7 +502,7 @@ class LocomotionEnv:
             "motor_torque": motor_torque,
             "gyro": sens[:, :, S["gyro"]].copy(),
             "accel": accel,
-            "quat_wxyz": qpos[:, :, 3:7] / np.linalg.norm(qpos[:, :, 3:7], axis=2, keepdims=True),
+            "quat_wxyz": quat,
             "time": t0[:, None] + self.cfg.physics_dt * np.arange(dec)[None, :],
             "foot_contacts": sens[:, :, S["foot_touch"]] > _CONTACT_THRESHOLD,
         }
@@ -585,6 +602,7 @@ class LocomotionEnv:
 
         k = len(ids)
         self.params[ids] = sample_params(cfg.domain_rand, k, self.rng)
+        self.joint_factors[ids] = sample_joint_factors(cfg.domain_rand, k, self.rng)
         self.delay[ids] = np.minimum(delay_steps(self.params[ids], cfg.physics_dt), cfg.decimation)
         for i in ids:
             m = self.models[i]
@@ -594,7 +612,7 @@ class LocomotionEnv:
                 va = self.rng.integers(0, cfg.terrain.variants)
                 self.tile_index[i] = (ti, lv, va)
                 m.hfield_data[:] = self.terrain.hfield_data(ti, lv, va)
-            apply_params(m, self._scratch, self.params[i], self._defaults)
+            apply_params(m, self._scratch, self.params[i], self._defaults, self.joint_factors[i])
 
         state = np.zeros((k, sl.nstate))
         if cfg.initial_yaw is None:
@@ -686,6 +704,12 @@ class LocomotionEnv:
         v_body = np.einsum("nji,nj->ni", R, qvel[:, 0:3])
         w_body = qvel[:, 3:6].copy()
         gravity = -R[:, 2, :]
+        if self._actuator_rand:  # what a tilted IMU reads: R_trunk_imu^T x
+            R_imu = imu_rotation(self.params)
+            w_imu = np.einsum("nji,nj->ni", R_imu, w_body)
+            g_imu = np.einsum("nji,nj->ni", R_imu, gravity)
+        else:
+            w_imu, g_imu = w_body, gravity
         q = qpos[:, self.layout.qpos_joints]
         dq = qvel[:, self.layout.qvel_joints]
         q_rel = q - r.default_joint_pos
@@ -695,12 +719,12 @@ class LocomotionEnv:
         nz = cfg.noise
         if nz.enabled:
             u = lambda s, shape: self.noise_rng.uniform(-s, s, shape)
-            w_n = w_body + u(nz.ang_vel, (n, 3))
-            g_n = gravity + u(nz.gravity, (n, 3))
+            w_n = w_imu + u(nz.ang_vel, (n, 3))
+            g_n = g_imu + u(nz.gravity, (n, 3))
             q_n = q_rel + u(nz.joint_pos, (n, 12))
             dq_n = dq + u(nz.joint_vel, (n, 12))
         else:
-            w_n, g_n, q_n, dq_n = w_body, gravity, q_rel, dq
+            w_n, g_n, q_n, dq_n = w_imu, g_imu, q_rel, dq
         qn_prev = np.where(new[:, None], q_n, self.q_noisy_prev)
         dqn_prev = np.where(new[:, None], dq_n, self.dq_noisy_prev)
         t_ep = self.episode_step * self.dt
@@ -740,7 +764,7 @@ class LocomotionEnv:
 
     # ------------------------------------------------------------ checkpoint
     _PER_ROBOT = (
-        "state", "params", "delay", "tile_index", "commands", "command_bins",
+        "state", "params", "joint_factors", "delay", "tile_index", "commands", "command_bins",
         "command_offset", "episode_step", "actions", "targets", "targets_prev",
         "targets_prev2", "applied_targets", "q_noisy_prev", "dq_noisy_prev", "q_prev",
         "dq_prev", "contact_prev", "air_time", "duty", "force_world", "force_history",
@@ -764,6 +788,8 @@ class LocomotionEnv:
         """Restore :meth:`state_dict` (no :meth:`reset` needed afterwards)."""
         for k in self._PER_ROBOT:
             cur = getattr(self, k)
+            if k == "joint_factors" and k not in s["arrays"]:
+                continue  # a state from before actuator randomization: all ones
             setattr(self, k, np.array(s["arrays"][k], dtype=cur.dtype).reshape(cur.shape))
         self.ep_sums = {k: np.array(v) for k, v in s["ep_sums"].items()}
         self.vel_curriculum.load_state_dict(s["velocity_curriculum"])
@@ -776,7 +802,7 @@ class LocomotionEnv:
             m = self.models[i]
             if self.use_hfield:
                 m.hfield_data[:] = self.terrain.hfield_data(*self.tile_index[i])
-            apply_params(m, self._scratch, self.params[i], self._defaults)
+            apply_params(m, self._scratch, self.params[i], self._defaults, self.joint_factors[i])
 
     def close(self) -> None:
         """Release the backend's threads."""

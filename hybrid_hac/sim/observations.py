@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "ACTUATOR_PARAMS",
     "PRIVILEGED_PARAMS",
     "ObsLayout",
     "build_critic_obs",
@@ -42,6 +43,21 @@ PRIVILEGED_PARAMS: tuple[str, ...] = (
     "action_delay",
 )
 """The environment properties d_t, in order (see :mod:`hybrid_hac.sim.randomization`)."""
+
+ACTUATOR_PARAMS: tuple[str, ...] = (
+    "joint_damping",
+    "joint_friction",
+    "armature",
+    "imu_x",
+    "imu_y",
+    "imu_z",
+    "imu_roll",
+    "imu_pitch",
+)
+"""The real-actuator properties that follow d_t when actuator randomization is on
+(:class:`hybrid_hac.sim.config.ActuatorRandConfig`): each robot's joint damping [N m
+s/rad], Coulomb friction [N m] and armature [kg m^2] before the per-joint spread, the
+IMU's position offset [m] and mounting tilt [rad]."""
 
 
 @dataclass(frozen=True)
@@ -140,15 +156,25 @@ def policy_layout(num_joints: int = 12) -> ObsLayout:
 
 
 def critic_layout(
-    num_joints: int = 12, history_length: int = 10, num_height_samples: int = 77
+    num_joints: int = 12,
+    history_length: int = 10,
+    num_height_samples: int = 77,
+    actuator_params: bool = False,
 ) -> ObsLayout:
-    """Layout of the privileged observation [o_t, v_t, d_t, f^H_t, h_t]."""
+    """Layout of the privileged observation [o_t, v_t, d_t, f^H_t, h_t].
+
+    ``actuator_params``: d_t also holds :data:`ACTUATOR_PARAMS` (a part of its own,
+    ``actuator_params``, after ``env_params``; absent otherwise, so that the layout of
+    a run without actuator randomization is the paper's).
+    """
+    extra = (("actuator_params", len(ACTUATOR_PARAMS)),) if actuator_params else ()
     return ObsLayout(
         "critic",
         (
             *policy_layout(num_joints).parts,
             ("base_lin_vel", 3),
             ("env_params", len(PRIVILEGED_PARAMS)),
+            *extra,
             ("force_history", 3 * history_length),
             ("height_scan", num_height_samples),
         ),
@@ -204,12 +230,13 @@ def build_critic_obs(
     force_history_body: np.ndarray,
     height_scan: np.ndarray,
 ) -> np.ndarray:
-    """The privileged observation ``[N, 71 + 3 + 11 + 30 + 77]`` (float32).
+    """The privileged observation ``[N, 71 + 3 + P + 3 H + 77]`` (float32).
 
     Args:
         policy_obs_clean: [N, 71] o_t without sensor noise.
         base_lin_vel_body: [N, 3] v_t, trunk frame [m/s].
-        env_params: [N, 11] d_t in :data:`PRIVILEGED_PARAMS` order.
+        env_params: [N, P] d_t in :data:`PRIVILEGED_PARAMS` order (P = 11), followed
+            by :data:`ACTUATOR_PARAMS` when actuator randomization is on (P = 19).
         force_history_body: [N, H, 3] external force, trunk frame [N], oldest first.
         height_scan: [N, K] trunk height minus terrain height at the scan points [m].
     """

@@ -79,7 +79,7 @@ def mean_specific_force(
         lin_vel_world_start, lin_vel_world_end: (..., 3) trunk-origin velocity, world.
         ang_vel_body_start, ang_vel_body_end: (..., 3) trunk angular velocity, trunk frame.
         R_start, R_end: (..., 3, 3) trunk orientations (world <- trunk).
-        imu_position: (3,) IMU position in the trunk frame [m].
+        imu_position: (3,) or (..., 3) IMU position in the trunk frame [m].
         dt: step [s].
 
     Returns:
@@ -118,6 +118,8 @@ def realized_readings(
     qpos_end: np.ndarray,
     qvel_end: np.ndarray,
     dt: float,
+    imu_position: np.ndarray | None = None,
+    imu_rotation: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(joint_torque [..., 12], accel [..., 3])`` that steps realized.
 
@@ -130,6 +132,10 @@ def realized_readings(
         qpos_start, qvel_start, qpos_end, qvel_end: ``[..., nq]`` / ``[..., nv]``
             MuJoCo's ``qpos``/``qvel`` before and after each step.
         dt: the physics step [s].
+        imu_position: ``(3,)`` or broadcastable ``[..., 3]`` IMU position in the trunk
+            frame [m]; ``None``: the robot's (:attr:`RobotModel.imu_position`).
+        imu_rotation: broadcastable ``[..., 3, 3]`` ``R_trunk_imu`` of a tilted IMU
+            (the reading is ``R_trunk_imu^T`` of the trunk-frame one); ``None``: none.
     """
     lay = robot.mujoco_layout
     dofs = lay.qvel_joints
@@ -149,7 +155,9 @@ def realized_readings(
         qvel_end[..., 3:6],
         rot(qpos_start),
         rot(qpos_end),
-        robot.imu_position,
+        robot.imu_position if imu_position is None else imu_position,
         dt,
     )
+    if imu_rotation is not None:
+        acc = np.einsum("...ji,...j->...i", imu_rotation, acc)
     return tau, acc

@@ -88,6 +88,11 @@ BATCHED_FIELDS: tuple[str, ...] = (
     "geom_solref",
     "actuator_gainprm",
     "actuator_biasprm",
+    "dof_damping",
+    "dof_armature",
+    "dof_frictionloss",
+    "site_pos",
+    "site_quat",
 )
 """Model fields carried per robot (a row per world): what
 :func:`hybrid_hac.sim.randomization.apply_params` writes, and what its
@@ -100,9 +105,6 @@ SHARED_FIELDS: tuple[str, ...] = (
     "body_pos",
     "body_quat",
     "body_iquat",
-    "dof_damping",
-    "dof_armature",
-    "dof_frictionloss",
     "jnt_range",
     "geom_type",
     "geom_contype",

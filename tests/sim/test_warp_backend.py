@@ -34,6 +34,7 @@ import mujoco
 from hybrid_hac.errors import ConfigError
 from hybrid_hac.sim import warp_backend
 from hybrid_hac.sim.config import (
+    ActuatorRandConfig,
     DisturbanceConfig,
     DomainRandConfig,
     EnvConfig,
@@ -56,8 +57,13 @@ SLOPE_X = (0.0, 1.5, -1.5)  # [m] robot 0 on the flat spawn square, 1 and 2 on t
 
 def _cfg(backend: str, terrain: TerrainConfig) -> EnvConfig:
     # Table III randomization; on the slope friction >= 0.8, so no robot slides off
-    # the incline within the second.
-    rand = DomainRandConfig(friction=(0.8, 1.2)) if terrain is SLOPE else DomainRandConfig()
+    # the incline within the second. On flat ground also the actuator randomization
+    # (per-robot joint damping, Coulomb friction, armature and IMU site), which the
+    # Warp backend carries per world.
+    if terrain is SLOPE:
+        rand = DomainRandConfig(friction=(0.8, 1.2))
+    else:
+        rand = DomainRandConfig(actuator=ActuatorRandConfig(enabled=True))
     return EnvConfig(
         num_envs=NUM_ROBOTS,
         terrain=terrain,
@@ -251,7 +257,7 @@ def test_missing_mujoco_warp_says_how_to_install(monkeypatch):
     ("field", "change"),
     [
         ("actuator_forcerange", lambda m: m.actuator_forcerange.__setitem__((0, 1), 10.0)),
-        ("dof_damping", lambda m: m.dof_damping.__setitem__(6, 0.5)),
+        ("jnt_range", lambda m: m.jnt_range.__setitem__((3, 1), 0.5)),
         ("geom_condim", lambda m: m.geom_condim.__setitem__(1, 1)),
         ("opt.timestep", lambda m: setattr(m.opt, "timestep", 0.002)),
     ],
