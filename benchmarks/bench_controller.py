@@ -37,17 +37,17 @@ def main() -> None:
         HybridController,
         align_with_high_level,
     )
-    from hybrid_hac.compliance.supervisor import SupervisorConfig
-    from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
-    from hybrid_hac.rl.high_level import (
+    from hybrid_hac.compliance.residual_policy import (
         HighLevelActorCritic,
         HighLevelConfig,
-        high_level_layout,
         load_high_level_policy,
     )
+    from hybrid_hac.compliance.supervisor import SupervisorConfig
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
+    from hybrid_hac.policy.layouts import high_level_layout
     from hybrid_hac.rl.train import load_low_level_policy
     from hybrid_hac.robot import load_robot
+    from hybrid_hac.sim.sampling import sample_from_mujoco
 
     robot = load_robot("go1")
     low, _, meta = load_low_level_policy(_resolve(args.low))

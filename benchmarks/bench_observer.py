@@ -51,8 +51,9 @@ import time  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hybrid_hac.estimation import ExternalForceObserver, step_and_sample  # noqa: E402
+from hybrid_hac.estimation import ExternalForceObserver  # noqa: E402
 from hybrid_hac.robot import load_robot  # noqa: E402
+from hybrid_hac.sim.sampling import step_and_sample  # noqa: E402
 
 SETTLE = 1.0  # [s] before the profile starts
 DURATION = 5.0  # [s] per profile

@@ -39,11 +39,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_observer import DURATION, PROFILES, SETTLE, WINDOW, noisy
 
-from hybrid_hac.estimation import ExternalForceObserver, env_proprio_samples
+from hybrid_hac.estimation import ExternalForceObserver
 from hybrid_hac.eval import build_script, scenario_env_config, scenario_from_dict
+from hybrid_hac.policy.checkpoint import resolve_checkpoint
 from hybrid_hac.rl import load_low_level_policy
-from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.sim import LocomotionEnv
+from hybrid_hac.sim.sampling import env_proprio_samples
 
 BEFORE_FALL = 0.5  # [s] dropped before a fall
 

@@ -5,7 +5,7 @@ Runs the ``model-card-flat`` scenario (flat ground, no disturbances, 1 m/s forwa
 20 s, the training's noise and domain randomization) with ``hac-low`` and prints the
 survival, the steady forward speed (per robot, mean after 5 s, robots that have not
 fallen), the velocity head's bias, the correlation of falls and of speed with each
-randomized parameter (``hybrid_hac.sim.observations.PRIVILEGED_PARAMS``), and, for
+randomized parameter (``hybrid_hac.policy.layouts.PRIVILEGED_PARAMS``), and, for
 every robot that fell, its ground friction, when it fell and its speed just before.
 
     python benchmarks/flat_diagnosis.py --low go1_low --num-envs 256 [--command 1.0]
@@ -29,8 +29,8 @@ import numpy as np
 from hybrid_hac.eval.controllers import make_controller
 from hybrid_hac.eval.runner import record_controller
 from hybrid_hac.eval.scenario import load_scenario
+from hybrid_hac.policy.layouts import PRIVILEGED_PARAMS
 from hybrid_hac.robot import FRICTION_CONES
-from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
 
 STEADY_AFTER = 5.0  # [s]
 

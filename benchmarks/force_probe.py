@@ -48,34 +48,63 @@ SINCE_BINS = ((0.0, 0.2), (0.2, 0.5), (0.5, 1.0), (1.0, 4.0))  # [s] after a re-
 
 
 class _HistorySpy:
-    """A controller wrapper that keeps every step's policy input and force label."""
+    """A controller wrapper that keeps every step's history and force label.
 
-    def __init__(self, inner):
+    ``history_length``: the history kept (the environment is built with it); the
+    wrapped policy is given its own H, the newest entries.
+    """
+
+    def __init__(self, inner, history_length: int):
         self.inner = inner
         self.modes = getattr(inner, "modes", ())
+        self.keep = history_length
+        self.history_length = max(history_length, inner.history_length)
         self.history: list[np.ndarray] = []  # per step [N, H, D] float32
         self.force: list[np.ndarray] = []  # per step [N, 3] trunk frame [N]
+        self.torque: list[np.ndarray] = []  # per step [N, 12] motor torque [N m]
 
     def reset(self, env) -> None:
-        self.inner.reset(env)
+        self.inner.reset(_HistoryView(env, self.inner.history_length))
 
     def act(self, obs, env):
-        self.history.append(np.asarray(obs["history"], dtype=np.float32).copy())
+        h = np.asarray(obs["history"], dtype=np.float32)
+        self.history.append(h[:, -self.keep :].copy())
         self.force.append(np.asarray(obs["force_body"], dtype=np.float32).copy())
-        return self.inner.act(obs, env)
+        # what the motors report over the last physics step (a Go1's tau_est); zeros
+        # before the first step
+        p = env.proprio() if self.history[1:] else None
+        tau = p["motor_torque"][:, -1] if p else np.zeros((h.shape[0], 12))
+        self.torque.append(np.asarray(tau, dtype=np.float32).copy())
+        own = dict(obs, history=h[:, -self.inner.history_length :])
+        return self.inner.act(own, _HistoryView(env, self.inner.history_length))
 
 
-def collect(sc, low: str, num_envs: int) -> dict[str, np.ndarray]:
-    """Scored samples of one run: ``x`` [S, H*D], ``f`` [S, 3], ``head`` [S, 3],
-    ``since`` [S] (time since the last re-draw [s])."""
-    spy = _HistorySpy(make_controller("hac-low", sc, low=low))
+class _HistoryView:
+    """The environment as a policy of history ``h`` sees it (its history length)."""
+
+    def __init__(self, env, h: int):
+        self._env, self.history_length = env, h
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+
+def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndarray]:
+    """Scored samples of one run: ``x`` [S, H*D] (H = ``history``), ``tau`` [S, 10*12]
+    (the motors' torque over the last 10 policy steps, oldest first), ``f`` [S, 3],
+    ``head`` [S, 3], ``since`` [S] (time since the last re-draw [s])."""
+    spy = _HistorySpy(make_controller("hac-low", sc, low=low), history)
     rec = record_controller(sc, spy, num_envs=num_envs)
     rnd = sc.disturbances.random
     ok = rec.valid & ~rec.failures & (rec.time >= rnd.start)[:, None]  # [T, N]
     hist = np.stack(spy.history[: len(rec.time)])  # [T, N, H, D]
     since = ((rec.time - rnd.start) % rnd.period)[:, None] * np.ones(ok.shape)
+    tau = np.stack(spy.torque[: len(rec.time)])  # [T, N, 12]
+    tau = np.concatenate([np.repeat(tau[:1], 9, axis=0), tau])  # the first step repeated
+    windows = np.lib.stride_tricks.sliding_window_view(tau, 10, axis=0)  # [T, N, 12, 10]
     return {
         "x": hist[ok].reshape(int(ok.sum()), -1),
+        "tau": windows.transpose(0, 1, 3, 2)[ok].reshape(int(ok.sum()), -1),
         "f": np.stack(spy.force[: len(rec.time)])[ok],
         "head": rec.est["force_learned_body"][ok],
         "since": since[ok],
@@ -108,16 +137,36 @@ def fit_ridge(train: dict, lam: float) -> callable:
     return predict
 
 
-def fit_mlp(train: dict, hidden: list[int], epochs: int, seed: int) -> callable:
+def _last(x: np.ndarray, steps: int, obs_dim: int) -> np.ndarray:
+    """The newest ``steps`` entries of flattened histories ``[S, H * obs_dim]``."""
+    return x[:, -steps * obs_dim :]
+
+
+def fit_mlp(
+    train: dict, hidden: list[int], epochs: int, seed: int, conv: dict | None = None
+) -> callable:
+    """An offline estimator on the standardized history: an MLP over the flattened
+    history, or with ``conv`` (``{"history": H, "obs_dim": D, **sizes}``) the policy's
+    temporal-convolution encoder (:class:`~hybrid_hac.policy.networks.TemporalConvEncoder`)
+    followed by ``hidden``."""
     torch.manual_seed(seed)
     mu, sd = train["x"].mean(0), train["x"].std(0) + 1e-6
     x = torch.from_numpy(((train["x"] - mu) / sd).astype(np.float32))
     y = torch.from_numpy(train["f"].astype(np.float32)) / 20.0  # O(1) targets
-    layers, n_in = [], x.shape[1]
-    for h in hidden:
-        layers += [nn.Linear(n_in, h), nn.ELU()]
-        n_in = h
-    net = nn.Sequential(*layers, nn.Linear(n_in, 3))
+    if conv is None:
+        layers, n_in = [], x.shape[1]
+        for h in hidden:
+            layers += [nn.Linear(n_in, h), nn.ELU()]
+            n_in = h
+        net = nn.Sequential(*layers, nn.Linear(n_in, 3))
+    else:
+        from hybrid_hac.policy.networks import TemporalConvEncoder
+
+        h, d = conv["history"], conv["obs_dim"]
+        enc = TemporalConvEncoder(
+            d, h, conv["embed"], conv["channels"], conv["kernels"], conv["strides"], hidden, 3
+        )
+        net = nn.Sequential(nn.Unflatten(1, (h, d)), enc)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     steps = epochs * (len(x) // 4096 + 1)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
@@ -159,6 +208,21 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--hidden", type=int, nargs="+", default=[512, 256, 128])
     ap.add_argument("--ridge", type=float, default=10.0, help="ridge penalty (standardized)")
+    ap.add_argument(
+        "--history",
+        type=int,
+        default=10,
+        help="history kept (steps); above the policy's own 10 the fits also read the "
+        "longer history: an MLP over it (mlp_H) and a temporal-convolution encoder (conv_H)",
+    )
+    ap.add_argument(
+        "--conv",
+        type=int,
+        nargs=2,
+        default=[16, 16],
+        metavar=("EMBED", "CHANNELS"),
+        help="the conv_H fit's per-step embedding and channels (kernels 8/5/5, strides 4/1/1)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -166,22 +230,36 @@ def main() -> None:
     if args.nominal:
         sc = dataclasses.replace(sc, randomization=False)
     t0 = time.perf_counter()
-    test = collect(sc, args.low, args.num_envs)
+    H = args.history
+    test = collect(sc, args.low, args.num_envs, H)
     runs = [
-        collect(dataclasses.replace(sc, seed=s), args.low, args.num_envs) for s in args.train_seeds
+        collect(dataclasses.replace(sc, seed=s), args.low, args.num_envs, H)
+        for s in args.train_seeds
     ]
     train = {k: np.concatenate([r[k] for r in runs]) for k in runs[0]}
     del runs
     t_collect = time.perf_counter() - t0
     t0 = time.perf_counter()
+    d = test["x"].shape[1] // H
+    short = {k: (_last(v, 10, d) if k == "x" else v) for k, v in train.items()}
+    x_short = _last(test["x"], 10, d)
     fits = {
-        "head": lambda x: test["head"],
-        "ridge": fit_ridge(train, args.ridge),
-        "mlp": fit_mlp(train, args.hidden, args.epochs, seed=0),
+        "head": (lambda x: test["head"], x_short),
+        "ridge": (fit_ridge(short, args.ridge), x_short),
+        "mlp": (fit_mlp(short, args.hidden, args.epochs, seed=0), x_short),
     }
+    with_tau = {**short, "x": np.hstack([short["x"], train["tau"]])}
+    x_tau = np.hstack([x_short, test["tau"]])
+    fits["mlp_torque"] = (fit_mlp(with_tau, args.hidden, args.epochs, seed=0), x_tau)
+    if H > 10:
+        fits[f"mlp_{H}"] = (fit_mlp(train, args.hidden, args.epochs, seed=0), test["x"])
+        e, c = args.conv
+        conv = {"history": H, "obs_dim": d, "embed": e, "channels": (c,) * 3}
+        conv.update(kernels=(8, 5, 5), strides=(4, 1, 1))
+        fits[f"conv_{H}"] = (fit_mlp(train, [128], args.epochs, 0, conv), test["x"])
     t_fit = time.perf_counter() - t0
-    res = {name: scores(f(test["x"]), test) for name, f in fits.items()}
-    res["train_mlp"] = scores(fits["mlp"](train["x"]), train)  # its fit on its own data
+    res = {name: scores(f(x), test) for name, (f, x) in fits.items()}
+    res["train_mlp"] = scores(fits["mlp"][0](short["x"]), train)  # its fit on its own data
     print(
         f"{args.low}: {len(train['x'])} training / {len(test['x'])} scored samples "
         f"(scenario seeds {args.train_seeds} / {sc.seed}"

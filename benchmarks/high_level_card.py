@@ -38,7 +38,7 @@ from compliance_fit import run_fit
 from hybrid_hac.eval.controllers import make_controller
 from hybrid_hac.eval.runner import record_controller
 from hybrid_hac.eval.scenario import load_scenario
-from hybrid_hac.rl.checkpoint import load_checkpoint
+from hybrid_hac.policy.checkpoint import load_checkpoint
 
 BETAS = (5.0, 10.0, 20.0, 30.0, 50.0)
 

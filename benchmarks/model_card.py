@@ -97,8 +97,8 @@ def _get(d: dict, path: tuple[str, ...]):
 
 def main() -> None:
     from hybrid_hac.eval import load_scenario, run_scenario
-    from hybrid_hac.rl.checkpoint import load_checkpoint
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
+    from hybrid_hac.policy.checkpoint import load_checkpoint
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.robot import FRICTION_CONES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -35,13 +35,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_observer_walking import DURATION, SETTLE, _scenario
 
-from hybrid_hac.estimation import ExternalForceObserver, env_proprio_samples
+from hybrid_hac.estimation import ExternalForceObserver
 from hybrid_hac.eval import build_script, scenario_env_config, scenario_from_dict
+from hybrid_hac.policy.checkpoint import resolve_checkpoint
 from hybrid_hac.rl import load_low_level_policy
-from hybrid_hac.rl.checkpoint import resolve_checkpoint
 from hybrid_hac.robot import quat_to_rotmat_wxyz
 from hybrid_hac.sim import LocomotionEnv
 from hybrid_hac.sim.backend import CONTROL_SPEC, STATE_SPEC
+from hybrid_hac.sim.sampling import env_proprio_samples
 
 _C = mujoco.mjtConstraint
 _CONTACT = (

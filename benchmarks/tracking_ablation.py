@@ -67,7 +67,7 @@ def _init_record(ckpt: Path) -> dict | None:
 def _record(ckpt: Path) -> dict:
     """How a checkpoint was trained: samples, seed, robots, ablation (its own config), and
     the ``--init-from`` provenance (a shipped policy's own, or the run's ``init.json``)."""
-    from hybrid_hac.rl.checkpoint import load_checkpoint
+    from hybrid_hac.policy.checkpoint import load_checkpoint
 
     c = load_checkpoint(ckpt)
     cfg = c.get("config") or {}
@@ -361,7 +361,7 @@ def main() -> None:
     ap.add_argument("--plot", help="write the Fig. 5-style PNG of the first seed here")
     args = ap.parse_args()
 
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint
     from hybrid_hac.rl.train import policy_checkpoint
 
     ckpts = {}
@@ -373,7 +373,7 @@ def main() -> None:
         else:
             ckpts[v] = train(v, args)
     if args.ship:
-        from hybrid_hac.rl.checkpoint import ASSETS_DIR
+        from hybrid_hac.policy.checkpoint import ASSETS_DIR
 
         for v, ck in ckpts.items():
             rec = _record(ck)

@@ -4,6 +4,7 @@ A hybrid of HAC-LOCO's learned two-stage controller with a model-based
 momentum observer and an analytic admittance law (see ``docs/`` and the README).
 """
 
+from hybrid_hac._lazy import lazy_exports
 from hybrid_hac.errors import (
     CheckpointError,
     ConfigError,
@@ -11,7 +12,11 @@ from hybrid_hac.errors import (
     InputError,
     RobotModelError,
 )
-from hybrid_hac.robot import RobotModel, available_robots, load_robot
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {"RobotModel": "robot", "available_robots": "robot", "load_robot": "robot"},
+)
 
 __version__ = "0.1.0"
 

@@ -98,8 +98,8 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
-    from hybrid_hac.rl.export import export_high_level, export_low_level
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
+    from hybrid_hac.policy.export import export_high_level, export_low_level
     from hybrid_hac.rl.train import load_low_level_policy
     from hybrid_hac.robot import load_robot
 
@@ -107,7 +107,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
     robot = load_robot(cfg.env.robot)
     paths = export_low_level(low, robot, args.out, action_scale=cfg.env.action_scale)
     if args.high is not None:
-        from hybrid_hac.rl.high_level import high_level_layout, load_high_level_policy
+        from hybrid_hac.compliance.residual_policy import load_high_level_policy
+        from hybrid_hac.policy.layouts import high_level_layout
 
         high, meta = load_high_level_policy(_resolve(args.high))
         lay = high_level_layout(
@@ -154,9 +155,8 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every working subcommand."""
-    from hybrid_hac.robot import available_robots
-
+    """The argument parser of every working subcommand (imports nothing heavy: the
+    subcommands import what they need when they run)."""
     parser = argparse.ArgumentParser(
         prog="hybrid-hac",
         description="Hierarchical active-compliance control for quadruped robots.",
@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("robot", help="print a robot model summary (masses, joints, limits)")
-    p.add_argument("--name", default="go1", choices=available_robots())
+    p.add_argument("--name", default="go1", help="robot model (go1, a1)")
     p.set_defaults(func=_cmd_robot)
 
     train = sub.add_parser("train", help="train a policy stage")
@@ -235,11 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Subcommand registrars added by other modules (eval, demo).
-_EXTRA_COMMANDS: list = []
-from hybrid_hac.eval.cli import register as _register_eval  # noqa: E402
+def _register_eval(subparsers) -> None:
+    from hybrid_hac.eval.cli import register
 
-_EXTRA_COMMANDS.append(_register_eval)
+    register(subparsers)
+
+
+# Subcommand registrars added by other modules (eval, demo).
+_EXTRA_COMMANDS: list = [_register_eval]
 
 
 def main(argv: list[str] | None = None) -> int:

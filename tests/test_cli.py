@@ -21,15 +21,15 @@ def test_robot_summary(capsys):
     assert "FR_hip_joint" in out and "mujoco" in out and "pinocchio" in out
 
 
-def test_robot_unknown_name_is_an_argparse_error(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["robot", "--name", "spot"])
-    assert exc.value.code == 2
-    assert "invalid choice" in capsys.readouterr().err
+def test_robot_unknown_name_is_an_error_naming_the_robots(caplog):
+    """Exit status 2 and one line that lists the robots (the parser does not import the
+    robot models to list them: ``--help`` stays fast)."""
+    assert main(["robot", "--name", "spot"]) == 2
+    assert "spot" in caplog.text and "go1" in caplog.text
 
 
 def test_train_low_from_the_command_line(tmp_path):
-    from hybrid_hac.rl.checkpoint import load_checkpoint
+    from hybrid_hac.policy.checkpoint import load_checkpoint
 
     out = tmp_path / "run"
     argv = ["train", "low", "--num-envs", "2", "--samples", "48", "--epochs", "1"]
@@ -43,7 +43,7 @@ def test_train_low_from_the_command_line(tmp_path):
 def test_train_low_set_overrides_a_resumed_config(tmp_path, caplog):
     """--set changes fields of the checkpoint's config on --resume (which otherwise
     wins over the command line); a bad key is an error naming it."""
-    from hybrid_hac.rl.checkpoint import load_checkpoint
+    from hybrid_hac.policy.checkpoint import load_checkpoint
 
     out = tmp_path / "run"
     base = ["train", "low", "--num-envs", "2", "--epochs", "1", "--no-progress"]

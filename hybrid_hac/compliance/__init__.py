@@ -12,37 +12,32 @@
   the policies and both estimators (imported on first use: it needs torch).
 """
 
-from hybrid_hac.compliance.admittance import (
-    FORMS,
-    THRESHOLD_ON,
-    AdmittanceForm,
-    AdmittanceLaw,
-    ThresholdOn,
-    admittance_correction,
-    compliance_reward,
-    limit_residual,
+from hybrid_hac._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "FORMS": "admittance",
+        "THRESHOLD_ON": "admittance",
+        "AdmittanceForm": "admittance",
+        "AdmittanceLaw": "admittance",
+        "ThresholdOn": "admittance",
+        "admittance_correction": "admittance",
+        "compliance_reward": "admittance",
+        "limit_residual": "admittance",
+        "Decision": "supervisor",
+        "Flag": "supervisor",
+        "Mode": "supervisor",
+        "StreamMonitor": "supervisor",
+        "StreamStatus": "supervisor",
+        "Supervisor": "supervisor",
+        "SupervisorConfig": "supervisor",
+        "Transition": "supervisor",
+        "ControlOutput": "controller",  # the controller needs torch
+        "ControllerConfig": "controller",
+        "HybridController": "controller",
+    },
 )
-from hybrid_hac.compliance.supervisor import (
-    Decision,
-    Flag,
-    Mode,
-    StreamMonitor,
-    StreamStatus,
-    Supervisor,
-    SupervisorConfig,
-    Transition,
-)
-
-_LAZY = {"HybridController", "ControllerConfig", "ControlOutput"}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        from hybrid_hac.compliance import controller
-
-        return getattr(controller, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = [
     "limit_residual",

@@ -218,7 +218,7 @@ def law_correction_unchecked(
     """:func:`admittance_correction`'s arithmetic without its checks.
 
     For graphs that are traced or exported (a network whose mean is the law plus a
-    learned residual: :class:`hybrid_hac.rl.high_level.LawPrior`), where a check on a
+    learned residual: :class:`hybrid_hac.compliance.residual_policy.LawPrior`), where a check on a
     tensor's values would be frozen into the graph. ``f`` must be a floating array or
     tensor of shape (..., 2) or (..., 3) (3 for ``threshold_on="xyz"``); the caller
     validates the parameters once (:func:`admittance_correction` does both).

@@ -50,10 +50,9 @@ from hybrid_hac.estimation.external_force_observer import (
 )
 from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
-from hybrid_hac.rl.checkpoint import resolve_checkpoint
+from hybrid_hac.policy.checkpoint import PAPER_DEPLOY, DeployInfo, resolve_checkpoint
+from hybrid_hac.policy.layouts import build_policy_obs, policy_layout
 from hybrid_hac.robot import RobotModel, load_robot, quat_to_rotmat_wxyz
-from hybrid_hac.sim.config import CommandConfig
-from hybrid_hac.sim.observations import build_policy_obs, policy_layout
 
 __all__ = [
     "ControlOutput",
@@ -86,15 +85,13 @@ class ControllerConfig:
             tighter than the policy's 3 m/s output box (with 3 m/s the supervised
             hybrid kept 28 of 32 robots under the cable-pulley's 44 N pull instead of
             32; session 11).
-        dt: control period [s] (50 Hz).
-        action_scale: q* = q_default + action_scale * a [rad] (as in training).
-        clip_actions: actions are clipped to +-clip_actions.
-        clock_frequency: f of the clock signal [Hz] (as in training).
         observer_gain: momentum-observer gain [1/s] (the observer's default).
         observer_substeps: sensor samples the observer gets per control period: the
             one :meth:`HybridController.step` takes plus ``observer_substeps - 1``
             earlier ones passed as ``intermediate`` (a driver with a 200 Hz state
-            stream: 4). The observer runs at ``dt / observer_substeps``; at 50 Hz
+            stream: 4). The observer runs at the control period (the low-level
+            checkpoint's :attr:`~hybrid_hac.policy.checkpoint.DeployInfo.dt`) divided
+            by ``observer_substeps``; at 50 Hz
             alone it misses what happens within a 20 ms interval (on a trotting Go1
             in MuJoCo: 7-13 N RMS at 50 Hz against 1.3-1.5 N at 200 Hz).
         friction_coefficient: ground friction of the observer's contact QP (the
@@ -108,8 +105,9 @@ class ControllerConfig:
             are exported from the same modules; a test checks all modes agree.
         supervisor: the supervisor's thresholds.
         command_limits: ``((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi))``: the
-            applied residual is cut so that ``command + residual`` stays inside the
-            ranges the low level was trained on (default: :class:`CommandConfig`'s; a
+            applied residual is cut so that ``command + residual`` stays inside these
+            ranges (``"trained"``, the default: the ranges the low level was trained
+            on, its :attr:`~hybrid_hac.policy.checkpoint.DeployInfo.command_ranges`; a
             user command already outside them is left as it is, and the residual does
             not push it further out: :func:`limit_residual`); ``None``: no cut. The
             law's bound exceeds the trained lateral range (+-1 m/s): under the
@@ -125,10 +123,6 @@ class ControllerConfig:
     form: Literal["paper", "continuous"] = "paper"
     threshold_on: Literal["xy", "xyz"] = "xy"
     max_correction: float | None = 1.5
-    dt: float = 0.02
-    action_scale: float = 0.25
-    clip_actions: float = 10.0
-    clock_frequency: float = 2.5
     observer_gain: float = OBSERVER_GAIN
     observer_substeps: int = 1
     friction_coefficient: float = OBSERVER_MU
@@ -136,9 +130,7 @@ class ControllerConfig:
     safe_kd: float = 2.0
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
-    command_limits: tuple[tuple[float, float], ...] | None = field(
-        default_factory=lambda: CommandConfig().ranges
-    )
+    command_limits: tuple[tuple[float, float], ...] | Literal["trained"] | None = "trained"
     apply_residual: bool = True
 
 
@@ -158,7 +150,7 @@ def align_with_high_level(
 
     Args:
         config: the requested settings.
-        meta: :func:`~hybrid_hac.rl.high_level.load_high_level_policy`'s metadata
+        meta: :func:`~hybrid_hac.compliance.residual_policy.load_high_level_policy`'s metadata
             (``impedance_conditioned``, ``alpha``, ``beta``, ``form``,
             ``threshold_on``; a missing key leaves the config's value).
         warn: log a warning for each replaced setting the config set away from its
@@ -234,6 +226,9 @@ class HybridController:
             mode is ANALYTIC).
         config: the controller's settings.
         impedance_conditioned: the high-level policy takes [alpha, beta] as inputs.
+        deploy: the low level's training facts (control period, action scale and
+            clip, clock, history, command ranges); :func:`from_pretrained` passes the
+            checkpoint's, ``None`` takes the paper's (:data:`PAPER_DEPLOY`).
     """
 
     def __init__(
@@ -243,9 +238,16 @@ class HybridController:
         high_policy=None,
         config: ControllerConfig | None = None,
         impedance_conditioned: bool = False,
+        deploy: DeployInfo | None = None,
     ):
         self.robot = robot
         self.config = cfg = config or ControllerConfig()
+        self.deploy = deploy or PAPER_DEPLOY
+        self.dt = self.deploy.dt
+        """Control period [s]."""
+        self.command_limits = (
+            self.deploy.command_ranges if cfg.command_limits == "trained" else cfg.command_limits
+        )
         self.low = low_policy.eval()
         self.high = high_policy.eval() if high_policy is not None else None
         self.conditioned = impedance_conditioned
@@ -258,7 +260,7 @@ class HybridController:
             )
         self.history_length = hist_len
         if self.high is not None:
-            from hybrid_hac.rl.high_level import check_low_level_pairing
+            from hybrid_hac.compliance.residual_policy import check_low_level_pairing
 
             check_low_level_pairing(self.high, impedance_conditioned, self.low)
         self._infer_low, self._infer_high = _inference_functions(
@@ -268,17 +270,17 @@ class HybridController:
             raise InputError(f"observer_substeps: expected >= 1, got {cfg.observer_substeps}")
         self.observer = ExternalForceObserver(
             robot,
-            dt=cfg.dt / cfg.observer_substeps,
+            dt=self.dt / cfg.observer_substeps,
             gain=cfg.observer_gain,
             mu=cfg.friction_coefficient,
             strict=False,
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
-        from hybrid_hac.rl.high_level import ForceInputFilter
+        from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
         tau = float(getattr(self.high.config, "force_filter_tau", 0.0)) if self.high else 0.0
-        self._force_filter = ForceInputFilter(1, tau, cfg.dt)
+        self._force_filter = ForceInputFilter(1, tau, self.dt)
         self.set_impedance(cfg.alpha, cfg.beta, cfg.form)
         self.reset()
 
@@ -289,22 +291,25 @@ class HybridController:
         low: str | Path = "go1_low",
         high: str | Path | None = None,
         config: ControllerConfig | None = None,
-        robot: str = "go1",
+        robot: str | None = None,
     ) -> HybridController:
         """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path.
 
-        With a high-level checkpoint the admittance law (the analytic fallback) is the
-        one it was trained against (:func:`align_with_high_level`; settings of an
-        explicit ``config`` that disagree are replaced with a warning).
+        The control period, action scale and clip, clock and command ranges are the
+        low-level checkpoint's (:class:`~hybrid_hac.policy.checkpoint.DeployInfo`);
+        ``robot`` defaults to the one it was trained on. With a high-level checkpoint
+        the admittance law (the analytic fallback) is the one it was trained against
+        (:func:`align_with_high_level`; settings of an explicit ``config`` that
+        disagree are replaced with a warning).
         """
-        from hybrid_hac.rl.train import load_low_level_policy
+        from hybrid_hac.policy.checkpoint import load_low_level
 
         low_path = resolve_checkpoint(low, what="low-level")
-        low_policy, _, _ = load_low_level_policy(low_path)
+        low_policy, deploy, _ = load_low_level(low_path)
         high_policy = None
         conditioned = False
         if high is not None:
-            from hybrid_hac.rl.high_level import (
+            from hybrid_hac.compliance.residual_policy import (
                 load_high_level_policy,
                 warn_if_trained_on_another_low_level,
             )
@@ -313,7 +318,8 @@ class HybridController:
             conditioned = bool(meta.get("impedance_conditioned", False))
             warn_if_trained_on_another_low_level(meta, low_policy)
             config = align_with_high_level(config or ControllerConfig(), meta, config is not None)
-        return cls(load_robot(robot), low_policy, high_policy, config, conditioned)
+        robot_model = load_robot(robot or deploy.robot)
+        return cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
 
     def set_impedance(self, alpha: float, beta: float, form: str | None = None) -> None:
         """Change (alpha, beta) live: the analytic law and an impedance-conditioned
@@ -445,7 +451,7 @@ class HybridController:
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
         if cfg.apply_residual:
-            residual = limit_residual(command, residual, cfg.command_limits)
+            residual = limit_residual(command, residual, self.command_limits)
             final_command = command + residual
         else:
             final_command = command
@@ -482,7 +488,7 @@ class HybridController:
             else:
                 self.latent = latent
                 self.learned_estimate = est
-                targets = self.robot.default_joint_pos + cfg.action_scale * action
+                targets = self.robot.default_joint_pos + self.deploy.action_scale * action
                 reason = decision.reason
             self.q_prev = np.asarray(sample.joint_pos, dtype=np.float64)
             self.dq_prev = np.asarray(sample.joint_vel, dtype=np.float64)
@@ -496,7 +502,7 @@ class HybridController:
             reason = f"command not finite (zero used); {reason}"
         if gap_note:
             reason = f"{reason}; {gap_note}"
-        self.t = t + cfg.dt
+        self.t = t + self.dt
         return ControlOutput(
             joint_targets=targets,
             kp=kp,
@@ -539,8 +545,8 @@ class HybridController:
             s["dq"][None],
             s["q_rel_prev"][None],
             s["dq_prev"][None],
-            np.array([self.steps * self.config.dt]),
-            self.config.clock_frequency,
+            np.array([self.steps * self.dt]),
+            self.deploy.clock_frequency,
             command[None],
             self.last_action[None],
         )[0]
@@ -552,7 +558,8 @@ class HybridController:
 
     def _low_level(self, sample: ProprioSample):
         action, f_body, v_body, latent = self._infer_low(self.history)
-        action = np.clip(action, -self.config.clip_actions, self.config.clip_actions)
+        clip = self.deploy.clip_actions
+        action = np.clip(action, -clip, clip)
         cfg = self.low.config
         est = learned_force_estimate(
             f_body, v_body, self._R, cfg.use_force_head, self.config.supervisor.max_force
@@ -560,7 +567,7 @@ class HybridController:
         return action, latent, est
 
     def _high_level(self, s: dict, command: np.ndarray, observer_est) -> np.ndarray:
-        from hybrid_hac.rl.high_level import high_level_observation
+        from hybrid_hac.policy.layouts import high_level_observation
 
         imp = np.array([[self.law.alpha, self.law.beta]]) if self.conditioned else None
         f_obs = None
@@ -591,7 +598,7 @@ class HybridController:
 def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, mode: str):
     """Batch-1 inference callables: ``low(history [H, D]) -> (action (12,), f_body (3,)
     [N], v_body (3,) [m/s], latent (L,))`` and ``high(obs (D',)) -> a' (3,)``."""
-    from hybrid_hac.rl.export import LowLevelExport
+    from hybrid_hac.policy.export import LowLevelExport
 
     low_mod = LowLevelExport(low).eval()
     high_mod = high
@@ -642,7 +649,7 @@ def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
 
     import onnxruntime as ort
 
-    from hybrid_hac.rl.export import onnx_export
+    from hybrid_hac.policy.export import onnx_export
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1

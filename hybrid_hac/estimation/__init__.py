@@ -13,33 +13,27 @@ default the observer runs the same arithmetic compiled (numba,
 :mod:`hybrid_hac.estimation.compiled_observer`; ``engine="numpy"`` selects the parts).
 """
 
-from hybrid_hac.estimation.base_velocity_kf import BaseVelocityKF
-from hybrid_hac.estimation.contact_qp import (
-    ContactKinematics,
-    ContactWrenchQP,
-    ContactWrenchSolution,
-    QPMatrices,
-    trunk_com_jacobian,
+from hybrid_hac._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "BaseVelocityKF": "base_velocity_kf",
+        "ContactKinematics": "contact_qp",
+        "ContactWrenchQP": "contact_qp",
+        "ContactWrenchSolution": "contact_qp",
+        "QPMatrices": "contact_qp",
+        "trunk_com_jacobian": "contact_qp",
+        "AttitudeFilter": "external_force_observer",
+        "ExternalForceObserver": "external_force_observer",
+        "MomentumObserver": "momentum_observer",
+        "joint_friction_torque": "momentum_observer",
+        "Estimator": "types",
+        "ForceEstimate": "types",
+        "ProprioSample": "types",
+        "LearnedEstimator": "learned",  # needs torch
+    },
 )
-from hybrid_hac.estimation.external_force_observer import (
-    AttitudeFilter,
-    ExternalForceObserver,
-    env_proprio_samples,
-    sample_from_mujoco,
-    samples_from_env_proprio,
-    step_and_sample,
-)
-from hybrid_hac.estimation.momentum_observer import MomentumObserver, joint_friction_torque
-from hybrid_hac.estimation.types import Estimator, ForceEstimate, ProprioSample
-
-
-def __getattr__(name: str):
-    # The learned estimator needs torch; import it only when asked for.
-    if name == "LearnedEstimator":
-        from hybrid_hac.estimation.learned import LearnedEstimator
-
-        return LearnedEstimator
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
@@ -56,9 +50,5 @@ __all__ = [
     "ProprioSample",
     "QPMatrices",
     "joint_friction_torque",
-    "env_proprio_samples",
-    "sample_from_mujoco",
-    "step_and_sample",
-    "samples_from_env_proprio",
     "trunk_com_jacobian",
 ]

@@ -1,6 +1,6 @@
 """The learned estimator: the low-level policy's encoder and heads as an estimator.
 
-Wraps a :class:`~hybrid_hac.rl.networks.HacActorCritic` so that its force head
+Wraps a :class:`~hybrid_hac.policy.networks.HacActorCritic` so that its force head
 (f_hat, trunk frame) and velocity head (v_hat, trunk frame) come out as a
 :class:`ForceEstimate`, the same record the model-based observer returns, so the
 supervisor can compare them field by field.

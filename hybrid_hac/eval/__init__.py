@@ -15,23 +15,30 @@
 * :mod:`.cli`: the ``eval`` and ``demo`` subcommands.
 """
 
-from hybrid_hac.eval.controllers import (
-    CONTROLLERS,
-    Controller,
-    HacAnalyticController,
-    HacHybridController,
-    HacLowController,
-    make_controller,
-)
-from hybrid_hac.eval.disturbance import PerRobotScript, build_script
-from hybrid_hac.eval.runner import Recording, record_controller, run_scenario, score
-from hybrid_hac.eval.scenario import (
-    CONTROLLER_NAMES,
-    Scenario,
-    available_scenarios,
-    load_scenario,
-    scenario_env_config,
-    scenario_from_dict,
+from hybrid_hac._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "CONTROLLERS": "controllers",
+        "Controller": "controllers",
+        "HacAnalyticController": "controllers",
+        "HacHybridController": "controllers",
+        "HacLowController": "controllers",
+        "make_controller": "controllers",
+        "PerRobotScript": "disturbance",
+        "build_script": "disturbance",
+        "Recording": "runner",
+        "record_controller": "runner",
+        "run_scenario": "runner",
+        "score": "runner",
+        "CONTROLLER_NAMES": "scenario",
+        "Scenario": "scenario",
+        "available_scenarios": "scenario",
+        "load_scenario": "scenario",
+        "scenario_env_config": "scenario",
+        "scenario_from_dict": "scenario",
+    },
 )
 
 __all__ = [

@@ -26,8 +26,8 @@ def _random_policy(scenario, seed: int = 0):
     """A randomly initialised low-level policy of the default layout (smoke tests)."""
     import torch
 
+    from hybrid_hac.policy.layouts import policy_layout
     from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
-    from hybrid_hac.sim.observations import policy_layout
 
     torch.manual_seed(seed)
     cfg = LowLevelConfig()

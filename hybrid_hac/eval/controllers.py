@@ -34,7 +34,7 @@ import torch
 from hybrid_hac.compliance.admittance import limit_residual
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario, scenario_env_config
-from hybrid_hac.rl.checkpoint import ASSETS_DIR, resolve_checkpoint
+from hybrid_hac.policy.checkpoint import ASSETS_DIR, resolve_checkpoint
 
 __all__ = [
     "CONTROLLERS",
@@ -100,7 +100,18 @@ def _check_policy(policy, env) -> None:
         )
 
 
-class HacLowController:
+class _LowPolicyHistory:
+    """``history_length``: H of the controller's low-level policy, so that the runner
+    builds the environment with the history that policy reads."""
+
+    policy: Any
+
+    @property
+    def history_length(self) -> int:
+        return int(self.policy.history_shape[0])
+
+
+class HacLowController(_LowPolicyHistory):
     """The low-level policy alone (HAC-Low): command as scheduled, no residual.
 
     Args:
@@ -129,23 +140,9 @@ class HacLowController:
 
 def _sample(proprio: dict, i: int, k: int, use_contacts: bool):
     """Robot ``i``'s physics sample ``k`` of ``env.proprio()`` as a ProprioSample."""
-    from hybrid_hac import estimation
+    from hybrid_hac.sim.sampling import samples_from_env_proprio
 
-    conv = getattr(estimation, "samples_from_env_proprio", None)
-    if conv is not None:
-        return conv(proprio, i, k, with_contacts=use_contacts)
-    from hybrid_hac.estimation.types import ProprioSample
-
-    return ProprioSample(
-        joint_pos=proprio["joint_pos"][i, k],
-        joint_vel=proprio["joint_vel"][i, k],
-        joint_torque=proprio["joint_torque"][i, k],
-        gyro=proprio["gyro"][i, k],
-        accel=proprio["accel"][i, k],
-        quat_wxyz=proprio["quat_wxyz"][i, k],
-        timestamp=float(proprio["time"][i, k]),
-        contacts=proprio["foot_contacts"][i, k] if use_contacts else None,
-    )
+    return samples_from_env_proprio(proprio, i, k, with_contacts=use_contacts)
 
 
 class ObserverBank:
@@ -211,7 +208,7 @@ def _feed_back(env, history: np.ndarray, residual: np.ndarray) -> None:
     env.history[:, -1, cmd] = history[:, -1, cmd]
 
 
-class HacAnalyticController:
+class HacAnalyticController(_LowPolicyHistory):
     """Low level + the admittance law on the model-based observer's force.
 
     One :class:`~hybrid_hac.estimation.ExternalForceObserver` per robot is fed every
@@ -283,7 +280,7 @@ class HacAnalyticController:
         }
 
 
-class HacController:
+class HacController(_LowPolicyHistory):
     """Low level + the learned high level (HAC), batched over the robots.
 
     Each step the residual policy reads o'_t (from the environment's observation, the
@@ -331,7 +328,7 @@ class HacController:
         _check_policy(self.policy, env)
         n = env.num_envs
         if self.observers is not None:
-            from hybrid_hac.rl.high_level import ForceInputFilter
+            from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
             self.observers.reset(env)
             self.force_filter = ForceInputFilter(n, self.force_filter_tau, env.dt)
@@ -342,7 +339,7 @@ class HacController:
             self.latent = self.policy.latent(h).numpy().copy()
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        from hybrid_hac.rl.high_level import high_level_observation
+        from hybrid_hac.policy.layouts import high_level_observation
 
         n = env.num_envs
         fresh = env.episode_step == 0  # a new episode started with this observation
@@ -521,7 +518,7 @@ def _make_hac(scenario, low, high, policy):
             f"controller 'hac' needs a trained high-level policy: {exc} "
             "(stage two is not trained yet; train it and pass --high)"
         ) from exc
-    from hybrid_hac.rl.high_level import (
+    from hybrid_hac.compliance.residual_policy import (
         check_low_level_pairing,
         load_high_level_policy,
         warn_if_trained_on_another_low_level,
@@ -555,7 +552,7 @@ def _make_hybrid(scenario, low, high, policy):
             "controller 'hac-hybrid' needs hybrid_hac.compliance.controller.HybridController, "
             f"which cannot be imported: {exc}"
         ) from exc
-    from hybrid_hac.rl.high_level import load_high_level_policy
+    from hybrid_hac.compliance.residual_policy import load_high_level_policy
     from hybrid_hac.robot import load_robot
 
     low_policy = _load_low(scenario, low, policy)
@@ -584,7 +581,7 @@ def _make_hybrid(scenario, low, high, policy):
     if high_policy is not None:
         # The fallback is the law the policy was trained against (the scenario's
         # high_level settings are hac-analytic's and a conditioned policy's inputs).
-        from hybrid_hac.rl.high_level import warn_if_trained_on_another_low_level
+        from hybrid_hac.compliance.residual_policy import warn_if_trained_on_another_low_level
 
         cfg = align_with_high_level(cfg, meta, warn=False)
         warn_if_trained_on_another_low_level(meta, low_policy)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_hac.config import to_dict
+from hybrid_hac.config import replace, to_dict
 from hybrid_hac.eval import metrics as M
 from hybrid_hac.eval.controllers import Controller, make_controller
 from hybrid_hac.eval.disturbance import build_script
@@ -125,10 +125,15 @@ def record_controller(
     """Run one controller through the scenario and record it (see :class:`Recording`).
 
     ``save_robots``: robots whose trunk position and joint angles are kept (for videos).
+    A controller with a ``history_length`` attribute gets an environment with that
+    history (its low-level policy's H); otherwise the scenario's.
     """
     from hybrid_hac.sim.env import LocomotionEnv
 
     cfg = scenario_env_config(scenario, num_envs)
+    history = getattr(controller, "history_length", None)
+    if history is not None:  # the history its low-level policy reads
+        cfg = replace(cfg, history_length=int(history))
     n = cfg.num_envs
     env = LocomotionEnv(cfg, seed=scenario.seed)
     try:

@@ -33,10 +33,16 @@ from tqdm import tqdm
 
 from hybrid_hac import seeding
 from hybrid_hac.compliance.admittance import compliance_reward, limit_residual
+from hybrid_hac.compliance.residual_policy import (
+    ForceInputFilter,
+    HighLevelActorCritic,
+    HighLevelConfig,
+    LawPrior,
+)
 from hybrid_hac.config import to_dict
 from hybrid_hac.errors import ConfigError
 from hybrid_hac.estimation.surrogate import ObserverSurrogate, SurrogateConfig
-from hybrid_hac.rl.checkpoint import (
+from hybrid_hac.policy.checkpoint import (
     code_version,
     from_storable,
     resume_config,
@@ -44,11 +50,7 @@ from hybrid_hac.rl.checkpoint import (
     to_storable,
     weights_digest,
 )
-from hybrid_hac.rl.high_level import (
-    ForceInputFilter,
-    HighLevelActorCritic,
-    HighLevelConfig,
-    LawPrior,
+from hybrid_hac.policy.layouts import (
     high_level_critic_layout,
     high_level_layout,
     high_level_observation,
@@ -90,7 +92,7 @@ class HighLevelTrainConfig:
             model-based observer's force; a surrogate of it in training).
         observer_surrogate: lag and error of that surrogate.
         force_filter_tau: [s] low-pass of the observer's force before o'_t
-            (:class:`~hybrid_hac.rl.high_level.ForceInputFilter`), stored with the
+            (:class:`~hybrid_hac.compliance.residual_policy.ForceInputFilter`), stored with the
             network so that run time applies the same. Default 0 (none): with 0.2 s
             (beta = 10, 2 M samples) the compliance experiment's slope was 0.74 of the
             law's and R^2 0.58, against 0.94 and 0.81 unfiltered; the policy learned
@@ -105,11 +107,11 @@ class HighLevelTrainConfig:
             policy's slope and 0.97 of the beta = 30 one's. Log-uniform: 30 %.
         law_prior: the policy's mean is the admittance law (this config's alpha,
             beta or the drawn ones, form, threshold) on its observer-force input plus
-            the learned residual (:class:`~hybrid_hac.rl.high_level.LawPrior`); needs
+            the learned residual (:class:`~hybrid_hac.compliance.residual_policy.LawPrior`); needs
             ``force_input="observer"``. Default False (the residual alone, as the
             paper and the session-8 policies).
         admittance_input: the conditioned networks read 1/beta in beta's place
-            (:class:`~hybrid_hac.rl.high_level.HighLevelConfig` ``beta_index``).
+            (:class:`~hybrid_hac.compliance.residual_policy.HighLevelConfig` ``beta_index``).
         actor_hidden: residual-policy hidden layers.
         critic_hidden: critic hidden layers.
         init_noise_std: initial residual std [m/s].
@@ -189,7 +191,7 @@ def _beta_indices(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> dict:
 
 
 def _law_prior(cfg: HighLevelTrainConfig, env: HighLevelEnv) -> LawPrior | None:
-    """The network's :class:`~hybrid_hac.rl.high_level.LawPrior` (``cfg.law_prior``):
+    """The network's :class:`~hybrid_hac.compliance.residual_policy.LawPrior` (``cfg.law_prior``):
     the reward's own law (alpha, beta or the conditioned slot, form, threshold) on the
     ``force_observer`` part, cut at ``max_residual``."""
     if not cfg.law_prior:
@@ -569,7 +571,7 @@ def train_high(
     from torch.utils.tensorboard import SummaryWriter
 
     from hybrid_hac.config import override
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint as _resolve
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.train import load_low_level_policy
 
     out_dir = Path(out_dir)

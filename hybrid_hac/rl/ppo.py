@@ -46,7 +46,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from hybrid_hac.errors import ConfigError, HybridHacError, InputError
-from hybrid_hac.rl.networks import HacActorCritic
+from hybrid_hac.policy.networks import HacActorCritic
 
 __all__ = [
     "PPOConfig",

@@ -50,7 +50,7 @@ from tqdm import tqdm
 
 from hybrid_hac.config import from_dict, override, to_dict
 from hybrid_hac.errors import CheckpointError
-from hybrid_hac.rl.checkpoint import (
+from hybrid_hac.policy.checkpoint import (
     check_layout,
     code_version,
     from_storable,
@@ -59,7 +59,7 @@ from hybrid_hac.rl.checkpoint import (
     save_checkpoint,
     to_storable,
 )
-from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+from hybrid_hac.policy.networks import ABLATIONS, HacActorCritic, actor_critic_config
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 from hybrid_hac.sim.config import EnvConfig
 from hybrid_hac.sim.env import LocomotionEnv
@@ -77,18 +77,10 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-ABLATIONS: dict[str, tuple[bool, bool]] = {
-    "full": (True, True),
-    "no-vel": (False, True),
-    "no-force": (True, False),
-    "no-both": (False, False),
-}
-"""Ablation name -> (use velocity head, use force head), the paper's Fig. 5 variants."""
-
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """Sizes of the low-level networks (see :class:`~hybrid_hac.rl.networks.ActorCriticConfig`).
+    """Sizes of the low-level networks (see :class:`~hybrid_hac.policy.networks.ActorCriticConfig`).
 
     The actor and critic are half legged_gym's (512, 256, 128): on two CPU cores the
     PPO update is then about as long as the rollout instead of twice as long.
@@ -98,7 +90,7 @@ class NetworkConfig:
             ``encoder_type = "mlp"``, after the convolutions for ``"conv1d"``).
         encoder_type: ``"mlp"`` (the paper's) or ``"conv1d"`` (per-step embedding and
             temporal convolutions, for a long history; see
-            :class:`~hybrid_hac.rl.networks.TemporalConvEncoder`).
+            :class:`~hybrid_hac.policy.networks.TemporalConvEncoder`).
         conv_embed, conv_channels, conv_kernels, conv_strides: the ``"conv1d"``
             encoder's sizes.
         latent_dim: size of z.
@@ -167,31 +159,8 @@ def build_actor_critic(cfg: LowLevelConfig, env_or_dims) -> HacActorCritic:
         critic_dim = env_or_dims.critic_obs_dim
         hist = env_or_dims.history_length
         act = env_or_dims.num_actions
-    use_vel, use_force = ABLATIONS[cfg.ablation]
-    n = cfg.network
-    ac_cfg = ActorCriticConfig(
-        obs_dim=obs_dim,
-        critic_obs_dim=critic_dim,
-        history_len=hist,
-        num_actions=act,
-        encoder_hidden=n.encoder_hidden,
-        encoder_type=n.encoder_type,
-        conv_embed=n.conv_embed,
-        conv_channels=n.conv_channels,
-        conv_kernels=n.conv_kernels,
-        conv_strides=n.conv_strides,
-        latent_dim=n.latent_dim,
-        head_hidden=n.head_hidden,
-        decoder_hidden=n.decoder_hidden,
-        actor_hidden=n.actor_hidden,
-        critic_hidden=n.critic_hidden,
-        activation=n.activation,
-        init_noise_std=n.init_noise_std,
-        use_velocity_head=use_vel,
-        use_force_head=use_force,
-        force_scale=n.force_scale,
-    )
-    return HacActorCritic(ac_cfg)
+    net = actor_critic_config(to_dict(cfg.network), cfg.ablation, obs_dim, critic_dim, hist, act)
+    return HacActorCritic(net)
 
 
 def _torch(x: np.ndarray) -> torch.Tensor:
@@ -442,22 +411,19 @@ class _StopFlag:
 
 
 def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelConfig, dict]:
-    """Load a low-level checkpoint's policy (eval mode), its config and metadata."""
-    ckpt = load_checkpoint(path, "low")
-    if "config" not in ckpt or "model" not in ckpt:
-        raise CheckpointError(f"{path} lacks its config or model weights")
-    cfg = from_dict(LowLevelConfig, ckpt["config"])
-    from hybrid_hac.sim.observations import policy_layout
+    """Load a low-level checkpoint's policy (eval mode), its full training config and
+    metadata (deployment needs only :func:`hybrid_hac.policy.checkpoint.load_low_level`).
 
-    pol = policy_layout()
-    crit = cfg.env.critic_layout()
-    check_layout(ckpt, "policy", pol.signature(), str(path))
-    check_layout(ckpt, "critic", crit.signature(), str(path))
-    ac = build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12))
-    ac.load_state_dict(ckpt["model"])
-    ac.eval()
-    meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}
-    return ac, cfg, meta
+    Raises:
+        CheckpointError: as ``load_low_level``, and a critic layout other than the
+            one this code derives from the checkpoint's config.
+    """
+    from hybrid_hac.policy.checkpoint import load_low_level
+
+    policy, _, meta = load_low_level(path)
+    cfg = from_dict(LowLevelConfig, meta["config"])
+    check_layout(meta, "critic", cfg.env.critic_layout().signature(), str(path))
+    return policy, cfg, meta
 
 
 def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = None) -> Path:

@@ -1,17 +1,24 @@
 """Batched MuJoCo simulation: the locomotion environment and its parts."""
 
-from hybrid_hac.sim.config import (
-    CommandConfig,
-    DisturbanceConfig,
-    DomainRandConfig,
-    EnvConfig,
-    NoiseConfig,
-    RewardConfig,
-    TerrainConfig,
+from hybrid_hac._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "CommandConfig": "config",
+        "DisturbanceConfig": "config",
+        "DomainRandConfig": "config",
+        "EnvConfig": "config",
+        "NoiseConfig": "config",
+        "RewardConfig": "config",
+        "TerrainConfig": "config",
+        "DisturbanceScript": "disturbances",
+        "ForceSegment": "disturbances",
+        "Impulse": "disturbances",
+        "LocomotionEnv": "env",
+        "StepTruth": "env",
+    },
 )
-from hybrid_hac.sim.disturbances import DisturbanceScript, ForceSegment, Impulse
-from hybrid_hac.sim.env import LocomotionEnv, StepTruth
-from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
 
 __all__ = [
     "CommandConfig",
@@ -23,10 +30,7 @@ __all__ = [
     "Impulse",
     "LocomotionEnv",
     "NoiseConfig",
-    "ObsLayout",
     "RewardConfig",
     "StepTruth",
     "TerrainConfig",
-    "critic_layout",
-    "policy_layout",
 ]

@@ -254,7 +254,7 @@ class ActuatorRandConfig:
     does not say (beyond the paper's Table III, which randomizes none of it).
 
     Each robot draws one value per parameter at every reset (the critic sees these,
-    :data:`hybrid_hac.sim.observations.ACTUATOR_PARAMS`); each joint then gets that
+    :data:`hybrid_hac.policy.layouts.ACTUATOR_PARAMS`); each joint then gets that
     value times its own factor drawn uniformly in ``1 +- joint_spread``, so that the
     joints of one robot differ as a real robot's do. The ranges cover an independent
     Go1 model with joint damping 1-2 N m s/rad and rotor armature 0.01 kg m^2 (the
@@ -488,9 +488,9 @@ class EnvConfig:
         return len(self.height_scan_x) * len(self.height_scan_y)
 
     def critic_layout(self, num_joints: int = 12):
-        """The :class:`~hybrid_hac.sim.observations.ObsLayout` of this environment's
+        """The :class:`~hybrid_hac.policy.layouts.ObsLayout` of this environment's
         privileged observation (the one place that derives it from the config)."""
-        from hybrid_hac.sim.observations import critic_layout
+        from hybrid_hac.policy.layouts import critic_layout
 
         return critic_layout(
             num_joints,

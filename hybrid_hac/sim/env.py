@@ -23,16 +23,16 @@ import numpy as np
 
 from hybrid_hac import seeding
 from hybrid_hac.errors import InputError
+from hybrid_hac.policy.layouts import (
+    build_critic_obs,
+    build_policy_obs,
+    policy_layout,
+)
 from hybrid_hac.robot import load_robot, quat_multiply_wxyz, quat_to_rotmat_wxyz
 from hybrid_hac.sim.backend import MujocoBackend
 from hybrid_hac.sim.config import EnvConfig
 from hybrid_hac.sim.curriculum import TerrainCurriculum, VelocityCurriculum
 from hybrid_hac.sim.disturbances import DisturbanceScript, RandomDisturbances
-from hybrid_hac.sim.observations import (
-    build_critic_obs,
-    build_policy_obs,
-    policy_layout,
-)
 from hybrid_hac.sim.randomization import (
     ModelDefaults,
     apply_params,

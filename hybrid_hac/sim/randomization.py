@@ -1,8 +1,8 @@
 """Per-robot domain randomization (paper Table III): draw, and write into a MjModel.
 
 Parameters are drawn per robot at every reset into a ``[N, P]`` array in
-:data:`hybrid_hac.sim.observations.PRIVILEGED_PARAMS` order (P = 11, the critic's d_t),
-followed by :data:`~hybrid_hac.sim.observations.ACTUATOR_PARAMS` when actuator
+:data:`hybrid_hac.policy.layouts.PRIVILEGED_PARAMS` order (P = 11, the critic's d_t),
+followed by :data:`~hybrid_hac.policy.layouts.ACTUATOR_PARAMS` when actuator
 randomization is on (P = 19), and written into that robot's own ``MjModel``.
 
 Actuator randomization (:class:`~hybrid_hac.sim.config.ActuatorRandConfig`) also draws
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hybrid_hac.policy.layouts import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
 from hybrid_hac.robot import quat_multiply_wxyz
 from hybrid_hac.sim.config import DomainRandConfig
-from hybrid_hac.sim.observations import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
 
 __all__ = [
     "ModelDefaults",

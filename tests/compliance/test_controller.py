@@ -10,13 +10,14 @@ import pytest
 import torch
 
 from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+from hybrid_hac.compliance.residual_policy import HighLevelActorCritic, HighLevelConfig
 from hybrid_hac.compliance.supervisor import Mode, SupervisorConfig
 from hybrid_hac.errors import CheckpointError, InputError
-from hybrid_hac.estimation.external_force_observer import sample_from_mujoco
-from hybrid_hac.rl.checkpoint import resolve_checkpoint
-from hybrid_hac.rl.high_level import HighLevelActorCritic, HighLevelConfig, high_level_layout
+from hybrid_hac.policy.checkpoint import resolve_checkpoint
+from hybrid_hac.policy.layouts import high_level_layout
 from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
 from hybrid_hac.robot import load_robot
+from hybrid_hac.sim.sampling import sample_from_mujoco
 
 DT = 0.02
 
@@ -200,7 +201,7 @@ def test_from_pretrained_names_missing_checkpoint():
 
 def test_onnx_export_matches_torch(robot, tmp_path):
     ort = pytest.importorskip("onnxruntime")
-    from hybrid_hac.rl.export import LowLevelExport, export_high_level, export_low_level
+    from hybrid_hac.policy.export import LowLevelExport, export_high_level, export_low_level
 
     torch.manual_seed(1)
     low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
@@ -242,7 +243,7 @@ def test_observer_substeps_feed_the_observer_at_the_sensor_rate(robot):
     """observer_substeps = 4: the observer runs at 200 Hz on the intermediate samples
     and recovers a 20 N push on the standing Go1; a sample that never came is a gap
     the observer bridges (a jittery stream is a fault, not an error)."""
-    from hybrid_hac.estimation import step_and_sample
+    from hybrid_hac.sim.sampling import step_and_sample
 
     torch.manual_seed(0)
     low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
@@ -302,7 +303,9 @@ def test_apply_residual_false_reports_the_correction_but_walks_the_command(robot
 
 def test_limit_residual_keeps_the_command_in_the_trained_ranges():
     """Worked by hand: vy command 0.6 + residual 1.5 leaves 0.4 inside +-1 m/s; a
-    residual that stays inside is unchanged; the default limits are CommandConfig's."""
+    residual that stays inside is unchanged; the default limits ("trained") are the
+    ranges the low level was trained on: the checkpoint's, and for a policy given
+    without one the paper's (CommandConfig's defaults)."""
     from hybrid_hac.compliance.controller import limit_residual
     from hybrid_hac.sim.config import CommandConfig
 
@@ -313,7 +316,15 @@ def test_limit_residual_keeps_the_command_in_the_trained_ranges():
     np.testing.assert_allclose(out, [0.2, -0.8, 0.1])
     np.testing.assert_allclose(limit_residual(np.zeros(3), np.ones(3), None), np.ones(3))
     c = CommandConfig()
-    assert ControllerConfig().command_limits == (c.vx_range, c.vy_range, c.wz_range)
+    assert ControllerConfig().command_limits == "trained"
+    shipped = HybridController.from_pretrained(
+        "go1_low", config=ControllerConfig(inference="eager")
+    )
+    assert shipped.command_limits == (c.vx_range, c.vy_range, c.wz_range)
+    direct = HybridController(
+        shipped.robot, shipped.low, config=ControllerConfig(inference="eager")
+    )
+    assert direct.command_limits == (c.vx_range, c.vy_range, c.wz_range)
     assert c.ranges == ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
     # A user command already outside a range is the user's: a zero residual stays
     # zero (not -0.5, which would clamp vx = 2.5 to 2.0); a residual may bring it back
@@ -394,7 +405,7 @@ def test_from_pretrained_fallback_is_the_shipped_policy_s_law(robot, caplog):
     assert ctrl.config.threshold_on == "xy" and ctrl.law.max_correction == 1.5
     # The shipped pair matches (the low level's weights digest); another low level
     # under the same high level is named in a warning.
-    from hybrid_hac.rl.high_level import (
+    from hybrid_hac.compliance.residual_policy import (
         load_high_level_policy,
         warn_if_trained_on_another_low_level,
     )
@@ -437,3 +448,23 @@ def test_a_sample_without_timestamp_is_fresh_and_list_fields_are_arrays(robot, s
     assert "timestamp: expected a finite time" in " ".join(
         dataclasses.replace(stream[0], timestamp=float("nan")).problems()
     )
+
+
+def test_paper_deploy_facts_are_the_environment_defaults_and_the_shipped_checkpoint():
+    """PAPER_DEPLOY (what a policy given without its checkpoint runs with) is what
+    EnvConfig's defaults give, and the shipped go1_low's deploy facts are the same."""
+    from hybrid_hac.config import to_dict
+    from hybrid_hac.policy.checkpoint import PAPER_DEPLOY, deploy_info, load_low_level
+    from hybrid_hac.sim.config import EnvConfig
+
+    from_defaults = deploy_info({"config": {"env": to_dict(EnvConfig()), "ablation": "full"}})
+    assert from_defaults == PAPER_DEPLOY
+    _, shipped, _ = load_low_level(resolve_checkpoint("go1_low"))
+    assert shipped == PAPER_DEPLOY
+
+
+def test_deploy_info_names_what_a_checkpoint_lacks():
+    from hybrid_hac.policy.checkpoint import deploy_info
+
+    with pytest.raises(CheckpointError, match="physics_dt"):
+        deploy_info({"config": {"env": {"robot": "go1"}}}, "x.pt")

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from hybrid_hac.errors import ConfigError
-from hybrid_hac.estimation import ExternalForceObserver, step_and_sample
+from hybrid_hac.estimation import ExternalForceObserver
 from hybrid_hac.estimation.compiled_observer import HAVE_NUMBA
 from hybrid_hac.robot import load_robot
+from hybrid_hac.sim.sampling import step_and_sample
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 

@@ -15,11 +15,9 @@ from hybrid_hac.estimation import (
     Estimator,
     ExternalForceObserver,
     ForceEstimate,
-    env_proprio_samples,
-    sample_from_mujoco,
-    step_and_sample,
 )
 from hybrid_hac.robot import load_robot
+from hybrid_hac.sim.sampling import env_proprio_samples, sample_from_mujoco, step_and_sample
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +210,6 @@ def test_import_without_torch():
 
 def test_samples_from_env_proprio_match_sample_from_mujoco():
     """Sample k of LocomotionEnv.proprio() equals step_and_sample on that state."""
-    from hybrid_hac.estimation import env_proprio_samples, samples_from_env_proprio
     from hybrid_hac.sim import (
         DisturbanceConfig,
         DomainRandConfig,
@@ -221,6 +218,7 @@ def test_samples_from_env_proprio_match_sample_from_mujoco():
         NoiseConfig,
         TerrainConfig,
     )
+    from hybrid_hac.sim.sampling import env_proprio_samples, samples_from_env_proprio
 
     cfg = EnvConfig(
         num_envs=2,
@@ -361,8 +359,8 @@ def test_walking_robot_load_does_not_leak_into_the_trunk_force():
     import torch
 
     from hybrid_hac.eval import build_script, scenario_env_config, scenario_from_dict
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint
     from hybrid_hac.rl import load_low_level_policy
-    from hybrid_hac.rl.checkpoint import resolve_checkpoint
     from hybrid_hac.sim import LocomotionEnv
 
     sc = scenario_from_dict(

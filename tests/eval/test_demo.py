@@ -7,7 +7,7 @@ import json
 import pytest
 
 from hybrid_hac.cli import main
-from hybrid_hac.rl.checkpoint import ASSETS_DIR
+from hybrid_hac.policy.checkpoint import ASSETS_DIR
 
 
 @pytest.mark.skipif(not (ASSETS_DIR / "go1_low.pt").is_file(), reason="no shipped go1_low.pt")

@@ -11,9 +11,9 @@ import torch
 from hybrid_hac.config import to_dict
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval import load_scenario, make_controller, run_scenario
-from hybrid_hac.rl.checkpoint import save_checkpoint
+from hybrid_hac.policy.checkpoint import save_checkpoint
+from hybrid_hac.policy.layouts import critic_layout, policy_layout
 from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
-from hybrid_hac.sim.observations import critic_layout, policy_layout
 
 SCENARIO = """
 name = "tiny-push"
@@ -176,12 +176,8 @@ def test_cli_eval_with_a_user_file(tmp_path, capsys):
 
 
 def _random_high_checkpoint(path, conditioned=False):
-    from hybrid_hac.rl.high_level import (
-        HighLevelActorCritic,
-        HighLevelConfig,
-        high_level_critic_layout,
-        high_level_layout,
-    )
+    from hybrid_hac.compliance.residual_policy import HighLevelActorCritic, HighLevelConfig
+    from hybrid_hac.policy.layouts import high_level_critic_layout, high_level_layout
 
     torch.manual_seed(1)
     lay = high_level_layout(22, conditioned)

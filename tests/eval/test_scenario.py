@@ -226,7 +226,7 @@ def test_benchmark_copies_of_tracking_ablation_differ_only_where_they_say(
 
 
 def test_friction_override_replaces_the_training_range_and_only_it():
-    from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
+    from hybrid_hac.policy.layouts import PRIVILEGED_PARAMS
     from hybrid_hac.sim.randomization import sample_params
 
     base = scenario_env_config(scenario_from_dict({"name": "x"})).domain_rand

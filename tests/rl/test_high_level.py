@@ -10,14 +10,14 @@ import pytest
 import torch
 
 from hybrid_hac.compliance.admittance import admittance_correction, compliance_reward
-from hybrid_hac.config import to_dict
-from hybrid_hac.rl.checkpoint import load_checkpoint, save_checkpoint
-from hybrid_hac.rl.high_level import (
+from hybrid_hac.compliance.residual_policy import (
     HighLevelActorCritic,
     HighLevelConfig,
-    high_level_layout,
     load_high_level_policy,
 )
+from hybrid_hac.config import to_dict
+from hybrid_hac.policy.checkpoint import load_checkpoint, save_checkpoint
+from hybrid_hac.policy.layouts import high_level_layout
 from hybrid_hac.rl.high_level_train import (
     HighLevelEnv,
     HighLevelPPO,
@@ -36,7 +36,7 @@ TINY_NET = NetworkConfig(
 @pytest.fixture()
 def low_ckpt(tmp_path):
     """A randomly initialised low-level checkpoint of the right layout."""
-    from hybrid_hac.sim.observations import critic_layout, policy_layout
+    from hybrid_hac.policy.layouts import critic_layout, policy_layout
 
     cfg = LowLevelConfig(network=TINY_NET)
     torch.manual_seed(0)
@@ -318,7 +318,7 @@ def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
 
 
 def test_force_input_filter_step_response_and_reset():
-    from hybrid_hac.rl.high_level import ForceInputFilter
+    from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
     filt = ForceInputFilter(2, tau=0.2, dt=0.02)
     k = 1.0 - np.exp(-0.1)
@@ -414,7 +414,7 @@ def test_law_prior_adds_the_law_on_the_policys_own_force_input(low_ckpt, tmp_pat
     3 m/s) plus the learned residual; the checkpoint, TorchScript and ONNX graphs
     all carry it; a conditioned policy reads (alpha, beta) from its impedance slot."""
     from hybrid_hac.errors import ConfigError
-    from hybrid_hac.rl.export import export_high_level
+    from hybrid_hac.policy.export import export_high_level
     from hybrid_hac.rl.train import load_low_level_policy
     from hybrid_hac.robot import load_robot
 

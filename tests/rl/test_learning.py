@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 
 import hybrid_hac.rl.ppo as ppo_module
-from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+from hybrid_hac.policy.networks import ActorCriticConfig, HacActorCritic
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 
 NUM_ENVS, EPISODE_LEN, HISTORY, STEPS, ITERATIONS = 64, 20, 4, 20, 25

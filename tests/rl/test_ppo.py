@@ -10,7 +10,7 @@ import torch
 from torch.distributions import Normal, kl_divergence
 
 from hybrid_hac.errors import ConfigError, HybridHacError, InputError
-from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+from hybrid_hac.policy.networks import ActorCriticConfig, HacActorCritic
 from hybrid_hac.rl.ppo import (
     PPO,
     PPOConfig,
@@ -309,7 +309,7 @@ def test_state_dict_round_trip_gives_identical_next_update(tmp_path):
 
 
 def test_estimator_learning_rate_is_fixed_while_the_policy_rate_adapts():
-    from hybrid_hac.rl.networks import ActorCriticConfig, HacActorCritic
+    from hybrid_hac.policy.networks import ActorCriticConfig, HacActorCritic
     from hybrid_hac.rl.ppo import PPO, PPOConfig
 
     ac = HacActorCritic(

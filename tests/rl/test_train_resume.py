@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from hybrid_hac.errors import CheckpointError
-from hybrid_hac.rl.checkpoint import check_layout, load_checkpoint, save_checkpoint
+from hybrid_hac.policy.checkpoint import check_layout, load_checkpoint, save_checkpoint
 from hybrid_hac.rl.train import LowLevelConfig, NetworkConfig, load_low_level_policy, train_low
 from hybrid_hac.sim import EnvConfig
 
@@ -52,7 +52,7 @@ def test_sigkill_mid_checkpoint_leaves_the_previous_one_loadable(tmp_path):
     save_checkpoint({"stage": "low", "marker": 1, "blob": torch.zeros(10)}, path)
     code = (
         "import sys, torch\n"
-        "from hybrid_hac.rl.checkpoint import save_checkpoint\n"
+        "from hybrid_hac.policy.checkpoint import save_checkpoint\n"
         "blob = torch.ones(20_000_000)\n"
         "print('ready', flush=True)\n"
         "i = 2\n"
@@ -73,7 +73,7 @@ def test_sigkill_mid_checkpoint_leaves_the_previous_one_loadable(tmp_path):
 
 def test_checkpoint_with_another_layout_is_refused(tmp_path):
     from hybrid_hac.config import to_dict
-    from hybrid_hac.sim.observations import policy_layout
+    from hybrid_hac.policy.layouts import policy_layout
 
     path = tmp_path / "c.pt"
     sig = policy_layout().signature().replace("joint_pos=12", "joint_pos=11")

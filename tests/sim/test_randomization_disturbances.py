@@ -6,16 +6,26 @@ import mujoco
 import numpy as np
 import pytest
 
+from hybrid_hac.policy.layouts import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
 from hybrid_hac.robot import load_robot
-from hybrid_hac.sim.config import CommandConfig, DisturbanceConfig, DomainRandConfig, TerrainConfig
+from hybrid_hac.sim.config import (
+    ActuatorRandConfig,
+    CommandConfig,
+    DisturbanceConfig,
+    DomainRandConfig,
+    TerrainConfig,
+)
 from hybrid_hac.sim.curriculum import TerrainCurriculum, VelocityCurriculum
 from hybrid_hac.sim.disturbances import RandomDisturbances
-from hybrid_hac.sim.observations import PRIVILEGED_PARAMS
 from hybrid_hac.sim.randomization import (
     ModelDefaults,
     apply_params,
     damping_ratio_for_restitution,
     delay_steps,
+    imu_quat_wxyz,
+    imu_rotation,
+    param_names,
+    sample_joint_factors,
     sample_params,
 )
 from hybrid_hac.sim.terrain import TerrainBank, generate_tile
@@ -88,6 +98,138 @@ def test_parameters_are_written_into_the_model():
     kp = robot.kp * p[idx["kp_factor"]] * p[idx["motor_strength"]]
     np.testing.assert_allclose(m.actuator_gainprm[:, 0], kp)
     np.testing.assert_allclose(m.actuator_biasprm[:, 1], -kp)
+
+
+ACTUATOR_RANGES = {
+    "joint_damping": (0.0, 2.5),
+    "joint_friction": (0.0, 0.6),
+    "armature": (0.0, 0.02),
+    "imu_x": (-0.03, 0.03),
+    "imu_y": (-0.03, 0.03),
+    "imu_z": (-0.03, 0.03),
+    "imu_roll": (-0.035, 0.035),
+    "imu_pitch": (-0.035, 0.035),
+}
+
+
+def _actuator_cfg(**kw) -> DomainRandConfig:
+    return DomainRandConfig(actuator=ActuatorRandConfig(enabled=True, **kw))
+
+
+def test_actuator_columns_follow_table_iii_without_changing_its_draws():
+    """With actuator randomization the first 11 columns are the draws of a run without
+    it (same seed), and each actuator column covers its range uniformly."""
+    off = sample_params(DomainRandConfig(), 20000, np.random.default_rng(3))
+    on = sample_params(_actuator_cfg(), 20000, np.random.default_rng(3))
+    assert off.shape == (20000, 11) and on.shape == (20000, 19)
+    np.testing.assert_array_equal(on[:, :11], off)
+    assert param_names(_actuator_cfg()) == PRIVILEGED_PARAMS + ACTUATOR_PARAMS
+    assert set(ACTUATOR_RANGES) == set(ACTUATOR_PARAMS)
+    for i, name in enumerate(ACTUATOR_PARAMS):
+        lo, hi = ACTUATOR_RANGES[name]
+        col = on[:, 11 + i]
+        assert col.min() >= lo and col.max() <= hi, name
+        hist, _ = np.histogram(col, bins=10, range=(lo, hi))
+        assert hist.min() > 0.08 * len(col), name
+    off_all = DomainRandConfig(enabled=False, actuator=ActuatorRandConfig(enabled=True))
+    nominal = sample_params(off_all, 3, np.random.default_rng(0))
+    assert nominal.shape == (3, 19) and np.all(nominal[:, 11:] == 0.0)
+    assert np.all(sample_joint_factors(off_all, 3, np.random.default_rng(0)) == 1.0)
+
+
+def test_actuator_parameters_are_written_per_joint():
+    """dof_damping / dof_frictionloss / dof_armature of each joint = the robot's value x
+    that joint's factor (in 1 +- spread), in canonical joint order; the IMU site moves by
+    the offset and turns by R_y(pitch) R_x(roll)."""
+    from hybrid_hac.robot import quat_to_rotmat_wxyz
+
+    robot = load_robot("go1")
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    lay = robot.mujoco_layout
+    defaults = ModelDefaults.from_model(m, lay.trunk_body, robot.kp, robot.kd, lay.qvel_joints)
+    cfg = _actuator_cfg()
+    rng = np.random.default_rng(5)
+    p = sample_params(cfg, 1, rng)[0]
+    f = sample_joint_factors(cfg, 1, rng)[0]
+    assert f.shape == (3, 12) and np.all(np.abs(f - 1.0) <= 0.25) and f.std() > 0
+    site_pos0 = m.site_pos[defaults.imu_site].copy()
+    apply_params(m, d, p, defaults, f)
+    idx = {n: i for i, n in enumerate(PRIVILEGED_PARAMS + ACTUATOR_PARAMS)}
+    dofs = lay.qvel_joints
+    np.testing.assert_allclose(m.dof_damping[dofs], p[idx["joint_damping"]] * f[0])
+    np.testing.assert_allclose(m.dof_frictionloss[dofs], p[idx["joint_friction"]] * f[1])
+    np.testing.assert_allclose(m.dof_armature[dofs], p[idx["armature"]] * f[2])
+    off = p[[idx["imu_x"], idx["imu_y"], idx["imu_z"]]]
+    np.testing.assert_allclose(m.site_pos[defaults.imu_site], site_pos0 + off)
+    R_site = quat_to_rotmat_wxyz(m.site_quat[defaults.imu_site])
+    np.testing.assert_allclose(R_site, imu_rotation(p[None])[0], atol=1e-12)
+
+
+def test_imu_rotation_hand_worked():
+    """roll 0.1 alone is R_x(0.1): gravity (0, 0, -1) in the trunk reads
+    R^T g = (0, -sin 0.1, -cos 0.1) in the IMU; pitch 0.2 alone is R_y(0.2): the trunk's
+    x axis reads (cos 0.2, 0, sin 0.2). The quaternion form gives the same matrix."""
+    from hybrid_hac.robot import quat_to_rotmat_wxyz
+
+    n = len(PRIVILEGED_PARAMS + ACTUATOR_PARAMS)
+    idx = {k: i for i, k in enumerate(PRIVILEGED_PARAMS + ACTUATOR_PARAMS)}
+    p = np.zeros((3, n))
+    p[0, idx["imu_roll"]] = 0.1
+    p[1, idx["imu_pitch"]] = 0.2
+    p[2, idx["imu_roll"]], p[2, idx["imu_pitch"]] = -0.03, 0.02
+    R = imu_rotation(p)
+    np.testing.assert_allclose(R[0].T @ [0, 0, -1.0], [0, -np.sin(0.1), -np.cos(0.1)])
+    np.testing.assert_allclose(R[1].T @ [1.0, 0, 0], [np.cos(0.2), 0, np.sin(0.2)])
+    np.testing.assert_allclose(quat_to_rotmat_wxyz(imu_quat_wxyz(p)), R, atol=1e-12)
+    np.testing.assert_allclose(imu_rotation(np.zeros((2, 11))), np.tile(np.eye(3), (2, 1, 1)))
+
+
+def test_tilted_imu_gyro_is_what_the_policy_reads():
+    """Independent implementations agree: MuJoCo's gyro sensor at the tilted IMU site
+    equals R_trunk_imu^T omega_trunk, the rotation the environment applies to the body
+    rate in the policy's observation (noise off); gravity turns the same way."""
+    from hybrid_hac.sim import EnvConfig, LocomotionEnv, NoiseConfig, TerrainConfig
+
+    cfg = EnvConfig(
+        num_envs=3,
+        num_threads=1,
+        terrain=TerrainConfig(types=("flat",), proportions=(1.0,)),
+        noise=NoiseConfig(enabled=False),
+        domain_rand=_actuator_cfg(imu_tilt=(-0.3, 0.3)),
+    )
+    env = LocomotionEnv(cfg, seed=2)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, *_ = env.step(rng.uniform(-1, 1, (3, 12)))
+    from hybrid_hac.robot import quat_to_rotmat_wxyz
+
+    lay, sl = env.obs_layout, env.sl
+    R = imu_rotation(env.params)
+    assert np.abs(R - np.eye(3)).max() > 0.05  # the IMUs are tilted
+    # MuJoCo's gyro sensor on robot 0's current state against our rotation of its
+    # body rate.
+    model, data = env.models[0], mujoco.MjData(env.models[0])
+    data.qpos[:] = env.state[0, sl.qpos]
+    data.qvel[:] = env.state[0, sl.qvel]
+    mujoco.mj_forward(model, data)
+    gyro = data.sensordata[lay_sensors(env)["gyro"]]
+    w_body = data.qvel[3:6]
+    assert np.abs(w_body).max() > 0.01  # the robot moves
+    np.testing.assert_allclose(gyro, R[0].T @ w_body, atol=1e-9)
+    # the policy's observation of the same state (noise off) reads the same rotation
+    pol = obs["policy"]
+    np.testing.assert_allclose(pol[0, lay.slice("ang_vel")], R[0].T @ w_body, atol=1e-5)
+    quat = env.state[:, sl.qpos][:, 3:7]
+    Rw = quat_to_rotmat_wxyz(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+    g = pol[:, lay.slice("gravity")]
+    np.testing.assert_allclose(g, np.einsum("nji,nj->ni", R, -Rw[:, 2, :]), atol=1e-5)
+
+
+def lay_sensors(env) -> dict:
+    """Sensor name -> slice of ``sensordata`` of the environment's robot model."""
+    return env.layout.sensors
 
 
 def test_restitution_mapping_hand_worked():

@@ -14,6 +14,7 @@ import hashlib
 import logging
 import os
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +22,15 @@ import numpy as np
 import torch
 
 from hybrid_hac.errors import CheckpointError
-from hybrid_hac.sim.observations import layout_difference
+from hybrid_hac.policy.layouts import layout_difference, policy_layout, signature_size
 
 __all__ = [
     "ASSETS_DIR",
+    "DeployInfo",
+    "PAPER_DEPLOY",
     "check_layout",
+    "deploy_info",
+    "load_low_level",
     "code_version",
     "from_storable",
     "load_checkpoint",
@@ -213,3 +218,150 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         rev = ""
     return f"{__version__}+{rev}" if rev else __version__
+
+
+@dataclass(frozen=True)
+class DeployInfo:
+    """What running a low-level checkpoint needs besides its weights: the facts of
+    the environment it was trained in (its ``deploy`` block, or for a checkpoint
+    without one, read from its training configuration).
+
+    Attributes:
+        robot: robot name (:func:`hybrid_hac.robot.load_robot`).
+        dt: policy period [s] (physics step x decimation).
+        physics_dt: the simulator's step [s] (the sensor period it was trained with).
+        action_scale: q* = q_default + action_scale * a [rad].
+        clip_actions: actions are clipped to +-clip_actions.
+        clock_frequency: f of the clock signal [Hz].
+        history_length: H, observations in the encoder's history.
+        command_ranges: ``((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi))`` the
+            commands were drawn from [m/s, m/s, rad/s].
+        ablation: which estimation heads the policy uses (``"full"``, ...).
+    """
+
+    robot: str
+    dt: float
+    physics_dt: float
+    action_scale: float
+    clip_actions: float
+    clock_frequency: float
+    history_length: int
+    command_ranges: tuple[tuple[float, float], ...]
+    ablation: str = "full"
+
+    def to_dict(self) -> dict:
+        """Plain form (the checkpoint's ``deploy`` block)."""
+        return {
+            "robot": self.robot,
+            "dt": self.dt,
+            "physics_dt": self.physics_dt,
+            "action_scale": self.action_scale,
+            "clip_actions": self.clip_actions,
+            "clock_frequency": self.clock_frequency,
+            "history_length": self.history_length,
+            "command_ranges": [list(r) for r in self.command_ranges],
+            "ablation": self.ablation,
+        }
+
+
+PAPER_DEPLOY = DeployInfo(
+    robot="go1",
+    dt=0.02,
+    physics_dt=0.005,
+    action_scale=0.25,
+    clip_actions=10.0,
+    clock_frequency=2.5,
+    history_length=10,
+    command_ranges=((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0)),
+)
+"""The paper's stage-one facts (50 Hz policy on 200 Hz physics, legged_gym's action
+scale and clip, the 2.5 Hz clock, H = 10, Table III's command ranges): what
+:class:`~hybrid_hac.compliance.HybridController` assumes for a policy given without
+its checkpoint. Equal to what :class:`~hybrid_hac.sim.config.EnvConfig`'s defaults
+give (tested)."""
+
+
+def deploy_info(ckpt: dict, path: str = "") -> DeployInfo:
+    """The :class:`DeployInfo` of a low-level checkpoint dict.
+
+    Raises:
+        CheckpointError: a field it needs is missing (named).
+    """
+    block = ckpt.get("deploy")
+    try:
+        if block is not None:
+            return DeployInfo(
+                robot=str(block["robot"]),
+                dt=float(block["dt"]),
+                physics_dt=float(block["physics_dt"]),
+                action_scale=float(block["action_scale"]),
+                clip_actions=float(block["clip_actions"]),
+                clock_frequency=float(block["clock_frequency"]),
+                history_length=int(block["history_length"]),
+                command_ranges=tuple(tuple(float(v) for v in r) for r in block["command_ranges"]),
+                ablation=str(block.get("ablation", "full")),
+            )
+        env = ckpt["config"]["env"]
+        cmd = env["commands"]
+        return DeployInfo(
+            robot=str(env["robot"]),
+            dt=float(env["physics_dt"]) * int(env["decimation"]),
+            physics_dt=float(env["physics_dt"]),
+            action_scale=float(env["action_scale"]),
+            clip_actions=float(env["clip_actions"]),
+            clock_frequency=float(env["clock_frequency"]),
+            history_length=int(env["history_length"]),
+            command_ranges=tuple(
+                tuple(float(v) for v in cmd[k]) for k in ("vx_range", "vy_range", "wz_range")
+            ),
+            ablation=str(ckpt["config"].get("ablation", "full")),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"checkpoint {path} lacks what deployment needs ({type(exc).__name__}: {exc}); "
+            "expected a 'deploy' block or a training config with env.physics_dt, "
+            "decimation, action_scale, clip_actions, clock_frequency, history_length, commands"
+        ) from exc
+
+
+def load_low_level(path: str | os.PathLike):
+    """Load a low-level checkpoint's policy for inference, without training code.
+
+    Returns:
+        ``(policy, deploy, meta)``: the ``HacActorCritic`` in eval mode, its
+        :class:`DeployInfo`, and the checkpoint's other metadata (samples, version,
+        metrics, ...; no weights or training state).
+
+    Raises:
+        CheckpointError: not a low-level checkpoint, another observation layout than
+            this code builds (the difference named), or missing fields.
+    """
+    from hybrid_hac.policy.networks import HacActorCritic, actor_critic_config
+
+    ckpt = load_checkpoint(path, "low")
+    if "config" not in ckpt or "model" not in ckpt:
+        raise CheckpointError(f"{path} lacks its config or model weights")
+    pol = policy_layout()
+    check_layout(ckpt, "policy", pol.signature(), str(path))
+    deploy = deploy_info(ckpt, str(path))
+    critic_sig = ckpt["layouts"].get("critic")
+    if critic_sig is None:
+        raise CheckpointError(f"checkpoint {path} records no 'critic' observation layout")
+    actions = pol.slice("last_action")  # a_{t-1}: one entry per action
+    cfg = actor_critic_config(
+        dict(ckpt["config"].get("network", {})),
+        deploy.ablation,
+        pol.size,
+        signature_size(critic_sig),
+        deploy.history_length,
+        actions.stop - actions.start,
+    )
+    policy = HacActorCritic(cfg)
+    policy.load_state_dict(ckpt["model"])
+    policy.eval()
+    meta = {k: v for k, v in ckpt.items() if k not in _TRAINING_STATE}
+    return policy, deploy, meta
+
+
+_TRAINING_STATE = ("model", "ppo", "storage", "env", "obs", "torch_rng")
+"""Checkpoint keys that are weights or training state, not metadata."""

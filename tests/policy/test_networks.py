@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from hybrid_hac.errors import ConfigError, InputError
-from hybrid_hac.rl.networks import ActorCriticConfig, EmpiricalNormalizer, HacActorCritic
+from hybrid_hac.policy.networks import ActorCriticConfig, EmpiricalNormalizer, HacActorCritic
 
 OBS, CRITIC, H, A, Z = 7, 11, 4, 5, 6
 
@@ -204,3 +204,92 @@ def test_exportable_with_dynamic_batch():
     exported = torch.export.export(ac, (history,), dynamic_shapes={"history": {0: batch}})
     torch.testing.assert_close(exported.module()(history), ac.act_inference(history))
     assert exported.module()(history[:3]).shape == (3, A)
+
+
+# -- temporal-convolution encoder ----------------------------------------------------
+
+
+def test_conv_output_length_hand_worked():
+    """50 steps, kernels 8/5/5, strides 4/1/1: (50 - 8) // 4 + 1 = 11, 11 - 5 + 1 = 7,
+    7 - 5 + 1 = 3; 10 steps leave (10 - 8) // 4 + 1 = 1, then -3 (too short)."""
+    from hybrid_hac.policy.networks import conv_output_length
+
+    assert conv_output_length(50, (8, 5, 5), (4, 1, 1)) == 3
+    assert conv_output_length(50, (8,), (4,)) == 11
+    assert conv_output_length(10, (8, 5, 5), (4, 1, 1)) < 1
+
+
+def _conv_config(**overrides) -> ActorCriticConfig:
+    base = dict(
+        history_len=50,
+        encoder_type="conv1d",
+        conv_embed=8,
+        conv_channels=(8, 8, 8),
+        conv_kernels=(8, 5, 5),
+        conv_strides=(4, 1, 1),
+    )
+    base.update(overrides)
+    return small_config(**base)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"history_len": 10}, "history_len"),
+        ({"conv_kernels": (8, 5)}, "conv_kernels"),
+        ({"encoder_type": "gru"}, "encoder_type"),
+        ({"conv_embed": 0}, "conv_embed"),
+    ],
+)
+def test_conv_config_errors_name_the_field(overrides, field):
+    with pytest.raises(ConfigError, match=field):
+        _conv_config(**overrides)
+
+
+def test_conv_encoder_reads_the_whole_history_and_keeps_the_latent_layout():
+    """z has latent_dim entries and depends on every one of the 50 steps but the two
+    oldest: kernel 8 at stride 4 covers 48 of 50 steps, and the encoder drops the oldest
+    two (an unpadded convolution would drop the two NEWEST)."""
+    net = HacActorCritic(_conv_config())
+    gen = torch.Generator().manual_seed(1)
+    history = torch.randn(4, 50, OBS, generator=gen, requires_grad=True)
+    out = net.estimator_forward(history)
+    assert out.z.shape == (4, Z) and out.latent.shape == (4, Z + 6)
+    out.z.sum().backward()
+    per_step = history.grad.abs().sum(dim=(0, 2))  # [50]
+    assert (per_step[2:] > 0).all(), per_step
+    assert (per_step[:2] == 0).all(), per_step
+    assert net.act_inference(history.detach()).shape == (4, A)
+
+
+def test_conv_encoder_is_exportable_with_dynamic_batch(tmp_path):
+    pytest.importorskip("onnx")
+    from hybrid_hac.policy.export import onnx_export
+
+    net = HacActorCritic(_conv_config()).eval()
+    onnx_export(net, torch.zeros(1, 50, OBS), tmp_path / "conv.onnx", ["history"], ["a"])
+    ort = pytest.importorskip("onnxruntime")
+    sess = ort.InferenceSession(str(tmp_path / "conv.onnx"), providers=["CPUExecutionProvider"])
+    x = torch.randn(3, 50, OBS)
+    with torch.no_grad():
+        ref = net(x).numpy()
+    np.testing.assert_allclose(sess.run(None, {"history": x.numpy()})[0], ref, atol=1e-5)
+
+
+def test_actor_critic_config_maps_a_stored_network_block():
+    """The one mapping from a checkpoint's ``network`` dict: lists become tuples,
+    the ablation switches the heads, an unknown field is an error naming it."""
+    from hybrid_hac.policy.networks import actor_critic_config
+
+    cfg = actor_critic_config(
+        {"encoder_type": "conv1d", "encoder_hidden": [64], "conv_channels": [8, 8, 8]},
+        "no-force",
+        71,
+        100,
+        50,
+        12,
+    )
+    assert cfg.encoder_hidden == (64,) and cfg.conv_channels == (8, 8, 8)
+    assert cfg.use_velocity_head and not cfg.use_force_head
+    with pytest.raises(ConfigError, match="bogus"):
+        actor_critic_config({"bogus": 1}, "full", 71, 100, 10, 12)

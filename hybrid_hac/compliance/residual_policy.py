@@ -1,8 +1,10 @@
-"""The high-level compliance policy (paper Section III-B): networks and observation.
+"""The high-level compliance policy (paper Section III-B): its network and loading.
 
-Observation ``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1}, a_{t-1}]`` (then, for a policy
-that reads the model-based observer, its trunk-frame force estimate ``f^obs_t`` [N];
-and, for the impedance-conditioned policy, ``[alpha, beta]``), action ``a'_t = [dvx, dvy, dwz]``,
+Its observation layouts and builder live with the low level's in
+:mod:`hybrid_hac.policy.layouts`. Observation
+``o'_t = [s_t, c_t, l_{t-1}, a'_{t-1}, a_{t-1}]`` (then, for a policy that reads the
+model-based observer, its trunk-frame force estimate ``f^obs_t`` [N]; and, for the
+impedance-conditioned policy, ``[alpha, beta]``), action ``a'_t = [dvx, dvy, dwz]``,
 the residual added to the velocity command: ``c*_t = c_t + a'_t``. The critic is
 asymmetric: ``[o'_t, v_t, d_t, f^H_t, h_t]``.
 
@@ -16,7 +18,6 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import nn
 from torch.distributions import Normal
@@ -24,108 +25,18 @@ from torch.distributions import Normal
 from hybrid_hac.compliance.admittance import AdmittanceLaw, law_correction_unchecked
 from hybrid_hac.errors import CheckpointError, ConfigError, InputError
 from hybrid_hac.estimation.surrogate import BatchLowPass
-from hybrid_hac.rl.networks import EmpiricalNormalizer, build_mlp
-from hybrid_hac.sim.observations import ObsLayout, critic_layout, policy_layout
+from hybrid_hac.policy.layouts import FORCE_INPUTS, high_level_layout, policy_layout
+from hybrid_hac.policy.networks import EmpiricalNormalizer, build_mlp
 
 __all__ = [
-    "FORCE_INPUTS",
     "ForceInputFilter",
     "HighLevelActorCritic",
     "HighLevelConfig",
     "LawPrior",
-    "high_level_critic_layout",
-    "high_level_layout",
-    "high_level_observation",
+    "check_low_level_pairing",
     "load_high_level_policy",
-    "proprio_part",
+    "warn_if_trained_on_another_low_level",
 ]
-
-
-def proprio_part(num_joints: int = 12) -> slice:
-    """Slice of s_t inside o_t (everything before the command)."""
-    lay = policy_layout(num_joints)
-    return slice(0, lay.slice("command").start)
-
-
-FORCE_INPUTS: tuple[str, ...] = ("latent", "observer")
-"""Where the high level reads the external force: ``"latent"`` (the paper: only the
-frozen encoder's latent and force head) or ``"observer"`` (also the model-based
-observer's estimate, part ``force_observer``)."""
-
-
-def high_level_layout(
-    latent_size: int,
-    conditioned: bool = False,
-    num_joints: int = 12,
-    force_input: str = "latent",
-) -> ObsLayout:
-    """Layout of o'_t (plus ``force_observer`` [N] when ``force_input="observer"`` and
-    ``impedance`` = [alpha, beta] when ``conditioned``)."""
-    if force_input not in FORCE_INPUTS:
-        raise ConfigError(f"force_input: expected one of {FORCE_INPUTS}, got {force_input!r}")
-    parts = [
-        ("proprio", proprio_part(num_joints).stop),
-        ("command", 3),
-        ("latent_prev", latent_size),
-        ("residual_prev", 3),
-        ("last_action", num_joints),
-    ]
-    if force_input == "observer":
-        parts.append(("force_observer", 3))
-    if conditioned:
-        parts.append(("impedance", 2))
-    return ObsLayout("high_level", tuple(parts))
-
-
-def high_level_critic_layout(
-    latent_size: int,
-    conditioned: bool = False,
-    num_joints: int = 12,
-    history_length: int = 10,
-    num_height_samples: int = 77,
-    force_input: str = "latent",
-    actuator_params: bool = False,
-) -> ObsLayout:
-    """Layout of the high level's privileged observation: o'_t followed by the low
-    level's privileged parts (everything from ``base_lin_vel`` on, ``actuator_params``
-    included when the environment randomizes the actuators)."""
-    low_crit = critic_layout(num_joints, history_length, num_height_samples, actuator_params)
-    start = low_crit.names.index("base_lin_vel")
-    extra = list(low_crit.parts[start:])
-    return ObsLayout(
-        "high_level_critic",
-        (*high_level_layout(latent_size, conditioned, num_joints, force_input).parts, *extra),
-    )
-
-
-def high_level_observation(
-    policy_obs: np.ndarray,
-    command: np.ndarray,
-    latent_prev: np.ndarray,
-    residual_prev: np.ndarray,
-    last_action: np.ndarray,
-    impedance: np.ndarray | None = None,
-    force_observer: np.ndarray | None = None,
-) -> np.ndarray:
-    """o'_t ``[N, D]`` (float32), in :func:`high_level_layout` order.
-
-    Args:
-        policy_obs: [N, 71] the low-level observation o_t (its first 56 numbers, s_t,
-            are used; the command slot is not).
-        command: [N, 3] the user's command c_t.
-        latent_prev: [N, L] l_{t-1} of the frozen low-level encoder.
-        residual_prev: [N, 3] a'_{t-1}.
-        last_action: [N, 12] a_{t-1}.
-        impedance: [N, 2] (alpha, beta) for the conditioned policy, else None.
-        force_observer: [N, 3] the observer's trunk-frame force [N] (zero while it is
-            not healthy) for a ``force_input="observer"`` policy, else None.
-    """
-    parts = [policy_obs[:, proprio_part()], command, latent_prev, residual_prev, last_action]
-    if force_observer is not None:
-        parts.append(force_observer)
-    if impedance is not None:
-        parts.append(impedance)
-    return np.concatenate(parts, axis=1).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -369,7 +280,7 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
             observation layout than this code builds (o'_t embeds it).
     """
     from hybrid_hac.config import from_dict
-    from hybrid_hac.rl.checkpoint import check_layout, load_checkpoint
+    from hybrid_hac.policy.checkpoint import check_layout, load_checkpoint
 
     ckpt = load_checkpoint(path, "high")
     check_layout(ckpt, "policy", policy_layout().signature(), str(path))
@@ -405,11 +316,11 @@ def warn_if_trained_on_another_low_level(meta: dict, low) -> bool:
     """Log a warning when the high-level checkpoint (``meta``, its ``low_level``
     record) was trained on another low level than ``low`` (a ``HacActorCritic``).
 
-    The record's ``weights_digest`` (:func:`~hybrid_hac.rl.checkpoint.weights_digest`
+    The record's ``weights_digest`` (:func:`~hybrid_hac.policy.checkpoint.weights_digest`
     of the low level's weights) is compared when present; a checkpoint without it
     cannot be checked (nothing is logged). Returns True when it warned.
     """
-    from hybrid_hac.rl.checkpoint import weights_digest
+    from hybrid_hac.policy.checkpoint import weights_digest
 
     want = ((meta or {}).get("low_level") or {}).get("weights_digest")
     if want is None:

@@ -3,8 +3,9 @@
 Policy observation ``o_t = [s_t, c_t, a_{t-1}]`` with
 ``s_t = [omega, g, q_t, dq_t, q_{t-1}, dq_{t-1}, sin(2 pi f t), cos(2 pi f t)]``
 (joint positions relative to the standing pose), 71 numbers for 12 joints; the policy
-sees the last ``H = 10`` of them. Privileged (critic) observation
-``o^p_t = [o_t, v_t, d_t, f^H_t, h_t]``.
+sees the last ``H`` of them (the paper: 10). Privileged (critic) observation
+``o^p_t = [o_t, v_t, d_t, f^H_t, h_t]``. The high level's ``o'_t`` (paper Section
+III-B) and its privileged observation are here too (:func:`high_level_layout`).
 
 A :class:`ObsLayout` names every slice; networks, checkpoints and exporters refer to
 it, and :meth:`ObsLayout.signature` is the string a checkpoint stores so that a
@@ -18,15 +19,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_hac.errors import ConfigError
+
 __all__ = [
     "ACTUATOR_PARAMS",
+    "FORCE_INPUTS",
     "PRIVILEGED_PARAMS",
     "ObsLayout",
     "build_critic_obs",
     "build_policy_obs",
     "critic_layout",
+    "high_level_critic_layout",
+    "high_level_layout",
+    "high_level_observation",
     "layout_difference",
     "policy_layout",
+    "proprio_part",
+    "signature_size",
 ]
 
 PRIVILEGED_PARAMS: tuple[str, ...] = (
@@ -102,6 +111,12 @@ class ObsLayout:
     def to_dict(self) -> dict:
         """Plain form for JSON metadata."""
         return {"name": self.name, "parts": [[n, s] for n, s in self.parts]}
+
+
+def signature_size(signature: str) -> int:
+    """Total length of the layout an :meth:`ObsLayout.signature` describes."""
+    _, _, rest = signature.partition(":")
+    return sum(int(item.partition("=")[2]) for item in filter(None, rest.split(",")))
 
 
 def layout_difference(expected: str, found: str) -> str:
@@ -251,3 +266,95 @@ def build_critic_obs(
         ],
         axis=-1,
     ).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------
+# The high level (stage two): o'_t and its privileged observation
+# ----------------------------------------------------------------------------------
+
+
+def proprio_part(num_joints: int = 12) -> slice:
+    """Slice of s_t inside o_t (everything before the command)."""
+    lay = policy_layout(num_joints)
+    return slice(0, lay.slice("command").start)
+
+
+FORCE_INPUTS: tuple[str, ...] = ("latent", "observer")
+"""Where the high level reads the external force: ``"latent"`` (the paper: only the
+frozen encoder's latent and force head) or ``"observer"`` (also the model-based
+observer's estimate, part ``force_observer``)."""
+
+
+def high_level_layout(
+    latent_size: int,
+    conditioned: bool = False,
+    num_joints: int = 12,
+    force_input: str = "latent",
+) -> ObsLayout:
+    """Layout of o'_t (plus ``force_observer`` [N] when ``force_input="observer"`` and
+    ``impedance`` = [alpha, beta] when ``conditioned``)."""
+    if force_input not in FORCE_INPUTS:
+        raise ConfigError(f"force_input: expected one of {FORCE_INPUTS}, got {force_input!r}")
+    parts = [
+        ("proprio", proprio_part(num_joints).stop),
+        ("command", 3),
+        ("latent_prev", latent_size),
+        ("residual_prev", 3),
+        ("last_action", num_joints),
+    ]
+    if force_input == "observer":
+        parts.append(("force_observer", 3))
+    if conditioned:
+        parts.append(("impedance", 2))
+    return ObsLayout("high_level", tuple(parts))
+
+
+def high_level_critic_layout(
+    latent_size: int,
+    conditioned: bool = False,
+    num_joints: int = 12,
+    history_length: int = 10,
+    num_height_samples: int = 77,
+    force_input: str = "latent",
+    actuator_params: bool = False,
+) -> ObsLayout:
+    """Layout of the high level's privileged observation: o'_t followed by the low
+    level's privileged parts (everything from ``base_lin_vel`` on, ``actuator_params``
+    included when the environment randomizes the actuators)."""
+    low_crit = critic_layout(num_joints, history_length, num_height_samples, actuator_params)
+    start = low_crit.names.index("base_lin_vel")
+    extra = list(low_crit.parts[start:])
+    return ObsLayout(
+        "high_level_critic",
+        (*high_level_layout(latent_size, conditioned, num_joints, force_input).parts, *extra),
+    )
+
+
+def high_level_observation(
+    policy_obs: np.ndarray,
+    command: np.ndarray,
+    latent_prev: np.ndarray,
+    residual_prev: np.ndarray,
+    last_action: np.ndarray,
+    impedance: np.ndarray | None = None,
+    force_observer: np.ndarray | None = None,
+) -> np.ndarray:
+    """o'_t ``[N, D]`` (float32), in :func:`high_level_layout` order.
+
+    Args:
+        policy_obs: [N, 71] the low-level observation o_t (its first 56 numbers, s_t,
+            are used; the command slot is not).
+        command: [N, 3] the user's command c_t.
+        latent_prev: [N, L] l_{t-1} of the frozen low-level encoder.
+        residual_prev: [N, 3] a'_{t-1}.
+        last_action: [N, 12] a_{t-1}.
+        impedance: [N, 2] (alpha, beta) for the conditioned policy, else None.
+        force_observer: [N, 3] the observer's trunk-frame force [N] (zero while it is
+            not healthy) for a ``force_input="observer"`` policy, else None.
+    """
+    parts = [policy_obs[:, proprio_part()], command, latent_prev, residual_prev, last_action]
+    if force_observer is not None:
+        parts.append(force_observer)
+    if impedance is not None:
+        parts.append(impedance)
+    return np.concatenate(parts, axis=1).astype(np.float32)

@@ -19,8 +19,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from hybrid_hac.policy.layouts import ObsLayout, policy_layout
 from hybrid_hac.robot import RobotModel
-from hybrid_hac.sim.observations import ObsLayout, policy_layout
 
 __all__ = ["LowLevelExport", "export_high_level", "export_low_level", "onnx_export"]
 

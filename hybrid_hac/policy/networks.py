@@ -58,6 +58,7 @@ from torch.distributions import Normal
 from hybrid_hac.errors import ConfigError, InputError
 
 __all__ = [
+    "ABLATIONS",
     "ACTIVATIONS",
     "ENCODER_TYPES",
     "ActorCriticConfig",
@@ -65,12 +66,39 @@ __all__ = [
     "EstimatorOutput",
     "HacActorCritic",
     "TemporalConvEncoder",
+    "actor_critic_config",
     "build_mlp",
     "conv_output_length",
 ]
 
 ENCODER_TYPES: tuple[str, ...] = ("mlp", "conv1d")
 """Encoder architectures :class:`ActorCriticConfig` accepts."""
+
+ABLATIONS: dict[str, tuple[bool, bool]] = {
+    "full": (True, True),
+    "no-vel": (False, True),
+    "no-force": (True, False),
+    "no-both": (False, False),
+}
+"""Ablation name -> (use velocity head, use force head), the paper's Fig. 5 variants."""
+
+_NETWORK_FIELDS = (
+    "encoder_hidden",
+    "encoder_type",
+    "conv_embed",
+    "conv_channels",
+    "conv_kernels",
+    "conv_strides",
+    "latent_dim",
+    "head_hidden",
+    "decoder_hidden",
+    "actor_hidden",
+    "critic_hidden",
+    "activation",
+    "init_noise_std",
+    "force_scale",
+)
+"""The sizes a training configuration's ``network`` block gives :class:`ActorCriticConfig`."""
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "elu": nn.ELU,
@@ -293,6 +321,36 @@ class ActorCriticConfig:
         return self.latent_dim + 6
 
 
+def actor_critic_config(
+    network: dict,
+    ablation: str,
+    obs_dim: int,
+    critic_obs_dim: int,
+    history_len: int,
+    num_actions: int,
+) -> ActorCriticConfig:
+    """The :class:`ActorCriticConfig` of a training configuration's ``network`` block
+    (a plain dict, as checkpoints store it; absent sizes take the defaults) and its
+    ``ablation`` (a key of :data:`ABLATIONS`): the one mapping from stored
+    configuration to network, used by training and by loading alike."""
+    if ablation not in ABLATIONS:
+        raise ConfigError(f"ablation: expected one of {sorted(ABLATIONS)}, got {ablation!r}")
+    unknown = sorted(set(network) - set(_NETWORK_FIELDS))
+    if unknown:
+        raise ConfigError(f"network: unknown fields {unknown}; expected some of {_NETWORK_FIELDS}")
+    use_vel, use_force = ABLATIONS[ablation]
+    sizes = {k: tuple(v) if isinstance(v, list) else v for k, v in network.items()}
+    return ActorCriticConfig(
+        obs_dim=obs_dim,
+        critic_obs_dim=critic_obs_dim,
+        history_len=history_len,
+        num_actions=num_actions,
+        use_velocity_head=use_vel,
+        use_force_head=use_force,
+        **sizes,
+    )
+
+
 # ----------------------------------------------------------------------------------
 # Modules
 # ----------------------------------------------------------------------------------
@@ -341,9 +399,13 @@ class TemporalConvEncoder(nn.Module):
     ``[B, E, H]`` ``--Conv1d(c_i, k_i, s_i), act (each)-->`` ``[B, C, L]``
     ``--flatten-->`` ``[B, C L]`` ``--MLP(hidden)-->`` ``z [B, Z]``, with ``L`` =
     :func:`conv_output_length`. The arrangement of RMA's and PA-LOCO's adaptation
-    modules (their 50-step history: embed 32, kernels 8 / 5 / 5, strides 4 / 1 / 1);
-    it reads a history 5x the paper's for about the cost of the paper's MLP over 10
-    steps. Initialisation as :func:`build_mlp` (orthogonal, gain sqrt(2), zero bias).
+    modules (their 50-step history: embed 32, kernels 8 / 5 / 5, strides 4 / 1 / 1).
+
+    Alignment: an unpadded strided convolution leaves the last ``(n - k) mod s`` of
+    its ``n`` inputs out (at 50 steps, kernel 8, stride 4: the NEWEST two
+    observations); here each convolution drops that many of the OLDEST instead, so the
+    newest step always reaches z. Initialisation as :func:`build_mlp` (orthogonal,
+    gain sqrt(2), zero bias).
     """
 
     def __init__(
@@ -363,22 +425,26 @@ class TemporalConvEncoder(nn.Module):
         self.embed = nn.Linear(obs_dim, embed)
         self.embed_act = act()
         convs: list[nn.Module] = []
-        c_in = embed
+        self.crops: list[int] = []
+        c_in, n = embed, history_len
         for c, k, s in zip(channels, kernels, strides, strict=True):
-            conv = nn.Conv1d(c_in, c, kernel_size=k, stride=s)
-            convs += [conv, act()]
+            self.crops.append((n - k) % s)
+            n = (n - k) // s + 1
+            convs.append(nn.Sequential(nn.Conv1d(c_in, c, kernel_size=k, stride=s), act()))
             c_in = c
-        self.convs = nn.Sequential(*convs)
+        self.convs = nn.ModuleList(convs)
         self.out_length = conv_output_length(history_len, kernels, strides)
         self.mlp = build_mlp(c_in * self.out_length, hidden, out_dim, activation)
-        for m in (self.embed, *[c for c in convs if isinstance(c, nn.Conv1d)]):
+        for m in (self.embed, *[c[0] for c in convs]):
             nn.init.orthogonal_(m.weight, gain=math.sqrt(2.0))  # [out, in * k] flattened
             nn.init.zeros_(m.bias)
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         """``history`` [B, H, O] (normalized) -> z [B, out_dim]."""
-        e = self.embed_act(self.embed(history)).transpose(1, 2)
-        return self.mlp(self.convs(e).flatten(start_dim=1))
+        x = self.embed_act(self.embed(history)).transpose(1, 2)
+        for crop, conv in zip(self.crops, self.convs, strict=True):
+            x = conv(x[..., crop:])
+        return self.mlp(x.flatten(start_dim=1))
 
 
 class EstimatorOutput(NamedTuple):
