@@ -91,7 +91,12 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     sets = _assignments(args)
     sets.update({f"ppo.{k}": v for k, v in ppo.items()})
     path = train_low(
-        cfg, args.out, resume=args.resume, progress=not args.no_progress, overrides=sets or None
+        cfg,
+        args.out,
+        resume=args.resume,
+        progress=not args.no_progress,
+        overrides=sets or None,
+        init_from=args.init_from,
     )
     log.info("checkpoint: %s", path)
     return 0
@@ -192,6 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_set_option(p, "env.disturbances.promote_tracking=0.5")
     p.add_argument("--resume", help="checkpoint to continue from")
+    p.add_argument(
+        "--init-from",
+        help="another run's training state to begin from (weights, learning rate, curricula; "
+        "the critic's new inputs start at zero weight)",
+    )
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_low)

@@ -108,6 +108,16 @@ class ObsLayout:
         """Short hash of :meth:`signature`."""
         return hashlib.sha1(self.signature().encode()).hexdigest()[:12]
 
+    @classmethod
+    def from_signature(cls, signature: str) -> ObsLayout:
+        """The layout a :meth:`signature` string describes."""
+        name, _, rest = signature.partition(":")
+        parts = []
+        for item in filter(None, rest.split(",")):
+            part, _, size = item.partition("=")
+            parts.append((part, int(size)))
+        return cls(name, tuple(parts))
+
     def to_dict(self) -> dict:
         """Plain form for JSON metadata."""
         return {"name": self.name, "parts": [[n, s] for n, s in self.parts]}

@@ -59,6 +59,7 @@ from hybrid_hac.policy.checkpoint import (
     save_checkpoint,
     to_storable,
 )
+from hybrid_hac.policy.layouts import ObsLayout
 from hybrid_hac.policy.networks import ABLATIONS, HacActorCritic, actor_critic_config
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 from hybrid_hac.sim.config import EnvConfig
@@ -163,6 +164,67 @@ def build_actor_critic(cfg: LowLevelConfig, env_or_dims) -> HacActorCritic:
     return HacActorCritic(net)
 
 
+def transfer_critic_inputs(
+    source: dict,
+    ac: HacActorCritic,
+    src_layout: ObsLayout,
+    dst_layout: ObsLayout,
+    first_obs: np.ndarray,
+) -> list[str]:
+    """Load ``source`` (a state dict) into ``ac``; the critic's input side part by part.
+
+    Every tensor of equal shape is copied. The critic's first layer (weight
+    ``[hidden, C]``) and its normalizer's per-input buffers are rebuilt in
+    ``dst_layout`` order: each part the source has keeps its columns; a part it lacks
+    gets zero weights (the value is unchanged at the start) and the mean and variance
+    of ``first_obs`` ``[N, C]`` (this run's first critic observations). Any other
+    shape mismatch is an error.
+
+    Returns:
+        the names of the parts the source lacked.
+
+    Raises:
+        CheckpointError: a tensor outside the critic's input side differs in shape, or a
+            part present in both layouts differs in size.
+    """
+    state = ac.state_dict()
+    first = "critic.0.weight"
+    norm = ("critic_obs_normalizer.mean64", "critic_obs_normalizer.var64")
+    for key, value in state.items():
+        if key in source and source[key].shape == value.shape:
+            state[key] = source[key].clone()
+        elif key not in (first, *norm, "critic_obs_normalizer.mean", "critic_obs_normalizer.std"):
+            raise CheckpointError(
+                f"warm start: {key} has shape {tuple(source[key].shape) if key in source else None}"
+                f" in the source, {tuple(value.shape)} here"
+            )
+    src_parts = dict(src_layout.parts)
+    new_parts = []
+    batch = torch.from_numpy(np.asarray(first_obs, dtype=np.float64))
+    for part, size in dst_layout.parts:
+        dst = dst_layout.slice(part)
+        if part not in src_parts:
+            new_parts.append(part)
+            state[first][:, dst] = 0.0
+            state[norm[0]][dst] = batch[:, dst].mean(0)
+            state[norm[1]][dst] = batch[:, dst].var(0, unbiased=False)
+            continue
+        if src_parts[part] != size:
+            raise CheckpointError(
+                f"warm start: critic part {part!r} has size {src_parts[part]} in the source, "
+                f"{size} here"
+            )
+        src = src_layout.slice(part)
+        state[first][:, dst] = source[first][:, src]
+        for key in norm:
+            state[key][dst] = source[key][src]
+    n = ac.critic_obs_normalizer
+    state["critic_obs_normalizer.mean"] = state[norm[0]].to(torch.float32)
+    state["critic_obs_normalizer.std"] = torch.sqrt(state[norm[1]] + n.eps).to(torch.float32)
+    ac.load_state_dict(state)
+    return new_parts
+
+
 def _torch(x: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
 
@@ -190,6 +252,7 @@ class _Run:
         self.wall_time = 0.0
         self.obs = self.env.reset()
         self.last_metrics: dict[str, float] = {}
+        self.warm_started: dict | None = None
 
     # ---------------------------------------------------------------- checkpoint
     def checkpoint(self) -> dict:
@@ -211,7 +274,52 @@ class _Run:
             "wall_time_s": self.wall_time,
             "code_version": code_version(),
             "metrics": dict(self.last_metrics),
+            **({"warm_start": self.warm_started} if self.warm_started else {}),
         }
+
+    def warm_start(self, ckpt: dict, path: str) -> dict:
+        """Begin this run from another run's trained state (its sample count stays 0).
+
+        Taken: every weight and normalizer statistic whose shape matches; the critic's
+        input layer and normalizer part by part (:func:`transfer_critic_inputs`: parts
+        the source lacks, e.g. ``actuator_params``, get zero weights and the statistics
+        of this run's first observation); the source's learning rate; its velocity,
+        terrain and disturbance curricula. Not taken: the optimizer's moments (fresh),
+        the robots' states (a fresh reset on the curricula), the RNG.
+
+        Returns:
+            the provenance ``{"path", "samples", "iteration", "code_version",
+            "new_critic_parts"}`` (stored in this run's checkpoints as ``warm_start``).
+
+        Raises:
+            CheckpointError: the source's policy layout differs from this run's (the
+                encoder and actor read it: they could not be reused).
+        """
+        check_layout(ckpt, "policy", self.env.obs_layout.signature(), path)
+        missing = [k for k in ("model", "ppo", "env", "layouts") if k not in ckpt]
+        if missing:
+            raise CheckpointError(f"{path} is not a training state: it lacks {missing}")
+        src_critic = ObsLayout.from_signature(ckpt["layouts"]["critic"])
+        new_parts = transfer_critic_inputs(
+            ckpt["model"], self.ac, src_critic, self.env.critic_obs_layout, self.obs["critic"]
+        )
+        self.ppo.learning_rate = float(ckpt["ppo"]["learning_rate"])
+        for group in self.ppo.optimizer.param_groups:
+            if group.get("adaptive", True):
+                group["lr"] = self.ppo.learning_rate
+        env_state = from_storable(ckpt["env"])
+        self.env.vel_curriculum.load_state_dict(env_state["velocity_curriculum"])
+        self.env.terrain_curriculum.load_state_dict(env_state["terrain_curriculum"])
+        self.env.disturbances.level = float(env_state["disturbances"]["level"])
+        self.obs = self.env.reset()  # the robots re-drawn on the trained curricula
+        self.warm_started = {
+            "path": str(path),
+            "samples": int(ckpt.get("samples", 0)),
+            "iteration": int(ckpt.get("iteration", 0)),
+            "code_version": str(ckpt.get("code_version", "")),
+            "new_critic_parts": new_parts,
+        }
+        return self.warm_started
 
     def restore(self, ckpt: dict, path: str) -> None:
         check_layout(ckpt, "policy", self.env.obs_layout.signature(), path)
@@ -228,6 +336,7 @@ class _Run:
         self.samples = int(ckpt["samples"])
         self.wall_time = float(ckpt["wall_time_s"])
         self.last_metrics = dict(ckpt.get("metrics", {}))
+        self.warm_started = ckpt.get("warm_start")
 
     # ------------------------------------------------------------------ iteration
     def iterate(self) -> dict[str, float]:
@@ -312,6 +421,7 @@ def train_low(
     resume: str | Path | None = None,
     progress: bool = True,
     overrides: dict | None = None,
+    init_from: str | Path | None = None,
 ) -> Path:
     """Train (or continue) a low-level policy; returns the checkpoint path.
 
@@ -323,6 +433,10 @@ def train_low(
             changes; the networks' sizes are fixed by the checkpoint). Logged.
         out_dir: folder for ``checkpoint.pt`` and TensorBoard event files.
         resume: a checkpoint to continue from.
+        init_from: a training state of another run to begin this one from
+            (:meth:`_Run.warm_start`: weights, learning rate, curricula; this run's
+            config and sample count). Ignored with ``resume`` (the resumed run keeps
+            its own record of it).
     """
     from torch.utils.tensorboard import SummaryWriter
 
@@ -339,6 +453,14 @@ def train_low(
     if ckpt is not None:
         run.restore(ckpt, str(resume))
         log.info("resumed %s at iteration %d, %d samples", resume, run.iteration, run.samples)
+    elif init_from is not None:
+        prov = run.warm_start(load_checkpoint(init_from, "low"), str(init_from))
+        log.info(
+            "warm start from %s (%d samples); new critic inputs: %s",
+            init_from,
+            prov["samples"],
+            prov["new_critic_parts"] or "none",
+        )
     path = out_dir / "checkpoint.pt"
     writer = SummaryWriter(str(out_dir / "tb"))
     bar = tqdm(

@@ -146,3 +146,56 @@ def test_switch_ablation_continues_the_run_with_the_head_frozen_and_zeroed(tmp_p
     policy_checkpoint(first, policy)
     with pytest.raises(CheckpointError, match="not a training state"):
         switch_ablation(policy, "no-vel", tmp_path / "d.pt")
+
+
+def test_warm_start_keeps_the_policy_and_the_value_and_adds_critic_inputs(tmp_path):
+    """A run with actuator randomization begun from a run without it: every policy
+    weight is the source's; the critic reads the 8 new inputs with zero weight, so its
+    value of this run's first observation equals the source critic's value of the same
+    observation without them (independent: the source network on the shorter input);
+    the curricula and the learning rate come along, the sample count does not; a
+    source whose encoder reads another history is refused, naming the tensor."""
+    import dataclasses
+
+    import numpy as np
+
+    from hybrid_hac.rl.train import _Run, build_actor_critic
+    from hybrid_hac.sim.config import ActuatorRandConfig, DomainRandConfig
+
+    src_path = train_low(_tiny(64), tmp_path / "src", progress=False)
+    src = load_checkpoint(src_path)
+    src_cfg = _tiny(64)
+    cfg = dataclasses.replace(
+        src_cfg,
+        env=dataclasses.replace(
+            src_cfg.env, domain_rand=DomainRandConfig(actuator=ActuatorRandConfig(enabled=True))
+        ),
+    )
+    run = _Run(cfg, tmp_path / "dst")
+    prov = run.warm_start(src, str(src_path))
+    assert prov["new_critic_parts"] == ["actuator_params"] and prov["samples"] == 64
+    assert run.samples == 0 and run.ppo.learning_rate == src["ppo"]["learning_rate"]
+    state = run.ac.state_dict()
+    for k, v in src["model"].items():
+        if not (k.startswith("critic.0.") or k.startswith("critic_obs_normalizer")):
+            torch.testing.assert_close(state[k], v, rtol=0, atol=0, msg=k)
+    lay = run.env.critic_obs_layout
+    new = lay.slice("actuator_params")
+    assert torch.all(state["critic.0.weight"][:, new] == 0)
+    crit = run.obs["critic"]
+    keep = np.r_[0 : new.start, new.stop : lay.size]
+    src_ac = build_actor_critic(src_cfg, (71, len(keep), 10, 12))
+    src_ac.load_state_dict(src["model"])
+    src_ac.eval()
+    run.ac.eval()
+    with torch.no_grad():
+        v_new = run.ac.evaluate(torch.from_numpy(crit))
+        v_src = src_ac.evaluate(torch.from_numpy(np.ascontiguousarray(crit[:, keep])))
+    torch.testing.assert_close(v_new, v_src, rtol=1e-5, atol=1e-5)
+    env_src = src["env"]
+    np.testing.assert_array_equal(
+        run.env.terrain_curriculum.levels, env_src["terrain_curriculum"]["levels"].numpy()
+    )
+    other = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, history_length=5))
+    with pytest.raises(CheckpointError, match=r"encoder\.0\.weight has shape \(32, 710\)"):
+        _Run(other, tmp_path / "x").warm_start(src, str(src_path))
