@@ -1,6 +1,6 @@
 """ExternalForceObserver on WALKING Go1s driven by a trained low-level policy.
 
-The second half of the observer benchmark of issue #4 ("repeat with the robot
+The second half of the observer benchmark ("repeat with the robot
 walking once a trained policy exists; target RMSE <= 2.0 N"). ``num_envs`` Go1s walk
 at ``--speed`` m/s (heading +x world) on flat ground in :class:`LocomotionEnv`, driven
 by the low-level checkpoint; the same world-frame force profiles as
@@ -184,7 +184,7 @@ def main() -> None:
         type=float,
         default=None,
         help="ExternalForceObserver confidence_force [N] (default: the observer's; "
-        "6 = before session 8: full weight from contact_force_on)",
+        "6 = before 2026-12-14: full weight from contact_force_on)",
     )
     args = ap.parse_args()
     torch.set_num_threads(1)

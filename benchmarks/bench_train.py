@@ -43,7 +43,7 @@ def main() -> None:
         "--friction-cone",
         default="elliptic",
         choices=tuple(FRICTION_CONES),
-        help="EnvConfig.friction_cone (pyramidal: the default until session 13)",
+        help="EnvConfig.friction_cone (pyramidal: the default before 2026-12-18)",
     )
     ap.add_argument("--json")
     args = ap.parse_args()

@@ -1,4 +1,4 @@
-"""The paper's compliance experiment (Section IV-D) as a linear fit (issue #7).
+"""The paper's compliance experiment (Section IV-D) as a linear fit.
 
 Runs the ``compliance`` scenario (1 m/s forward, 0.5 rad/s yaw; world force
 [15, 0, 0] N from 5 s, [30, 0, 0] N from 10 s) for each controller with the

@@ -14,7 +14,7 @@ every robot that fell, its ground friction, when it fell and its speed just befo
 instead of the training's range (an icy-ground study: all robots in the slippery band
 instead of the tenth of them that the card's draw puts there); ``--seed`` changes the
 scenario's seed (other robots, other draws); ``--cone pyramidal`` runs MuJoCo's
-pyramidal friction cone (the figures of sessions 1-13) instead of the elliptic one.
+pyramidal friction cone (the figures before 2026-12-18) instead of the elliptic one.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Evaluate stage-two checkpoints against issue #7's figures and write their model card.
+"""Evaluate stage-two checkpoints against their targets and write their model card.
 
     python benchmarks/high_level_card.py --b10 runs/high_b10/checkpoint.pt \\
         --b30 runs/high_b30/checkpoint.pt --conditioned runs/high_cond/checkpoint.pt \\
@@ -159,7 +159,7 @@ def main() -> None:
 
 
 def summary(res: dict) -> list[str]:
-    """The issue's figures against their targets, as Markdown table rows."""
+    """The figures against their targets, as Markdown table rows."""
     rows = ["| figure | value | target | |", "|---|---|---|---|"]
     fits = res["fits"]
     for key, beta in (("b10", 10), ("b30", 30)):
@@ -270,7 +270,7 @@ def card(res: dict, args, rows: list[str]) -> list[str]:
             f"{Path(str(low.get('path'))).name} "
             f"({(low.get('samples') or 0) / 1e6:.1f} M samples) |"
         )
-    lines += ["", "## Figures of issue #7", "", *rows, ""]
+    lines += ["", "## Figures against their targets", "", *rows, ""]
     return lines
 
 

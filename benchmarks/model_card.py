@@ -1,4 +1,4 @@
-"""Evaluate a low-level checkpoint for its model card (issue figures, met or not).
+"""Evaluate a low-level checkpoint for its model card (its figures against their targets, met or not).
 
     python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
                                     [--card docs/model_card_go1_low.md]
@@ -111,7 +111,7 @@ def main() -> None:
         choices=tuple(FRICTION_CONES),
         default=None,
         help="MuJoCo friction cone of every scenario (default: theirs, elliptic; "
-        "pyramidal: the cards of sessions 1-13)",
+        "pyramidal: the cards before 2026-12-18)",
     )
     args = ap.parse_args()
     path = _resolve(args.low)

@@ -15,7 +15,7 @@ observer the recorded samples and prints:
   as ``bench_observer_walking.py``: 0.3 s after each change of the push, until 0.5 s
   before a fall; no sensor noise here).
 
-It is how the session-3 fixes were found (docs/benchmarks.md); use it to check a
+It is how the walking observer's fixes were found (docs/benchmarks.md); use it to check a
 change to the observer or to the simulator's sensor model.
 
     python benchmarks/observer_replay.py [--low go1_low] [--num-envs 4] [--speed 0.5]

@@ -18,7 +18,7 @@ __getattr__, __dir__ = lazy_exports(
     {"RobotModel": "robot", "available_robots": "robot", "load_robot": "robot"},
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 
 __all__ = [
     "__version__",

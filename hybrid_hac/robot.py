@@ -66,8 +66,8 @@ contact frame's tangent axes, ``|f_x| + |f_y| <= mu f_n``: it holds ``mu`` along
 axes but only ``mu / sqrt(2)`` diagonally (0.14 at Table III's lowest 0.2), so the
 friction a foot gets depends on its heading in the world (``tests/test_robot.py``)."""
 DEFAULT_FRICTION_CONE = "elliptic"
-"""The cone of :meth:`RobotModel.mujoco_spec` and of the environment (sessions 1-13
-trained and evaluated on ``"pyramidal"``; ``EnvConfig.friction_cone`` selects it)."""
+"""The cone of :meth:`RobotModel.mujoco_spec` and of the environment (0.1.0 before
+2026-12-18 trained and evaluated on ``"pyramidal"``; ``EnvConfig.friction_cone`` selects it)."""
 
 LEG_NAMES: tuple[str, ...] = ("FR", "FL", "RR", "RL")
 """Canonical (Unitree) leg order."""

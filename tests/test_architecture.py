@@ -118,7 +118,7 @@ def test_the_deployed_controller_loads_without_training_code_or_the_simulator():
 
 def test_help_answers_in_under_a_second():
     """``hybrid-hac --help`` imports nothing heavy (median of three runs; the budget is
-    the issue's 1 s on the machine's slowest observed load, the process start included)."""
+    1 s, the process start included)."""
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -129,3 +129,72 @@ def test_help_answers_in_under_a_second():
         assert out.returncode == 0, out.stderr
         assert "train" in out.stdout and "eval" in out.stdout
     assert sorted(times)[1] < 1.0, times
+
+
+SHIPPED_LOW = (
+    "go1_low",
+    *(f"go1_low_ablation_{v}" for v in ("full", "no-both", "no-force", "no-vel")),
+)
+SHIPPED_HIGH = ("go1_high_b10", "go1_high_b30", "go1_high_conditioned")
+RECORDED = Path(__file__).resolve().parent / "data" / "shipped_policy_outputs.npz"
+
+
+@pytest.mark.parametrize("name", SHIPPED_LOW)
+def test_shipped_low_level_gives_its_recorded_outputs(name):
+    """Actions and both estimates of the shipped low levels on recorded inputs, as
+    recorded before the package's restructuring into policy/compliance/rl (float32,
+    same CPU kernels: equal to 1e-5)."""
+    import numpy as np
+    import torch
+
+    from hybrid_hac.policy.checkpoint import load_low_level, resolve_checkpoint
+
+    rec = np.load(RECORDED)
+    policy, _, _ = load_low_level(resolve_checkpoint(name))
+    with torch.no_grad():
+        h = torch.from_numpy(rec[f"{name}/history"])
+        _, f, v = policy.estimate(h)
+        a = policy.act_inference(h)
+    np.testing.assert_allclose(a.numpy(), rec[f"{name}/actions"], atol=1e-5)
+    np.testing.assert_allclose(f.numpy(), rec[f"{name}/force"], atol=1e-4)
+    np.testing.assert_allclose(v.numpy(), rec[f"{name}/velocity"], atol=1e-5)
+
+
+@pytest.mark.parametrize("name", SHIPPED_HIGH)
+def test_shipped_high_level_gives_its_recorded_residuals(name):
+    import numpy as np
+    import torch
+
+    from hybrid_hac.compliance.residual_policy import load_high_level_policy
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint
+
+    rec = np.load(RECORDED)
+    net, _ = load_high_level_policy(resolve_checkpoint(name))
+    with torch.no_grad():
+        r = net(torch.from_numpy(rec[f"{name}/obs"]))
+    np.testing.assert_allclose(r.numpy(), rec[f"{name}/residual"], atol=1e-5)
+
+
+@pytest.mark.parametrize("name", SHIPPED_LOW + SHIPPED_HIGH)
+def test_every_shipped_checkpoint_names_its_version_date_and_commit(name):
+    """A semantic version, an ISO date and the code version (package + commit) that
+    made it; a low level also its deploy block, equal to what its training config
+    gives; no work-period words in its text metadata."""
+    import re
+
+    from hybrid_hac.policy.checkpoint import (
+        deploy_info,
+        load_checkpoint,
+        resolve_checkpoint,
+    )
+
+    ckpt = load_checkpoint(resolve_checkpoint(name))
+    rel = ckpt["release"]
+    assert re.fullmatch(r"\d+\.\d+\.\d+", rel["version"]), rel
+    assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", rel["date"]), rel
+    assert re.fullmatch(r"\d+\.\d+\.\d+.*\+[0-9a-f]{7,}", rel["code_version"]), rel
+    if ckpt["stage"] == "low":
+        derived = deploy_info({"config": ckpt["config"]})
+        assert deploy_info(ckpt) == derived
+    text = " ".join(str(v) for k, v in ckpt.items() if isinstance(v, str))
+    assert not re.search(r"session|#\d", text, re.I), text

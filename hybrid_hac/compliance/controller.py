@@ -84,7 +84,7 @@ class ControllerConfig:
             applies. This bound is not aligned: it is the fallback's own safety bound,
             tighter than the policy's 3 m/s output box (with 3 m/s the supervised
             hybrid kept 28 of 32 robots under the cable-pulley's 44 N pull instead of
-            32; session 11).
+            32).
         observer_gain: momentum-observer gain [1/s] (the observer's default).
         observer_substeps: sensor samples the observer gets per control period: the
             one :meth:`HybridController.step` takes plus ``observer_substeps - 1``
@@ -655,12 +655,12 @@ def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
 
-    def session(module, example, inputs, outputs):
+    def ort_session(module, example, inputs, outputs):
         buf = io.BytesIO()
         onnx_export(module, example, buf, inputs, outputs)
         return ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
 
-    low_sess = session(
+    low_sess = ort_session(
         low_mod, torch.zeros(1, hist_len, obs_dim), ["history"], ["a", "f", "v", "latent"]
     )
 
@@ -675,7 +675,7 @@ def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
 
     if high is None:
         return infer_low, None
-    high_sess = session(high.eval(), torch.zeros(1, high_dim), ["obs"], ["residual"])
+    high_sess = ort_session(high.eval(), torch.zeros(1, high_dim), ["obs"], ["residual"])
 
     def infer_high(obs: np.ndarray) -> np.ndarray:
         return high_sess.run(None, {"obs": obs[None]})[0][0].astype(np.float64)

@@ -118,12 +118,11 @@ class HighLevelConfig:
             observation of an impedance-conditioned policy whose networks read the
             admittance 1/beta [m/(N s)] in beta's place (callers still pass
             (alpha, beta)): the law's correction is linear in 1/beta, not in beta.
-            ``None``: the networks read beta as given (the session-4 conditioned
-            policy).
+            ``None``: the networks read beta as given (conditioned policies trained
+            before ``beta_index`` existed).
         law_prior: the mean is the admittance law on the policy's force input plus
             the learned residual (:class:`LawPrior`; needs ``force_input="observer"``),
-            or ``None``: the learned residual alone (the paper; the session-8
-            policies).
+            or ``None``: the learned residual alone (the paper's).
     """
 
     obs_dim: int
@@ -250,7 +249,7 @@ class HighLevelActorCritic(nn.Module):
         sampled action so). The mean alone is bounded that way only without a
         :class:`LawPrior`: with one, where the law asks for more than the bound, every
         executed action is cut to it, the reward is flat above it and PPO lets the mean
-        drift there (the session-9 beta = 10 policy: ~4.9 m/s at 50 N), so the output
+        drift there (a beta = 10 policy of 0.1.0: ~4.9 m/s at 50 N), so the output
         is cut here, once for the controllers, the evaluation and the exported graphs."""
         mr = self.config.max_residual
         return self.action_mean(obs).clamp(-mr, mr)

@@ -144,7 +144,7 @@ class SupervisorConfig:
             network's output is; a law-prior policy's law part is cut there too). At
             2 m/s the beta = 10 policy's 2.0-2.1 m/s under the compliance experiment's
             30 N (the law: 2.0) sent ``hac-hybrid`` to ANALYTIC for 50 % of the run
-            instead of 24 % (session 9, 32 robots).
+            instead of 24 % (32 robots).
         max_residual_yaw: bound on the policy's yaw-rate residual ``|a'_wz|`` [rad/s]
             (3, the same box).
         stale_timeout: how long samples may stay not-fresh before ``SAFE`` [s].

@@ -13,8 +13,8 @@ measured behaviour instead, and deployment feeds the real observer:
   walking one: a first-order low-pass with time constant ``tau`` [s] drawn per robot
   and episode from ``time_constant``;
 * error: 1.3-2.8 N RMS per axis on a trotting Go1 at 200 Hz when the stage-two
-  policies were trained (0.6-1.7 N since the load-weighted velocity filter of session
-  8; foot impacts, model error): white noise of standard deviation drawn per robot
+  policies were trained (0.6-1.7 N with the load-weighted velocity filter;
+  foot impacts, model error): white noise of standard deviation drawn per robot
   and episode from
   ``noise_std`` [N], plus a per-episode constant bias of standard deviation
   ``bias_std`` [N] (the contact-model and mass-model error);

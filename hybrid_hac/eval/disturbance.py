@@ -134,7 +134,7 @@ def build_script(s: Scenario, num_envs: int) -> DisturbanceScript | PerRobotScri
 
     Random draws come from their own stream (:data:`hybrid_hac.seeding.EVAL_DISTURBANCES`),
     independent of the environment's streams (its sensor noise included), so every
-    controller meets the same disturbances. (Before session 11 they shared the sensor
+    controller meets the same disturbances. (Before 2026-12-17 they shared the sensor
     noise's stream: figures made before then drew other disturbances.)
     """
     if s.disturbances.empty:

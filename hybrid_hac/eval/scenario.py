@@ -270,7 +270,7 @@ class Scenario:
             place of the training's range (with ``randomization``; e.g. an icy-ground
             study); ``None`` keeps the training's range and skew.
         friction_cone: MuJoCo friction cone of the contacts, ``"elliptic"`` (Coulomb's)
-            or ``"pyramidal"`` (the figures of sessions 1-13), see
+            or ``"pyramidal"`` (the figures before 2026-12-18), see
             :class:`hybrid_hac.sim.config.EnvConfig`.
         controllers: names from :data:`CONTROLLER_NAMES`, run one after the other on
             the same seeds.

@@ -102,14 +102,14 @@ class HighLevelTrainConfig:
         beta_range: [N s/m] draw range of the conditioned policy.
         beta_draw: ``"log_uniform"`` (default) or ``"uniform"`` over ``beta_range``.
             Uniform draws over [5, 50] give beta <= 10 to 11 % of the episodes, the
-            half of the range's corrections that are large; the session-4 policy
+            half of the range's corrections that are large; the first conditioned policy
             (uniform, beta read as given) reached 0.39 of the dedicated beta = 10
             policy's slope and 0.97 of the beta = 30 one's. Log-uniform: 30 %.
         law_prior: the policy's mean is the admittance law (this config's alpha,
             beta or the drawn ones, form, threshold) on its observer-force input plus
             the learned residual (:class:`~hybrid_hac.compliance.residual_policy.LawPrior`); needs
             ``force_input="observer"``. Default False (the residual alone, as the
-            paper and the session-8 policies).
+            paper's).
         admittance_input: the conditioned networks read 1/beta in beta's place
             (:class:`~hybrid_hac.compliance.residual_policy.HighLevelConfig` ``beta_index``).
         actor_hidden: residual-policy hidden layers.
@@ -579,7 +579,9 @@ def train_high(
     ckpt = None
     if resume is not None:
         ckpt, cfg = resume_config(resume, "high", HighLevelTrainConfig, cfg)
-        if "admittance_input" not in ckpt.get("config", {}):  # a run from before session 6
+        if "admittance_input" not in ckpt.get(
+            "config", {}
+        ):  # a run from before admittance_input existed
             cfg = replace(cfg, admittance_input=False, beta_draw="uniform")
     if overrides:
         cfg = override(cfg, overrides)

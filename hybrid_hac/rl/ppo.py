@@ -164,7 +164,7 @@ class PPOConfig:
     to share the policy's KL-adapted rate. A separate rate is an experiment, not a
     remedy: the estimator's updates move the latent the actor reads, so the measured KL
     then stays above target whatever the policy's rate, and the schedule drives that
-    rate to ``min_learning_rate`` (session 1's run; see :mod:`hybrid_hac.rl.train`)."""
+    rate to ``min_learning_rate`` (the first training run; see :mod:`hybrid_hac.rl.train`)."""
 
     def __post_init__(self) -> None:
         def number(name: str) -> float:

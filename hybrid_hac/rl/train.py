@@ -21,7 +21,7 @@ w3 = 0.02 for the reconstruction term: |o_{t+1} - o_hat_{t+1}|^2 sums 71
 normalized components and starts near 45, and with the global gradient-norm clip
 at 1.0 it would otherwise drown the PPO gradient; 0.02 makes it about 1.4 x the
 per-component mean squared error. The estimator (encoder, heads, decoder) and the
-policy share one KL-adaptive learning rate, as in the paper's joint loss. (Session 1
+policy share one KL-adaptive learning rate, as in the paper's joint loss. (A first run
 gave the estimator a fixed 1e-3 of its own: its updates move the latent the actor
 reads, so the measured KL stayed above target whatever the policy's rate, the schedule
 drove that rate to its 1e-5 floor, and the policy stopped improving; on the 23 M-sample
@@ -29,7 +29,7 @@ checkpoint one update at a policy rate of 1e-4 gave KL 0.059 with the separate r
 and 0.007 with the shared one.) ``torch_threads`` is 2 (the two cores alternate
 between MuJoCo's rollout threads and torch). The update's networks run in bfloat16
 where the CPU has AMX (``PPOConfig.update_precision = "auto"``, from
-session 5: the update 1.5x faster, the gradient's cosine to float32 0.9999 on a real
+measured: the update 1.5x faster, the gradient's cosine to float32 0.9999 on a real
 rollout; ``docs/benchmarks.md``). The shipped run was resumed at 65.7 M samples with
 ``--set ppo.entropy_coef=0.003`` (the default stays the usual 0.01): at 0.01 its action
 std had risen from 0.69 to 0.76 over 40 M samples while the KL-adapted rate sat near
@@ -53,6 +53,7 @@ from hybrid_hac.errors import CheckpointError
 from hybrid_hac.policy.checkpoint import (
     check_layout,
     code_version,
+    deploy_info,
     from_storable,
     load_checkpoint,
     resume_config,
@@ -548,16 +549,32 @@ def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelCon
     return policy, cfg, meta
 
 
-def policy_checkpoint(src: str | Path, dst: str | Path, extra: dict | None = None) -> Path:
+def policy_checkpoint(
+    src: str | Path, dst: str | Path, extra: dict | None = None, version: str = "0.0.0.dev0"
+) -> Path:
     """Write the deployable part of a training checkpoint to ``dst``: everything but
     the optimizer, rollout, simulator and random-generator state (weights, config,
     layouts, provenance, last metrics; for stage two also its network sizes, force
-    input, impedance and low-level record). Works for either stage."""
+    input, impedance and low-level record). Works for either stage.
+
+    The result carries a ``release`` block ``{"version", "date", "code_version"}``
+    (``version``: the checkpoint's semantic version; its model card names it) and,
+    for stage one, the ``deploy`` block that :func:`hybrid_hac.policy.checkpoint.
+    load_low_level` reads."""
+    import datetime
+
     ckpt = load_checkpoint(src)
     training_state = ("format_version", "ppo", "storage", "env", "obs", "torch_rng")
     out = {k: v for k, v in ckpt.items() if k not in training_state}
     out.setdefault("code_version", "")
     out.setdefault("metrics", {})
+    if out.get("stage") == "low":
+        out["deploy"] = deploy_info(out, str(src)).to_dict()
+    out["release"] = {
+        "version": version,
+        "date": datetime.date.today().isoformat(),
+        "code_version": code_version(),
+    }
     out.update(extra or {})
     return save_checkpoint(out, dst)
 

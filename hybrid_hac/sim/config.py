@@ -60,7 +60,7 @@ class RewardConfig:
         feet_swing_height: sum over the feet that are in the air during their swing
             phase of exp(-(z_f - p_d)^2 / sigma), p_d the foot height of the trot the
             policy's clock encodes (:func:`hybrid_hac.sim.rewards.clock_swing_target`:
-            ``swing_height`` at mid-swing). Session 2 first scored all four feet
+            ``swing_height`` at mid-swing). An earlier form scored all four feet
             against p_d = 0 in stance (sigma 0.002): standing then earns 67 % of the
             term, and a run of 6.4 M samples stood still; paying only lifted feet in
             their swing phase rewards stepping with the clock and still pays a foot
@@ -74,8 +74,8 @@ class RewardConfig:
             half the clock period (0.2 s at 2.5 Hz). Table I lists 0.4 s, but with the
             paper's 2.5 Hz clock a gait that follows the clock swings each foot for
             0.2 s, and a 0.4 s target charges every one of its ten touch-downs a
-            second 0.2 (-2 per second, twice the tracking reward's maximum): session
-            1 trained a step-avoiding, three-legged gait under it. Set 0.4 for the
+            second 0.2 (-2 per second, twice the tracking reward's maximum): a first
+            run trained a step-avoiding, three-legged gait under it. Set 0.4 for the
             paper's number.
         swing_height: peak swing-foot height of the clock gait above the terrain [m].
         swing_height_sigma: sigma of the swing-height term [m^2] (Table I: 0.02).
@@ -95,7 +95,7 @@ class RewardConfig:
         step_reward_floor: lower bound of one robot's reward in one policy step
             (after the dt scaling; -1 is a rate of -50 per second, twice the most
             negative 0.1 % of a trained policy's steps), and the reward of a step whose
-            terms are not finite. Session 6 found the rare steps in which the contact
+            terms are not finite. Training runs showed rare steps in which the contact
             solver flings a joint or the trunk (joint speeds of 1e3 rad/s, trunk roll
             rates of 100 rad/s) costing up to -1e3 in one step, so that the
             power-distribution term averaged -2.4 per second against +0.5 of velocity
@@ -387,7 +387,7 @@ class DisturbanceConfig:
             demotion judge (``None``: all robots). The terrain curriculum holds every
             other type at the edge of what the policy can walk, so the failure rate
             over all robots stays near its own promotion threshold whatever the
-            disturbances are (session 2: 0.45 failed, level stuck at its floor for
+            disturbances are (a run judged on all robots: 0.45 failed, level stuck at its floor for
             26.8 M samples); on the flat type only the disturbances and the commands
             make a robot fail. Falls back to all robots when the type is not trained.
     """
@@ -437,7 +437,8 @@ class EnvConfig:
         ls_iterations: line-search iterations.
         friction_cone: MuJoCo friction cone, ``"elliptic"`` (Coulomb's, the same
             friction in every direction) or ``"pyramidal"`` (MuJoCo's default: a diamond,
-            ``mu / sqrt(2)`` diagonally; sessions 1-13 trained on it); see
+            ``mu / sqrt(2)`` diagonally; go1_low was trained on it until 246.5 M samples);
+            see
             :data:`hybrid_hac.robot.FRICTION_CONES`.
         backend: physics engine: ``"mujoco"`` (CPU) or ``"warp"``.
         warp_device: ``"cuda"`` or ``"cpu"`` for the warp backend.

@@ -343,7 +343,7 @@ class LocomotionEnv:
         cmd_seen = self.commands + self.command_offset
         # The rewards read joint velocities within the motors' range: a foot striking a
         # height-field edge gives the collision solver single-substep spikes of
-        # 100-1500 rad/s (session 6: 0.1 % of robot-steps over 100 rad/s, calves
+        # 100-1500 rad/s (measured in training: 0.1 % of robot-steps over 100 rad/s, calves
         # mostly), whose tau dq and joint acceleration outweighed a whole iteration's
         # other rewards.
         vmax = self.robot.velocity_limits

@@ -175,7 +175,7 @@ def test_warm_start_is_set_before_init_and_first_solve_survives(robot):
     """The ProxSuite 0.8.0 trap: the first solve of a warm-started QP must not crash.
 
     Run in a child process: a segmentation fault there fails this test instead of
-    killing the test session.
+    killing the test process.
     """
     code = textwrap.dedent(
         """

@@ -349,12 +349,12 @@ def test_auto_quadrature_follows_the_sample_period(robot):
 def test_walking_robot_load_does_not_leak_into_the_trunk_force():
     """Trotting Go1s with no push: the split with each interval's START geometry has a
     far smaller drag-like bias than the split with the geometry of the sample that
-    ends the interval (the pre-session-7 observer), on the same samples.
+    ends the interval (the observer before 2026-12-14), on the same samples.
 
     The simulator applies a step's contact forces at the configuration it starts from;
     a trotting leg turns ~0.05 rad per 5 ms step, so the end's Jacobians leak the
     stance load into the trunk force along the walking direction (-2.2 N at 1 m/s with
-    the session-6 policy, ``benchmarks/bench_observer_walking.py``).
+    a policy of 0.1.0, ``benchmarks/bench_observer_walking.py``).
     """
     import torch
 

@@ -93,7 +93,7 @@ def test_feet_swing_height():
 
 def test_swing_term_ranks_stepping_over_a_foot_held_up_over_standing():
     """Per foot over one gait cycle: a foot that lifts with the clock earns most, a
-    foot kept up (the session-1 exploit) less, and a foot that stays down nothing."""
+    foot kept up (an exploit a first run found) less, and a foot that stays down nothing."""
     sigma = RewardConfig().swing_height_sigma
     t = np.arange(0, 0.4, 0.005)
     target = R.clock_swing_target(t, 2.5, np.array([0.0, 0.5, 0.5, 0.0]), 0.08)
