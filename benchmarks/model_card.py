@@ -1,4 +1,4 @@
-"""Evaluate a low-level checkpoint for its model card (its figures against their targets, met or not).
+"""Evaluate a low-level checkpoint for its model card (its figures against their targets).
 
     python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
                                     [--card docs/model_card_go1_low.md]

@@ -579,9 +579,7 @@ def train_high(
     ckpt = None
     if resume is not None:
         ckpt, cfg = resume_config(resume, "high", HighLevelTrainConfig, cfg)
-        if "admittance_input" not in ckpt.get(
-            "config", {}
-        ):  # a run from before admittance_input existed
+        if "admittance_input" not in ckpt.get("config", {}):  # from before the field
             cfg = replace(cfg, admittance_input=False, beta_draw="uniform")
     if overrides:
         cfg = override(cfg, overrides)

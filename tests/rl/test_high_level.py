@@ -362,7 +362,8 @@ def test_conditioned_networks_read_the_admittance_and_draw_beta_log_uniformly(lo
     x_adm = x.clone()
     x_adm[:, -1] = 0.25
     torch.testing.assert_close(net(x), raw(x_adm))
-    # a run from before admittance_input existed resumes as it was trained: beta as given, uniform draws
+    # a run from before admittance_input existed resumes as it was trained: beta as given,
+    # uniform draws
     ck = load_checkpoint(p)
     for k in ("admittance_input", "beta_draw"):
         del ck["config"][k]
