@@ -10,6 +10,8 @@ import argparse
 import logging
 import sys
 
+from hybrid_hac.config import positive_int
+
 __all__ = ["build_parser", "main"]
 
 log = logging.getLogger("hybrid_hac")
@@ -103,19 +105,24 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from hybrid_hac.policy.checkpoint import load_low_level
     from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
-    from hybrid_hac.policy.export import export_high_level, export_low_level
-    from hybrid_hac.rl.train import load_low_level_policy
+    from hybrid_hac.policy.export import (
+        ONNX_HINT,
+        export_high_level,
+        export_low_level,
+        onnx_available,
+    )
     from hybrid_hac.robot import load_robot
 
-    low, cfg, _ = load_low_level_policy(_resolve(args.low))
-    robot = load_robot(cfg.env.robot)
-    paths = export_low_level(low, robot, args.out, action_scale=cfg.env.action_scale)
+    low, deploy, _ = load_low_level(_resolve(args.low, what="low-level"))
+    robot = load_robot(deploy.robot)
+    paths = export_low_level(low, robot, args.out, action_scale=deploy.action_scale)
     if args.high is not None:
         from hybrid_hac.compliance.residual_policy import load_high_level_policy
         from hybrid_hac.policy.layouts import high_level_layout
 
-        high, meta = load_high_level_policy(_resolve(args.high))
+        high, meta = load_high_level_policy(_resolve(args.high, what="high-level"))
         lay = high_level_layout(
             low.latent_size,
             bool(meta.get("impedance_conditioned", False)),
@@ -126,6 +133,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
         )
     for k, v in paths.items():
         sys.stdout.write(f"{k}: {v}\n")
+    if not onnx_available():
+        sys.stdout.write(f"onnx: not written (the onnx package is not installed: {ONNX_HINT})\n")
     return 0
 
 
@@ -181,14 +190,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="TOML file of LowLevelConfig fields (unknown keys are errors) or a shipped "
         "preset's name (go1_low_v2)",
     )
-    p.add_argument("--samples", type=int, help="total robot-steps (default: the config's)")
-    p.add_argument("--num-envs", type=int, help="robots in parallel")
+    p.add_argument("--samples", type=positive_int, help="total robot-steps (default: the config's)")
+    p.add_argument("--num-envs", type=positive_int, help="robots in parallel")
     p.add_argument("--ablation", choices=["full", "no-vel", "no-force", "no-both"])
     p.add_argument("--seed", type=int)
     p.add_argument("--backend", choices=["mujoco", "warp"], help="physics engine")
     p.add_argument("--warp-device", choices=["cuda", "cpu"], help="device of the warp backend")
     p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
-    p.add_argument("--epochs", type=int, help="PPO learning epochs (also on --resume)")
+    p.add_argument("--epochs", type=positive_int, help="PPO learning epochs (also on --resume)")
     p.add_argument(
         "--estimator-lr",
         type=float,
@@ -224,8 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="mean = admittance law on the observer's force + learned residual "
         "(needs --force-input observer)",
     )
-    p.add_argument("--samples", type=int, help="total robot-steps")
-    p.add_argument("--num-envs", type=int)
+    p.add_argument("--samples", type=positive_int, help="total robot-steps")
+    p.add_argument("--num-envs", type=positive_int, help="robots in parallel")
     p.add_argument("--seed", type=int)
     p.add_argument("--max-wall-time", type=float)
     _add_set_option(p, "max_residual=3.0")

@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 
 from hybrid_hac.errors import ConfigError
 
-__all__ = ["from_dict", "override", "parse_assignment", "replace", "to_dict"]
+__all__ = ["from_dict", "override", "parse_assignment", "positive_int", "replace", "to_dict"]
 
 T = TypeVar("T")
 
@@ -162,3 +162,16 @@ def override(cfg: T, assignments: dict[str, Any]) -> T:
             raise ConfigError(f"{where}: unknown key {parts[-1]!r}; accepted keys: {sorted(node)}")
         node[parts[-1]] = value
     return from_dict(type(cfg), data)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (a count of robots, samples, epochs)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value

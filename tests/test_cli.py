@@ -60,3 +60,60 @@ def test_train_low_set_overrides_a_resumed_config(tmp_path, caplog):
     assert ckpt["config"]["env"]["num_envs"] == 2  # the rest is the checkpoint's
     assert main([*resumed, "--set", "env.disturbances.min_lvl=0.3", "--out", str(out)]) == 2
     assert "env.disturbances: unknown key 'min_lvl'" in caplog.text
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["eval", "cable-pulley", "--num-envs", "0"],
+        ["demo", "--num-envs", "-2"],
+        ["train", "low", "--num-envs", "0"],
+        ["train", "low", "--samples", "0"],
+        ["train", "high", "--num-envs", "zero"],
+    ],
+)
+def test_a_count_below_one_is_an_argument_error(argv, capsys):
+    """No silent default for --num-envs 0: argparse names the option and the rule."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_export_without_onnx_writes_torchscript_and_says_what_to_install(
+    tmp_path, monkeypatch, capsys
+):
+    import hybrid_hac.policy.export as export
+
+    monkeypatch.setattr(export, "onnx_available", lambda: False)
+    assert main(["export", "--low", "go1_low", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "torchscript:" in printed and "json:" in printed
+    assert 'pip install "hybrid_hac[export]"' in printed
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".json", ".ts"]
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (b"not a checkpoint\n", "a text file of 17 bytes"),
+        (bytes(range(256)) * 8, "binary data that is not a torch archive"),
+        (b"", "the file is empty"),
+    ],
+)
+def test_a_bad_checkpoint_file_is_named_for_what_it_is(tmp_path, content, expected, caplog):
+    """Exit status 2 and one line: what the file looks like, and never the advice to
+    load it with weights_only=False (which would run the code a pickle holds)."""
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(content)
+    assert main(["export", "--low", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert expected in caplog.text
+    assert "never loaded with weights_only=False" in caplog.text
+    assert "Re-running" not in caplog.text and "file an issue" not in caplog.text
+
+
+@pytest.mark.parametrize("name", ["nope", "nope.pt"])
+def test_an_unknown_checkpoint_name_lists_the_shipped_ones(name, caplog):
+    assert main(["export", "--low", name]) == 2
+    assert f"'{name}' not found" in caplog.text and "go1_low" in caplog.text
+    assert ".pt.pt" not in caplog.text

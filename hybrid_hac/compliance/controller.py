@@ -64,6 +64,12 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+ZERO_TORQUE_NOTE = (
+    "joint_torque is all zero: no joint carries the robot's weight, so the observer reads "
+    "it as an external force (give the sample the measured motor torques)"
+)
+"""Appended to :attr:`ControlOutput.reason` for a sample whose torques are all zero."""
+
 _TRAINED_LAW = ("form", "threshold_on")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
@@ -500,6 +506,8 @@ class HybridController:
         self.last_residual = proposal if learned else residual
         if not command_ok:
             reason = f"command not finite (zero used); {reason}"
+        if sample_ok and not np.any(sample.joint_torque):
+            reason = f"{reason}; {ZERO_TORQUE_NOTE}"
         if gap_note:
             reason = f"{reason}; {gap_note}"
         self.t = t + self.dt

@@ -6,6 +6,7 @@ Hook: ``hybrid_hac.cli._EXTRA_COMMANDS.append(hybrid_hac.eval.cli.register)``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import time
@@ -71,6 +72,31 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _logged_to_file(logger: str, path: Path):
+    """Send ``logger``'s records to ``path`` instead of the console for the block;
+    yields a function giving how many were written."""
+    lg = logging.getLogger(logger)
+    handler = logging.FileHandler(path, mode="w")
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    counter = {"n": 0}
+
+    def count(record) -> bool:
+        counter["n"] += 1
+        return True
+
+    handler.addFilter(count)
+    propagate = lg.propagate
+    lg.addHandler(handler)
+    lg.propagate = False
+    try:
+        yield lambda: counter["n"]
+    finally:
+        lg.removeHandler(handler)
+        lg.propagate = propagate
+        handler.close()
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hybrid_hac.errors import CheckpointError
     from hybrid_hac.eval.controllers import make_controller
@@ -94,8 +120,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         _out(f"hac-hybrid is not available ({exc}); showing hac-analytic instead")
         second = make_controller("hac-analytic", scenario, policy=policy)
     out = Path(args.out)
-    report = run_scenario(scenario, [low_ctrl, second], out, num_envs=args.num_envs)
+    out.mkdir(parents=True, exist_ok=True)
+    with _logged_to_file("hybrid_hac.compliance", out / "supervisor.log") as count:
+        report = run_scenario(scenario, [low_ctrl, second], out, num_envs=args.num_envs)
     _out(Path(report["files"]["table"]).read_text())
+    _out(f"supervisor: {count()} mode changes, logged to {out / 'supervisor.log'}")
     plots = sorted(v for k, v in report["files"].items() if k.startswith("plot_"))
     _out(f"plots written to {out / 'plots'}/: " + ", ".join(Path(p).name for p in plots))
     _out(f"metrics: {report['files']['metrics']}")
@@ -113,6 +142,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``eval`` and ``demo`` to the ``hybrid-hac`` subparsers."""
+    from hybrid_hac.config import positive_int
     from hybrid_hac.eval.scenario import CONTROLLER_NAMES, available_scenarios
 
     p = subparsers.add_parser(
@@ -124,7 +154,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--controllers", nargs="+", choices=CONTROLLER_NAMES, help="default: the scenario's"
     )
-    p.add_argument("--num-envs", type=int, help="robots (default: the scenario's)")
+    p.add_argument("--num-envs", type=positive_int, help="robots (default: the scenario's)")
     p.add_argument("--out", help="output folder (default runs/eval/<scenario>)")
     p.add_argument("--low", help="low-level checkpoint (path or shipped name)")
     p.add_argument("--high", help="high-level checkpoint (path or shipped name)")
@@ -138,7 +168,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "demo", help="cable-pulley: hac-hybrid beside hac-low, table, plots and a video"
     )
-    p.add_argument("--num-envs", type=int, default=2, help="robots (default 2)")
+    p.add_argument("--num-envs", type=positive_int, default=2, help="robots (default 2)")
     p.add_argument("--out", default="runs/demo", help="output folder")
     p.add_argument("--low", help="low-level checkpoint (default: shipped go1_low)")
     p.add_argument("--high", help="high-level checkpoint (default: shipped go1_high_b10 if any)")

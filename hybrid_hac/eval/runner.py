@@ -359,7 +359,7 @@ def run_scenario(
         )
     report = {
         "scenario": to_dict(scenario),
-        "num_envs": int(num_envs or scenario.num_envs),
+        "num_envs": int(scenario.num_envs if num_envs is None else num_envs),
         "controllers": results,
     }
     table = markdown_table(scenario, results)

@@ -565,7 +565,7 @@ def scenario_env_config(s: Scenario, num_envs: int | None = None) -> EnvConfig:
             zero_command_prob=rc.zero_command_prob,
         )
     return EnvConfig(
-        num_envs=num_envs or s.num_envs,
+        num_envs=s.num_envs if num_envs is None else num_envs,
         episode_length=s.episode_length,
         num_threads=s.num_threads,
         terrain=terrain,

@@ -5,8 +5,8 @@ that has already imported it without ``egl``/``osmesa`` cannot render headless. 
 :func:`render_video` runs this module as a subprocess (``python -m
 hybrid_hac.eval.video SERIES.npz OUT``) with ``MUJOCO_GL=egl`` and then ``osmesa``.
 It writes an MP4 when ``imageio`` with its ffmpeg plugin is installed, else an
-animated GIF (Pillow); it returns ``None`` with the reason logged when neither GL
-backend works.
+animated GIF (Pillow); it returns ``None`` with the reason when neither GL backend
+works (:func:`probe_gl` finds that out in seconds, once).
 """
 
 from __future__ import annotations
@@ -19,15 +19,61 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["render_video"]
+__all__ = ["probe_gl", "render_video"]
 
 log = logging.getLogger(__name__)
+
+
+_GL_BACKENDS = ("egl", "osmesa")
+_PROBE = (
+    "import mujoco\n"
+    "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody/></mujoco>')\n"
+    "mujoco.Renderer(m, 8, 8).close()\n"
+)
+_probed: tuple[str | None, str] | None = None
+
+
+def _gl_env(gl: str) -> dict:
+    return {**os.environ, "MUJOCO_GL": gl, "PYOPENGL_PLATFORM": gl}
+
+
+def probe_gl(timeout: float = 20.0) -> tuple[str | None, str]:
+    """``(backend or None, message)``: the first offscreen GL backend (``egl``, then
+    ``osmesa``) that can open an 8 x 8 MuJoCo renderer in a subprocess within
+    ``timeout`` seconds each. Asked once per process (a missing GL does not appear)."""
+    global _probed
+    if _probed is not None:
+        return _probed
+    reasons = []
+    for gl in _GL_BACKENDS:
+        try:
+            res = subprocess.run(
+                [sys.executable, "-c", _PROBE],
+                env=_gl_env(gl),
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                check=False,
+            )
+        except subprocess.TimeoutExpired:
+            reasons.append(f"{gl}: no context within {timeout:g} s")
+            continue
+        if res.returncode == 0:
+            _probed = (gl, f"MUJOCO_GL={gl}")
+            return _probed
+        tail = (res.stderr or res.stdout).strip().splitlines()
+        reasons.append(f"{gl}: {tail[-1] if tail else 'failed'}")
+    _probed = (None, "no offscreen OpenGL context (" + "; ".join(reasons) + ")")
+    return _probed
 
 
 def render_video(
     series: str | Path, out_stem: str | Path, robot: int = 0, timeout: float = 120.0
 ) -> tuple[Path | None, str]:
     """Render robot ``robot`` of a ``series_<controller>.npz`` (see the runner).
+
+    The GL backend is found once (:func:`probe_gl`, seconds); without one nothing is
+    rendered and the message says why.
 
     Args:
         series: the npz written by :func:`~hybrid_hac.eval.runner.run_scenario`.
@@ -38,36 +84,23 @@ def render_video(
     Returns:
         ``(path or None, message)``.
     """
-    reasons = []
-    for gl in ("egl", "osmesa"):
-        env = {**os.environ, "MUJOCO_GL": gl, "PYOPENGL_PLATFORM": gl}
-        try:
-            res = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "hybrid_hac.eval.video",
-                    str(series),
-                    str(out_stem),
-                    str(robot),
-                ],
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=timeout,
-                check=False,
-            )
-        except subprocess.TimeoutExpired:
-            reasons.append(f"{gl}: timed out")
-            continue
-        if res.returncode == 0 and res.stdout.strip():
-            return Path(res.stdout.strip().splitlines()[-1]), f"rendered with MUJOCO_GL={gl}"
-        tail = (res.stderr or res.stdout).strip().splitlines()
-        reasons.append(f"{gl}: {tail[-1] if tail else 'failed'}")
-    return None, "cannot render (" + "; ".join(reasons) + ")"
+    gl, why = probe_gl()
+    if gl is None:
+        return None, f"not rendered: {why}"
+    cmd = [sys.executable, "-m", "hybrid_hac.eval.video", str(series), str(out_stem), str(robot)]
+    try:
+        res = subprocess.run(
+            cmd, env=_gl_env(gl), capture_output=True, text=True, timeout=timeout, check=False
+        )
+    except subprocess.TimeoutExpired:
+        return None, f"not rendered: {gl} took longer than {timeout:g} s"
+    if res.returncode == 0 and res.stdout.strip():
+        return Path(res.stdout.strip().splitlines()[-1]), f"rendered with MUJOCO_GL={gl}"
+    tail = (res.stderr or res.stdout).strip().splitlines()
+    return None, f"not rendered ({gl}: {tail[-1] if tail else 'failed'})"
 
 
-def _render(series: Path, out_stem: Path, robot: int, fps: int = 25) -> Path:
+def _render(series: Path, out_stem: Path, robot: int, fps: int = 15) -> Path:
     import mujoco
 
     from hybrid_hac.robot import load_robot

@@ -67,14 +67,15 @@ def resolve_checkpoint(
     p = Path(ref)
     if p.is_file():
         return p
-    shipped = ASSETS_DIR / f"{ref}.pt"
-    if shipped.is_file():
+    name = p.name.removesuffix(".pt") if p.parent == Path(".") else None
+    shipped = ASSETS_DIR / f"{name}.pt" if name else None
+    if shipped is not None and shipped.is_file():
         return shipped
     have = sorted(x.stem for x in ASSETS_DIR.glob("*.pt")) if ASSETS_DIR.is_dir() else []
     label = f"{what} checkpoint" if what else "checkpoint"
     raise CheckpointError(
-        f"{label} {str(ref)!r} not found: not a file and no {shipped} "
-        f"(shipped: {', '.join(have) or 'none yet'}); pass a path"
+        f"{label} {str(ref)!r} not found: no such file, and no shipped checkpoint of that "
+        f"name (shipped: {', '.join(have) or 'none yet'}); give a shipped name or a path"
     )
 
 
@@ -128,8 +129,15 @@ def load_checkpoint(path: str | os.PathLike, stage: str | None = None) -> dict:
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # corrupt or foreign file
-        raise CheckpointError(f"checkpoint {path} cannot be read: {exc}") from exc
+    except Exception as exc:  # corrupt, truncated or foreign file
+        # Not torch's own message: it suggests weights_only=False, which would run any
+        # code a pickle holds.
+        raise CheckpointError(
+            f"{path} is not a readable hybrid_hac checkpoint ({_file_kind(path)}; "
+            f"torch.load failed with {type(exc).__name__}). Use a file written by "
+            "hybrid-hac train or a shipped name; a checkpoint is never loaded with "
+            "weights_only=False, since that would run whatever code the file holds"
+        ) from exc
     if not isinstance(ckpt, dict) or "format_version" not in ckpt:
         raise CheckpointError(f"{path} is not a hybrid_hac checkpoint (no format_version)")
     if ckpt["format_version"] > FORMAT_VERSION:
@@ -139,6 +147,21 @@ def load_checkpoint(path: str | os.PathLike, stage: str | None = None) -> dict:
     if stage is not None and ckpt.get("stage") != stage:
         raise CheckpointError(f"{path} is a {ckpt.get('stage')!r} checkpoint, not {stage!r}")
     return ckpt
+
+
+def _file_kind(path: Path) -> str:
+    """A few words on what a file that torch cannot read looks like."""
+    size = path.stat().st_size
+    head = path.read_bytes()[:512]
+    if size == 0:
+        return "the file is empty"
+    if head.startswith(b"PK"):
+        return f"a zip archive of {size} bytes, perhaps truncated or from another program"
+    try:
+        head.decode("utf-8")
+        return f"a text file of {size} bytes"
+    except UnicodeDecodeError:
+        return f"{size} bytes of binary data that is not a torch archive"
 
 
 def resume_config(path, stage: str, config_cls, cfg):

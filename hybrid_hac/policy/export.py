@@ -75,6 +75,17 @@ def onnx_export(module: nn.Module, example: torch.Tensor, f, inputs: list[str], 
         )
 
 
+ONNX_HINT = 'pip install "hybrid_hac[export]"  (or: pip install onnx)'
+"""What to run for ONNX export: torch writes ONNX files only with the onnx package."""
+
+
+def onnx_available() -> bool:
+    """Whether torch can write ONNX here (the ``onnx`` package is importable)."""
+    import importlib.util
+
+    return importlib.util.find_spec("onnx") is not None
+
+
 def _write(module, example, out_dir, name, inputs, outputs, meta) -> dict[str, Path]:
     import warnings
 
@@ -85,7 +96,10 @@ def _write(module, example, out_dir, name, inputs, outputs, meta) -> dict[str, P
         "torchscript": out_dir / f"{name}.ts",
         "json": out_dir / f"{name}.json",
     }
-    onnx_export(module, example, str(paths["onnx"]), inputs, outputs)
+    if onnx_available():
+        onnx_export(module, example, str(paths["onnx"]), inputs, outputs)
+    else:
+        del paths["onnx"]
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
         torch.jit.trace(module, (example,), check_trace=False).save(str(paths["torchscript"]))
@@ -100,7 +114,11 @@ def export_low_level(
     name: str = "low_level",
     action_scale: float = 0.25,
 ) -> dict[str, Path]:
-    """Write ``<name>.onnx``, ``<name>.ts`` (TorchScript) and ``<name>.json``."""
+    """Write ``<name>.onnx``, ``<name>.ts`` (TorchScript) and ``<name>.json``.
+
+    Returns the paths written by kind (``"onnx"``, ``"torchscript"``, ``"json"``); the
+    ONNX file is left out where the onnx package is missing (:func:`onnx_available`,
+    :data:`ONNX_HINT`)."""
     hist_len, obs_dim = policy.history_shape
     meta = _metadata(
         robot,
@@ -131,7 +149,8 @@ def export_low_level(
 def export_high_level(
     policy, robot: RobotModel, layout: ObsLayout, out_dir: str | Path, name: str = "high_level"
 ) -> dict[str, Path]:
-    """Write the residual policy as ``<name>.onnx``, ``<name>.ts`` and ``<name>.json``."""
+    """Write the residual policy as ``<name>.onnx``, ``<name>.ts`` and ``<name>.json``
+    (ONNX only where the onnx package is installed, as :func:`export_low_level`)."""
     meta = _metadata(robot, layout, {"outputs": {"residual": ["dvx", "dvy", "dwz"]}})
     return _write(
         policy.eval(), torch.zeros(1, layout.size), out_dir, name, ["obs"], ["residual"], meta

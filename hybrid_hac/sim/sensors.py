@@ -4,23 +4,28 @@ MuJoCo reports ``actuator_force`` and the accelerometer at the START of a step, 
 the explicit dynamics. The robot model integrates with ``implicitfast``, which
 treats the position actuators' damping ``kv`` (and the joints' damping) implicitly:
 it solves ``(M + h D) dv = h f`` with ``D = diag(kv + damping)`` on the actuated
-joints, so over the step a joint receives
+joints, so over the step a motor delivers
 
-    tau_applied = actuator_force - (kv + damping) (dq_{k+1} - dq_k)
+    tau_motor = actuator_force - kv (dq_{k+1} - dq_k)
 
 (``kv`` is dropped for an actuator clamped at its force range: MuJoCo takes no
-velocity derivative there). Verified to machine precision against
-``M dv / h + qfrc_bias - qfrc_constraint - qfrc_passive`` after ``mj_step``. The
-difference is not small for the light calves: up to 4 N m at a touch-down, and the
+velocity derivative there), and the joint's own viscous damping takes
+``-damping dq_{k+1}`` of it (its Coulomb friction is a constraint force). Verified
+to machine precision against ``M dv / h + qfrc_bias - qfrc_constraint +
+damping dq_{k+1}`` after ``mj_step`` (``tests/sim/test_env.py``). The implicit
+correction is not small for the light calves: up to 4 N m at a touch-down, and the
 trunk's realized velocity change then differs from the accelerometer's explicit
 reading by up to 0.05 m/s per 5 ms step (rms 0.01 m/s in z on a trotting Go1: 26 N
 of apparent force on the trunk for a momentum balance).
 
-A real torque sensor measures the torque that reaches the joint, and a real
-accelerometer the motion that happens, so the simulator reports those: the torque
-above and the IMU's MEAN specific force over the step, from the realized change of
-the IMU site's velocity (``v_imu = v + R (omega x r_imu)``), in the trunk frame at the
-step's start. Both are exact for the step the sample's other values start.
+A real motor's torque sensor (or current-based estimate) measures what the motor
+delivers, not what the joint's damping, friction and rotor inertia take of it, and a
+real accelerometer the motion that happens, so the simulator reports those: the
+motor torque above and the IMU's MEAN specific force over the step, from the
+realized change of the IMU site's velocity (``v_imu = v + R (omega x r_imu)``), in
+the trunk frame at the step's start. Both are exact for the step the sample's other
+values start. An observer that models the joints' damping, friction and armature
+subtracts them itself.
 """
 
 from __future__ import annotations
@@ -46,20 +51,18 @@ def applied_joint_torque(
     joint_vel_start: np.ndarray,
     joint_vel_end: np.ndarray,
     kv: np.ndarray,
-    damping: np.ndarray,
     force_limit: np.ndarray,
 ) -> np.ndarray:
-    """The torque each joint received over a step [N m], ``(..., 12)``.
+    """The torque each motor delivered over a step [N m], ``(..., 12)``.
 
     Args:
         actuator_force: (..., 12) MuJoCo's actuator output at the step's start.
         joint_vel_start, joint_vel_end: (..., 12) joint velocities before and after.
         kv: (..., 12) or (12,) the actuators' velocity gains [N m s/rad] (>= 0).
-        damping: (..., 12) or (12,) the joints' viscous damping [N m s/rad].
         force_limit: (..., 12) or (12,) the actuators' force range (symmetric) [N m].
     """
     clamped = np.abs(actuator_force) >= np.asarray(force_limit) - 1e-9
-    c = np.where(clamped, 0.0, kv) + damping
+    c = np.where(clamped, 0.0, kv)
     return actuator_force - c * (joint_vel_end - joint_vel_start)
 
 
@@ -99,14 +102,12 @@ def mean_specific_force(
 
 
 def actuator_parameters(robot: RobotModel, models) -> tuple[np.ndarray, ...]:
-    """``(kv, damping, force_limit)``, each ``[len(models), 12]`` in canonical joint
-    order, read from each (possibly randomized) ``MjModel``."""
-    lay = robot.mujoco_layout
-    acts, dofs = lay.actuators, lay.qvel_joints
+    """``(kv, force_limit)``, each ``[len(models), 12]`` in canonical joint order, read
+    from each (possibly randomized) ``MjModel``."""
+    acts = robot.mujoco_layout.actuators
     kv = np.stack([-np.asarray(m.actuator_biasprm[acts, 2]) for m in models])
-    damping = np.stack([np.asarray(m.dof_damping[dofs]) for m in models])
     limit = np.stack([np.asarray(m.actuator_forcerange[acts, 1]) for m in models])
-    return kv, damping, limit
+    return kv, limit
 
 
 def realized_readings(
@@ -137,12 +138,9 @@ def realized_readings(
         imu_rotation: broadcastable ``[..., 3, 3]`` ``R_trunk_imu`` of a tilted IMU
             (the reading is ``R_trunk_imu^T`` of the trunk-frame one); ``None``: none.
     """
-    lay = robot.mujoco_layout
-    dofs = lay.qvel_joints
-    kv, damping, limit = params
-    tau = applied_joint_torque(
-        motor_torque, qvel_start[..., dofs], qvel_end[..., dofs], kv, damping, limit
-    )
+    dofs = robot.mujoco_layout.qvel_joints
+    kv, limit = params
+    tau = applied_joint_torque(motor_torque, qvel_start[..., dofs], qvel_end[..., dofs], kv, limit)
 
     def rot(qpos):
         q = np.asarray(qpos[..., 3:7], dtype=np.float64)

@@ -468,3 +468,27 @@ def test_deploy_info_names_what_a_checkpoint_lacks():
 
     with pytest.raises(CheckpointError, match="physics_dt"):
         deploy_info({"config": {"env": {"robot": "go1"}}}, "x.pt")
+
+
+def test_a_sample_with_zero_torques_says_why_the_observer_sees_the_weight():
+    """A hand-built standing sample with zero torques: the observer reads the weight as
+    an upward external force, and the reason says the torques carry none of it."""
+    from hybrid_hac.compliance.controller import ZERO_TORQUE_NOTE
+    from hybrid_hac.estimation import ProprioSample
+
+    ctrl = HybridController.from_pretrained("go1_low", config=ControllerConfig(inference="eager"))
+    r = ctrl.robot
+    s = ProprioSample(
+        joint_pos=r.default_joint_pos,
+        joint_vel=np.zeros(12),
+        joint_torque=np.zeros(12),
+        gyro=np.zeros(3),
+        accel=np.array([0.0, 0.0, 9.81]),
+        quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+    )
+    for k in range(30):
+        out = ctrl.step(dataclasses.replace(s, timestamp=0.02 * k), np.zeros(3))
+    assert ZERO_TORQUE_NOTE in out.reason
+    assert out.observer.force_world[2] > 50.0  # the weight, read as a push upwards
+    measured = dataclasses.replace(s, joint_torque=np.full(12, 1.0), timestamp=1.0)
+    assert ZERO_TORQUE_NOTE not in ctrl.step(measured, np.zeros(3)).reason

@@ -11,11 +11,18 @@ from hybrid_hac.policy.checkpoint import ASSETS_DIR
 
 
 @pytest.mark.skipif(not (ASSETS_DIR / "go1_low.pt").is_file(), reason="no shipped go1_low.pt")
-def test_demo_runs_and_reports(tmp_path, capsys):
+def test_demo_runs_and_reports(tmp_path, capsys, caplog):
+    """The table and the notes, with the supervisor's mode changes in a log file (not
+    between the table's lines on the console)."""
     out = tmp_path / "demo"
     assert main(["demo", "--num-envs", "1", "--no-video", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| Metrics | hac-low | hac-hybrid |" in printed
+    assert not [r for r in caplog.records if r.name.startswith("hybrid_hac.compliance")]
+    changes = (out / "supervisor.log").read_text().splitlines()
+    assert changes and all("hybrid_hac.compliance" in line for line in changes)
+    assert f"supervisor: {len(changes)} mode changes, logged to" in printed
+    assert "video: skipped (--no-video)" in printed
     report = json.loads((out / "metrics.json").read_text())
     assert report["scenario"]["name"] == "cable-pulley"
     low, hyb = report["controllers"]["hac-low"], report["controllers"]["hac-hybrid"]
@@ -29,3 +36,17 @@ def test_demo_runs_and_reports(tmp_path, capsys):
     assert hyb["estimation"]["observer"]["force"]["coverage"] > 0.5
     for name in ("force_hac-low", "force_hac-hybrid", "tracking", "torque_power"):
         assert (out / "plots" / f"{name}.png").is_file()
+
+
+def test_a_missing_gl_context_is_reported_without_waiting(tmp_path, monkeypatch):
+    """Without an offscreen GL context the video is not rendered, and the message says
+    why (the probe's reasons), at once."""
+    import time
+
+    import hybrid_hac.eval.video as video
+
+    monkeypatch.setattr(video, "_probed", (None, "no offscreen OpenGL context (egl: x)"))
+    t0 = time.perf_counter()
+    path, msg = video.render_video(tmp_path / "series.npz", tmp_path / "v")
+    assert path is None and msg == "not rendered: no offscreen OpenGL context (egl: x)"
+    assert time.perf_counter() - t0 < 1.0

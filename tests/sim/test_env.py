@@ -242,9 +242,12 @@ def test_proprio_samples_are_consistent_instants():
         R0 = d.site_xmat[site].reshape(3, 3).copy()
         mujoco.mj_step(m, d)
         mujoco.mj_forward(m, d)
-        applied = M @ (d.qvel - v0) / m.opt.timestep + rest
+        # The motor's torque: M dv / h + bias - constraint + damping dq_end (MuJoCo's
+        # implicit step charges the joint's viscous damping at the end velocity);
+        # ``rest`` took out the explicit passive force at the start, -damping dq_start.
+        motor = M @ (d.qvel - v0) / m.opt.timestep + rest + m.dof_damping * (d.qvel - v0)
         dofs = env.layout.qvel_joints
-        np.testing.assert_allclose(p["joint_torque"][i, 0], applied[dofs], atol=1e-6)
+        np.testing.assert_allclose(p["joint_torque"][i, 0], motor[dofs], atol=1e-6)
         vel1 = np.zeros(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, vel1, 0)
         a = (vel1[3:] - vel0[3:]) / m.opt.timestep + np.array([0.0, 0.0, 9.81])
