@@ -140,6 +140,10 @@ def _check_last_dim(x: Any, sizes: tuple[int, ...], name: str, unit: str) -> Non
         raise InputError(f"{name}: expected shape {want} [{unit}], got {shape}")
 
 
+OVERFLOW_FORCE = 1e6
+"""[N] a force no sensor reports: a law must give it a finite correction."""
+
+
 def _check_law_params(
     alpha: Any, beta: Any, form: str, threshold_on: str, max_correction: float | None
 ) -> None:
@@ -154,6 +158,15 @@ def _check_law_params(
         raise ConfigError(f"alpha: expected a finite force threshold >= 0 [N], got {alpha!r}")
     if not _all((b > 0) & (b < math.inf)):
         raise ConfigError(f"beta: expected a finite virtual impedance > 0 [N s/m], got {beta!r}")
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        top = (a + OVERFLOW_FORCE) / b  # the largest correction the law can be asked for
+    finite = top.isfinite() if _is_torch(top) else np.isfinite(top)
+    if not _all(finite):
+        raise ConfigError(
+            f"beta: {beta!r} N s/m makes the correction overflow (alpha + "
+            f"{OVERFLOW_FORCE:g} N over beta is not a finite number); expected a virtual "
+            "impedance of a physical size (the paper's: 10-30 N s/m)"
+        )
     if max_correction is not None and not (0 < max_correction < math.inf):
         raise ConfigError(
             f"max_correction: expected None or a finite bound > 0 [m/s], got {max_correction!r}"

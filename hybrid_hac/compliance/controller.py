@@ -41,6 +41,7 @@ from hybrid_hac.compliance.supervisor import (
     StreamMonitor,
     Supervisor,
     SupervisorConfig,
+    implausible_values,
 )
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import (
@@ -428,6 +429,15 @@ class HybridController:
             intermediate = intermediate[-expected:]  # expected >= 1 here (checked above)
             self.observer.skip(abs(missing))
         problems = sample.problems()
+        if not problems:
+            problems = implausible_values(
+                sample, self.robot.velocity_limits, self.robot.torque_limits, cfg.supervisor
+            )
+            if problems:  # the observer takes it as it takes NaN: unhealthy for a while
+                bad = {p.split(":")[0].split("[")[0] for p in problems}
+                sample = dataclasses.replace(
+                    sample, **{k: np.full_like(getattr(sample, k), np.nan) for k in bad}
+                )
         command_ok = bool(np.isfinite(command).all())
         if not command_ok:
             command = np.zeros(3)
@@ -475,6 +485,8 @@ class HybridController:
             kp[:] = cfg.safe_kp
             kd[:] = cfg.safe_kd
             reason = decision.reason
+            if problems:
+                reason = f"{reason}: {'; '.join(problems)}"
         else:
             obs = self._observation(s_t, final_command)
             self.history[:-1] = self.history[1:].copy()

@@ -276,14 +276,26 @@ def load_high_level_policy(path) -> tuple[HighLevelActorCritic, dict]:
 
     Raises:
         CheckpointError: not a stage-two checkpoint, or trained with another low-level
-            observation layout than this code builds (o'_t embeds it).
+            observation layout than this code builds (o'_t embeds it), or its own o'_t
+            differs from the one this code builds for it (the difference named).
     """
     from hybrid_hac.config import from_dict
     from hybrid_hac.policy.checkpoint import check_layout, load_checkpoint
+    from hybrid_hac.policy.layouts import ObsLayout
 
     ckpt = load_checkpoint(path, "high")
     check_layout(ckpt, "policy", policy_layout().signature(), str(path))
-    net = HighLevelActorCritic(from_dict(HighLevelConfig, ckpt["network"]))
+    network = from_dict(HighLevelConfig, ckpt["network"])
+    stored = ckpt.get("layouts", {}).get("high_level")
+    if stored is None:
+        raise CheckpointError(f"checkpoint {path} records no 'high_level' observation layout")
+    latent = dict(ObsLayout.from_signature(stored).parts).get("latent_prev")
+    if latent is None:
+        raise CheckpointError(f"checkpoint {path}: its o'_t layout has no latent_prev ({stored})")
+    conditioned = bool(ckpt.get("impedance_conditioned", False))
+    expected = high_level_layout(latent, conditioned, force_input=network.force_input)
+    check_layout(ckpt, "high_level", expected.signature(), str(path))
+    net = HighLevelActorCritic(network)
     net.load_state_dict(ckpt["model"])
     net.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("model", "ppo", "storage", "env", "obs")}

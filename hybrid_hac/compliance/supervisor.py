@@ -73,6 +73,7 @@ __all__ = [
     "Supervisor",
     "StreamStatus",
     "StreamMonitor",
+    "implausible_values",
 ]
 
 logger = logging.getLogger(__name__)
@@ -159,6 +160,13 @@ class SupervisorConfig:
         initial_mode: mode before the first step (a :class:`Mode` or its value); from a
             worse mode the supervisor climbs only after ``recovery_dwell`` of good
             conditions, which doubles as the estimators' warm-up.
+        limit_margin: a joint speed or torque beyond this many times the motor's limit
+            (the URDF's velocity and effort) is not a reading but a fault
+            (:func:`implausible_values`), as NaN is.
+        max_body_rate: a trunk rate beyond this is a fault [rad/s] (a Go1's gyro reads
+            up to about 35 rad/s; a walking or falling trunk stays below 15).
+        max_accel: an accelerometer reading beyond this is a fault [m/s^2] (16 g, the
+            usual IMU range).
     """
 
     disagreement_tolerance: float = 10.0
@@ -175,6 +183,9 @@ class SupervisorConfig:
     dt: float = 0.02
     require_cross_check: bool = False
     initial_mode: Mode = Mode.NO_COMPLIANCE
+    limit_margin: float = 2.0
+    max_body_rate: float = 30.0
+    max_accel: float = 157.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -184,6 +195,9 @@ class SupervisorConfig:
             ("max_residual_xy", "[m/s]"),
             ("max_residual_yaw", "[rad/s]"),
             ("dt", "[s]"),
+            ("limit_margin", "(times the limits)"),
+            ("max_body_rate", "[rad/s]"),
+            ("max_accel", "[m/s^2]"),
         )
         for name, unit in positive:
             value = getattr(self, name)
@@ -234,6 +248,49 @@ class Transition:
     from_mode: Mode
     to_mode: Mode
     cause: str
+
+
+def implausible_values(
+    sample: ProprioSample,
+    velocity_limits: np.ndarray,
+    torque_limits: np.ndarray,
+    config: SupervisorConfig,
+) -> list[str]:
+    """What in a (finite, well-shaped) sample no sensor of a working robot reports:
+    joint speeds or torques beyond ``config.limit_margin`` times the motors' limits, a
+    trunk rate beyond ``config.max_body_rate``, an acceleration beyond
+    ``config.max_accel``. Each such value is a fault, as NaN is.
+
+    Args:
+        sample: the sample (:meth:`ProprioSample.problems` empty).
+        velocity_limits: (12,) the motors' speed limits [rad/s].
+        torque_limits: (12,) the motors' torque limits [N m].
+        config: the thresholds.
+
+    Returns:
+        one message per bad field, naming the worst joint or axis and the bound.
+    """
+    out = []
+    m = config.limit_margin
+    for name, value, limit, unit in (
+        ("joint_vel", sample.joint_vel, velocity_limits, "rad/s"),
+        ("joint_torque", sample.joint_torque, torque_limits, "N m"),
+    ):
+        ratio = np.abs(value) / np.asarray(limit)
+        j = int(np.argmax(ratio))
+        if ratio[j] > m:
+            out.append(
+                f"{name}[{j}]: {value[j]:.4g} {unit}, beyond {m:g} x the motor's "
+                f"{limit[j]:.4g} {unit} (not a reading a working robot gives)"
+            )
+    for name, value, bound, unit in (
+        ("gyro", sample.gyro, config.max_body_rate, "rad/s"),
+        ("accel", sample.accel, config.max_accel, "m/s^2"),
+    ):
+        norm = float(np.linalg.norm(value))
+        if norm > bound:
+            out.append(f"{name}: |{name}| = {norm:.4g} {unit}, beyond {bound:g} {unit}")
+    return out
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,12 @@ class ProprioSample:
             by the contents alone (:class:`~hybrid_hac.compliance.StreamMonitor`).
         contacts: optional (4,) foot contact flags from foot sensors, leg order.
 
-    Array fields given as lists or tuples are stored as float arrays (numbers that
-    cannot be converted are kept as given, for :meth:`problems` to name).
+    Array fields given as lists or tuples are stored as float arrays; a field given as
+    ``None`` (a reading that did not arrive) as NaN, which :meth:`problems` reports.
+
+    Raises:
+        InputError: a field that is not numbers (text, objects: a programming error in
+            the driver, not a sensor fault), naming it.
     """
 
     joint_pos: np.ndarray
@@ -61,11 +65,27 @@ class ProprioSample:
     def __post_init__(self) -> None:
         for name in SAMPLE_SHAPES:
             value = getattr(self, name)
-            if not isinstance(value, np.ndarray):
-                try:
-                    object.__setattr__(self, name, np.asarray(value, dtype=np.float64))
-                except (TypeError, ValueError):
-                    pass  # problems() names it
+            if value is None:  # a reading that did not arrive: a fault (problems() names it)
+                object.__setattr__(self, name, np.full(SAMPLE_SHAPES[name], np.nan))
+                continue
+            arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+            if arr.dtype.kind in "biuf":
+                if not isinstance(value, np.ndarray):
+                    object.__setattr__(self, name, arr.astype(np.float64))
+                continue
+            try:
+                converted = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                converted = None
+            numeric = converted is not None and all(
+                isinstance(v, int | float | np.number) for v in np.ravel(arr)
+            )
+            if not numeric:
+                raise InputError(
+                    f"ProprioSample.{name}: expected numbers (shape {SAMPLE_SHAPES[name]}), got "
+                    f"{type(value).__name__} {value!r:.80}"
+                )
+            object.__setattr__(self, name, converted)
 
     def problems(self, quat_tol: float = 1e-3) -> list[str]:
         """What is wrong with this record (empty when it is usable).

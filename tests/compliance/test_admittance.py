@@ -257,3 +257,14 @@ def test_reward_bad_shapes():
         compliance_reward(np.zeros((4, 3)), np.zeros((5, 3)), 10, 10)
     with pytest.raises(ConfigError, match="beta"):
         compliance_reward(np.zeros(3), np.zeros(3), 10, -1)
+
+
+@pytest.mark.parametrize("beta", [1e-310, 5e-305])
+def test_a_beta_that_makes_the_correction_overflow_is_a_config_error(beta):
+    """1e6 N over beta overflows a float for these betas: refused, naming beta."""
+    from hybrid_hac.compliance import AdmittanceLaw
+    from hybrid_hac.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="beta: .* overflow"):
+        AdmittanceLaw(alpha=10.0, beta=beta)
+    AdmittanceLaw(alpha=10.0, beta=1e-3)  # small, but finite everywhere

@@ -492,3 +492,54 @@ def test_a_sample_with_zero_torques_says_why_the_observer_sees_the_weight():
     assert out.observer.force_world[2] > 50.0  # the weight, read as a push upwards
     measured = dataclasses.replace(s, joint_torque=np.full(12, 1.0), timestamp=1.0)
     assert ZERO_TORQUE_NOTE not in ctrl.step(measured, np.zeros(3)).reason
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "expected"),
+    [
+        ("joint_vel", 400.0, "joint_vel[3]"),
+        ("joint_torque", 300.0, "joint_torque[3]"),
+        ("gyro", 80.0, "gyro"),
+        ("accel", 900.0, "accel"),
+    ],
+)
+def test_physically_impossible_values_leave_learned_within_one_step(
+    robot, stream, field, value, expected
+):
+    """A finite but impossible reading (joint speed or torque far beyond the motor's
+    limits, a trunk rate or acceleration no robot reaches) is a fault, as NaN is: out
+    of LEARNED (to SAFE) in the same step, the reason naming the field; the step before
+    it was LEARNED."""
+    from hybrid_hac.compliance.supervisor import Mode
+
+    ctrl = _controller(robot)
+    outs = _run(ctrl, stream[:60])
+    assert outs[-1].mode is Mode.LEARNED
+    arr = getattr(stream[60], field).copy()
+    arr[3 if arr.shape == (12,) else 0] = value
+    out = ctrl.step(dataclasses.replace(stream[60], **{field: arr}), np.array([0.5, 0.0, 0.0]))
+    assert out.mode is Mode.SAFE
+    assert expected in out.reason and "beyond" in out.reason
+
+
+def test_a_non_numeric_sample_field_is_an_input_error_naming_it():
+    from hybrid_hac.estimation import ProprioSample
+
+    with pytest.raises(InputError, match=r"ProprioSample\.gyro: expected numbers"):
+        ProprioSample(
+            joint_pos=np.zeros(12),
+            joint_vel=np.zeros(12),
+            joint_torque=np.zeros(12),
+            gyro=["a", "b", "c"],
+            accel=np.zeros(3),
+            quat_wxyz=np.array([1.0, 0, 0, 0]),
+        )
+    missing = ProprioSample(
+        joint_pos=np.zeros(12),
+        joint_vel=np.zeros(12),
+        joint_torque=np.zeros(12),
+        gyro=None,
+        accel=np.zeros(3),
+        quat_wxyz=np.array([1.0, 0, 0, 0]),
+    )
+    assert missing.problems() == ["gyro: holds NaN or inf"]

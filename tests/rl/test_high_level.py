@@ -478,3 +478,18 @@ def test_law_prior_adds_the_law_on_the_policys_own_force_input(low_ckpt, tmp_pat
 
     with pytest.raises(ConfigError, match="law_prior"):
         train_high(_cfg(low_ckpt, law_prior=True), tmp_path / "bad", progress=False)
+
+
+def test_a_high_level_checkpoint_of_another_input_layout_is_refused_naming_it(tmp_path):
+    """The shipped b10 policy with its recorded o'_t signature changed (one part
+    renamed, as a code change would): refused, and the message names the part."""
+    from hybrid_hac.errors import CheckpointError
+    from hybrid_hac.policy.checkpoint import resolve_checkpoint, save_checkpoint
+
+    ckpt = load_checkpoint(resolve_checkpoint("go1_high_b10"))
+    ckpt.pop("format_version")
+    sig = ckpt["layouts"]["high_level"]
+    ckpt["layouts"]["high_level"] = sig.replace("residual_prev=3", "residual_old=3")
+    save_checkpoint(ckpt, tmp_path / "b10_other.pt")
+    with pytest.raises(CheckpointError, match="residual_prev"):
+        load_high_level_policy(tmp_path / "b10_other.pt")
