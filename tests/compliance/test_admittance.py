@@ -265,6 +265,6 @@ def test_a_beta_that_makes_the_correction_overflow_is_a_config_error(beta):
     from hybrid_hac.compliance import AdmittanceLaw
     from hybrid_hac.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="beta: .* overflow"):
+    with pytest.raises(ConfigError, match=r"beta: .* overflow"):
         AdmittanceLaw(alpha=10.0, beta=beta)
     AdmittanceLaw(alpha=10.0, beta=1e-3)  # small, but finite everywhere
