@@ -116,6 +116,30 @@ class Recording:
         return out
 
 
+class _one_torch_thread:
+    """Run the controllers' torch inference on one thread while recording.
+
+    The policies' batches are small (2-1024 robots x a few hundred inputs) and MuJoCo's
+    own thread pool steps the robots in between; torch's OpenMP workers spin for a
+    while after each call and take the cores from MuJoCo's. Measured on two cores with a
+    training run beside it (cable-pulley, hac-low, 2 robots, 10 s): 2.4 s with one
+    thread, 47 s with two.
+    """
+
+    def __init__(self):
+        try:
+            import torch
+        except ImportError:  # a controller without torch
+            self._torch = None
+            return
+        self._torch, self._previous = torch, torch.get_num_threads()
+        torch.set_num_threads(1)
+
+    def restore(self) -> None:
+        if self._torch is not None:
+            self._torch.set_num_threads(self._previous)
+
+
 def record_controller(
     scenario: Scenario,
     controller: Controller,
@@ -136,6 +160,7 @@ def record_controller(
         cfg = replace(cfg, history_length=int(history))
     n = cfg.num_envs
     env = LocomotionEnv(cfg, seed=scenario.seed)
+    threads = _one_torch_thread()
     try:
         script = build_script(scenario, n)
         env.set_disturbance_script(script)
@@ -193,6 +218,7 @@ def record_controller(
                 break
         wall = time.perf_counter() - t0
     finally:
+        threads.restore()
         env.close()
     a = {k: np.stack(v) for k, v in buf.items()}
     return Recording(

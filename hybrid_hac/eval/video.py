@@ -115,7 +115,7 @@ def _render(series: Path, out_stem: Path, robot: int, fps: int = 15) -> Path:
     model = r.mujoco_spec(floor="plane").compile()
     d = mujoco.MjData(model)
     lay = r.mujoco_layout
-    renderer = mujoco.Renderer(model, 360, 480)
+    renderer = mujoco.Renderer(model, 360, 480)  # height, width [px]
     cam = mujoco.MjvCamera()
     cam.distance, cam.elevation, cam.azimuth = 1.6, -20.0, 135.0
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.02
@@ -130,6 +130,10 @@ def _render(series: Path, out_stem: Path, robot: int, fps: int = 15) -> Path:
         mujoco.mj_forward(model, d)
         cam.lookat[:] = pos[k]
         renderer.update_scene(d, camera=cam)
+        # No shadows or reflections: software GL (EGL on a CPU) renders a frame in
+        # 0.025 s instead of 0.14 s without them.
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         frames.append(renderer.render().copy())
     renderer.close()
     try:
