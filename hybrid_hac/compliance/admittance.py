@@ -397,6 +397,35 @@ class AdmittanceLaw:
         )
 
 
+def residual_command(
+    command: np.ndarray, proposal: np.ndarray, limits, apply: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """The residual-command step of the hierarchy, one place for every user (the
+    deployed controller, stage-two training, the evaluation controllers).
+
+    ``a'_applied = limit_residual(c, a', limits)`` and ``c* = c + a'_applied``: the
+    low level walks on ``c*``, inside the command ranges it was trained on. With
+    ``apply`` False the residual is computed and reported as proposed but not applied
+    (``c* = c``, an evaluation that records the correction only).
+
+    Args:
+        command: ``[..., 3]`` the user's command c = [vx, vy, wz] [m/s, m/s, rad/s].
+        proposal: ``[..., 3]`` the residual a' (a policy's or the admittance law's).
+        limits: ((vx_lo, vx_hi), (vy_lo, vy_hi), (wz_lo, wz_hi)) or ``None``.
+        apply: add the residual to the command.
+
+    Returns:
+        ``(residual, final_command)``, each ``[..., 3]``: the residual as applied (as
+        proposed when not applied) and c*.
+    """
+    command = np.asarray(command, dtype=np.float64)
+    proposal = np.asarray(proposal, dtype=np.float64)
+    if not apply:
+        return proposal, command
+    applied = limit_residual(command, proposal, limits)
+    return applied, command + applied
+
+
 def limit_residual(command: np.ndarray, residual: np.ndarray, limits) -> np.ndarray:
     """``residual`` cut so that ``command + residual`` stays inside ``limits`` ((3, 2)
     ranges, or ``None``: unchanged). The command itself is the user's and is not

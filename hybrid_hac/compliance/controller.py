@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from hybrid_hac.compliance.admittance import AdmittanceLaw, limit_residual
+from hybrid_hac.compliance.admittance import AdmittanceLaw, limit_residual, residual_command
 from hybrid_hac.compliance.supervisor import (
     Decision,
     Mode,
@@ -466,11 +466,9 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
-        if cfg.apply_residual:
-            residual = limit_residual(command, residual, self.command_limits)
-            final_command = command + residual
-        else:
-            final_command = command
+        residual, final_command = residual_command(
+            command, residual, self.command_limits, cfg.apply_residual
+        )
 
         kp = np.full(12, self.robot.kp)
         kd = np.full(12, self.robot.kd)

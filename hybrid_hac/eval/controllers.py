@@ -4,7 +4,7 @@ A controller drives all N robots of a :class:`~hybrid_hac.sim.LocomotionEnv`:
 
 * ``reset(env)`` after ``env.reset()``;
 * ``act(obs, env) -> (actions [N, 12], record)`` once per policy step, before
-  ``env.step(actions)``. It may write ``env.command_offset`` (the residual a').
+  ``env.step(actions)``. It may set the residual a' with ``env.set_command_offset``.
 
 ``record`` maps names to per-robot arrays of that step (all optional):
 ``force_learned_body`` [N, 3] [N], ``velocity_learned_body`` [N, 3] [m/s],
@@ -31,7 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from hybrid_hac.compliance.admittance import limit_residual
+from hybrid_hac.compliance.admittance import residual_command
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario, scenario_env_config
 from hybrid_hac.policy.checkpoint import ASSETS_DIR, resolve_checkpoint
@@ -127,7 +127,7 @@ class HacLowController(_LowPolicyHistory):
 
     def reset(self, env) -> None:
         _check_policy(self.policy, env)
-        env.command_offset[:] = 0.0
+        env.set_command_offset(0.0)
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         actions, f, v = _low_step(self.policy, obs["history"])
@@ -196,16 +196,15 @@ class ObserverBank:
         return f_body, v_body, healthy
 
 
-def _feed_back(env, history: np.ndarray, residual: np.ndarray) -> None:
-    """Apply ``residual`` (N, 3) from this step on: the environment's command offset
-    (the observations it builds next) and the newest observation of ``history``
-    (N, H, D) and of ``env.history``, so that the low level acts on ``c + a'`` in the
-    same step, as :class:`~hybrid_hac.compliance.HybridController` and stage-two
-    training do."""
-    cmd = env.obs_layout.slice("command")
-    env.command_offset[:] = residual
-    history[:, -1, cmd] = env.commands + residual
-    env.history[:, -1, cmd] = history[:, -1, cmd]
+def _feed_back(env, proposal: np.ndarray, apply: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The residual-command step (:func:`~hybrid_hac.compliance.residual_command`, as
+    :class:`~hybrid_hac.compliance.HybridController` and stage-two training take it)
+    for all robots: ``(residual [N, 3], history [N, H, D])``, the residual as applied
+    inside the trained command ranges (as proposed, and not applied, when ``apply``
+    is False) and the low level's history with ``c + a'`` in its newest observation."""
+    residual, _ = residual_command(env.commands, proposal, env.cfg.commands.ranges, apply)
+    env.set_command_offset(residual if apply else 0.0)
+    return residual, np.array(env.history, dtype=np.float32)
 
 
 class HacAnalyticController(_LowPolicyHistory):
@@ -251,24 +250,17 @@ class HacAnalyticController(_LowPolicyHistory):
     def reset(self, env) -> None:
         _check_policy(self.policy, env)
         self.observers.reset(env)
-        env.command_offset[:] = 0.0
+        env.set_command_offset(0.0)
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         f_obs, v_obs, healthy = self.observers.observe(env)
         proposal = np.zeros((env.num_envs, 3))
         if healthy.any():
             proposal[healthy] = np.asarray(self.law.correction(f_obs[healthy]), float)
-        history = np.array(obs["history"], dtype=np.float32)
-        if self.feed_back:
-            # Applied inside the command ranges the low level was trained on (as
-            # HybridController) and recorded as applied.
-            residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
-            _feed_back(env, history, residual)
-        else:
-            # Only recorded: the law's own output, as HacController records the learned
-            # policy's proposal (a cut would mix the heading into the correction).
-            residual = proposal
-            env.command_offset[:] = 0.0
+        # Fed back: applied inside the command ranges the low level was trained on and
+        # recorded as applied; otherwise only recorded, the law's own output (a cut
+        # would mix the heading into the correction).
+        residual, history = _feed_back(env, proposal, self.feed_back)
         actions, f, v = _low_step(self.policy, history)
         return actions, {
             "force_learned_body": f,
@@ -332,7 +324,7 @@ class HacController(_LowPolicyHistory):
 
             self.observers.reset(env)
             self.force_filter = ForceInputFilter(n, self.force_filter_tau, env.dt)
-        env.command_offset[:] = 0.0
+        env.set_command_offset(0.0)
         self.residual = np.zeros((n, 3))
         with torch.inference_mode():
             h = torch.from_numpy(np.ascontiguousarray(env.history, dtype=np.float32))
@@ -360,15 +352,8 @@ class HacController(_LowPolicyHistory):
                 obs["policy"], env.commands, self.latent, self.residual, env.actions, imp, f_in
             )
             proposal = self.high(torch.from_numpy(o_hl)).numpy().astype(np.float64)
-        residual = proposal
-        if self.feed_back:
-            # Applied inside the command ranges the low level was trained on (as in
-            # stage-two training and HybridController) and recorded as applied; o'_t
-            # carries the policy's own a'_{t-1}, as in training.
-            residual = limit_residual(env.commands, proposal, env.cfg.commands.ranges)
-            _feed_back(env, history, residual)
-        else:
-            env.command_offset[:] = 0.0
+        # o'_t carries the policy's own a'_{t-1}, as in training (self.residual below).
+        residual, history = _feed_back(env, proposal, self.feed_back)
         with torch.inference_mode():
             h = torch.from_numpy(history)
             out = self.policy.estimator_forward(h)
@@ -416,7 +401,7 @@ class HacHybridController:
 
     def reset(self, env) -> None:
         self.controllers = [self.factory() for _ in range(env.num_envs)]
-        env.command_offset[:] = 0.0
+        env.set_command_offset(0.0)
 
     def _first_sample(self, env, i: int):
         from hybrid_hac.estimation.types import ProprioSample

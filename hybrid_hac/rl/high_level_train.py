@@ -32,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from hybrid_hac import seeding
-from hybrid_hac.compliance.admittance import compliance_reward, limit_residual
+from hybrid_hac.compliance.admittance import compliance_reward, residual_command
 from hybrid_hac.compliance.residual_policy import (
     ForceInputFilter,
     HighLevelActorCritic,
@@ -236,7 +236,6 @@ class HighLevelEnv:
             cfg.force_input,
             actuator_params=cfg.env.domain_rand.actuator.enabled,
         )
-        self._cmd = self.env.obs_layout.slice("command")
         crit = self.env.critic_obs_layout
         self._priv = slice(crit.slice("base_lin_vel").start, crit.size)
         self.rng = seeding.stream(cfg.seed, seeding.HIGH_LEVEL_IMPEDANCE)
@@ -274,9 +273,8 @@ class HighLevelEnv:
         a = np.clip(np.asarray(residual, dtype=np.float64), -cfg.max_residual, cfg.max_residual)
         # The low level gets c*_t = c_t + a'_t inside the command ranges it was trained
         # on (as at run time); the compliance reward scores the policy's own a'_t.
-        applied = limit_residual(env.commands, a, env.cfg.commands.ranges)
-        env.command_offset[:] = applied
-        env.history[:, -1, self._cmd] = env.commands + applied
+        applied, _ = residual_command(env.commands, a, env.cfg.commands.ranges)
+        env.set_command_offset(applied)
         with torch.inference_mode():
             h = torch.from_numpy(env.history)
             latent = self.low.latent(h)

@@ -230,6 +230,15 @@ class LocomotionEnv:
         """Size of the privileged observation."""
         return self.critic_obs_layout.size
 
+    def set_command_offset(self, offset: np.ndarray | float) -> None:
+        """Add ``offset`` ([N, 3] or a scalar; the high level's residual a') to the
+        command the policy sees, from the newest observation of :attr:`history` on
+        (so a low level acting now walks on ``c + a'``) and in every observation
+        built after it, until it is set again."""
+        self.command_offset[:] = offset
+        cmd = self.obs_layout.slice("command")
+        self.history[:, -1, cmd] = self.commands + self.command_offset
+
     def set_disturbance_script(self, script: DisturbanceScript | None) -> None:
         """Use a scripted profile (``disturbances.mode == "scripted"``)."""
         self.script = script

@@ -268,3 +268,20 @@ def test_a_beta_that_makes_the_correction_overflow_is_a_config_error(beta):
     with pytest.raises(ConfigError, match=r"beta: .* overflow"):
         AdmittanceLaw(alpha=10.0, beta=beta)
     AdmittanceLaw(alpha=10.0, beta=1e-3)  # small, but finite everywhere
+
+
+def test_residual_command_hand_worked():
+    """c = (1.8, 0.6, 0), a' = (0.5, 1.5, -0.3) in the ranges +-2 / +-1 / +-2: applied
+    (0.2, 0.4, -0.3), c* = (2.0, 1.0, -0.3); not applied: a' as proposed, c* = c."""
+    from hybrid_hac.compliance import residual_command
+
+    lim = ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
+    c, a = np.array([1.8, 0.6, 0.0]), np.array([0.5, 1.5, -0.3])
+    applied, final = residual_command(c, a, lim)
+    np.testing.assert_allclose(applied, [0.2, 0.4, -0.3])
+    np.testing.assert_allclose(final, [2.0, 1.0, -0.3])
+    proposed, same = residual_command(c, a, lim, apply=False)
+    np.testing.assert_allclose(proposed, a)
+    np.testing.assert_allclose(same, c)
+    batch, _ = residual_command(np.tile(c, (4, 1)), np.tile(a, (4, 1)), lim)
+    np.testing.assert_allclose(batch, np.tile([0.2, 0.4, -0.3], (4, 1)))

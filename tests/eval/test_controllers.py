@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+from types import MethodType, SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,6 +10,7 @@ import torch
 
 from hybrid_hac.compliance import AdmittanceLaw
 from hybrid_hac.eval.controllers import HacAnalyticController
+from hybrid_hac.sim.env import LocomotionEnv
 
 
 class _StillPolicy:
@@ -34,8 +35,10 @@ class _StillPolicy:
 
 
 def _env(n: int = 2):
+    """The parts of a LocomotionEnv a controller touches; its history's newest
+    observation holds the command, as the environment builds it."""
     ranges = ((-2.0, 2.0), (-1.0, 1.0), (-2.0, 2.0))
-    return SimpleNamespace(
+    env = SimpleNamespace(
         num_envs=n,
         commands=np.tile([1.0, 0.0, 0.5], (n, 1)),
         command_offset=np.zeros((n, 3)),
@@ -43,6 +46,9 @@ def _env(n: int = 2):
         obs_layout=SimpleNamespace(slice=lambda name: {"command": slice(1, 4)}[name]),
         history=np.zeros((n, 10, 4), np.float32),
     )
+    env.history[:, :, 1:4] = env.commands[:, None]
+    env.set_command_offset = MethodType(LocomotionEnv.set_command_offset, env)
+    return env
 
 
 @pytest.mark.parametrize("feed_back", [True, False])
@@ -56,7 +62,7 @@ def test_analytic_correction_is_cut_when_applied_and_recorded_whole_when_not(fee
     env = _env()
     force = np.array([[30.0, 0.0, 0.0], [-30.0, 0.0, 0.0]])
     ctrl.observers.observe = lambda env: (force, np.zeros((2, 3)), np.ones(2, bool))
-    _, rec = ctrl.act({"history": np.zeros((2, 10, 4), np.float32)}, env)
+    _, rec = ctrl.act({"history": env.history}, env)
     if feed_back:
         np.testing.assert_allclose(rec["residual"], [[1.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
         np.testing.assert_allclose(env.command_offset, rec["residual"])
@@ -67,5 +73,5 @@ def test_analytic_correction_is_cut_when_applied_and_recorded_whole_when_not(fee
     else:
         np.testing.assert_allclose(rec["residual"], [[2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
         np.testing.assert_allclose(env.command_offset, 0.0)
-        np.testing.assert_allclose(policy.seen[:, -1, 1:4], 0.0)  # the history as given
+        np.testing.assert_allclose(policy.seen[:, -1, 1:4], env.commands)  # c alone
     np.testing.assert_array_equal(rec["mode"], [0, 0])

@@ -305,3 +305,20 @@ def test_every_robot_model_gets_the_configured_friction_cone(cone, terrain):
         env.close()
     with pytest.raises(ConfigError, match="friction_cone"):
         from_dict(EnvConfig, {"friction_cone": "round"})
+
+
+def test_set_command_offset_reaches_the_newest_observation_and_the_next():
+    """The residual is in the command part of the newest history entry at once (the
+    low level acting now reads c + a') and in the observations built after it."""
+    env = LocomotionEnv(
+        _cfg(num_envs=2, terrain=TerrainConfig(types=("flat",), proportions=(1.0,))), seed=0
+    )
+    env.reset()
+    cmd = env.obs_layout.slice("command")
+    offset = np.array([[0.3, -0.2, 0.1], [0.0, 0.5, 0.0]])
+    env.set_command_offset(offset)
+    np.testing.assert_allclose(env.history[:, -1, cmd], env.commands + offset, atol=1e-6)
+    np.testing.assert_allclose(env.history[:, -2, cmd], env.commands, atol=1e-6)
+    obs, *_ = env.step(np.zeros((2, 12)))
+    np.testing.assert_allclose(obs["policy"][:, cmd], env.commands + offset, atol=1e-6)
+    env.close()
