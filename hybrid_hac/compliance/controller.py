@@ -299,8 +299,16 @@ class HybridController:
         high: str | Path | None = None,
         config: ControllerConfig | None = None,
         robot: str | None = None,
+        compliance: Literal["auto", "hybrid", "analytic", "none"] = "auto",
     ) -> HybridController:
         """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path.
+
+        ``compliance`` chooses what runs: ``"hybrid"`` (the learned residual policy,
+        the analytic law as its fallback; needs ``high``), ``"analytic"`` (the law on
+        the estimates, never a learned residual), ``"none"`` (the low level alone: the
+        estimators run and are reported, the command is never corrected), or
+        ``"auto"``: hybrid with a high level, analytic without (logged). It sets
+        ``config.supervisor.max_mode``.
 
         The control period, action scale and clip, clock and command ranges are the
         low-level checkpoint's (:class:`~hybrid_hac.policy.checkpoint.DeployInfo`);
@@ -311,6 +319,24 @@ class HybridController:
         """
         from hybrid_hac.policy.checkpoint import load_low_level
 
+        if compliance == "auto":
+            compliance = "hybrid" if high is not None else "analytic"
+            log.info("from_pretrained: compliance=%r", compliance)
+        ceiling = {"hybrid": Mode.LEARNED, "analytic": Mode.ANALYTIC, "none": Mode.NO_COMPLIANCE}
+        if compliance not in ceiling:
+            raise InputError(
+                f"compliance: expected 'auto', 'hybrid', 'analytic' or 'none', got {compliance!r}"
+            )
+        if compliance == "hybrid" and high is None:
+            raise InputError(
+                "compliance='hybrid' needs a high-level checkpoint (high=...: e.g. "
+                "'go1_high_b10'); without one choose 'analytic' or 'none'"
+            )
+        asked = config is not None  # settings the user chose (warned about when replaced)
+        base = config or ControllerConfig()
+        config = dataclasses.replace(
+            base, supervisor=dataclasses.replace(base.supervisor, max_mode=ceiling[compliance])
+        )
         low_path = resolve_checkpoint(low, what="low-level")
         low_policy, deploy, _ = load_low_level(low_path)
         high_policy = None
@@ -324,7 +350,7 @@ class HybridController:
             high_policy, meta = load_high_level_policy(resolve_checkpoint(high, what="high-level"))
             conditioned = bool(meta.get("impedance_conditioned", False))
             warn_if_trained_on_another_low_level(meta, low_policy)
-            config = align_with_high_level(config or ControllerConfig(), meta, config is not None)
+            config = align_with_high_level(config, meta, asked)
         robot_model = load_robot(robot or deploy.robot)
         return cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
 

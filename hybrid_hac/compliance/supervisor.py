@@ -160,6 +160,9 @@ class SupervisorConfig:
         initial_mode: mode before the first step (a :class:`Mode` or its value); from a
             worse mode the supervisor climbs only after ``recovery_dwell`` of good
             conditions, which doubles as the estimators' warm-up.
+        max_mode: the best mode the supervisor may choose: ``LEARNED`` (the hybrid),
+            ``ANALYTIC`` (the analytic law at most: no learned residual), or
+            ``NO_COMPLIANCE`` (the low level alone, never a correction).
         limit_margin: a joint speed or torque beyond this many times the motor's limit
             (the URDF's velocity and effort) is not a reading but a fault
             (:func:`implausible_values`), as NaN is.
@@ -183,6 +186,7 @@ class SupervisorConfig:
     dt: float = 0.02
     require_cross_check: bool = False
     initial_mode: Mode = Mode.NO_COMPLIANCE
+    max_mode: Mode = Mode.LEARNED
     limit_margin: float = 2.0
     max_body_rate: float = 30.0
     max_accel: float = 157.0
@@ -224,13 +228,16 @@ class SupervisorConfig:
         n = self.max_identical_samples
         if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise ConfigError(f"max_identical_samples: expected None or an int >= 1, got {n!r}")
-        if isinstance(self.initial_mode, str) and self.initial_mode in {m.value for m in Mode}:
-            object.__setattr__(self, "initial_mode", Mode(self.initial_mode))  # from CLI/TOML
-        if not isinstance(self.initial_mode, Mode):
-            raise ConfigError(
-                f"initial_mode: expected one of {[m.value for m in Mode]}, "
-                f"got {self.initial_mode!r}"
-            )
+        for name in ("initial_mode", "max_mode"):
+            value = getattr(self, name)
+            if isinstance(value, str) and value in {m.value for m in Mode}:
+                object.__setattr__(self, name, Mode(value))  # from CLI/TOML
+            if not isinstance(getattr(self, name), Mode):
+                raise ConfigError(
+                    f"{name}: expected one of {[m.value for m in Mode]}, got {value!r}"
+                )
+        if self.max_mode is Mode.SAFE:
+            raise ConfigError("max_mode: expected learned, analytic or no_compliance, got safe")
 
 
 @dataclass(frozen=True)
@@ -373,11 +380,13 @@ class Supervisor:
 
     def reset(self) -> None:
         """Back to ``config.initial_mode``, with no history and no transitions."""
-        self.mode: Mode = self.config.initial_mode
+        c = self.config
+        self.mode: Mode = c.initial_mode if c.initial_mode.rank <= c.max_mode.rank else c.max_mode
         self.transitions = []
         self._t_last: float | None = None
         self._disagreeing = False
         self._disagree_since: float | None = None
+        self._disagree_onset = math.nan
         self._stale_since: float | None = None
         self._clean_since: dict[Mode, float | None] = dict.fromkeys(Mode)
 
@@ -467,6 +476,7 @@ class Supervisor:
             if not self._disagreeing and disagreement > cfg.disagreement_tolerance:
                 self._disagreeing = True
                 self._disagree_since = t
+                self._disagree_onset = disagreement
             elif self._disagreeing and disagreement < cfg.agreement_tolerance:
                 self._disagreeing = False
                 self._disagree_since = None
@@ -494,9 +504,12 @@ class Supervisor:
         elif not policy_ok:
             why[Mode.LEARNED] = policy_problem
         elif disagree_too_long:
+            # The Schmitt trigger: on above the tolerance, off only below the agreement
+            # tolerance; the difference now may lie between the two.
             why[Mode.LEARNED] = (
-                f"estimators disagree by {disagreement:.1f} N > "
-                f"{cfg.disagreement_tolerance} N for {t - self._disagree_since:.3f} s"
+                f"estimators disagree for {t - self._disagree_since:.3f} s: "
+                f"{self._disagree_onset:.1f} N > {cfg.disagreement_tolerance} N at the onset, "
+                f"{disagreement:.1f} N now, not yet below {cfg.agreement_tolerance} N"
             )
         elif disagreement >= cfg.immediate_disagreement:
             why[Mode.LEARNED] = (
@@ -504,6 +517,9 @@ class Supervisor:
             )
         elif not observer_ok and cfg.require_cross_check:
             why[Mode.LEARNED] = f"no cross-check: observer estimate {observer_problem}"
+        for m in Mode:
+            if m.rank > cfg.max_mode.rank:
+                why[m] = f"{m.value} not enabled (max_mode {cfg.max_mode.value})"
         allowed = {m: m not in why for m in Mode}
 
         clean = {
@@ -514,6 +530,7 @@ class Supervisor:
         clean[Mode.LEARNED] = clean[Mode.ANALYTIC] and allowed[Mode.LEARNED]
         clean[Mode.LEARNED] &= not self._disagreeing
         for m in Mode:
+            clean[m] = clean[m] and m.rank <= cfg.max_mode.rank
             if not clean[m]:
                 self._clean_since[m] = None
             elif self._clean_since[m] is None:

@@ -543,3 +543,30 @@ def test_a_non_numeric_sample_field_is_an_input_error_naming_it():
         quat_wxyz=np.array([1.0, 0, 0, 0]),
     )
     assert missing.problems() == ["gyro: holds NaN or inf"]
+
+
+@pytest.mark.parametrize(
+    ("compliance", "high", "best"),
+    [("none", None, "no_compliance"), ("analytic", "go1_high_b10", "analytic"),
+     ("auto", None, "analytic"), ("hybrid", "go1_high_b10", "learned")],
+)  # fmt: skip
+def test_from_pretrained_compliance_sets_the_best_mode(compliance, high, best):
+    """The low level alone never corrects the command; the analytic choice never uses a
+    learned residual even with a high level loaded; over 3 s of the simulated Go1
+    walking at 0.5 m/s under the controller no mode above the chosen one appears, and
+    the chosen one is reached."""
+    from hybrid_hac.sim.driver import MujocoDriver
+
+    cfg = ControllerConfig(inference="eager", observer_substeps=4)
+    ctrl = HybridController.from_pretrained("go1_low", high, cfg, compliance=compliance)
+    outs = MujocoDriver(ctrl.robot, substeps=4).run(ctrl, [0.5, 0.0, 0.0], duration=3.0)
+    modes = {o.mode.value for o in outs}
+    if best == "no_compliance":
+        assert all(not np.any(o.residual) for o in outs)
+    rank = {"no_compliance": 1, "analytic": 2, "learned": 3}
+    assert best in modes and all(rank.get(m, 0) <= rank[best] for m in modes), modes
+
+
+def test_from_pretrained_hybrid_without_a_high_level_is_an_input_error():
+    with pytest.raises(InputError, match="needs a high-level checkpoint"):
+        HybridController.from_pretrained("go1_low", compliance="hybrid")

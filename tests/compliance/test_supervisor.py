@@ -124,7 +124,10 @@ def test_disagreement_switches_to_analytic_after_the_dwell_not_before():
     assert all(modes[k] is Mode.ANALYTIC for k in range(15, 20))
     (tr,) = sup.transitions
     assert tr.t == pytest.approx(0.3)
-    assert tr.cause == "estimators disagree by 15.0 N > 10.0 N for 0.100 s"
+    assert tr.cause == (
+        "estimators disagree for 0.100 s: 15.0 N > 10.0 N at the onset, 15.0 N now, "
+        "not yet below 8.0 N"
+    )
     assert step(sup, 20, learned=est(35.0)).force_source == "observer"  # trust the model
 
 
@@ -400,3 +403,19 @@ def test_stream_monitor_timestamps_and_frozen_contents():
         modes.append(step(sup, k, ok=not smp.problems(), fresh=status.fresh).mode)
     # Steps 11.. are repeats; the 5th repeat (step 15) is not fresh; SAFE 0.1 s later.
     assert modes.index(Mode.SAFE) == 20
+
+
+def test_a_disagreement_in_the_hysteresis_band_says_both_numbers():
+    """32 N against the observer's 20 N (12 N off, above the 10 N tolerance) once, then
+    29 N (9 N off: between the 8 N agreement tolerance and 10 N) for the dwell: the
+    cause names the onset above 10 N and the 9 N now, so the numbers never contradict
+    the words."""
+    sup = make()
+    for k in range(10):
+        step(sup, k)
+    step(sup, 10, learned=est(32.0))
+    for k in range(11, 17):
+        d = step(sup, k, learned=est(29.0))
+    assert d.mode is Mode.ANALYTIC
+    cause = sup.transitions[-1].cause
+    assert "12.0 N > 10.0 N at the onset" in cause and "9.0 N now" in cause, cause
