@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from hybrid_hac.errors import ConfigError, InputError, RobotModelError
+from hybrid_hac.robot_params import RobotParams, apply_to_urdf
 
 __all__ = [
     "DEFAULT_FRICTION_CONE",
@@ -318,7 +319,10 @@ class RobotModel:
         foot_radius: foot sphere radius [m].
         urdf_path: the example-robot-data file both models were built from.
         urdf_xml: the cleaned URDF text both engines load.
-        pin_model: Pinocchio model with a free-flyer root (nq = 19, nv = 18).
+        pin_model: Pinocchio model with a free-flyer root (nq = 19, nv = 18); its
+            ``armature`` holds the joints' (``params.armature``).
+        params: the :class:`~hybrid_hac.robot_params.RobotParams` this model was built
+            with (all nominal: the URDF's robot).
     """
 
     name: str
@@ -340,6 +344,7 @@ class RobotModel:
     urdf_path: Path
     urdf_xml: str
     pin_model: pin.Model
+    params: RobotParams
     _pin_idx_q: np.ndarray = field(repr=False)
     _pin_idx_v: np.ndarray = field(repr=False)
     _pin_leg_perm: np.ndarray = field(repr=False)
@@ -571,12 +576,16 @@ class RobotModel:
             joint = spec.joint(jname)
             joint.solref_limit = JOINT_LIMIT_SOLREF
             joint.solimp_limit = JOINT_LIMIT_SOLIMP
+            j = self.joint_names.index(jname)
+            if self.params.armature is not None:
+                joint.armature = self.params.armature[j]
             act = spec.add_actuator(
                 name=jname.replace("_joint", ""),
                 target=jname,
                 trntype=mujoco.mjtTrn.mjTRN_JOINT,
             )
-            act.set_to_position(kp=self.kp, kv=self.kd)
+            s = self.params.motor_strength  # the motors deliver s x the PD law's torque
+            act.set_to_position(kp=self.kp * s, kv=self.kd * s)
             limit = float(self.torque_limits[self.joint_names.index(jname)])
             act.forcelimited = True
             act.forcerange = [-limit, limit]
@@ -727,12 +736,21 @@ def _default_pose(spec: RobotSpec, joint_names: tuple[str, ...]) -> np.ndarray:
 
 
 @functools.cache
-def load_robot(name: str = "go1") -> RobotModel:
+def load_robot(name: str = "go1", params: RobotParams | None = None) -> RobotModel:
     """Load a robot of :data:`ROBOTS` (cached: the model is immutable and shared).
+
+    Args:
+        name: a key of :data:`ROBOTS`.
+        params: the robot's physical parameters beyond its URDF
+            (:class:`~hybrid_hac.robot_params.RobotParams`: trunk mass and centre of
+            mass, payload, joint damping, friction and armature, motor strength, IMU
+            position, foot radius), written into the model both engines load;
+            ``None``: the URDF's robot.
 
     Raises:
         RobotModelError: unknown name (the message lists the available robots), or
             example-robot-data is missing.
+        ConfigError: parameters the URDF cannot take (named).
     """
     if name not in ROBOTS:
         raise RobotModelError(
@@ -742,15 +760,23 @@ def load_robot(name: str = "go1") -> RobotModel:
     urdf_path = robots_dir() / spec.urdf
     if not urdf_path.is_file():
         raise RobotModelError(f"URDF of {name!r} not found at {urdf_path}")
-    xml = _clean_urdf(urdf_path.read_text(), spec)
-    pm = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
+    params = params or RobotParams()
     joint_names = _canonical_joint_names()
+    foot_names = tuple(f"{leg}_foot" for leg in LEG_NAMES)
+    xml = _clean_urdf(urdf_path.read_text(), spec)
+    if not params.is_nominal:
+        xml = apply_to_urdf(xml, params, joint_names, spec.trunk_link, foot_names)
+    pm = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
     missing = [n for n in joint_names if not pm.existJointName(n)]
     if missing:
         raise RobotModelError(f"URDF of {name!r} lacks joints {missing}")
     jids = [pm.getJointId(n) for n in joint_names]
     idx_q = np.array([pm.joints[j].idx_q for j in jids])
     idx_v = np.array([pm.joints[j].idx_v for j in jids])
+    if params.armature is not None:  # not a URDF quantity: set in each engine
+        armature = np.array(pm.armature)
+        armature[idx_v] = params.armature
+        pm.armature = armature
     # Pinocchio's leg order, as canonical leg indices.
     leg_first_v = [int(idx_v[3 * i]) for i in range(4)]
     pin_leg_perm = np.argsort(leg_first_v)
@@ -764,7 +790,6 @@ def load_robot(name: str = "go1") -> RobotModel:
         vel.append(float(lim.get("velocity")))
         lo.append(float(lim.get("lower")))
         hi.append(float(lim.get("upper")))
-    foot_names = tuple(f"{leg}_foot" for leg in LEG_NAMES)
     for f in foot_names:
         if not pm.existFrame(f):
             raise RobotModelError(f"URDF of {name!r} lacks foot link {f}")
@@ -773,8 +798,9 @@ def load_robot(name: str = "go1") -> RobotModel:
         if link.get("name") in foot_names:
             sph = link.find("collision/geometry/sphere")
             radii.append(float(sph.get("radius")))
-    if not np.allclose(radii, spec.foot_radius):
-        raise RobotModelError(f"foot radii {radii} differ from the table's {spec.foot_radius}")
+    foot_radius = spec.foot_radius if params.foot_radius is None else params.foot_radius
+    if not np.allclose(radii, foot_radius):
+        raise RobotModelError(f"foot radii {radii} differ from the expected {foot_radius}")
 
     return RobotModel(
         name=name,
@@ -792,10 +818,11 @@ def load_robot(name: str = "go1") -> RobotModel:
         joint_friction=np.asarray(pm.friction)[idx_v].copy(),
         total_mass=float(pin.computeTotalMass(pm)),
         trunk_height=spec.trunk_height,
-        foot_radius=spec.foot_radius,
+        foot_radius=foot_radius,
         urdf_path=urdf_path,
         urdf_xml=xml,
         pin_model=pm,
+        params=params,
         _pin_idx_q=idx_q,
         _pin_idx_v=idx_v,
         _pin_leg_perm=pin_leg_perm,

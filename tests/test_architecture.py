@@ -1,8 +1,8 @@
 """The package's layering, read from the source: every import statement (function-level
 imports included, since they are dependencies all the same) of every module.
 
-Layers, lowest first: the base (``errors`` and ``_lazy``; ``config`` and ``seeding``;
-``robot``), ``policy`` (inference), ``estimation``, then ``sim`` and ``compliance``
+Layers, lowest first: the base (``errors`` and ``_lazy``; ``config``, ``seeding`` and
+``robot_params``; ``robot``), ``policy`` (inference), ``estimation``, then ``sim`` and ``compliance``
 (peers: neither imports the other, so the deployed controller never loads the
 simulator), ``rl``, ``eval``, ``cli``. A module imports only its own part and the
 layers below, so no cycle between parts can form; the deploy path (``policy``,
@@ -26,6 +26,7 @@ LAYERS: dict[str, int] = {
     "_lazy": 0,
     "config": 1,
     "seeding": 1,
+    "robot_params": 1,
     "robot": 2,
     "policy": 3,
     "estimation": 4,

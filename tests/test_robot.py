@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from hybrid_hac.errors import InputError, RobotModelError
+from hybrid_hac.errors import ConfigError, InputError, RobotModelError
 from hybrid_hac.robot import (
     LEG_NAMES,
     available_robots,
@@ -16,6 +16,7 @@ from hybrid_hac.robot import (
     quat_wxyz_to_xyzw,
     quat_xyzw_to_wxyz,
 )
+from hybrid_hac.robot_params import RobotParams
 
 ROBOT_NAMES = ["go1", "a1"]
 N_STATES = 50
@@ -61,6 +62,91 @@ def test_joint_order_canonical(robot):
 
 def test_pinocchio_vs_mujoco_dynamics(robot):
     """Mass, M, C v + g, foot positions and Jacobians agree on random states."""
+    _check_pinocchio_vs_mujoco(robot)
+
+
+OTHER_GO1 = RobotParams(
+    trunk_mass_offset=-0.36,
+    trunk_com_offset=(0.01, -0.005, 0.008),
+    payload_mass=1.2,
+    payload_position=(0.12, 0.03, 0.06),
+    joint_damping=tuple(np.linspace(1.0, 2.0, 12)),
+    joint_friction=tuple(np.linspace(0.1, 0.4, 12)),
+    armature=tuple(np.linspace(0.005, 0.015, 12)),
+    motor_strength=0.9,
+    imu_position=(-0.02, -0.05, 0.01),
+    foot_radius=0.025,
+)
+"""A Go1 other than the URDF's in every parameter RobotParams holds."""
+
+
+def test_robot_params_reach_both_engines_alike():
+    """With every parameter changed, the two engines still agree (mass, M with the
+    armature, bias, feet), and each parameter is where it belongs: the trunk's mass and
+    centre of mass worked by hand (payload: the combined point), the damping,
+    friction and armature in both models, the IMU and the feet's radius."""
+    p = OTHER_GO1
+    robot = load_robot("go1", p)
+    nominal = load_robot("go1")
+    _check_pinocchio_vs_mujoco(robot)
+    assert robot.total_mass == pytest.approx(nominal.total_mass - 0.36 + 1.2, abs=1e-9)
+    pm, pm0 = robot.pin_model, nominal.pin_model
+    trunk = pm.getJointId("root_joint") if pm.existJointName("root_joint") else 1
+    i0, i1 = pm0.inertias[trunk], pm.inertias[trunk]
+    # Pinocchio's trunk body is the URDF's trunk link and the links fixed to it: move
+    # the trunk link's own mass (m_t at c_t in the URDF) and add the payload.
+    import xml.etree.ElementTree as ET
+
+    links = {k.get("name"): k for k in ET.fromstring(nominal.urdf_xml).findall("link")}
+    m_t = float(links["trunk"].find("inertial/mass").get("value"))
+    c_t = np.array([float(v) for v in links["trunk"].find("inertial/origin").get("xyz").split()])
+    m_imu = float(links["imu_link"].find("inertial/mass").get("value"))  # moves with the IMU
+    moment = (
+        i0.mass * i0.lever
+        - m_t * c_t
+        + (m_t - 0.36) * (c_t + np.array(p.trunk_com_offset))
+        + 1.2 * np.array(p.payload_position)
+        + m_imu * (np.array(p.imu_position) - nominal.imu_position)
+    )
+    assert i1.mass == pytest.approx(i0.mass - 0.36 + 1.2, abs=1e-9)
+    np.testing.assert_allclose(i1.lever, moment / i1.mass, atol=1e-9)
+    np.testing.assert_allclose(robot.joint_damping, p.joint_damping)
+    np.testing.assert_allclose(robot.joint_friction, p.joint_friction)
+    np.testing.assert_allclose(np.asarray(pm.armature)[robot.pin_joint_v_index], p.armature)
+    m = robot.mujoco_model()
+    dofs = robot.mujoco_layout.qvel_joints
+    np.testing.assert_allclose(m.dof_damping[dofs], p.joint_damping)
+    np.testing.assert_allclose(m.dof_frictionloss[dofs], p.joint_friction)
+    np.testing.assert_allclose(m.dof_armature[dofs], p.armature)
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], 0.9 * robot.kp)
+    np.testing.assert_allclose(robot.imu_position, p.imu_position)
+    feet = [m.geom(f"{f}_sphere").id for f in robot.foot_names]
+    np.testing.assert_allclose(m.geom_size[feet, 0], 0.025)
+    assert load_robot("go1", RobotParams()) is not robot
+    assert load_robot("go1", RobotParams()).urdf_xml == nominal.urdf_xml
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"joint_damping": [1.0] * 11}, "joint_damping"),
+        ({"armature": [-0.01] * 12}, "armature"),
+        ({"motor_strength": 0.0}, "motor_strength"),
+        ({"imu_position": (0, float("nan"), 0)}, "imu_position"),
+        ({"foot_radius": -1.0}, "foot_radius"),
+    ],
+)
+def test_robot_params_errors_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=f"RobotParams.{field}"):
+        RobotParams(**kwargs)
+    with pytest.raises(ConfigError, match="trunk_mass_offset"):
+        load_robot("go1", RobotParams(trunk_mass_offset=-100.0))
+    assert RobotParams.from_dict(OTHER_GO1.to_dict()) == OTHER_GO1
+    with pytest.raises(ConfigError, match="unknown fields"):
+        RobotParams.from_dict({"dampin": 1})
+
+
+def _check_pinocchio_vs_mujoco(robot):
     m = robot.mujoco_model(floor="none")
     d = mujoco.MjData(m)
     layout = robot.mujoco_layout

@@ -79,6 +79,9 @@ class MujocoDriver:
             project's names, :meth:`MujocoNames.of`).
         substeps: physics steps per control period (4: a 200 Hz sensor stream under a
             50 Hz controller with ``ControllerConfig(observer_substeps=4)``).
+        motor_strength: the torque the model's motors deliver per torque the
+            controller's gains ask for (default: ``robot.params.motor_strength``):
+            :meth:`apply` scales the gains by it.
 
     Attributes:
         model, data: the MuJoCo model and its state.
@@ -97,6 +100,7 @@ class MujocoDriver:
         names: MujocoNames | None = None,
         substeps: int = 4,
         record: bool = False,
+        motor_strength: float | None = None,
     ):
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ConfigError(f"MujocoDriver.substeps: expected an int >= 1, got {substeps!r}")
@@ -106,6 +110,10 @@ class MujocoDriver:
         self.names = names or MujocoNames.of(robot)
         self.substeps = substeps
         self.record = record
+        s = robot.params.motor_strength if motor_strength is None else float(motor_strength)
+        if not s > 0:
+            raise ConfigError(f"MujocoDriver.motor_strength: expected > 0, got {s!r}")
+        self.motor_strength = s
         self.log: list[ProprioSample] = []
         self._resolve()
         # A model edited after compiling (a moved or tilted IMU site, other masses):
@@ -239,8 +247,8 @@ class MujocoDriver:
         position targets ``output.joint_targets`` with gains ``output.kp`` /
         ``output.kd`` (all (12,), canonical order)."""
         m, a = self.model, self.actuators
-        kp = np.asarray(output.kp, dtype=np.float64)
-        kd = np.asarray(output.kd, dtype=np.float64)
+        kp = np.asarray(output.kp, dtype=np.float64) * self.motor_strength
+        kd = np.asarray(output.kd, dtype=np.float64) * self.motor_strength
         m.actuator_gainprm[a, 0] = kp
         m.actuator_biasprm[a, 1] = -kp
         m.actuator_biasprm[a, 2] = -kd
