@@ -2,9 +2,9 @@
 imports included, since they are dependencies all the same) of every module.
 
 Layers, lowest first: the base (``errors`` and ``_lazy``; ``config``, ``seeding`` and
-``robot_params``; ``robot``), ``policy`` (inference), ``estimation``, then ``sim`` and ``compliance``
-(peers: neither imports the other, so the deployed controller never loads the
-simulator), ``rl``, ``eval``, ``cli``. A module imports only its own part and the
+``robot_params``; ``robot``), ``policy`` (inference), ``estimation``, then ``sim`` and
+``compliance`` (peers: neither imports the other, so the deployed controller never
+loads the simulator), ``rl``, ``eval``, ``cli``. A module imports only its own part and the
 layers below, so no cycle between parts can form; the deploy path (``policy``,
 ``estimation``, ``compliance``) never imports tqdm or TensorBoard.
 """
