@@ -477,10 +477,10 @@ def _law(h: HighLevelSpec):
 def _load_low(scenario: Scenario, low: str | Path | None, policy):
     if policy is not None:
         return policy
-    from hybrid_hac.rl.train import load_low_level_policy
+    from hybrid_hac.policy.checkpoint import load_low_level
 
     path = resolve_checkpoint(low or scenario.low_checkpoint, DEFAULT_LOW, "low-level")
-    pol, _, _ = load_low_level_policy(path)
+    pol, _, _ = load_low_level(path)
     return pol
 
 
@@ -526,32 +526,16 @@ def _make_hac(scenario, low, high, policy):
 
 
 def _make_hybrid(scenario, low, high, policy):
-    try:
-        from hybrid_hac.compliance.controller import (
-            ControllerConfig,
-            HybridController,
-            align_with_high_level,
-        )
-    except ImportError as exc:
-        raise ConfigError(
-            "controller 'hac-hybrid' needs hybrid_hac.compliance.controller.HybridController, "
-            f"which cannot be imported: {exc}"
-        ) from exc
-    from hybrid_hac.compliance.residual_policy import load_high_level_policy
-    from hybrid_hac.robot import load_robot
+    """One :class:`~hybrid_hac.compliance.HybridController` per robot, loaded as a user
+    loads it (:meth:`~hybrid_hac.compliance.HybridController.from_pretrained`: the
+    checkpoints' deploy facts and robot, the law the high level was trained against);
+    ``policy`` (an untrained low level, for smoke tests) is used as it is."""
+    from hybrid_hac.compliance.controller import ControllerConfig, HybridController
 
-    low_policy = _load_low(scenario, low, policy)
-    high_policy, conditioned, meta = None, False, None
     ref = high or scenario.high_checkpoint
-    if ref is not None:  # an explicit high level must exist; the default may be absent
-        high_policy, meta = load_high_level_policy(
-            resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
-        )
-        conditioned = bool(meta.get("impedance_conditioned", False))
-    elif (ASSETS_DIR / f"{DEFAULT_HIGH}.pt").is_file():
-        high_policy, meta = load_high_level_policy(ASSETS_DIR / f"{DEFAULT_HIGH}.pt")
-        conditioned = bool(meta.get("impedance_conditioned", False))
-    else:
+    if ref is None and (ASSETS_DIR / f"{DEFAULT_HIGH}.pt").is_file():
+        ref = DEFAULT_HIGH  # an explicit high level must exist; the default may be absent
+    if ref is None:
         log.info("hac-hybrid: no high-level checkpoint; the best mode is ANALYTIC")
     h = scenario.high_level
     # The simulator gives every physics sample: the observer takes all of them.
@@ -563,19 +547,49 @@ def _make_hybrid(scenario, low, high, policy):
         observer_substeps=scenario_env_config(scenario).decimation,
         apply_residual=h.feed_back,
     )
-    if high_policy is not None:
-        # The fallback is the law the policy was trained against (the scenario's
-        # high_level settings are hac-analytic's and a conditioned policy's inputs).
-        from hybrid_hac.compliance.residual_policy import warn_if_trained_on_another_low_level
+    compliance = "hybrid" if ref is not None else "analytic"
+    if policy is None:
+        low_path = resolve_checkpoint(low or scenario.low_checkpoint, DEFAULT_LOW, "low-level")
+        high_path = None if ref is None else resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
+        # The scenario's high_level settings are hac-analytic's and a conditioned
+        # policy's inputs; with a high level the fallback is the law it was trained
+        # against (from_pretrained replaces them; not a user's choice: no warning).
+        with _quiet("hybrid_hac.compliance.controller"):
+            template = HybridController.from_pretrained(
+                low_path, high_path, cfg, compliance=compliance
+            )
+    else:
+        from hybrid_hac.compliance.residual_policy import load_high_level_policy
+        from hybrid_hac.robot import load_robot
 
-        cfg = align_with_high_level(cfg, meta, warn=False)
-        warn_if_trained_on_another_low_level(meta, low_policy)
-    robot = load_robot("go1")
+        high_policy, conditioned = None, False
+        if ref is not None:
+            high_policy, meta = load_high_level_policy(
+                resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
+            )
+            conditioned = bool(meta.get("impedance_conditioned", False))
+        template = HybridController(load_robot("go1"), policy, high_policy, cfg, conditioned)
 
     def factory():
-        return HybridController(robot, low_policy, high_policy, cfg, conditioned)
+        t = template
+        return HybridController(t.robot, t.low, t.high, t.config, t.conditioned, t.deploy)
 
     return HacHybridController(factory)
+
+
+class _quiet:
+    """Lower ``logger``'s warnings to nothing for the block (a replaced setting that
+    the evaluation, not a user, chose)."""
+
+    def __init__(self, logger: str):
+        self._logger = logging.getLogger(logger)
+
+    def __enter__(self):
+        self._level = self._logger.level
+        self._logger.setLevel(logging.ERROR)
+
+    def __exit__(self, *exc):
+        self._logger.setLevel(self._level)
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {
