@@ -44,11 +44,7 @@ from hybrid_hac.compliance.supervisor import (
     implausible_values,
 )
 from hybrid_hac.errors import CheckpointError, InputError
-from hybrid_hac.estimation.external_force_observer import (
-    OBSERVER_GAIN,
-    OBSERVER_MU,
-    ExternalForceObserver,
-)
+from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, ObserverConfig
 from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
 from hybrid_hac.policy.checkpoint import PAPER_DEPLOY, DeployInfo, resolve_checkpoint
@@ -92,7 +88,9 @@ class ControllerConfig:
             tighter than the policy's 3 m/s output box (with 3 m/s the supervised
             hybrid kept 28 of 32 robots under the cable-pulley's 44 N pull instead of
             32).
-        observer_gain: momentum-observer gain [1/s] (the observer's default).
+        observer: the model-based observer's settings
+            (:class:`~hybrid_hac.estimation.external_force_observer.ObserverConfig`;
+            the controller runs it non-strict: a bad sample makes it unhealthy).
         observer_substeps: sensor samples the observer gets per control period: the
             one :meth:`HybridController.step` takes plus ``observer_substeps - 1``
             earlier ones passed as ``intermediate`` (a driver with a 200 Hz state
@@ -101,8 +99,6 @@ class ControllerConfig:
             by ``observer_substeps``; at 50 Hz
             alone it misses what happens within a 20 ms interval (on a trotting Go1
             in MuJoCo: 7-13 N RMS at 50 Hz against 1.3-1.5 N at 200 Hz).
-        friction_coefficient: ground friction of the observer's contact QP (the
-            observer's default).
         safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
         safe_kd: joint damping in SAFE mode [N m s/rad].
         inference: how the policies run at batch 1: ``"onnx"`` (ONNX Runtime, one
@@ -130,9 +126,8 @@ class ControllerConfig:
     form: Literal["paper", "continuous"] = "paper"
     threshold_on: Literal["xy", "xyz"] = "xy"
     max_correction: float | None = 1.5
-    observer_gain: float = OBSERVER_GAIN
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
     observer_substeps: int = 1
-    friction_coefficient: float = OBSERVER_MU
     safe_kp: float = 10.0
     safe_kd: float = 2.0
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
@@ -276,11 +271,7 @@ class HybridController:
         if cfg.observer_substeps < 1:
             raise InputError(f"observer_substeps: expected >= 1, got {cfg.observer_substeps}")
         self.observer = ExternalForceObserver(
-            robot,
-            dt=self.dt / cfg.observer_substeps,
-            gain=cfg.observer_gain,
-            mu=cfg.friction_coefficient,
-            strict=False,
+            robot, self.dt / cfg.observer_substeps, cfg.observer, strict=False
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)

@@ -49,8 +49,10 @@ observer starts at ``r = 0`` while the feet already carry the weight), on bad in
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -68,6 +70,7 @@ __all__ = [
     "OBSERVER_MU",
     "AttitudeFilter",
     "ExternalForceObserver",
+    "ObserverConfig",
 ]
 
 logger = logging.getLogger(__name__)
@@ -133,13 +136,15 @@ class AttitudeFilter:
 _NO_LEG_AT_LIMIT = (False, False, False, False)
 
 
-class ExternalForceObserver:
-    """Model-based estimate of the external force on the trunk (an :class:`Estimator`).
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Settings of the :class:`ExternalForceObserver` (one place for their defaults).
 
-    Args:
-        robot: the robot description.
-        dt: nominal sample period [s] (0.005 at the 200 Hz physics rate, 0.02 at the
-            50 Hz policy rate). The same settings give the same response at any rate.
+    ``ExternalForceObserver(robot, dt, config)`` takes one, and keyword overrides of
+    its fields (``ExternalForceObserver(robot, dt, gain=20.0)``); an unknown name is a
+    :class:`ConfigError` naming it.
+
+    Attributes:
         gain: momentum-observer gain [1/s] (time constant ``1 / gain``; any value > 0).
         mu: upper bound of the ground friction coefficient of the contact QP (a value
             below the real friction biases the estimate when a foot slides).
@@ -212,35 +217,84 @@ class ExternalForceObserver:
             follower turns a 0.1 m/s KF error into ``m 0.1 / tau`` N at most.
     """
 
+    gain: float = OBSERVER_GAIN
+    mu: float = OBSERVER_MU
+    strict: bool = True
+    friction_model: bool = True
+    friction_eps: float = 0.05
+    force_filter_tau: float = 0.02
+    contact_force_on: float = 6.0
+    contact_force_off: float = 2.0
+    confidence_force: float | None = None
+    settle_time: float | None = None
+    max_force: float | None = None
+    trunk_wrench: str = "force"
+    kf_options: dict | None = None
+    quat_tol: float = 1e-3
+    attitude_tau: float = 0.5
+    max_gap: float = 0.1
+    joint_limit_margin: float = 0.01
+    momentum_velocity_tau: float = 1.0
+    split: str = "interval"
+    contact_filter_tau: float | None = 0.005
+    quadrature: str = "auto"
+    hold_period: float = 0.005
+    limit_hold_time: float = 0.3
+    engine: str = "auto"
+
+
+class ExternalForceObserver:
+    """Model-based estimate of the external force on the trunk (an :class:`Estimator`).
+
+    Args:
+        robot: the robot description.
+        dt: nominal sample period [s] (0.005 at the 200 Hz physics rate, 0.02 at the
+            50 Hz policy rate). The same settings give the same response at any rate.
+        config: the observer's settings (:class:`ObserverConfig`; default its
+            defaults).
+        **overrides: fields of :class:`ObserverConfig` to set (``gain=20.0``).
+    """
+
     def __init__(
         self,
         robot: RobotModel,
         dt: float,
-        gain: float = OBSERVER_GAIN,
-        mu: float = OBSERVER_MU,
-        strict: bool = True,
-        friction_model: bool = True,
-        friction_eps: float = 0.05,
-        force_filter_tau: float = 0.02,
-        contact_force_on: float = 6.0,
-        contact_force_off: float = 2.0,
-        confidence_force: float | None = None,
-        settle_time: float | None = None,
-        max_force: float | None = None,
-        trunk_wrench: str = "force",
-        kf_options: dict | None = None,
-        quat_tol: float = 1e-3,
-        attitude_tau: float = 0.5,
-        max_gap: float = 0.1,
-        joint_limit_margin: float = 0.01,
-        momentum_velocity_tau: float = 1.0,
-        split: str = "interval",
-        contact_filter_tau: float | None = 0.005,
-        quadrature: str = "auto",
-        hold_period: float = 0.005,
-        limit_hold_time: float = 0.3,
-        engine: str = "auto",
+        config: ObserverConfig | None = None,
+        **overrides,
     ) -> None:
+        unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(ObserverConfig)})
+        if unknown:
+            raise ConfigError(
+                f"ExternalForceObserver: unknown settings {unknown}; ObserverConfig has "
+                f"{[f.name for f in dataclasses.fields(ObserverConfig)]}"
+            )
+        cfg = dataclasses.replace(config or ObserverConfig(), **overrides)
+        self.config = cfg
+        """The :class:`ObserverConfig` this observer runs with."""
+        gain = cfg.gain
+        mu = cfg.mu
+        strict = cfg.strict
+        friction_model = cfg.friction_model
+        friction_eps = cfg.friction_eps
+        force_filter_tau = cfg.force_filter_tau
+        contact_force_on = cfg.contact_force_on
+        contact_force_off = cfg.contact_force_off
+        confidence_force = cfg.confidence_force
+        settle_time = cfg.settle_time
+        max_force = cfg.max_force
+        trunk_wrench = cfg.trunk_wrench
+        kf_options = cfg.kf_options
+        quat_tol = cfg.quat_tol
+        attitude_tau = cfg.attitude_tau
+        max_gap = cfg.max_gap
+        joint_limit_margin = cfg.joint_limit_margin
+        momentum_velocity_tau = cfg.momentum_velocity_tau
+        split = cfg.split
+        contact_filter_tau = cfg.contact_filter_tau
+        quadrature = cfg.quadrature
+        hold_period = cfg.hold_period
+        limit_hold_time = cfg.limit_hold_time
+        engine = cfg.engine
         if not dt > 0:
             raise ConfigError(f"dt: expected a positive sample period [s]; got {dt!r}")
         if not contact_force_on > contact_force_off >= 0:

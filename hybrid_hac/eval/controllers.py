@@ -150,22 +150,24 @@ class ObserverBank:
     physics sample of ``env.proprio()`` (200 Hz).
 
     Args:
-        options: keyword arguments of ``ExternalForceObserver``.
+        config: the observers' settings (an ``ObserverConfig``; default its defaults,
+            run non-strict: a bad sample makes an estimate unhealthy).
         use_contact_flags: give the observers the simulator's foot-contact flags (a
             robot with foot sensors) instead of their own contact detection.
     """
 
-    def __init__(self, options: dict | None = None, use_contact_flags: bool = False):
-        self.options = dict(options or {})
+    def __init__(self, config=None, use_contact_flags: bool = False):
+        from hybrid_hac.estimation import ObserverConfig
+
+        self.config = config if config is not None else ObserverConfig(strict=False)
         self.use_contact_flags = bool(use_contact_flags)
         self.observers: list = []
 
     def reset(self, env) -> None:
         from hybrid_hac.estimation import ExternalForceObserver
 
-        opts = {"strict": False, **self.options}
         self.observers = [
-            ExternalForceObserver(env.robot, dt=env.cfg.physics_dt, **opts)
+            ExternalForceObserver(env.robot, env.cfg.physics_dt, self.config)
             for _ in range(env.num_envs)
         ]
 
@@ -224,7 +226,8 @@ class HacAnalyticController(_LowPolicyHistory):
         policy: the low-level ``HacActorCritic``.
         law: the admittance law.
         feed_back: apply the correction (True) or only record it.
-        observer_options: keyword arguments of ``ExternalForceObserver``.
+        observer: the observer's settings (an ``ObserverConfig``; default: its
+            defaults, non-strict).
         use_contact_flags: give the observer the simulator's foot-contact flags (a
             robot with foot sensors) instead of its own contact detection.
         name: registry name.
@@ -237,14 +240,14 @@ class HacAnalyticController(_LowPolicyHistory):
         policy,
         law,
         feed_back: bool = True,
-        observer_options: dict | None = None,
+        observer=None,
         use_contact_flags: bool = False,
         name: str = "hac-analytic",
     ):
         self.policy = policy.eval()
         self.law = law
         self.feed_back = bool(feed_back)
-        self.observers = ObserverBank(observer_options, use_contact_flags)
+        self.observers = ObserverBank(observer, use_contact_flags)
         self.name = name
 
     def reset(self, env) -> None:

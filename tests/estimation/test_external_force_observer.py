@@ -406,3 +406,18 @@ def test_walking_robot_load_does_not_leak_into_the_trunk_force():
     assert bias_end[0] < -1.0, bias_end  # the leak this test guards against
     assert abs(bias_start[0]) < 0.5 * abs(bias_end[0]), (bias_start, bias_end)
     assert abs(bias_start[1]) < 1.0, bias_start
+
+
+def test_observer_settings_are_one_config_with_overrides(robot):
+    """ObserverConfig holds every setting and its default; keyword overrides set its
+    fields; a misspelled setting is an error naming the known ones."""
+    from hybrid_hac.errors import ConfigError
+    from hybrid_hac.estimation import ObserverConfig
+
+    obs = ExternalForceObserver(robot, dt=0.005)
+    assert obs.config == ObserverConfig()
+    tuned = ExternalForceObserver(robot, 0.005, ObserverConfig(gain=20.0), mu=0.5)
+    assert tuned.config.gain == 20.0 and tuned.config.mu == 0.5
+    assert tuned.gain == pytest.approx(20.0)
+    with pytest.raises(ConfigError, match="unknown settings \\['gian'\\]"):
+        ExternalForceObserver(robot, 0.005, gian=20.0)
