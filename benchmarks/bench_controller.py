@@ -113,6 +113,8 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
+    print(f"controller_step_median_ms={med:.3f}")
+    print(f"controller_step_p99_ms={p99:.3f}")
 
 
 if __name__ == "__main__":

@@ -285,6 +285,9 @@ def main() -> None:
     with open(args.out, "w") as fh:
         json.dump({"meta": meta, "results": results}, fh, indent=2)
     print(f"wrote {args.out}")
+    first = args.engines[0]  # the default engine's median over every profile and rate
+    medians = [r["timing"][first]["update_median_us"] for r in results]
+    print(f"observer_update_median_us={float(np.median(medians)):.1f}")
 
 
 if __name__ == "__main__":

@@ -100,6 +100,9 @@ def main() -> None:
         Path(args.json).write_text(json.dumps(res, indent=2))
     env.close()
     print(f"train_samples_per_s={res['train_samples_per_s']:.0f}")
+    print(f"env_only_samples_per_s={res['env_only_samples_per_s']:.0f}")
+    ratio = res["train_samples_per_s"] / res["env_only_samples_per_s"]
+    print(f"train_vs_env_only_ratio={ratio:.3f}")
 
 
 if __name__ == "__main__":
