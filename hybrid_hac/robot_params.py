@@ -118,6 +118,12 @@ def _xyz(text: str | None) -> np.ndarray:
     return np.array([float(v) for v in (text or "0 0 0").split()])
 
 
+def _child(element: ET.Element, tag: str) -> ET.Element:
+    """``element``'s ``<tag>`` child, added when it has none."""
+    found = element.find(tag)
+    return found if found is not None else ET.SubElement(element, tag)
+
+
 def _fmt(v) -> str:
     return " ".join(f"{x:.10g}" for x in np.ravel(v))
 
@@ -177,9 +183,7 @@ def apply_to_urdf(
         inertia = inertia + shift(m1, c1 - c) + shift(mp, r - c)
         m1, c1 = m1 + mp, c
     mass_el.set("value", f"{m1:.10g}")
-    if origin is None:
-        origin = ET.SubElement(inertial, "origin")
-    origin.set("xyz", _fmt(c1))
+    _child(inertial, "origin").set("xyz", _fmt(c1))
     for k, v in zip(keys, inertia, strict=True):
         inertia_el.set(k, f"{v:.10g}")
     for attr, values in (("damping", p.joint_damping), ("friction", p.joint_friction)):
@@ -189,18 +193,12 @@ def apply_to_urdf(
             j = joints.get(name)
             if j is None:
                 raise ConfigError(f"RobotParams.joint_{attr}: the URDF has no joint {name!r}")
-            dyn = j.find("dynamics")
-            if dyn is None:
-                dyn = ET.SubElement(j, "dynamics")
-            dyn.set(attr, f"{v:.10g}")
+            _child(j, "dynamics").set(attr, f"{v:.10g}")
     if p.imu_position is not None:
         j = joints.get(imu_joint)
         if j is None:
             raise ConfigError(f"RobotParams.imu_position: the URDF has no joint {imu_joint!r}")
-        o = j.find("origin")
-        if o is None:
-            o = ET.SubElement(j, "origin")
-        o.set("xyz", _fmt(p.imu_position))
+        _child(j, "origin").set("xyz", _fmt(p.imu_position))
     if p.foot_radius is not None:
         for f in foot_links:
             sphere = links[f].find("collision/geometry/sphere") if f in links else None
