@@ -104,6 +104,23 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from hybrid_hac.estimation.calibration import calibrate, load_log
+    from hybrid_hac.robot import load_robot
+
+    cal = calibrate(load_log(args.log), load_robot(args.robot), min_duration=args.min_duration)
+    path = cal.save(args.out)  # only after a successful fit: a bad log writes nothing
+    sys.stdout.write(
+        f"{path}: {cal.duration:.1f} s of log; residual RMS per joint "
+        f"{min(cal.residual_rms_before):.2f}-{max(cal.residual_rms_before):.2f} N m with the "
+        f"URDF's joints, {min(cal.residual_rms_after):.2f}-{max(cal.residual_rms_after):.2f} "
+        "N m calibrated\n"
+    )
+    for line in cal.unidentified:
+        sys.stdout.write(f"not identified: {line}\n")
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from hybrid_hac.policy.checkpoint import load_low_level
     from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
@@ -242,6 +259,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/high", help="output folder")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_train_high)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="identify joint damping, friction and armature from a sample log (.npz)",
+    )
+    p.add_argument("log", help="sample log (MujocoDriver.save_log, calibration.save_log)")
+    p.add_argument("-o", "--out", required=True, help="calibration JSON to write")
+    p.add_argument("--robot", default="go1", help="robot model (go1, a1)")
+    p.add_argument("--min-duration", type=float, default=10.0, help="shortest log [s]")
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("export", help="export policies to ONNX and TorchScript (+ JSON layout)")
     p.add_argument("--low", default="go1_low", help="low-level checkpoint (path or shipped name)")

@@ -291,6 +291,7 @@ class HybridController:
         config: ControllerConfig | None = None,
         robot: str | None = None,
         compliance: Literal["auto", "hybrid", "analytic", "none"] = "auto",
+        calibration=None,
     ) -> HybridController:
         """Load checkpoints by shipped name (``hybrid_hac/assets/<name>.pt``) or path.
 
@@ -300,6 +301,10 @@ class HybridController:
         estimators run and are reported, the command is never corrected), or
         ``"auto"``: hybrid with a high level, analytic without (logged). It sets
         ``config.supervisor.max_mode``.
+
+        ``calibration``: a :class:`~hybrid_hac.estimation.calibration.Calibration` or
+        the path of its JSON file (``hybrid-hac calibrate``): the observer's model is
+        the robot with the identified parameters (the policies are unchanged).
 
         The control period, action scale and clip, clock and command ranges are the
         low-level checkpoint's (:class:`~hybrid_hac.policy.checkpoint.DeployInfo`);
@@ -342,7 +347,14 @@ class HybridController:
             conditioned = bool(meta.get("impedance_conditioned", False))
             warn_if_trained_on_another_low_level(meta, low_policy)
             config = align_with_high_level(config, meta, asked)
-        robot_model = load_robot(robot or deploy.robot)
+        params = None
+        if calibration is not None:
+            from hybrid_hac.estimation.calibration import Calibration
+
+            if not isinstance(calibration, Calibration):
+                calibration = Calibration.load(calibration)
+            params = calibration.params
+        robot_model = load_robot(robot or deploy.robot, params)
         return cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
 
     def set_impedance(self, alpha: float, beta: float, form: str | None = None) -> None:

@@ -27,6 +27,7 @@ step_and_sample`'s (tested).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -235,6 +236,13 @@ class MujocoDriver:
         if self.record:
             self.log.append(sample)
         return sample
+
+    def save_log(self, path) -> Path:
+        """Write :attr:`log` (``record=True``) as a sample log
+        (:func:`hybrid_hac.estimation.calibration.save_log`)."""
+        from hybrid_hac.estimation.calibration import save_log
+
+        return save_log(self.log, path)
 
     def period(self) -> list[ProprioSample]:
         """The ``substeps`` samples of one control period, oldest first (the last is

@@ -1,0 +1,123 @@
+"""Calibration: a simulated Go1 with known joint damping, friction and armature walks
+for 15 s; the parameters come back from its log, and the observer given them stops
+reading phantom forces. Bad logs are refused, naming what is wrong, and write nothing."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from hybrid_hac.cli import main
+from hybrid_hac.compliance import ControllerConfig, HybridController
+from hybrid_hac.errors import InputError
+from hybrid_hac.estimation.calibration import Calibration, calibrate, load_log
+from hybrid_hac.robot import load_robot
+from hybrid_hac.robot_params import RobotParams
+from hybrid_hac.sim.driver import MujocoDriver
+
+TRUTH = RobotParams(
+    joint_damping=tuple(np.linspace(1.0, 2.0, 12)),
+    joint_friction=(0.3,) * 12,
+    armature=tuple(np.linspace(0.005, 0.015, 12)),
+)
+"""The plant: a Go1 whose joints are not the URDF's (0.01 N m s/rad, 0.2 N m, none)."""
+
+
+def _command(t):  # forward, sideways and turning, so that every joint swings both ways
+    return [0.3 + 0.4 * np.sin(0.5 * t), 0.2 * np.sin(0.3 * t), 0.3 * np.sin(0.7 * t)]
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """15 s of the shipped low level walking the plant (200 Hz log), and the loaded
+    controller (compliance off: nothing corrects the command)."""
+    cfg = ControllerConfig(observer_substeps=4, inference="eager")
+    ctrl = HybridController.from_pretrained("go1_low", config=cfg, compliance="none")
+    drv = MujocoDriver(load_robot("go1", TRUTH), substeps=4, record=True)
+    drv.run(ctrl, _command, duration=15.0)
+    assert drv.data.qpos[2] > 0.2  # it walked the whole log
+    return ctrl, drv
+
+
+def test_calibration_recovers_the_plants_joints_within_tolerance(walk):
+    """Damping within 10 % and armature within 25 % of the truth on every joint;
+    Coulomb friction within 0.25 N m (MuJoCo's friction loss is a constraint, not the
+    fit's smooth sign, so it is the least precise); each joint's residual falls tenfold;
+    under
+    5 s of CPU."""
+    _, drv = walk
+    t0 = time.process_time()
+    cal = calibrate(drv.log, load_robot("go1"))
+    assert time.process_time() - t0 < 5.0
+    p = cal.params
+    np.testing.assert_allclose(p.joint_damping, TRUTH.joint_damping, rtol=0.10)
+    np.testing.assert_allclose(p.armature, TRUTH.armature, rtol=0.25)
+    np.testing.assert_allclose(p.joint_friction, TRUTH.joint_friction, atol=0.25)
+    assert (np.array(cal.residual_rms_after) < 0.1 * np.array(cal.residual_rms_before)).all()
+    assert min(cal.swing_samples) >= 100 and cal.duration == pytest.approx(15.0, abs=0.01)
+    assert any("trunk_mass_offset" in u for u in cal.unidentified)
+
+
+def test_the_calibrated_observer_reads_no_phantom_force(walk):
+    """The same plant walking at 1 m/s with nobody pushing: the observer with the
+    URDF's joints reads > 10 N of horizontal force, with the calibrated ones < 3 N
+    (from_pretrained(calibration=...) with the saved file)."""
+    ctrl, drv = walk
+    cal = calibrate(drv.log, load_robot("go1"))
+    path = cal.save(drv_path := _tmp_json())
+    assert Calibration.load(drv_path) == cal
+    phantom = {}
+    for name, calib in (("urdf", None), ("calibrated", path)):
+        c = HybridController.from_pretrained(
+            "go1_low", config=ctrl.config, compliance="none", calibration=calib
+        )
+        outs = MujocoDriver(load_robot("go1", TRUTH), substeps=4).run(c, [1.0, 0, 0], 4.0)
+        f = np.array([o.observer.force_body[:2] for o in outs[100:]])
+        phantom[name] = float(np.sqrt(np.mean(np.sum(f**2, axis=1))))
+    assert phantom["urdf"] > 10.0 and phantom["calibrated"] < 3.0, phantom
+
+
+def _tmp_json():
+    import tempfile
+    from pathlib import Path
+
+    return Path(tempfile.mkdtemp()) / "calibration.json"
+
+
+def test_bad_logs_are_refused_naming_the_problem(walk):
+    _, drv = walk
+    robot = load_robot("go1")
+    log = drv.log
+    with pytest.raises(InputError, match=r"covers 2\.00 s; expected at least 10 s"):
+        calibrate(log[:401], robot)
+    nan = list(log)
+    nan[500] = dataclasses.replace(nan[500], joint_vel=np.full(12, np.nan))
+    with pytest.raises(InputError, match="sample 500 is not usable: joint_vel: holds NaN"):
+        calibrate(nan, robot)
+    back = list(log)
+    back[700] = dataclasses.replace(back[700], timestamp=0.0)
+    with pytest.raises(InputError, match="time does not advance at sample 700"):
+        calibrate(back, robot)
+    fallen = list(log)
+    fallen[900] = dataclasses.replace(fallen[900], quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]))
+    with pytest.raises(InputError, match="it fell"):
+        calibrate(fallen, robot)
+
+
+def test_the_command_line_writes_a_calibration_and_nothing_for_a_bad_log(walk, tmp_path):
+    _, drv = walk
+    log = drv.save_log(tmp_path / "walk.npz")
+    assert len(load_log(log)) == len(drv.log)
+    out = tmp_path / "calib.json"
+    assert main(["calibrate", str(log), "-o", str(out)]) == 0
+    assert Calibration.load(out).params.joint_damping is not None
+    short = tmp_path / "short.npz"
+    from hybrid_hac.estimation.calibration import save_log
+
+    save_log(drv.log[:100], short)
+    bad_out = tmp_path / "bad.json"
+    assert main(["calibrate", str(short), "-o", str(bad_out)]) == 2
+    assert not bad_out.exists()
