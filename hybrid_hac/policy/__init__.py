@@ -8,8 +8,9 @@
   checks) and :func:`load_low_level` with the checkpoint's :class:`DeployInfo`;
 * :mod:`.export`: ONNX and TorchScript export.
 
-The layers above it: ``eval > rl > compliance > estimation, sim > policy > robot``;
-nothing here imports the simulator, the estimators or the training code (tested).
+The layers: ``cli > eval > rl > {compliance, sim} > estimation > policy > robot``
+(``tests/test_architecture.py``); nothing here imports the simulator, the estimators
+or the training code.
 """
 
 from hybrid_hac._lazy import lazy_exports
