@@ -392,7 +392,7 @@ def test_bf16_losses_and_gradient_match_fp32():
 
 
 def test_optimizer_state_of_an_unfused_adam_loads_fused_and_records_precision():
-    """A checkpoint written by a per-tensor Adam (sessions before 5) resumes with the
+    """A checkpoint written by a per-tensor Adam (before 2026-12-13) resumes with the
     fused implementation, and the next step equals the per-tensor one's."""
     torch.manual_seed(0)
     ac = make_ac()
