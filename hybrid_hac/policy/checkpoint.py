@@ -28,6 +28,7 @@ __all__ = [
     "ASSETS_DIR",
     "DeployInfo",
     "PAPER_DEPLOY",
+    "TRAINING_STATE",
     "check_layout",
     "deploy_info",
     "load_low_level",
@@ -382,9 +383,10 @@ def load_low_level(path: str | os.PathLike):
     policy = HacActorCritic(cfg)
     policy.load_state_dict(ckpt["model"])
     policy.eval()
-    meta = {k: v for k, v in ckpt.items() if k not in _TRAINING_STATE}
+    meta = {k: v for k, v in ckpt.items() if k not in ("model", *TRAINING_STATE)}
     return policy, deploy, meta
 
 
-_TRAINING_STATE = ("model", "ppo", "storage", "env", "obs", "torch_rng")
-"""Checkpoint keys that are weights or training state, not metadata."""
+TRAINING_STATE = ("ppo", "storage", "env", "obs", "torch_rng")
+"""Checkpoint keys that only a training run needs (optimizer, rollout, simulator and
+random-generator state): what a deployable checkpoint leaves out."""

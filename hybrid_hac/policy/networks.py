@@ -48,7 +48,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import torch
@@ -82,23 +82,6 @@ ABLATIONS: dict[str, tuple[bool, bool]] = {
 }
 """Ablation name -> (use velocity head, use force head), the paper's Fig. 5 variants."""
 
-_NETWORK_FIELDS = (
-    "encoder_hidden",
-    "encoder_type",
-    "conv_embed",
-    "conv_channels",
-    "conv_kernels",
-    "conv_strides",
-    "latent_dim",
-    "head_hidden",
-    "decoder_hidden",
-    "actor_hidden",
-    "critic_hidden",
-    "activation",
-    "init_noise_std",
-    "force_scale",
-)
-"""The sizes a training configuration's ``network`` block gives :class:`ActorCriticConfig`."""
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "elu": nn.ELU,
@@ -321,6 +304,14 @@ class ActorCriticConfig:
         return self.latent_dim + 6
 
 
+def _network_fields() -> tuple[str, ...]:
+    """The fields of :class:`ActorCriticConfig` a training configuration's ``network``
+    block sets: all but the dimensions (from the layouts) and the ablation switches."""
+    derived = {"obs_dim", "critic_obs_dim", "history_len", "num_actions"}
+    derived |= {"use_velocity_head", "use_force_head"}
+    return tuple(f.name for f in fields(ActorCriticConfig) if f.name not in derived)
+
+
 def actor_critic_config(
     network: dict,
     ablation: str,
@@ -335,9 +326,10 @@ def actor_critic_config(
     configuration to network, used by training and by loading alike."""
     if ablation not in ABLATIONS:
         raise ConfigError(f"ablation: expected one of {sorted(ABLATIONS)}, got {ablation!r}")
-    unknown = sorted(set(network) - set(_NETWORK_FIELDS))
+    sizes_known = _network_fields()
+    unknown = sorted(set(network) - set(sizes_known))
     if unknown:
-        raise ConfigError(f"network: unknown fields {unknown}; expected some of {_NETWORK_FIELDS}")
+        raise ConfigError(f"network: unknown fields {unknown}; expected some of {sizes_known}")
     use_vel, use_force = ABLATIONS[ablation]
     sizes = {k: tuple(v) if isinstance(v, list) else v for k, v in network.items()}
     return ActorCriticConfig(

@@ -51,6 +51,7 @@ from tqdm import tqdm
 from hybrid_hac.config import from_dict, override, to_dict
 from hybrid_hac.errors import CheckpointError
 from hybrid_hac.policy.checkpoint import (
+    TRAINING_STATE,
     check_layout,
     code_version,
     deploy_info,
@@ -564,8 +565,7 @@ def policy_checkpoint(
     import datetime
 
     ckpt = load_checkpoint(src)
-    training_state = ("format_version", "ppo", "storage", "env", "obs", "torch_rng")
-    out = {k: v for k, v in ckpt.items() if k not in training_state}
+    out = {k: v for k, v in ckpt.items() if k not in ("format_version", *TRAINING_STATE)}
     out.setdefault("code_version", "")
     out.setdefault("metrics", {})
     if out.get("stage") == "low":

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from hybrid_hac.policy.layouts import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
-from hybrid_hac.robot import quat_multiply_wxyz
+from hybrid_hac.robot import quat_multiply_wxyz, quat_to_rotmat_wxyz
 from hybrid_hac.sim.config import DomainRandConfig
 
 __all__ = [
@@ -123,25 +123,9 @@ def sample_joint_factors(
 
 def imu_rotation(params: np.ndarray) -> np.ndarray:
     """``R_trunk_imu`` ``[N, 3, 3]`` of the drawn mounting tilt (identity without the
-    actuator columns): ``R_y(pitch) R_x(roll)``. A vector ``x_trunk`` reads
-    ``R_trunk_imu^T x_trunk`` in the IMU's frame."""
-    params = np.atleast_2d(params)
-    n = params.shape[0]
-    if params.shape[1] <= _IDX["imu_pitch"]:
-        return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
-    r, p = params[:, _IDX["imu_roll"]], params[:, _IDX["imu_pitch"]]
-    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
-    R = np.zeros((n, 3, 3))
-    # R_y(p) @ R_x(r)
-    R[:, 0, 0] = cp
-    R[:, 0, 1] = sp * sr
-    R[:, 0, 2] = sp * cr
-    R[:, 1, 1] = cr
-    R[:, 1, 2] = -sr
-    R[:, 2, 0] = -sp
-    R[:, 2, 1] = cp * sr
-    R[:, 2, 2] = cp * cr
-    return R
+    actuator columns): ``R_y(pitch) R_x(roll)``, the matrix of :func:`imu_quat_wxyz`.
+    A vector ``x_trunk`` reads ``R_trunk_imu^T x_trunk`` in the IMU's frame."""
+    return quat_to_rotmat_wxyz(imu_quat_wxyz(params))
 
 
 def imu_quat_wxyz(params: np.ndarray) -> np.ndarray:
