@@ -1,34 +1,48 @@
-"""The model-based observer on Go1 plants that differ from its model.
+"""The hybrid controller on Go1 plants that differ from its model, before and after
+calibration.
 
 Each plant is a Go1 built with other physical parameters
 (:class:`~hybrid_hac.robot_params.RobotParams`: joint damping and armature, trunk
-mass, payload, friction, IMU position, motor strength), driven in MuJoCo by the
-shipped low level alone (``compliance="none"``: the estimates are reported, nothing
-corrects the command) through :class:`~hybrid_hac.sim.driver.MujocoDriver` at 200 Hz.
-The observer runs three times on the same plant: with the URDF's model (a robot it was
-not told about), calibrated (``hybrid_hac.estimation.calibration.calibrate`` on a 15 s
-log of the plant walking with varied commands: the joints' damping, friction and
-armature), and with the plant's own parameters (the bound of what a calibration can
-reach). With no push, every newton it reads is phantom.
+mass, payload, friction, IMU position, motor strength, feet), driven in MuJoCo through
+:class:`~hybrid_hac.sim.driver.MujocoDriver` at 200 Hz by the shipped hybrid controller
+(``go1_low`` + ``go1_high_b10``, the analytic law as its fallback). Its observer's
+model is, in turn, the URDF's (``before``: a robot it was not told about), calibrated
+(``after``: :func:`hybrid_hac.estimation.calibration.calibrate` on a 15 s log of the
+plant walking with varied commands) and, for the scenarios without a push, the plant's
+own parameters (``own``: the bound a calibration can reach).
+
+Scenarios (6 s each; pushes from 2.0 to 5.5 s, world frame): standing, walking at 0.5
+and 1.0 m/s (no push: every newton read is phantom), a 25 N push at the trunk's centre
+of mass and a 20 N push 0.15 m ahead of it (a force and a 3 N m yaw torque) while
+standing and while walking at 0.5 m/s, and a 2 m/s lateral velocity kick at 2.0 s to
+either side. Reported per plant, scenario and model: the horizontal phantom force
+(RMS over 2-6 s, N), the horizontal push error (RMSE of the observer's world-frame
+estimate against the applied force from 0.3 s after the onset to the push's end, N),
+the share of control steps in each supervisor mode (after the first 2 s), survival.
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
-        [--json F]
+        [--trunk-wrench wrench|force] [--json F]
 
-Prints a table (horizontal phantom force RMS [N] after the first 2 s, vertical mean,
-survival) per plant, scenario and observer model, and a last line
-``plant_mismatch_phantom plants=N worst_nominal_model=X worst_calibrated_stand=S
-worst_calibrated=C worst_true_model=Y``.
+Prints the table and a last line ``plant_mismatch plants=N worst_phantom_stand=X
+worst_phantom_walk=Y worst_push_stand=Z worst_push_walk=W kick_survival_min=S``
+(after calibration; ``kick_survival_min`` the smallest share of kicks survived over
+the plants).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
+from hybrid_hac.compliance.supervisor import Mode
+from hybrid_hac.estimation import ObserverConfig
 from hybrid_hac.robot import load_robot
 from hybrid_hac.robot_params import RobotParams
 from hybrid_hac.sim.driver import MujocoDriver
@@ -56,93 +70,186 @@ PLANTS: dict[str, RobotParams] = {
 }
 """The plants: the URDF's Go1 and Go1s that differ in one group of parameters or all."""
 
-OWN = "plant's own"
-"""The observer model with the plant's own parameters."""
-
-SCENARIOS: dict[str, float] = {"stand": 0.0, "walk 0.5 m/s": 0.5, "walk 1.0 m/s": 1.0}
-"""Scenario -> forward command [m/s] (no push: every force read is phantom)."""
+PUSH_START, PUSH_END, SETTLE = 2.0, 5.5, 0.3
+"""Push window [s] and the transient after its onset left out of the push error [s]."""
 
 
-def _base() -> HybridController:
-    return HybridController.from_pretrained(
-        "go1_low",
-        config=ControllerConfig(observer_substeps=4, inference="eager"),
-        compliance="none",
+@dataclass(frozen=True)
+class Scenario:
+    """A command and what disturbs the robot.
+
+    Attributes:
+        vx: forward command [m/s].
+        force: (3,) push on the trunk, world frame [N] (zeros: none).
+        lever: (3,) where the push acts, trunk frame, from the centre of mass [m].
+        kick: lateral velocity added to the trunk at :data:`PUSH_START` [m/s].
+    """
+
+    vx: float
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lever: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    kick: float = 0.0
+
+    @property
+    def pushed(self) -> bool:
+        return any(self.force)
+
+    @property
+    def free(self) -> bool:
+        return not self.pushed and self.kick == 0.0
+
+    def disturb(self) -> Callable[[float, MujocoDriver], None]:
+        force = np.asarray(self.force, dtype=np.float64)
+        lever = np.asarray(self.lever, dtype=np.float64)
+
+        def apply(t: float, drv: MujocoDriver) -> None:
+            d, b = drv.data, drv.trunk
+            if self.pushed:
+                on = PUSH_START <= t < PUSH_END
+                R = d.xmat[b].reshape(3, 3)
+                d.xfrc_applied[b, 0:3] = force if on else 0.0
+                d.xfrc_applied[b, 3:6] = np.cross(R @ lever, force) if on else 0.0
+            if self.kick and abs(t - PUSH_START) < 1e-9:
+                d.qvel[drv.qvel_free + 1] += self.kick
+
+        return apply
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "stand": Scenario(0.0),
+    "walk 0.5": Scenario(0.5),
+    "walk 1.0": Scenario(1.0),
+    "push 25 N, stand": Scenario(0.0, force=(25.0, 0.0, 0.0)),
+    "push 20 N off-centre, stand": Scenario(0.0, force=(0.0, 20.0, 0.0), lever=(0.15, 0, 0)),
+    "push 25 N, walk 0.5": Scenario(0.5, force=(0.0, 25.0, 0.0)),
+    "push 20 N off-centre, walk 0.5": Scenario(0.5, force=(0.0, 20.0, 0.0), lever=(0.15, 0.0, 0.0)),
+    "kick +2 m/s": Scenario(0.0, kick=2.0),
+    "kick -2 m/s": Scenario(0.0, kick=-2.0),
+}
+"""The scenarios by name (see the module docstring)."""
+
+
+def _config(trunk_wrench: str) -> ControllerConfig:
+    return ControllerConfig(
+        observer_substeps=4,
+        inference="eager",
+        observer=ObserverConfig(trunk_wrench=trunk_wrench),
     )
 
 
-def calibrated(plant: RobotParams, seconds: float = 15.0) -> tuple[RobotParams, float]:
-    """The plant's parameters as calibrated from a log of it walking, and the CPU
-    time of the calibration [s]."""
+def _command(t: float) -> list[float]:
+    """The calibration log's command: forward, sideways and turning."""
+    return [0.3 + 0.4 * np.sin(0.5 * t), 0.2 * np.sin(0.3 * t), 0.3 * np.sin(0.7 * t)]
+
+
+def calibrated(plant: RobotParams, seconds: float = 15.0):
+    """The :class:`Calibration` of ``plant`` from a log of it walking, and the CPU time
+    of the fit [s]."""
     from hybrid_hac.estimation.calibration import calibrate
 
     drv = MujocoDriver(load_robot("go1", plant), substeps=4, record=True)
-
-    def command(t):
-        return [0.3 + 0.4 * np.sin(0.5 * t), 0.2 * np.sin(0.3 * t), 0.3 * np.sin(0.7 * t)]
-
-    drv.run(_base(), command, duration=seconds)
+    low = HybridController.from_pretrained("go1_low", config=_config("wrench"), compliance="none")
+    drv.run(low, _command, duration=seconds)
     t0 = time.process_time()
     cal = calibrate(drv.log, load_robot("go1"))
-    return cal.params, time.process_time() - t0
+    return cal, time.process_time() - t0
 
 
-def run(plant: RobotParams, observer_params: RobotParams, vx: float, seconds: float) -> dict:
-    plant_robot = load_robot("go1", plant)
-    base = _base()
-    ctrl = HybridController(
-        load_robot("go1", observer_params), base.low, None, base.config, deploy=base.deploy
+def run(plant: RobotParams, model, scen: Scenario, seconds: float, cfg) -> dict:
+    """One episode on ``plant`` of the hybrid controller whose observer models ``model``
+    (``None``: the URDF; a ``Calibration``: as ``from_pretrained(calibration=...)``
+    loads it; ``RobotParams``: those); the metrics of the module docstring."""
+    cal = None if isinstance(model, RobotParams) else model
+    ctrl = HybridController.from_pretrained(
+        "go1_low", "go1_high_b10", config=cfg, compliance="hybrid", calibration=cal
     )
-    drv = MujocoDriver(plant_robot, substeps=4)
-    outs = drv.run(ctrl, [vx, 0.0, 0.0], duration=seconds)
-    f = np.array([o.observer.force_body for o in outs[round(2.0 / ctrl.dt) :]])
-    return {
-        "phantom_xy_rms": float(np.sqrt(np.mean(np.sum(f[:, :2] ** 2, axis=1)))),
-        "phantom_z_mean": float(f[:, 2].mean()),
-        "survived": bool(drv.data.qpos[2] > 0.15),
-    }
+    if isinstance(model, RobotParams):
+        ctrl = HybridController(
+            load_robot("go1", model), ctrl.low, ctrl.high, ctrl.config, ctrl.conditioned,
+            ctrl.deploy,
+        )  # fmt: skip
+    drv = MujocoDriver(load_robot("go1", plant), substeps=4)
+    outs = drv.run(ctrl, [scen.vx, 0.0, 0.0], duration=seconds, disturb=scen.disturb())
+    t = np.array([o.t for o in outs])
+    f = np.array([o.observer.force_world for o in outs])
+    after = t >= PUSH_START
+    out: dict = {
+        "survived": bool(drv.data.qpos[drv.qpos_free + 2] > 0.15),
+        "modes": {m.value: float(np.mean([o.mode == m for o, a in zip(outs, after) if a]))
+                  for m in Mode},
+    }  # fmt: skip
+    if scen.free:
+        out["phantom_xy_rms"] = float(np.sqrt(np.mean(np.sum(f[after, :2] ** 2, axis=1))))
+    if scen.pushed:
+        win = (t >= PUSH_START + SETTLE) & (t < PUSH_END)
+        err = f[win, :2] - np.asarray(scen.force)[:2]
+        out["push_err_rmse"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--plants", nargs="+", default=list(PLANTS), choices=list(PLANTS))
+    ap.add_argument("--trunk-wrench", default="wrench", choices=["wrench", "force"])
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
     t0 = time.perf_counter()
-    rows, res = [], {}
-    cpu = []
+    cfg = _config(args.trunk_wrench)
+    rows, cal_info = [], {}
     for name in args.plants:
         plant = PLANTS[name]
-        cal, seconds = calibrated(plant)
-        cpu.append(seconds)
-        for scen, vx in SCENARIOS.items():
-            models = (("URDF model", RobotParams()), ("calibrated", cal), (OWN, plant))
+        cal, cpu = calibrated(plant)
+        cal_info[name] = {"cpu_s": cpu, **cal.to_dict()}
+        for scen_name, scen in SCENARIOS.items():
+            models = [("before", None), ("after", cal)]
+            if scen.free:
+                models.append(("own", plant))
             for model, params in models:
-                r = run(plant, params, vx, args.seconds)
-                res[f"{name}/{scen}/{model}"] = r
-                rows.append((name, scen, model, r))
-    print("| plant | scenario | observer model | phantom xy RMS (N) | phantom z mean (N) | up |")
-    print("| --- | --- | --- | ---: | ---: | --- |")
-    for name, scen, model, r in rows:
-        print(
-            f"| {name} | {scen} | {model} | {r['phantom_xy_rms']:.2f} | "
-            f"{r['phantom_z_mean']:.1f} | {'yes' if r['survived'] else 'no'} |"
-        )
-
-    def worst(model, scen=None):
-        return max(r["phantom_xy_rms"] for (_, s, m, r) in rows if m == model and scen in (None, s))
-
-    print(f"({time.perf_counter() - t0:.0f} s; calibration {max(cpu):.2f} s CPU at most)")
+                r = run(plant, params, scen, args.seconds, cfg)
+                rows.append({"plant": name, "scenario": scen_name, "model": model, **r})
     print(
-        f"plant_mismatch_phantom plants={len(args.plants)} "
-        f"worst_nominal_model={worst('URDF model'):.2f} "
-        f"worst_calibrated_stand={worst('calibrated', 'stand'):.2f} "
-        f"worst_calibrated={worst('calibrated'):.2f} worst_true_model={worst(OWN):.2f}"
+        "| plant | scenario | observer model | phantom xy RMS (N) | push error (N) | "
+        "learned / analytic / none / safe (%) | up |"
+    )
+    print("| --- | --- | --- | ---: | ---: | --- | --- |")
+    for r in rows:
+        ph = f"{r['phantom_xy_rms']:.2f}" if "phantom_xy_rms" in r else ""
+        pe = f"{r['push_err_rmse']:.2f}" if "push_err_rmse" in r else ""
+        modes = " / ".join(f"{100 * r['modes'][m.value]:.0f}" for m in Mode)
+        up = "yes" if r["survived"] else "no"
+        print(f"| {r['plant']} | {r['scenario']} | {r['model']} | {ph} | {pe} | {modes} | {up} |")
+
+    def worst(key: str, walking: bool) -> float:
+        vals = [
+            r[key]
+            for r in rows
+            if r["model"] == "after" and key in r and (SCENARIOS[r["scenario"]].vx > 0) == walking
+        ]
+        return max(vals) if vals else float("nan")
+
+    kicks = {}
+    for r in rows:
+        if r["model"] == "after" and SCENARIOS[r["scenario"]].kick:
+            kicks.setdefault(r["plant"], []).append(r["survived"])
+    kick_min = min(float(np.mean(v)) for v in kicks.values())
+    print(
+        f"({time.perf_counter() - t0:.0f} s; calibration "
+        f"{max(c['cpu_s'] for c in cal_info.values()):.2f} s CPU at most; "
+        f"trunk_wrench={args.trunk_wrench})"
+    )
+    print(
+        f"plant_mismatch plants={len(args.plants)} "
+        f"worst_phantom_stand={worst('phantom_xy_rms', False):.2f} "
+        f"worst_phantom_walk={worst('phantom_xy_rms', True):.2f} "
+        f"worst_push_stand={worst('push_err_rmse', False):.2f} "
+        f"worst_push_walk={worst('push_err_rmse', True):.2f} "
+        f"kick_survival_min={kick_min:.2f}"
     )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"args": vars(args), "results": res}, f, indent=2)
+            json.dump({"args": vars(args), "rows": rows, "calibration": cal_info}, f, indent=2)
 
 
 if __name__ == "__main__":

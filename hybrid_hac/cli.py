@@ -116,6 +116,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         f"URDF's joints, {min(cal.residual_rms_after):.2f}-{max(cal.residual_rms_after):.2f} "
         "N m calibrated\n"
     )
+    p = cal.params
+    if cal.trunk_residual_rms_before:
+        sys.stdout.write(
+            f"trunk: mass offset {p.trunk_mass_offset:+.3f} kg, centre of mass shift "
+            f"({', '.join(f'{1000 * c:+.1f}' for c in p.trunk_com_offset)}) mm; vertical "
+            f"residual RMS {cal.trunk_residual_rms_before[2]:.2f} -> "
+            f"{cal.trunk_residual_rms_after[2]:.2f} N\n"
+        )
     for line in cal.unidentified:
         sys.stdout.write(f"not identified: {line}\n")
     return 0

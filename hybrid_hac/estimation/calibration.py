@@ -1,4 +1,5 @@
-"""Calibration: the joints' damping, Coulomb friction and armature from a short log.
+"""Calibration: the joints' damping, friction and armature and the trunk's mass and
+centre of mass from a short log.
 
 A log of a robot stepping or walking with nobody pushing it (10-30 s of 200 Hz
 :class:`~hybrid_hac.estimation.ProprioSample`s, e.g. :attr:`hybrid_hac.sim.driver.
@@ -23,9 +24,29 @@ a real joint's within the sample period). The trunk's linear velocity is not mea
 it is taken as zero in ``ID``, which leaves out its Coriolis coupling with the trunk's
 rate (a few tenths of a N m on a walking Go1).
 
-Not identified here (reported in :attr:`Calibration.unidentified`): the trunk's mass
-and centre of mass, a payload, the IMU position and the feet (they need the stance
-phases' ground forces).
+The trunk (second fit, every sample, the joints as identified): each leg's three joint
+rows give its ground force ``f_i`` (world frame [N], at the foot's contact point),
+
+    J_leg,i^T f_i = ID_leg,i(q, v, a) + d dq + c tanh(dq / eps) + a ddq - tau_leg,i
+
+(zero for a foot in the air, to the log's noise), and the six trunk rows of the same
+dynamics are linear in the trunk's inertial parameters:
+
+    Y_trunk(q, v, a) dpi = sum_i J_i,trunk^T f_i - ID_trunk(q, v, a)
+
+with ``Y_trunk`` (6, 4) the trunk's columns of Pinocchio's joint-torque regressor
+(``computeJointTorqueRegressor``: mass and first moment ``m c`` in the trunk frame)
+and ``dpi = (dm, d(m c))`` [kg, kg m] what the plant's trunk adds to the URDF's: its
+own mass and centre-of-mass error and any payload, as one equivalent trunk
+(:attr:`RobotParams.trunk_mass_offset`, :attr:`RobotParams.trunk_com_offset`). The
+rotational inertia is the URDF's. ``dpi`` is found by bounded least squares
+(ProxSuite) over the whole log; its standard errors (from the fit's residual) decide
+which parameters the log identified. A log whose trunk rows keep a mean horizontal
+force above ``max_external_force`` over any second after the fit holds an external
+force (someone held or pulled the robot): it is refused.
+
+Not identified here (reported in :attr:`Calibration.unidentified`): the trunk's
+rotational inertia, the IMU position, the feet and the motor strength.
 """
 
 from __future__ import annotations
@@ -51,7 +72,13 @@ _LOG_FIELDS = ("joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_
 
 GRAVITY = 9.81
 BOUNDS = {"joint_damping": 10.0, "joint_friction": 5.0, "armature": 0.1}
-"""Upper bounds of the identified parameters (physical sizes for a Go1-class joint)."""
+"""Upper bounds of the identified joint parameters (physical sizes for a Go1-class joint)."""
+TRUNK_MASS_RANGE = (-0.5, 1.0)
+"""Bounds of the trunk's mass offset as fractions of the URDF trunk's mass."""
+TRUNK_COM_RANGE = 0.15
+"""Bound of the equivalent trunk's centre-of-mass shift along each axis [m]."""
+TRUNK_STD = {"mass": 0.05, "first_moment": 0.01}
+"""Largest standard error [kg], [kg m] at which a trunk parameter counts as identified."""
 _FELL_TILT = math.cos(math.radians(60.0))
 
 
@@ -69,6 +96,10 @@ class Calibration:
         swing_samples: (12,) swing samples each joint's fit used.
         unidentified: the parameters the log could not identify, with the reason.
         duration: [s] of log used.
+        trunk_residual_rms_before: (6,) RMS of the trunk rows' residual (force [N],
+            torque [N m], trunk frame) with the URDF's trunk and the identified joints.
+        trunk_residual_rms_after: (6,) the same with the identified trunk.
+        trunk_std: (4,) standard errors of the trunk's ``(dm, d(m c))`` [kg, kg m].
     """
 
     params: RobotParams
@@ -77,6 +108,9 @@ class Calibration:
     swing_samples: tuple[int, ...]
     unidentified: tuple[str, ...]
     duration: float
+    trunk_residual_rms_before: tuple[float, ...] = ()
+    trunk_residual_rms_after: tuple[float, ...] = ()
+    trunk_std: tuple[float, ...] = ()
 
     def to_dict(self) -> dict:
         return {
@@ -86,6 +120,9 @@ class Calibration:
             "swing_samples": list(self.swing_samples),
             "unidentified": list(self.unidentified),
             "duration": self.duration,
+            "trunk_residual_rms_before": list(self.trunk_residual_rms_before),
+            "trunk_residual_rms_after": list(self.trunk_residual_rms_after),
+            "trunk_std": list(self.trunk_std),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -106,6 +143,9 @@ class Calibration:
             swing_samples=tuple(d["swing_samples"]),
             unidentified=tuple(d["unidentified"]),
             duration=float(d["duration"]),
+            trunk_residual_rms_before=tuple(d.get("trunk_residual_rms_before", ())),
+            trunk_residual_rms_after=tuple(d.get("trunk_residual_rms_after", ())),
+            trunk_std=tuple(d.get("trunk_std", ())),
         )
 
 
@@ -171,16 +211,20 @@ def _check_log(samples: Sequence[ProprioSample], min_duration: float) -> np.ndar
     return t
 
 
-def _box_least_squares(A: np.ndarray, b: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """argmin |A x - b|^2 subject to 0 <= x <= upper (ProxSuite, dense)."""
+def _box_least_squares(
+    A: np.ndarray, b: np.ndarray, upper: np.ndarray, lower: np.ndarray | None = None
+) -> np.ndarray:
+    """argmin |A x - b|^2 subject to lower <= x <= upper (default lower 0; ProxSuite,
+    dense)."""
     n = A.shape[1]
+    lower = np.zeros(n) if lower is None else lower
     qp = proxsuite.proxqp.dense.QP(n, 0, n)
     qp.settings.eps_abs = 1e-10
     H = A.T @ A
     g = -A.T @ b
-    qp.init(H, g, None, None, np.eye(n), np.zeros(n), upper)
+    qp.init(H, g, None, None, np.eye(n), lower, upper)
     qp.solve()
-    return np.clip(qp.results.x, 0.0, upper)
+    return np.clip(qp.results.x, lower, upper)
 
 
 def calibrate(
@@ -190,8 +234,10 @@ def calibrate(
     swing_height: float = 0.02,
     friction_eps: float = 0.02,
     min_swing_samples: int = 100,
+    max_external_force: float = 8.0,
 ) -> Calibration:
-    """Identify each joint's damping, Coulomb friction and armature from a log.
+    """Identify each joint's damping, Coulomb friction and armature, and the trunk's
+    mass and centre of mass, from a log.
 
     Args:
         samples: the log, oldest first, at a fixed rate (200 Hz), of a robot stepping
@@ -201,14 +247,17 @@ def calibrate(
         swing_height: a foot this much above the lowest one is in the air [m].
         friction_eps: velocity scale of the Coulomb term's smooth sign [rad/s].
         min_swing_samples: a joint with fewer swing samples is not identified.
+        max_external_force: a mean horizontal force on the trunk above this over any
+            second of the log, after the fit, is an external force [N].
 
     Returns:
         the :class:`Calibration`.
 
     Raises:
         InputError: a log too short, with a bad sample (NaN, a missing timestamp), with
-            time going back, or of a robot that fell (the message names the sample);
-            nothing is identified then.
+            time going back, of a robot that fell (the message names the sample), or
+            with an external force on the robot (the message names when); nothing is
+            identified then.
     """
     t = _check_log(samples, min_duration)
     pm = robot.pin_model.copy()
@@ -222,14 +271,23 @@ def calibrate(
     dq_end = np.zeros((n, 12))
     ddq = np.zeros((n, 12))
     swing = np.zeros((n, 4), dtype=bool)
+    id_trunk = np.zeros((n, 6))  # ID's trunk rows (Pinocchio's local frame)
+    y_trunk = np.zeros((n, 6, 4))  # the trunk's (m, m c) columns of the regressor
+    jac = np.zeros((n, 4, 3, pm.nv))  # contact-point Jacobians, world-aligned
+    radius_m = robot.foot_radius
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    # The trunk origin's classical acceleration from the IMU (trunk frame), vectorized.
+    gyro = np.stack([np.asarray(x.gyro) for x in samples])
+    accel = np.stack([np.asarray(x.accel) for x in samples])
+    Rs = np.stack([quat_to_rotmat_wxyz(np.asarray(x.quat_wxyz)) for x in samples[:-1]])
+    w0s = gyro[:-1]
+    alphas = (gyro[1:] - gyro[:-1]) / np.diff(t)[:, None]
+    a_imu = accel[:-1] - GRAVITY * Rs[:, 2, :]  # minus R^T (0, 0, g)
+    a_origins = a_imu - np.cross(alphas, r_imu) - np.cross(w0s, np.cross(w0s, r_imu[None, :]))
     for k in range(n):
         s0, s1 = samples[k], samples[k + 1]
         h = t[k + 1] - t[k]
-        R = quat_to_rotmat_wxyz(np.asarray(s0.quat_wxyz))
-        w0, w1 = np.asarray(s0.gyro), np.asarray(s1.gyro)
-        alpha = (w1 - w0) / h
-        a_imu = np.asarray(s0.accel) - R.T @ np.array([0.0, 0.0, GRAVITY])  # trunk frame
-        a_origin = a_imu - np.cross(alpha, r_imu) - np.cross(w0, np.cross(w0, r_imu))
+        w0, alpha, a_origin = w0s[k], alphas[k], a_origins[k]
         q = np.zeros(pm.nq)
         q[3:7] = quat_wxyz_to_xyzw(np.asarray(s0.quat_wxyz))
         q[robot.pin_joint_q_index] = s0.joint_pos
@@ -243,10 +301,20 @@ def calibrate(
         a[idx_v] = ddq[k]
         tau_id = pin.rnea(pm, pd, q, v, a)
         lhs[k] = np.asarray(s0.joint_torque) - tau_id[idx_v]
+        id_trunk[k] = tau_id[0:6]
+        y_trunk[k] = pin.computeJointTorqueRegressor(pm, pd, q, v, a)[0:6, 0:4]
         dq_end[k] = s1.joint_vel
-        pin.framesForwardKinematics(pm, pd, q)
+        pin.computeJointJacobians(pm, pd, q)
+        pin.updateFramePlacements(pm, pd)
         z = np.array([pd.oMf[f].translation[2] for f in feet])
         swing[k] = z - z.min() > swing_height
+        for i, f in enumerate(feet):
+            J6 = pin.getFrameJacobian(pm, pd, f, lwa)
+            # the contact point, foot_radius below the foot frame: v_p = v_f + w x (-r z)
+            jk = jac[k, i]
+            jk[:] = J6[0:3]
+            jk[0] -= radius_m * J6[4]
+            jk[1] += radius_m * J6[3]
     urdf_d, urdf_c = robot.joint_damping, robot.joint_friction
     damping, friction, armature = urdf_d.copy(), urdf_c.copy(), np.zeros(12)
     before, after, used, unidentified = [], [], [], []
@@ -270,12 +338,42 @@ def calibrate(
         x = _box_least_squares(A, b, upper)
         damping[j], friction[j], armature[j] = x
         after.append(float(np.sqrt(np.mean((b - A @ x) ** 2))))
-    unidentified += [
-        "trunk_mass_offset, trunk_com_offset, payload: need the stance phases' ground forces",
-        "imu_position, foot_radius, motor_strength: not in this fit",
-    ]
+    # --- the trunk: ground forces from the legs' rows, then the trunk rows
+    model_terms = damping * dq_end + friction * np.tanh(dq_end / friction_eps) + armature * ddq
+    rhs_legs = model_terms - lhs  # (n, 12) = J_leg^T f, canonical order
+    cols = idx_v.reshape(4, 3)
+    wrench = np.zeros((n, 6))  # sum_i J_i,trunk^T f_i
+    for i in range(4):
+        JT_leg = np.transpose(jac[:, i][:, :, cols[i]], (0, 2, 1))  # (n, 3, 3)
+        f = np.linalg.solve(JT_leg, rhs_legs[:, 3 * i : 3 * i + 3, None])[..., 0]
+        wrench += np.einsum("nkc,nk->nc", jac[:, i, :, 0:6], f)
+    b_trunk = wrench - id_trunk  # (n, 6) what the URDF's trunk leaves unexplained
+    m0 = float(pm.inertias[1].mass)
+    h0 = m0 * np.asarray(pm.inertias[1].lever, dtype=np.float64)
+    dpi, std, trunk_after = _fit_trunk(y_trunk, b_trunk, m0, h0)
+    _check_no_external_force(trunk_after, t[:-1], max_external_force)
+    trunk_before = np.sqrt(np.mean(b_trunk**2, axis=0))
+    trunk_rms = np.sqrt(np.mean(trunk_after**2, axis=0))
+    names = ("trunk mass", "trunk first moment x", "trunk first moment y", "trunk first moment z")
+    limits = (TRUNK_STD["mass"],) + (TRUNK_STD["first_moment"],) * 3
+    for j in range(4):
+        if std[j] > limits[j]:
+            dpi[j] = 0.0
+            unidentified.append(
+                f"{names[j]}: standard error {std[j]:.3g} (expected <= {limits[j]:g}); the "
+                "log must step or walk with turns"
+            )
+    m1 = m0 + dpi[0]
+    com_offset = (h0 + dpi[1:4]) / m1 - h0 / m0
+    unidentified.append(
+        "trunk rotational inertia, imu_position, foot_radius, motor_strength: not in this fit"
+    )
     params = RobotParams(
-        joint_damping=tuple(damping), joint_friction=tuple(friction), armature=tuple(armature)
+        trunk_mass_offset=float(dpi[0]),
+        trunk_com_offset=tuple(float(c) for c in com_offset),
+        joint_damping=tuple(damping),
+        joint_friction=tuple(friction),
+        armature=tuple(armature),
     )
     return Calibration(
         params=params,
@@ -284,4 +382,59 @@ def calibrate(
         swing_samples=tuple(used),
         unidentified=tuple(unidentified),
         duration=float(t[-1] - t[0]),
+        trunk_residual_rms_before=tuple(float(x) for x in trunk_before),
+        trunk_residual_rms_after=tuple(float(x) for x in trunk_rms),
+        trunk_std=tuple(float(x) for x in std),
     )
+
+
+def _fit_trunk(
+    Y: np.ndarray, b: np.ndarray, m0: float, h0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The trunk's ``dpi = (dm, d(m c))`` from ``Y dpi = b`` over every sample.
+
+    ``Y`` (n, 6, 4), ``b`` (n, 6); the torque rows are weighted by 1 / 0.1 m so that a
+    newton and a newton at a 10 cm lever count alike. Bounds: the mass within
+    :data:`TRUNK_MASS_RANGE` of ``m0``, the centre of mass within
+    :data:`TRUNK_COM_RANGE` of the URDF's (as bounds on ``d(m c)`` at the largest mass).
+    Returns ``(dpi (4,), standard errors (4,), residual (n, 6))``.
+    """
+    w = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
+    A = (Y * w[None, :, None]).reshape(-1, 4)
+    rhs = (b * w[None, :]).reshape(-1)
+    m_max = m0 * (1.0 + TRUNK_MASS_RANGE[1])
+    span = TRUNK_COM_RANGE * m_max + np.abs(h0) * TRUNK_MASS_RANGE[1]
+    lower = np.concatenate([[m0 * TRUNK_MASS_RANGE[0]], -span])
+    upper = np.concatenate([[m0 * TRUNK_MASS_RANGE[1]], span])
+    dpi = _box_least_squares(A, rhs, upper, lower)
+    res = rhs - A @ dpi
+    dof = max(len(rhs) - 4, 1)
+    sigma2 = float(res @ res) / dof
+    try:
+        cov = sigma2 * np.linalg.inv(A.T @ A)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        std = np.full(4, np.inf)
+    residual = b - np.einsum("nck,k->nc", Y, dpi)
+    return dpi, std, residual
+
+
+def _check_no_external_force(residual: np.ndarray, t: np.ndarray, limit: float) -> None:
+    """Refuse a log whose trunk force residual (n, 6; rows 0:3 trunk frame) has a mean
+    horizontal part above ``limit`` [N] over any 1 s window."""
+    if len(t) < 2:
+        return
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    win = max(round(rate), 1)
+    if len(t) < win:
+        return
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), residual[:, 0:2]]), axis=0)
+    mean = (c[win:] - c[:-win]) / win
+    mag = np.linalg.norm(mean, axis=1)
+    k = int(np.argmax(mag))
+    if mag[k] > limit:
+        raise InputError(
+            f"calibrate: an external force of {mag[k]:.1f} N on the trunk over "
+            f"t = {t[k]:.1f}-{t[k + win - 1]:.1f} s (expected <= {limit:g} N with nobody "
+            "touching the robot): record a log in which nothing pushes or holds it"
+        )

@@ -17,7 +17,7 @@ configuration as three compiled kernels around the five Pinocchio calls:
    swing feet fixed) and its low-pass, the output low-pass.
 
 What it covers (:func:`supports`): ``split="interval"`` with ``contact_filter_tau``
-set, ``trunk_wrench="force"``, unit residual weights, a scalar observer gain and the
+set, either ``trunk_wrench``, unit residual weights, a scalar observer gain and the
 velocity filter's closed form (``fast=True``), i.e. the observer's defaults; any other
 configuration runs the reference. The two agree to rounding on every path (dropped
 samples, restarts, joints at a limit, contact flags, both quadratures):
@@ -108,8 +108,6 @@ def supports(observer) -> str | None:
     if observer.contact_filter_tau is None:
         return "contact_filter_tau=None"
     qp = observer.qp
-    if qp.trunk_wrench != "force":
-        return "trunk_wrench='wrench'"
     if not qp._unit_weights:
         return "residual_weights other than 1"
     if not observer.observer._scalar_gain:
@@ -191,7 +189,7 @@ class CompiledObserverState:
         self.J_prev = np.zeros((4, 3, nv))
         self.R_prev = np.eye(3)
         self.split_x = np.zeros(qp.n)
-        self.fw = np.zeros(3)
+        self.fw = np.zeros(6)  # the filtered trunk force [N] and torque [N m], world frame
         # Scratch and per-sample outputs.
         self.q = np.zeros(nq)
         self.R = np.eye(3)
@@ -552,8 +550,9 @@ def _post(
     """:meth:`MomentumObserver.step`, the limit check, the contact state
     (:meth:`ExternalForceObserver._contact_forces` and the hysteresis),
     :meth:`ExternalForceObserver._interval_split` with
-    :meth:`ContactWrenchQP.solve_least_squares`, and the output low-pass.
-    Returns ``(solved, max |force_world|)``."""
+    :meth:`ContactWrenchQP.solve_least_squares`, and the output low-pass of the trunk
+    force ``fw[0:3]`` (and torque ``fw[3:6]`` when the split has the 18 unknowns of
+    ``trunk_wrench="wrench"``). Returns ``(solved, max |force_world|)``."""
     nv = M.shape[0]
     # --- momentum observer
     if p[P_CRBA_FULL] == 0.0:
@@ -656,8 +655,8 @@ def _post(
             for i in range(4):
                 for k in range(3):
                     A[col, 3 * i + k] = J_int[i, k, col]
-            for k in range(3):
-                A[col, 12 + k] = 0.0
+            for k in range(12, n):
+                A[col, k] = 0.0
         for a_ in range(3):
             for k in range(3):
                 A[a_, 12 + k] = R_int[k, a_]
@@ -666,6 +665,8 @@ def _post(
                     + skew_c[a_, 1] * R_int[k, 1]
                     + skew_c[a_, 2] * R_int[k, 2]
                 )
+                if n == 18 and not touched:  # a torque: generalized force [0; R^T tau; 0]
+                    A[3 + a_, 15 + k] = R_int[k, a_]  # (left out with untrusted rows)
         wrow = np.ones(nv)
         if touched:  # held past limit_hold_time: the limit rows are not trusted
             for j in range(12):
@@ -706,16 +707,17 @@ def _post(
                 split_x[i] = sol[i] + a * (split_x[i] - sol[i])
     # --- output low-pass
     s[S_TIME] += h
+    n_out = split_x.shape[0] - 12
     if s[S_STARTED] != 0.0:
         tau = p[P_FORCE_TAU]
         if nominal:
             a = p[P_F_FILTER_A]
         else:
             a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
-        for k in range(3):
+        for k in range(n_out):
             fw[k] += a * (split_x[12 + k] - fw[k])
     else:
-        for k in range(3):
+        for k in range(n_out):
             fw[k] = split_x[12 + k]
         s[S_STARTED] = 1.0 if (s[S_MOM_INIT] != 0.0 and s[S_TIME] > 1.5 * p[P_DT]) else 0.0
     fmax = 0.0

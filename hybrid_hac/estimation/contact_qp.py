@@ -16,7 +16,9 @@ frame [N] acting at the trunk centre of mass (3 unknowns), the quantity the
 compliance controller needs; then 15 unknowns fit 18 equations and the 3 spare
 equations absorb model error. ``trunk_wrench="wrench"`` adds a torque on the trunk
 (world frame [N m], 6 unknowns); the problem is then exactly determined for four
-stance feet, and any model error appears in the torque.
+stance feet, and any model error appears in the torque. With untrusted rows (below)
+the torque is left out of that step's split (it reads zero): a leg that loses a joint
+row needs the trunk's torque rows to determine its force.
 
 The QP (all in the world frame)::
 
@@ -388,11 +390,14 @@ class ContactWrenchQP:
         A[0:3, 12:15] = RT
         np.dot(self._skew_c, RT, out=self._A_trunk_torque)
         A[3:6, 12:15] = self._A_trunk_torque
+        untrusted = untrusted_rows is not None and len(untrusted_rows) > 0
         if self.trunk_wrench == "wrench":
-            # A torque tau_world on the trunk: generalized force [0; R^T tau; 0].
-            A[3:6, 15:18] = RT
+            # A torque tau_world on the trunk: generalized force [0; R^T tau; 0]. With
+            # untrusted rows the torque is left out (its columns zero: the solution's
+            # torque is 0), so that the trunk's torque rows stand in for the lost ones.
+            A[3:6, 15:18] = 0.0 if untrusted else RT
         weights = self.residual_weights
-        if untrusted_rows is not None and len(untrusted_rows):
+        if untrusted:
             weights = weights.copy()
             weights[untrusted_rows] *= UNTRUSTED_ROW_WEIGHT
         if weights is self.residual_weights and self._unit_weights:

@@ -168,7 +168,16 @@ class ObserverConfig:
             ``3 / gain``).
         max_force: a larger trunk force marks the estimate unhealthy [N] (default 5
             times the robot's weight).
-        trunk_wrench: ``"force"`` or ``"wrench"`` (see :class:`ContactWrenchQP`).
+        trunk_wrench: ``"wrench"`` (default: a force at the trunk's centre of mass and
+            a torque, both reported, :attr:`ForceEstimate.torque_body`) or ``"force"``
+            (the force alone; see :class:`ContactWrenchQP`). A push off the centre of
+            mass is a force and a torque: split as a force alone, the torque is read
+            as newtons that are not there (a 20 N push 0.15 m ahead of the centre:
+            3.8 N RMSE against 1.0 N with the wrench; a 2 kg payload's offset weight:
+            1.4 against 1.3 N standing; ``benchmarks/bench_plant_mismatch.py``). The
+            force alone fits the force to the torque rows as well, which halves the
+            vertical error of a standing robot whose joints stick in dry friction
+            (0.5 against 1.0 N).
         kf_options: keyword arguments of :class:`BaseVelocityKF`.
         quat_tol: tolerance on the quaternion's unit norm.
         attitude_tau: time constant of the complementary attitude filter [s]
@@ -228,7 +237,7 @@ class ObserverConfig:
     confidence_force: float | None = None
     settle_time: float | None = None
     max_force: float | None = None
-    trunk_wrench: str = "force"
+    trunk_wrench: str = "wrench"
     kf_options: dict | None = None
     quat_tol: float = 1e-3
     attitude_tau: float = 0.5
@@ -421,7 +430,7 @@ class ExternalForceObserver:
         self.kf.reset()
         self._contacts = np.zeros(4, dtype=bool)
         self._confidence = [0.0] * 4
-        self._force_world = np.zeros(3)
+        self._force_world = np.zeros(6)  # filtered trunk force [N], torque [N m]; world
         self._missed = 0
         self._was_at_limit = False
         self._limit_time = 0.0
@@ -494,6 +503,8 @@ class ExternalForceObserver:
             force_world=last.force_world.copy(),
             force_body=last.force_body.copy(),
             healthy=False,
+            torque_world=last.torque_world.copy(),
+            torque_body=last.torque_body.copy(),
             foot_forces_world=last.foot_forces_world.copy(),
             contacts=last.contacts.copy(),
             base_velocity_world=last.base_velocity_world.copy(),
@@ -633,27 +644,30 @@ class ExternalForceObserver:
                         contacts[i] = f > (f_off if was_down[i] else f_on)
                     else:
                         contacts[i] = was_down[i]
-        force_qp = sol[12:15]
+        wrench_qp = sol[12:]  # the trunk force (3,) [and torque (3,)], world frame
 
         # --- output filter (exact discretization of the first-order low-pass)
         self._time += h
-        fw = self._force_world
+        fw = self._force_world[: len(wrench_qp)]
         if self._started:
             a = self._f_filter_a if step_dt is None else self._filter_coefficient(h)
-            fw += a * (force_qp - fw)
+            fw += a * (wrench_qp - fw)
         else:
-            fw[:] = force_qp
+            fw[:] = wrench_qp
             self._started = self.observer.initialized and self._time > 1.5 * self.dt
 
+        fw = self._force_world
         return self._estimate(
-            fw, R, float(np.abs(fw).max()), solved, self._time, sol, contacts, v_world.copy(), r
-        )
+            fw, R, float(np.abs(fw[0:3]).max()), solved, self._time, sol, contacts,
+            v_world.copy(), r,
+        )  # fmt: skip
 
     def _estimate(self, fw, R, fmax, solved, time, split, contacts, v_world, r) -> ForceEstimate:
         """The :class:`ForceEstimate` of this sample, with its health (both engines).
 
-        ``fw`` (3,) the filtered trunk force (zeroed here, with a restart, when it is
-        not finite), ``fmax`` its largest magnitude, ``time`` [s] since the (re)start,
+        ``fw`` (6,) the filtered trunk force and torque, world frame (zeroed here, with
+        a restart, when not finite; the torque stays zero with ``trunk_wrench="force"``),
+        ``fmax`` the force's largest magnitude, ``time`` [s] since the (re)start,
         ``split`` the split's (n,) solution, ``v_world`` a copy of the velocity.
         """
         problems_out: list[str] = []
@@ -670,8 +684,10 @@ class ExternalForceObserver:
                 if self._core is not None:
                     self._core.reset_kf()
         est = ForceEstimate(
-            force_world=fw.copy(),
-            force_body=fw @ R,
+            force_world=fw[0:3].copy(),
+            force_body=fw[0:3] @ R,
+            torque_world=fw[3:6].copy(),
+            torque_body=fw[3:6] @ R,
             healthy=not problems_out,
             foot_forces_world=split[0:12].reshape(4, 3).copy(),
             contacts=np.array(contacts, dtype=bool),

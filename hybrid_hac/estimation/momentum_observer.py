@@ -55,6 +55,12 @@ Optionally a joint friction model (Coulomb ``tau_c tanh(dq / eps)`` plus viscous
 ``b dq``, with ``tau_c = robot.joint_friction`` and ``b = robot.joint_damping``) is
 subtracted from the measured joint torque, so that friction is not reported as an
 external force. Static friction (``dq = 0``) is not observable and stays in ``r``.
+The rotors' armature (``robot.pin_model.armature`` [kg m^2], the reflected rotor
+inertia on each joint, :attr:`RobotParams.armature`) is part of ``M(q)``: Pinocchio's
+``crba`` adds it to the joint diagonal, so ``M`` above is the rigid bodies' mass
+matrix plus ``diag(0_6, armature)``. With all three, for each joint ``j`` (N m, rad/s,
+rad/s^2) the row of ``S^T tau`` is ``tau_j - b_j dq_j - tau_c,j tanh(dq_j / eps)``
+and ``armature_j ddq_j`` sits on the left-hand side.
 """
 
 from __future__ import annotations

@@ -139,6 +139,10 @@ class ForceEstimate:
             an empty array.
         source: ``"observer"`` or ``"learned"``.
         problems: why ``healthy`` is False.
+        torque_world: (3,) external torque on the trunk about its centre of mass,
+            world frame [N m] (the model-based observer with
+            ``trunk_wrench="wrench"``, its default; zeros otherwise).
+        torque_body: (3,) the same torque in the trunk frame [N m].
     """
 
     force_world: np.ndarray
@@ -150,6 +154,8 @@ class ForceEstimate:
     residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
     source: str = ""
     problems: tuple[str, ...] = ()
+    torque_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    torque_body: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 class Estimator(Protocol):

@@ -262,13 +262,18 @@ class MujocoDriver:
         m.actuator_biasprm[a, 2] = -kd
         self.data.ctrl[a] = np.asarray(output.joint_targets, dtype=np.float64)
 
-    def run(self, controller, command, duration: float) -> list:
+    def run(self, controller, command, duration: float, disturb=None) -> list:
         """Drive ``controller`` (a ``HybridController`` with ``observer_substeps`` equal
         to ``substeps``) for ``duration`` seconds at its control period; returns its
-        outputs. ``command``: (3,) ``[vx, vy, wz]``, or ``t -> (3,)``."""
+        outputs. ``command``: (3,) ``[vx, vy, wz]``, or ``t -> (3,)``. ``disturb``:
+        ``(t, driver) -> None``, called before each control period at its time ``t``
+        [s] (to set ``data.xfrc_applied``, kick ``data.qvel``; a push set there holds
+        over the period)."""
         steps = round(duration / controller.dt)
         outputs = []
         for k in range(steps):
+            if disturb is not None:
+                disturb(k * controller.dt, self)
             *intermediate, sample = self.period()
             c = command(k * controller.dt) if callable(command) else command
             out = controller.step(sample, np.asarray(c, dtype=np.float64), intermediate)

@@ -1,6 +1,7 @@
-"""Calibration: a simulated Go1 with known joint damping, friction and armature walks
-for 15 s; the parameters come back from its log, and the observer given them stops
-reading phantom forces. Bad logs are refused, naming what is wrong, and write nothing."""
+"""Calibration: a simulated Go1 with known joint damping, friction and armature and a
+payload walks for 15 s; the parameters come back from its log, and the observer given
+them stops reading phantom forces. Bad logs (a push among them) are refused, naming
+what is wrong, and write nothing."""
 
 from __future__ import annotations
 
@@ -22,8 +23,11 @@ TRUTH = RobotParams(
     joint_damping=tuple(np.linspace(1.0, 2.0, 12)),
     joint_friction=(0.3,) * 12,
     armature=tuple(np.linspace(0.005, 0.015, 12)),
+    payload_mass=1.5,
+    payload_position=(0.06, -0.03, 0.04),
 )
-"""The plant: a Go1 whose joints are not the URDF's (0.01 N m s/rad, 0.2 N m, none)."""
+"""The plant: a Go1 whose joints are not the URDF's (0.01 N m s/rad, 0.2 N m, none),
+carrying a 1.5 kg payload off its trunk's centre of mass."""
 
 
 def _command(t):  # forward, sideways and turning, so that every joint swings both ways
@@ -58,7 +62,26 @@ def test_calibration_recovers_the_plants_joints_within_tolerance(walk):
     np.testing.assert_allclose(p.joint_friction, TRUTH.joint_friction, atol=0.25)
     assert (np.array(cal.residual_rms_after) < 0.1 * np.array(cal.residual_rms_before)).all()
     assert min(cal.swing_samples) >= 100 and cal.duration == pytest.approx(15.0, abs=0.01)
-    assert any("trunk_mass_offset" in u for u in cal.unidentified)
+    assert any("rotational inertia" in u for u in cal.unidentified)
+
+
+def test_calibration_finds_the_payload_as_an_equivalent_trunk(walk):
+    """The payload comes back as the trunk's mass offset (within 0.1 kg of 1.5 kg) and
+    its centre-of-mass shift: the equivalent trunk's COM, worked out by hand from the
+    URDF's trunk (m0, c0) and the payload, within 3 mm across and 6 mm vertically.
+    The trunk rows' vertical residual falls at least fourfold."""
+    _, drv = walk
+    robot = load_robot("go1")
+    cal = calibrate(drv.log, robot)
+    m0 = robot.pin_model.inertias[1].mass
+    c0 = np.asarray(robot.pin_model.inertias[1].lever)
+    mp, rp = TRUTH.payload_mass, np.asarray(TRUTH.payload_position)
+    shift = (m0 * c0 + mp * rp) / (m0 + mp) - c0  # about (+2.4, -1.6, +1.6) cm
+    assert cal.params.trunk_mass_offset == pytest.approx(mp, abs=0.1)
+    np.testing.assert_allclose(cal.params.trunk_com_offset[:2], shift[:2], atol=0.003)
+    assert cal.params.trunk_com_offset[2] == pytest.approx(shift[2], abs=0.006)
+    assert cal.trunk_residual_rms_after[2] < 0.25 * cal.trunk_residual_rms_before[2]
+    assert max(cal.trunk_std) < 0.01
 
 
 def test_the_calibrated_observer_reads_no_phantom_force(walk):
@@ -105,6 +128,20 @@ def test_bad_logs_are_refused_naming_the_problem(walk):
     fallen[900] = dataclasses.replace(fallen[900], quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]))
     with pytest.raises(InputError, match="it fell"):
         calibrate(fallen, robot)
+
+
+def test_a_log_with_a_push_is_refused(walk):
+    """12 s of the same plant walking, someone pushing it sideways with 15 N for 3 s:
+    the message names the force and when."""
+    ctrl, _ = walk
+    drv = MujocoDriver(load_robot("go1", TRUTH), substeps=4, record=True)
+
+    def push(t, d):
+        d.data.xfrc_applied[d.trunk, 1] = 15.0 if 5.0 <= t < 8.0 else 0.0
+
+    drv.run(ctrl, _command, duration=12.0, disturb=push)
+    with pytest.raises(InputError, match=r"an external force of 1\d\.\d N .* t = [5-7]\."):
+        calibrate(drv.log, load_robot("go1"))
 
 
 def test_the_command_line_writes_a_calibration_and_nothing_for_a_bad_log(walk, tmp_path):

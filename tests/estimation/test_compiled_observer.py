@@ -24,7 +24,15 @@ from hybrid_hac.sim.sampling import step_and_sample
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
-FIELDS = ("force_world", "force_body", "foot_forces_world", "base_velocity_world", "residual")
+FIELDS = (
+    "force_world",
+    "force_body",
+    "torque_world",
+    "torque_body",
+    "foot_forces_world",
+    "base_velocity_world",
+    "residual",
+)
 TOL = 1e-8  # relative to 1 + the field's largest value: rounding (the kernels sum in
 # another order than BLAS; a diverged estimate reaches 1e7 N)
 
@@ -174,6 +182,19 @@ def test_divergence_and_reset(robot, standing):
     assert not healthy[150:160].all()  # the diverged sample is not passed on as healthy
     assert not healthy[250]  # the reset starts over (settling)
     assert healthy[-20:].all()
+
+
+@pytest.mark.parametrize("trunk_wrench", ["force", "wrench"])
+def test_both_trunk_models(robot, stepping, trunk_wrench):
+    """A force at the centre of mass (15 unknowns) and a force and torque (18)."""
+    healthy = _compare(robot, stepping, trunk_wrench=trunk_wrench)
+    assert healthy[-200:].all()
+    obs = ExternalForceObserver(robot, dt=0.005, trunk_wrench=trunk_wrench)
+    est = [obs.update(s) for s in stepping][-1]
+    if trunk_wrench == "force":
+        assert not est.torque_world.any()
+    else:
+        assert np.abs(est.torque_world).max() > 0.0
 
 
 def test_engine_choice_errors_name_the_reason(robot):

@@ -25,8 +25,9 @@ def robot():
     return load_robot("go1")
 
 
-def _run(robot, profile, T, every=1, bad_at=(), **kw):
-    """Standing Go1 under PD at the default pose, force profile(t) (world, trunk COM).
+def _run(robot, profile, T, every=1, bad_at=(), torque=None, **kw):
+    """Standing Go1 under PD at the default pose, force profile(t) (world, trunk COM)
+    and, if given, a torque ``torque(t)`` on the trunk (world [N m]).
 
     Returns times, estimates and the applied forces at the estimate times.
     """
@@ -40,6 +41,8 @@ def _run(robot, profile, T, every=1, bad_at=(), **kw):
     for k in range(round(T / m.opt.timestep)):
         f = profile(d.time)
         d.xfrc_applied[layout.trunk_body, :3] = f
+        if torque is not None:
+            d.xfrc_applied[layout.trunk_body, 3:] = torque(d.time)
         if k % every == 0:
             t = d.time
             # this state's sample with the torque and accelerometer of the step that
@@ -63,19 +66,26 @@ def _steps(t):
     return np.array([0.0, -15.0, 5.0])
 
 
+@pytest.mark.parametrize("trunk_wrench", ["wrench", "force"])
 @pytest.mark.parametrize("every", [1, 4], ids=["200Hz", "50Hz"])
-def test_converges_to_applied_force(robot, every):
+def test_converges_to_applied_force(robot, every, trunk_wrench):
     """Same settings at both rates (the observer is rate independent)."""
-    ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=40.0)
+    ts, ests, applied, _ = _run(robot, _steps, 3.0, every=every, gain=40.0,
+                                trunk_wrench=trunk_wrench)  # fmt: skip
     fw = np.array([e.force_world for e in ests])
     # 0.6-1.0 s: the robot still settles onto its feet and the joints creep at
     # 0.01-0.03 rad/s, where MuJoCo's dry joint friction (a soft constraint: viscous
     # up to 0.03 rad/s, then 0.2 N m) and the observer's smooth model differ by up to
-    # 0.15 N m per joint: about 1 N in z. The steps come after it has settled.
-    for (t0, t1), tol in (((0.6, 1.0), 1.5), ((1.5, 2.0), 1.0), ((2.5, 3.0), 1.0)):
+    # 0.15 N m per joint: about 1 N in z. The steps come after it has settled. The
+    # force-only split also fits the trunk's three torque rows to the force, which
+    # halves that vertical error (0.5 against 1.0 N); the wrench split reads the force
+    # from the force rows alone and leaves the torque rows to the torque.
+    z_tol = (1.5, 1.0, 1.0) if trunk_wrench == "force" else (2.0, 1.2, 1.2)
+    windows = ((0.6, 1.0), (1.5, 2.0), (2.5, 3.0))
+    for (t0, t1), tol, tz in zip(windows, (1.5, 1.0, 1.0), z_tol, strict=True):
         sel = (ts > t0) & (ts <= t1)
         err = np.abs(fw[sel] - applied[sel]).mean(axis=0)
-        assert np.all(err < tol), (t0, err)
+        assert np.all(err < [tol, tol, tz]), (t0, err)
         assert all(ests[i].healthy for i in np.flatnonzero(sel))
     # force_body is force_world in the trunk frame; the trunk is nearly level.
     last = ests[-1]
@@ -83,10 +93,36 @@ def test_converges_to_applied_force(robot, every):
     assert last.source == "observer" and last.residual.shape == (18,)
 
 
+def test_a_pure_torque_reads_as_torque_and_no_force(robot):
+    """A torque on the standing trunk (no force): the observer on the true model
+    (the default trunk wrench) reads it as torque, within 0.3 N m, and under 0.5 N of
+    force. A force-only split has to explain the torque with forces: it reads newtons
+    that are not there."""
+    tq = np.array([2.0, -1.5, 3.0])
+
+    def torque(t):
+        return tq if t >= 1.0 else np.zeros(3)
+
+    zero = lambda t: np.zeros(3)
+    ts, ests, _, _ = _run(robot, zero, 2.5, torque=torque)
+    sel = ts > 1.5
+    fw = np.array([e.force_world for e in ests])[sel]
+    tw = np.array([e.torque_world for e in ests])[sel]
+    assert np.abs(fw).mean(axis=0).max() < 0.5, fw.mean(axis=0)
+    np.testing.assert_allclose(tw.mean(axis=0), tq, atol=0.3)
+    last = ests[-1]  # torque_body is torque_world in the trunk frame
+    assert np.linalg.norm(last.torque_body) == pytest.approx(np.linalg.norm(last.torque_world))
+    ts, ests, _, _ = _run(robot, zero, 2.5, torque=torque, trunk_wrench="force")
+    fw = np.array([e.force_world for e in ests])[ts > 1.5]
+    assert np.linalg.norm(fw.mean(axis=0)) > 2.0
+    assert not ests[-1].torque_world.any()
+
+
 def test_zero_force_feet_carry_the_weight(robot):
     _ts, ests, _, d = _run(robot, lambda t: np.zeros(3), 1.0)
     last = ests[-1]
-    assert np.abs(last.force_world).max() < 1.0
+    # vertical: the settling joints' dry friction (see test_converges_to_applied_force)
+    assert np.abs(last.force_world).max() < 1.5 and np.abs(last.force_world[:2]).max() < 1.0
     assert last.contacts.all()
     weight = robot.total_mass * 9.81
     assert last.foot_forces_world[:, 2].sum() == pytest.approx(weight, abs=2.0)
