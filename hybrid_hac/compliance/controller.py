@@ -10,15 +10,19 @@ last actions, the observer's state).
 One step, in order:
 
 1. check the sample: wrong shapes are programming errors and raise; NaN, inf, a
-   non-unit quaternion or a frozen stream are faults and are handled (never raise);
+   non-unit quaternion or a frozen stream are faults and are handled (never raise):
+   the :class:`~hybrid_hac.compliance.ladder.DegradationLadder` chooses by what is
+   still known whether the low-level policy walks (on substituted body rates when the
+   gyro alone is bad), bridges a short fault on its last targets, or sits the robot
+   down and stands it up again (its module has the table);
 2. the model-based observer (momentum observer + contact QP + velocity KF) updates;
 3. the learned estimate comes from the low-level encoder's latent of the previous
    step ``l_{t-1}`` (the high level's input, paper eq. o'_t);
 4. the high-level residual policy, if any, proposes ``a'_t`` from ``o'_t``;
 5. the :class:`~hybrid_hac.compliance.supervisor.Supervisor` chooses the mode:
    ``LEARNED`` (use a'_t), ``ANALYTIC`` (the admittance law on the observer's
-   force), ``NO_COMPLIANCE`` (a' = 0) or ``SAFE`` (hold the current pose with
-   high damping);
+   force), ``NO_COMPLIANCE`` (a' = 0) or ``SAFE`` (the policies are not fed: the
+   ladder's rung drives the joints);
 6. ``c*_t = c_t + a'_t`` enters the low-level observation o_t; the low-level policy
    gives a_t and the joint targets ``q* = q_default + action_scale * a_t``.
 """
@@ -35,6 +39,7 @@ import numpy as np
 import torch
 
 from hybrid_hac.compliance.admittance import AdmittanceLaw, limit_residual, residual_command
+from hybrid_hac.compliance.ladder import DegradationLadder, LadderConfig, Rung
 from hybrid_hac.compliance.supervisor import (
     Decision,
     Mode,
@@ -99,8 +104,8 @@ class ControllerConfig:
             by ``observer_substeps``; at 50 Hz
             alone it misses what happens within a 20 ms interval (on a trotting Go1
             in MuJoCo: 7-13 N RMS at 50 Hz against 1.3-1.5 N at 200 Hz).
-        safe_kp: joint stiffness in SAFE mode [N m/rad] (targets: the current pose).
-        safe_kd: joint damping in SAFE mode [N m s/rad].
+        ladder: what the joints do when the data fail
+            (:class:`~hybrid_hac.compliance.ladder.LadderConfig`).
         inference: how the policies run at batch 1: ``"onnx"`` (ONNX Runtime, one
             thread: the lowest latency), ``"jit"`` (frozen TorchScript graphs, 3x
             faster than eager), ``"eager"`` (plain modules, to inspect or patch them),
@@ -128,8 +133,7 @@ class ControllerConfig:
     max_correction: float | None = 1.5
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     observer_substeps: int = 1
-    safe_kp: float = 10.0
-    safe_kd: float = 2.0
+    ladder: LadderConfig = field(default_factory=LadderConfig)
     inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     command_limits: tuple[tuple[float, float], ...] | Literal["trained"] | None = "trained"
@@ -197,9 +201,10 @@ class ControlOutput:
         learned: the learned estimate (from l_{t-1}), or None.
         observer: the model-based estimate.
         proposed_residual: (3,) the learned policy's proposal, or None.
-        mode: the supervisor's mode.
+        mode: the supervisor's mode (``SAFE`` whenever the policies are not fed).
         reason: why.
         t: control time [s].
+        rung: what drove the joints (:class:`~hybrid_hac.compliance.ladder.Rung`).
     """
 
     joint_targets: np.ndarray
@@ -215,6 +220,7 @@ class ControlOutput:
     mode: Mode
     reason: str
     t: float
+    rung: Rung = Rung.WALK
 
 
 class HybridController:
@@ -274,6 +280,7 @@ class HybridController:
             robot, self.dt / cfg.observer_substeps, cfg.observer, strict=False
         )
         self.supervisor = Supervisor(cfg.supervisor)
+        self.ladder = DegradationLadder(robot, cfg.ladder)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
@@ -398,8 +405,11 @@ class HybridController:
         self.observer.reset()
         self._force_filter.reset()
         self.supervisor.reset()
+        self.ladder.reset()
         self.monitor.reset()
         self._gaps = 0
+        self._quat_prev: np.ndarray | None = None  # the last good orientation, its time
+        self._quat_prev_t = 0.0
 
     # ------------------------------------------------------------------ step
     def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
@@ -458,20 +468,44 @@ class HybridController:
             intermediate = intermediate[-expected:]  # expected >= 1 here (checked above)
             self.observer.skip(abs(missing))
         problems = sample.problems()
-        if not problems:
-            problems = implausible_values(
-                sample, self.robot.velocity_limits, self.robot.torque_limits, cfg.supervisor
-            )
-            if problems:  # the observer takes it as it takes NaN: unhealthy for a while
-                bad = {p.split(":")[0].split("[")[0] for p in problems}
-                sample = dataclasses.replace(
-                    sample, **{k: np.full_like(getattr(sample, k), np.nan) for k in bad}
-                )
+        problems += implausible_values(
+            sample, self.robot.velocity_limits, self.robot.torque_limits, cfg.supervisor
+        )  # NaN compares as plausible: each field is named once
+        bad = {p.split(":")[0].split("[")[0] for p in problems}
+        if bad - {"timestamp", "contacts"}:  # the observer takes them as NaN
+            sample = dataclasses.replace(
+                sample,
+                **{
+                    k: np.full(SAMPLE_SHAPES[k], np.nan)
+                    for k in bad
+                    if k in SAMPLE_SHAPES
+                },
+            )  # fmt: skip
         command_ok = bool(np.isfinite(command).all())
         if not command_ok:
             command = np.zeros(3)
-        sample_ok = not problems
-        fresh = self.monitor.update(sample).fresh if sample_ok else False
+        status = self.monitor.update(sample)
+        fresh = status.fresh and "timestamp" not in bad
+        # What the low-level policy needs: joints, orientation (gravity), body rates
+        # (substituted from the orientation's change when the gyro alone is bad).
+        feedable = fresh and not bad & {"joint_pos", "joint_vel", "quat_wxyz"}
+        substitute = feedable and "gyro" in bad
+        why = "; ".join(problems) or (status.reason and f"stream stale: {status.reason}")
+        if feedable and "gyro" in bad:
+            sample = dataclasses.replace(sample, gyro=self._rates_from_orientation(sample, t))
+        if "quat_wxyz" not in bad:
+            self._quat_prev = np.asarray(sample.quat_wxyz, dtype=np.float64)
+            self._quat_prev_t = t
+        joints = None if bad & {"joint_pos"} else sample.joint_pos
+        rung = self.ladder.step(t, feedable, substitute, why, joints)
+        # The supervisor: the policies are fed on a walking rung; compliance needs the
+        # whole sample (an IMU or torque fault takes the observer and the cross-check).
+        sample_ok = rung.policy_runs
+        compliance_problem = None
+        if sample_ok and problems:
+            compliance_problem = f"no compliance on a partial sample ({why})"
+        elif sample_ok and rung is Rung.WALK and self.ladder.stood_up:
+            compliance_problem = "just stood up"
 
         for s in intermediate:
             self.observer.update(s)
@@ -480,11 +514,20 @@ class HybridController:
 
         proposal = None
         if sample_ok:
+            if self.ladder.stood_up:  # a fresh start of the gait after a stand-up
+                self._restart_policy()
+                learned_est = None
             s_t = self._proprio_features(sample)
-            if self.high is not None:
+            if self.high is not None and compliance_problem is None:
                 proposal = self._high_level(s_t, command, observer_est)
         decision: Decision = self.supervisor.step(
-            learned_est, observer_est, sample_ok, fresh, proposal, t
+            learned_est,
+            observer_est,
+            sample_ok,
+            fresh or not sample_ok,
+            proposal,
+            t,
+            compliance_problem=compliance_problem,
         )
         mode = decision.mode
 
@@ -502,19 +545,8 @@ class HybridController:
         kp = np.full(12, self.robot.kp)
         kd = np.full(12, self.robot.kd)
         action = np.zeros(12)
-        if mode is Mode.SAFE or not sample_ok:
-            hold = (
-                self.last_good.joint_pos
-                if self.last_good is not None
-                else self.robot.default_joint_pos
-            )
-            targets = np.asarray(hold, dtype=np.float64).copy()
-            kp[:] = cfg.safe_kp
-            kd[:] = cfg.safe_kd
-            reason = decision.reason
-            if problems:
-                reason = f"{reason}: {'; '.join(problems)}"
-        else:
+        reason = decision.reason
+        if sample_ok:
             obs = self._observation(s_t, final_command)
             self.history[:-1] = self.history[1:].copy()
             if self.steps == 0:
@@ -522,30 +554,35 @@ class HybridController:
             self.history[-1] = obs
             action, latent, est = self._low_level(sample)
             if not np.isfinite(action).all():
-                # The low-level policy is the only gait generator: hold the pose.
-                targets = np.asarray(sample.joint_pos, dtype=np.float64).copy()
-                kp[:] = cfg.safe_kp
-                kd[:] = cfg.safe_kd
+                # The low-level policy is the only gait generator: the ladder takes over.
                 action = np.zeros(12)
-                mode = Mode.SAFE
                 reason = "low-level policy output is not finite"
-                log.warning("t=%.3f s: %s", t, reason)
+                rung = self.ladder.step(t, False, False, reason, sample.joint_pos)
+                targets, kp, kd = self.ladder.command(t)
+                mode = Mode.SAFE
+                self.learned_estimate = None
             else:
                 self.latent = latent
                 self.learned_estimate = est
                 targets = self.robot.default_joint_pos + self.deploy.action_scale * action
-                reason = decision.reason
+                self.ladder.last_targets = targets
             self.q_prev = np.asarray(sample.joint_pos, dtype=np.float64)
             self.dq_prev = np.asarray(sample.joint_vel, dtype=np.float64)
             self.last_action = action
             self.last_good = sample
             self.steps += 1
+            if rung is Rung.SUBSTITUTE:
+                reason = f"{reason}; walking on body rates from the orientation"
+        else:
+            targets, kp, kd = self.ladder.command(t)
+            self.learned_estimate = None
+            reason = f"{rung.value}: {why}" if why else f"{rung.value}: {decision.reason}"
         # o'_t carries the policy's own a'_{t-1} (as in stage-two training) when it acted.
         learned = mode is Mode.LEARNED and proposal is not None
         self.last_residual = proposal if learned else residual
         if not command_ok:
             reason = f"command not finite (zero used); {reason}"
-        if sample_ok and not np.any(sample.joint_torque):
+        if "joint_torque" not in bad and not np.any(sample.joint_torque):
             reason = f"{reason}; {ZERO_TORQUE_NOTE}"
         if gap_note:
             reason = f"{reason}; {gap_note}"
@@ -564,9 +601,31 @@ class HybridController:
             mode=mode,
             reason=reason,
             t=t,
+            rung=rung,
         )
 
     # ------------------------------------------------------------- internals
+    def _restart_policy(self) -> None:
+        """The low level's state as at a reset (its history refills from the next
+        observation); the estimators and the supervisor keep theirs."""
+        self.steps = 0
+        self.q_prev = None
+        self.last_action = np.zeros(self.robot.num_joints)
+        self.last_residual = np.zeros(3)
+        self.latent = np.zeros(self.low.latent_size, np.float32)
+        self._force_filter.reset()
+
+    def _rates_from_orientation(self, sample: ProprioSample, t: float) -> np.ndarray:
+        """(3,) trunk-frame body rates [rad/s] from the change of orientation since the
+        last good one, ``2 log(q_prev^-1 q) / dt`` (zeros without one)."""
+        if self._quat_prev is None or t <= self._quat_prev_t:
+            return np.zeros(3)
+        import pinocchio as pin
+
+        R0 = quat_to_rotmat_wxyz(self._quat_prev)
+        R1 = quat_to_rotmat_wxyz(np.asarray(sample.quat_wxyz, dtype=np.float64))
+        return np.asarray(pin.log3(R0.T @ R1), dtype=np.float64) / (t - self._quat_prev_t)
+
     def _proprio_features(self, sample: ProprioSample) -> dict:
         q = np.asarray(sample.joint_pos, dtype=np.float64)
         dq = np.asarray(sample.joint_vel, dtype=np.float64)

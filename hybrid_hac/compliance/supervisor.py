@@ -47,12 +47,17 @@ Rules (``cfg`` is :class:`SupervisorConfig`):
    continuously; any relapse restarts the clock. This, and the Schmitt trigger, keep
    the mode from chattering.
 
-Every mode change is appended to :attr:`Supervisor.transitions` with its time and
-cause, and logged.
+8. ``compliance_problem`` (the controller's: a partial sample on which the policy
+   still walks, a robot that just stood up) forbids ``ANALYTIC`` and ``LEARNED``.
+
+Every mode change is appended to :attr:`Supervisor.transitions` (the latest
+``cfg.max_transitions``) with its time and cause, and logged at most once per
+``cfg.log_interval`` seconds (the ones held back are counted in the next line).
 """
 
 from __future__ import annotations
 
+import collections
 import enum
 import logging
 import math
@@ -170,6 +175,8 @@ class SupervisorConfig:
             up to about 35 rad/s; a walking or falling trunk stays below 15).
         max_accel: an accelerometer reading beyond this is a fault [m/s^2] (16 g, the
             usual IMU range).
+        max_transitions: mode changes kept in :attr:`Supervisor.transitions`.
+        log_interval: at most one mode-change log line per this many seconds [s].
     """
 
     disagreement_tolerance: float = 10.0
@@ -190,6 +197,8 @@ class SupervisorConfig:
     limit_margin: float = 2.0
     max_body_rate: float = 30.0
     max_accel: float = 157.0
+    max_transitions: int = 1000
+    log_interval: float = 1.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -207,7 +216,11 @@ class SupervisorConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 < value < math.inf):
                 raise ConfigError(f"{name}: expected a finite value > 0 {unit}, got {value!r}")
-        for name in ("disagreement_dwell", "recovery_dwell", "stale_timeout"):
+        if not (isinstance(self.max_transitions, int) and self.max_transitions >= 1):
+            raise ConfigError(
+                f"max_transitions: expected an int >= 1, got {self.max_transitions!r}"
+            )
+        for name in ("disagreement_dwell", "recovery_dwell", "stale_timeout", "log_interval"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 <= value < math.inf):
                 raise ConfigError(f"{name}: expected a finite duration >= 0 [s], got {value!r}")
@@ -374,15 +387,21 @@ class Supervisor:
     """
 
     def __init__(self, config: SupervisorConfig | None = None) -> None:
+        from hybrid_hac.compliance.ladder import RateLimitedLog
+
         self.config = config if config is not None else SupervisorConfig()
-        self.transitions: list[Transition] = []
+        self.transitions: collections.deque[Transition] = collections.deque(
+            maxlen=self.config.max_transitions
+        )
+        self._log = RateLimitedLog(logger, self.config.log_interval)
         self.reset()
 
     def reset(self) -> None:
         """Back to ``config.initial_mode``, with no history and no transitions."""
         c = self.config
         self.mode: Mode = c.initial_mode if c.initial_mode.rank <= c.max_mode.rank else c.max_mode
-        self.transitions = []
+        self.transitions.clear()
+        self._log.reset()
         self._t_last: float | None = None
         self._disagreeing = False
         self._disagree_since: float | None = None
@@ -401,6 +420,7 @@ class Supervisor:
         sample_fresh: bool,
         policy_output: np.ndarray | None,
         t: float,
+        compliance_problem: str | None = None,
     ) -> Decision:
         """Decide the mode for this step.
 
@@ -413,6 +433,8 @@ class Supervisor:
             policy_output: (3,) the learned residual policy's ``a'`` [m/s, m/s, rad/s],
                 or None when there is no learned policy.
             t: control time [s], non-decreasing across calls.
+            compliance_problem: why no correction may be applied although the policy
+                is fed (rule 8), or None.
 
         Returns:
             The :class:`Decision`; on a mode change a :class:`Transition` is appended
@@ -446,6 +468,7 @@ class Supervisor:
             )
         proprio_allowed = Mode.NO_COMPLIANCE not in why
         proprio_clean = bool(sample_ok and sample_fresh)
+        compliance_clean = proprio_clean and compliance_problem is None
 
         # --- estimates and policy (rule 2)
         learned_problem = _estimate_problem(learned, cfg.max_force)
@@ -490,6 +513,8 @@ class Supervisor:
         # --- which modes are allowed (to stay in) and clean (to climb to)
         if not proprio_allowed:
             why[Mode.ANALYTIC] = why[Mode.NO_COMPLIANCE]
+        elif compliance_problem is not None:
+            why[Mode.ANALYTIC] = compliance_problem
         elif not sample_fresh:
             why[Mode.ANALYTIC] = "proprioception not fresh (no correction on stale data)"
         elif not (learned_ok or observer_ok):
@@ -525,7 +550,7 @@ class Supervisor:
         clean = {
             Mode.SAFE: True,
             Mode.NO_COMPLIANCE: proprio_clean,
-            Mode.ANALYTIC: proprio_clean and (learned_ok or observer_ok),
+            Mode.ANALYTIC: compliance_clean and (learned_ok or observer_ok),
         }
         clean[Mode.LEARNED] = clean[Mode.ANALYTIC] and allowed[Mode.LEARNED]
         clean[Mode.LEARNED] &= not self._disagreeing
@@ -570,7 +595,7 @@ class Supervisor:
             self.mode = new
             self.transitions.append(Transition(t, previous, new, cause))
             level = logging.INFO if new.rank > previous.rank else logging.WARNING
-            logger.log(level, "t=%.3f s: %s -> %s: %s", t, previous, new, cause)
+            self._log.log(level, t, "%s -> %s: %s", previous, new, cause)
         reason = cause if changed else self._steady_reason(new, why, flags, force_source)
         return Decision(new, reason, frozenset(flags), force_source, disagreement, changed)
 

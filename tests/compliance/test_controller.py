@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from hybrid_hac.compliance.controller import ControllerConfig, HybridController
+from hybrid_hac.compliance.ladder import Rung
 from hybrid_hac.compliance.residual_policy import HighLevelActorCritic, HighLevelConfig
 from hybrid_hac.compliance.supervisor import Mode, SupervisorConfig
 from hybrid_hac.errors import CheckpointError, InputError
@@ -79,37 +80,54 @@ def test_nominal_stream_reaches_learned_and_outputs_targets(robot, stream):
     assert np.linalg.norm(o.observer.force_world[:2]) < 5.0
 
 
-@pytest.mark.parametrize(
-    "field", ["joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_wxyz"]
-)
+# What each bad field leaves: the policy's inputs (joints, orientation) -> the bridge
+# on the last targets, the policies not fed (SAFE); the gyro -> walking on rates from
+# the orientation; the accelerometer or the torques (the observer's alone) -> walking;
+# either way without compliance.
+_LADDER = {
+    "joint_pos": (Mode.SAFE, Rung.BRIDGE),
+    "joint_vel": (Mode.SAFE, Rung.BRIDGE),
+    "quat_wxyz": (Mode.SAFE, Rung.BRIDGE),
+    "gyro": (Mode.NO_COMPLIANCE, Rung.SUBSTITUTE),
+    "accel": (Mode.NO_COMPLIANCE, Rung.WALK),
+    "joint_torque": (Mode.NO_COMPLIANCE, Rung.WALK),
+}
+
+
+@pytest.mark.parametrize("field", list(_LADDER))
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, stream, field, bad):
     ctrl = _controller(robot)
-    _run(ctrl, stream[:60])
+    outs = _run(ctrl, stream[:60])
     assert ctrl.supervisor.mode is Mode.LEARNED
     s = stream[60]
     arr = np.array(getattr(s, field), dtype=float)
     arr[0] = bad
     out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
-    assert out.mode is not Mode.LEARNED
-    assert out.mode is Mode.SAFE
-    assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] > robot.kd
+    assert (out.mode, out.rung) == _LADDER[field]
+    assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] == robot.kd
+    if out.rung is Rung.BRIDGE:  # the last walking targets, held
+        np.testing.assert_array_equal(out.joint_targets, outs[-1].joint_targets)
     # Recovery after the fault clears, only after the recovery dwell (0.5 s = 25 steps).
     modes = [o.mode for o in _run(ctrl, stream[61:100])]
     first = modes.index(Mode.LEARNED)
-    assert first == 25 or first == 24  # 0.5 s of clean samples (first clean sample counts)
+    # 0.5 s of clean samples (the first clean sample counts; after a bridge the learned
+    # estimate, from the previous step's latent, exists one step later)
+    assert 24 <= first <= 26
     assert all(m is not Mode.LEARNED for m in modes[:first])
 
 
-def test_frozen_stream_leaves_learned_within_one_step_then_safe(robot, stream):
+def test_frozen_stream_leaves_learned_within_one_step_bridges_then_sits(robot, stream):
+    """A stream whose timestamp stops: the last targets bridge it for 0.08 s (4 steps
+    at 50 Hz), then the sit-down; the ladder's log names the cause."""
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
     frozen = stream[59]
-    modes = [ctrl.step(frozen, np.array([0.5, 0, 0])).mode for _ in range(10)]
-    assert modes[0] is Mode.NO_COMPLIANCE
-    assert modes[-1] is Mode.SAFE
-    causes = [tr.cause for tr in ctrl.supervisor.transitions]
-    assert any("not fresh" in c for c in causes) and any("stale" in c for c in causes)
+    outs = [ctrl.step(frozen, np.array([0.5, 0, 0])) for _ in range(10)]
+    assert all(o.mode is Mode.SAFE for o in outs)
+    assert [o.rung for o in outs[:5]] == [Rung.BRIDGE] * 4 + [Rung.SIT]
+    causes = [c.cause for c in ctrl.ladder.changes]
+    assert "timestamp did not advance" in causes[0] and "for 0.08 s" in causes[1]
 
 
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):
@@ -518,7 +536,7 @@ def test_physically_impossible_values_leave_learned_within_one_step(
     arr = getattr(stream[60], field).copy()
     arr[3 if arr.shape == (12,) else 0] = value
     out = ctrl.step(dataclasses.replace(stream[60], **{field: arr}), np.array([0.5, 0.0, 0.0]))
-    assert out.mode is Mode.SAFE
+    assert out.mode is _LADDER[field][0] and out.rung is _LADDER[field][1]
     assert expected in out.reason and "beyond" in out.reason
 
 

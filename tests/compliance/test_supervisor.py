@@ -47,7 +47,7 @@ def test_all_healthy_stays_learned():
         d = step(sup, k)
         assert d.mode is Mode.LEARNED and d.force_source == "learned"
         assert d.disagreement == 0.0 and not d.changed
-    assert sup.transitions == []
+    assert list(sup.transitions) == []
 
 
 def test_warm_up_from_initial_mode_takes_the_recovery_dwell():
@@ -56,7 +56,7 @@ def test_warm_up_from_initial_mode_takes_the_recovery_dwell():
     # Clean from t = 0; 0.5 s = 25 steps: LEARNED at step 25, not at 24.
     assert modes[:25] == [Mode.NO_COMPLIANCE] * 25
     assert modes[25:] == [Mode.LEARNED] * 15
-    assert sup.transitions == [
+    assert list(sup.transitions) == [
         Transition(
             25 * DT,
             Mode.NO_COMPLIANCE,
@@ -105,7 +105,7 @@ def test_the_policy_output_bound_is_the_box_stage_two_trains_in():
     sup = make()
     for k in range(40):
         d = step(sup, k, policy=np.array([2.5, 2.5, 2.5]))
-    assert d.mode is Mode.LEARNED and sup.transitions == []
+    assert d.mode is Mode.LEARNED and list(sup.transitions) == []
 
 
 def test_disagreement_switches_to_analytic_after_the_dwell_not_before():
@@ -189,7 +189,7 @@ def test_brief_spikes_do_not_leave_learned():
     for k in range(300):
         off = 15.0 if k % 6 in (0, 1) else 0.0
         assert step(sup, k, learned=est(20.0 + off)).mode is Mode.LEARNED
-    assert sup.transitions == []
+    assert list(sup.transitions) == []
 
 
 def test_intermittent_fault_never_recovers_to_learned():
@@ -254,7 +254,7 @@ def test_missing_estimates_and_no_policy():
         d = step(sup, k, policy=None)
         assert d.mode is Mode.ANALYTIC and d.force_source == "observer"
         assert Flag.NO_POLICY in d.flags
-    assert sup.transitions == []
+    assert list(sup.transitions) == []
     assert "no learned policy" in d.reason
     d = sup.step(None, None, True, True, None, t=60 * DT)
     assert d.mode is Mode.NO_COMPLIANCE
@@ -284,7 +284,7 @@ def test_time_must_not_go_back():
     with pytest.raises(InputError, match="t: expected a finite time"):
         sup.step(est(), est(), True, True, A_PRIME, t=math.nan)
     sup.reset()
-    assert step(sup, 0).mode is Mode.LEARNED and sup.transitions == []
+    assert step(sup, 0).mode is Mode.LEARNED and list(sup.transitions) == []
 
 
 @pytest.mark.parametrize(
