@@ -77,8 +77,10 @@ TRUNK_MASS_RANGE = (-0.5, 1.0)
 """Bounds of the trunk's mass offset as fractions of the URDF trunk's mass."""
 TRUNK_COM_RANGE = 0.15
 """Bound of the equivalent trunk's centre-of-mass shift along each axis [m]."""
-TRUNK_STD = {"mass": 0.05, "first_moment": 0.01}
-"""Largest standard error [kg], [kg m] at which a trunk parameter counts as identified."""
+IMU_RANGE = 0.1
+"""Bound of the IMU's offset from the URDF's position along each axis [m]."""
+TRUNK_STD = {"mass": 0.05, "first_moment": 0.01, "imu": 0.005}
+"""Largest standard error [kg], [kg m], [m] at which a parameter counts as identified."""
 _FELL_TILT = math.cos(math.radians(60.0))
 
 
@@ -273,6 +275,7 @@ def calibrate(
     swing = np.zeros((n, 4), dtype=bool)
     id_trunk = np.zeros((n, 6))  # ID's trunk rows (Pinocchio's local frame)
     y_trunk = np.zeros((n, 6, 4))  # the trunk's (m, m c) columns of the regressor
+    g_imu = np.zeros((n, pm.nv, 3))  # d ID / d r_imu (through the trunk's acceleration)
     jac = np.zeros((n, 4, 3, pm.nv))  # contact-point Jacobians, world-aligned
     radius_m = robot.foot_radius
     lwa = pin.LOCAL_WORLD_ALIGNED
@@ -302,6 +305,11 @@ def calibrate(
         tau_id = pin.rnea(pm, pd, q, v, a)
         lhs[k] = np.asarray(s0.joint_torque) - tau_id[idx_v]
         id_trunk[k] = tau_id[0:6]
+        # a_origin = a_imu - ([alpha]x + [w]x^2) r: ID changes by -M[:, 0:3] K dr
+        M = pin.crba(pm, pd, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        K = _skew(alpha) + _skew(w0) @ _skew(w0)
+        g_imu[k] = M[:, 0:3] @ K
         y_trunk[k] = pin.computeJointTorqueRegressor(pm, pd, q, v, a)[0:6, 0:4]
         dq_end[k] = s1.joint_vel
         pin.computeJointJacobians(pm, pd, q)
@@ -343,20 +351,30 @@ def calibrate(
     rhs_legs = model_terms - lhs  # (n, 12) = J_leg^T f, canonical order
     cols = idx_v.reshape(4, 3)
     wrench = np.zeros((n, 6))  # sum_i J_i,trunk^T f_i
+    # ... and how it and ID's trunk rows change with the IMU position: (n, 6, 3)
+    c_imu = g_imu[:, 0:6].copy()
     for i in range(4):
         JT_leg = np.transpose(jac[:, i][:, :, cols[i]], (0, 2, 1))  # (n, 3, 3)
         f = np.linalg.solve(JT_leg, rhs_legs[:, 3 * i : 3 * i + 3, None])[..., 0]
         wrench += np.einsum("nkc,nk->nc", jac[:, i, :, 0:6], f)
+        df = np.linalg.solve(JT_leg, g_imu[:, cols[i], :])  # f = f0 - df dr
+        c_imu -= np.einsum("nkc,nkd->ncd", jac[:, i, :, 0:6], df)
     b_trunk = wrench - id_trunk  # (n, 6) what the URDF's trunk leaves unexplained
     m0 = float(pm.inertias[1].mass)
     h0 = m0 * np.asarray(pm.inertias[1].lever, dtype=np.float64)
-    dpi, std, trunk_after = _fit_trunk(y_trunk, b_trunk, m0, h0)
+    # Y dpi - C dr = b: the trunk's parameters and the IMU's offset together
+    # (the IMU's height is not separable from the trunk's centre-of-mass height here)
+    Y = np.concatenate([y_trunk, -c_imu[:, :, 0:2]], axis=2)
+    dpi, std, trunk_after = _fit_trunk(Y, b_trunk, m0, h0)
     _check_no_external_force(trunk_after, t[:-1], max_external_force)
     trunk_before = np.sqrt(np.mean(b_trunk**2, axis=0))
     trunk_rms = np.sqrt(np.mean(trunk_after**2, axis=0))
-    names = ("trunk mass", "trunk first moment x", "trunk first moment y", "trunk first moment z")
-    limits = (TRUNK_STD["mass"],) + (TRUNK_STD["first_moment"],) * 3
-    for j in range(4):
+    names = (
+        "trunk mass", "trunk first moment x", "trunk first moment y", "trunk first moment z",
+        "imu_position x", "imu_position y",
+    )  # fmt: skip
+    limits = (TRUNK_STD["mass"],) + (TRUNK_STD["first_moment"],) * 3 + (TRUNK_STD["imu"],) * 2
+    for j in range(6):
         if std[j] > limits[j]:
             dpi[j] = 0.0
             unidentified.append(
@@ -366,9 +384,11 @@ def calibrate(
     m1 = m0 + dpi[0]
     com_offset = (h0 + dpi[1:4]) / m1 - h0 / m0
     unidentified.append(
-        "trunk rotational inertia, imu_position, foot_radius, motor_strength: not in this fit"
+        "imu_position z: not separable from the trunk's centre-of-mass height in this fit"
     )
+    unidentified.append("trunk rotational inertia, foot_radius, motor_strength: not in this fit")
     params = RobotParams(
+        imu_position=(float(r_imu[0] + dpi[4]), float(r_imu[1] + dpi[5]), float(r_imu[2])),
         trunk_mass_offset=float(dpi[0]),
         trunk_com_offset=tuple(float(c) for c in com_offset),
         joint_damping=tuple(damping),
@@ -388,33 +408,40 @@ def calibrate(
     )
 
 
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
 def _fit_trunk(
     Y: np.ndarray, b: np.ndarray, m0: float, h0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The trunk's ``dpi = (dm, d(m c))`` from ``Y dpi = b`` over every sample.
+    """``x = (dm, d(m c), dr_imu,xy)`` from ``Y x = b`` over every sample.
 
-    ``Y`` (n, 6, 4), ``b`` (n, 6); the torque rows are weighted by 1 / 0.1 m so that a
+    ``Y`` (n, 6, 6), ``b`` (n, 6); the torque rows are weighted by 1 / 0.1 m so that a
     newton and a newton at a 10 cm lever count alike. Bounds: the mass within
     :data:`TRUNK_MASS_RANGE` of ``m0``, the centre of mass within
-    :data:`TRUNK_COM_RANGE` of the URDF's (as bounds on ``d(m c)`` at the largest mass).
-    Returns ``(dpi (4,), standard errors (4,), residual (n, 6))``.
+    :data:`TRUNK_COM_RANGE` of the URDF's (as bounds on ``d(m c)`` at the largest
+    mass), the IMU within :data:`IMU_RANGE` of the URDF's position.
+    Returns ``(x (6,), standard errors (6,), residual (n, 6))``.
     """
+    nx = Y.shape[2]
     w = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
-    A = (Y * w[None, :, None]).reshape(-1, 4)
+    A = (Y * w[None, :, None]).reshape(-1, nx)
     rhs = (b * w[None, :]).reshape(-1)
     m_max = m0 * (1.0 + TRUNK_MASS_RANGE[1])
     span = TRUNK_COM_RANGE * m_max + np.abs(h0) * TRUNK_MASS_RANGE[1]
-    lower = np.concatenate([[m0 * TRUNK_MASS_RANGE[0]], -span])
-    upper = np.concatenate([[m0 * TRUNK_MASS_RANGE[1]], span])
+    imu = np.full(nx - 4, IMU_RANGE)
+    lower = np.concatenate([[m0 * TRUNK_MASS_RANGE[0]], -span, -imu])
+    upper = np.concatenate([[m0 * TRUNK_MASS_RANGE[1]], span, imu])
     dpi = _box_least_squares(A, rhs, upper, lower)
     res = rhs - A @ dpi
-    dof = max(len(rhs) - 4, 1)
+    dof = max(len(rhs) - nx, 1)
     sigma2 = float(res @ res) / dof
     try:
         cov = sigma2 * np.linalg.inv(A.T @ A)
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
-        std = np.full(4, np.inf)
+        std = np.full(nx, np.inf)
     residual = b - np.einsum("nck,k->nc", Y, dpi)
     return dpi, std, residual
 

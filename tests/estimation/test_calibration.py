@@ -25,9 +25,11 @@ TRUTH = RobotParams(
     armature=tuple(np.linspace(0.005, 0.015, 12)),
     payload_mass=1.5,
     payload_position=(0.06, -0.03, 0.04),
+    imu_position=(0.0, -0.04, -0.00617),
 )
 """The plant: a Go1 whose joints are not the URDF's (0.01 N m s/rad, 0.2 N m, none),
-carrying a 1.5 kg payload off its trunk's centre of mass."""
+carrying a 1.5 kg payload off its trunk's centre of mass, its IMU 1.6 cm forward and
+2.7 cm to the left of the URDF's (at the URDF's height)."""
 
 
 def _command(t):  # forward, sideways and turning, so that every joint swings both ways
@@ -82,6 +84,9 @@ def test_calibration_finds_the_payload_as_an_equivalent_trunk(walk):
     assert cal.params.trunk_com_offset[2] == pytest.approx(shift[2], abs=0.006)
     assert cal.trunk_residual_rms_after[2] < 0.25 * cal.trunk_residual_rms_before[2]
     assert max(cal.trunk_std) < 0.01
+    # the IMU across (its height is the URDF's: not separable from the COM's height)
+    np.testing.assert_allclose(cal.params.imu_position[:2], TRUTH.imu_position[:2], atol=0.004)
+    assert cal.params.imu_position[2] == pytest.approx(robot.imu_position[2])
 
 
 def test_the_calibrated_observer_reads_no_phantom_force(walk):
