@@ -158,6 +158,9 @@ def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> 
         if (out.rung.policy_runs and z < 0.12) or up < 0.5:
             cause = "fault" if (kind is not None or t - last_fault_end < 1.0) else out.mode.value
             falls.append({"t": t, "cause": cause, "mode": out.mode.value, "fault": kind,
+                          "rung": out.rung.value, "z": float(z), "up": float(up),
+                          "since_fault": t - last_fault_end,
+                          "rungs": [c.to_rung.value for c in ctrl.ladder.changes][-5:],
                           "push": float(np.linalg.norm(push))})  # fmt: skip
             drv.reset()
             ctrl.reset()
