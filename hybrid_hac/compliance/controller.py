@@ -14,7 +14,7 @@ One step, in order:
    the :class:`~hybrid_hac.compliance.ladder.DegradationLadder` chooses by what is
    still known whether the low-level policy walks (on substituted body rates when the
    gyro alone is bad), bridges a short fault on its last targets, or sits the robot
-   down and stands it up again (its module has the table);
+   down and stands it up again (its module docstring lists the rungs);
 2. the model-based observer (momentum observer + contact QP + velocity KF) updates;
 3. the learned estimate comes from the low-level encoder's latent of the previous
    step ``l_{t-1}`` (the high level's input, paper eq. o'_t);

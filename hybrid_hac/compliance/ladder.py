@@ -57,7 +57,7 @@ log = logging.getLogger(__name__)
 
 
 class Rung(enum.StrEnum):
-    """What drives the joints (see the module's table)."""
+    """What drives the joints (see the module docstring)."""
 
     WALK = "walk"
     SUBSTITUTE = "substitute"
@@ -161,7 +161,7 @@ def _smoothstep(s: float) -> float:
 
 
 class DegradationLadder:
-    """The rung state machine of the module's table, for one robot.
+    """The rung state machine of the module docstring, for one robot.
 
     Args:
         robot: its standing pose, gains and joint limits.
