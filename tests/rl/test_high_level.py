@@ -297,9 +297,9 @@ def test_observer_policy_is_fed_the_observer_at_run_time(low_ckpt, tmp_path):
     healthy = 0
     y = np.zeros(3)
     for i in range(30):
-        sample = ProprioSample(
+        sample = ProprioSample(  # a robot at rest (a reading that changes: a live stream)
             joint_pos=robot.default_joint_pos,
-            joint_vel=np.zeros(12),
+            joint_vel=np.full(12, 1e-9 * (i % 2)),
             joint_torque=np.zeros(12),
             gyro=np.zeros(3),
             accel=np.array([0.0, 0.0, 9.81]),
