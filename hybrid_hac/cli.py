@@ -120,7 +120,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if cal.trunk_residual_rms_before:
         sys.stdout.write(
             f"trunk: mass offset {p.trunk_mass_offset:+.3f} kg, centre of mass shift "
-            f"({', '.join(f'{1000 * c:+.1f}' for c in p.trunk_com_offset)}) mm; vertical "
+            f"({', '.join(f'{1000 * c:+.1f}' for c in p.trunk_com_offset)}) mm; IMU at "
+            f"({', '.join(f'{1000 * c:+.1f}' for c in p.imu_position or ())}) mm; vertical "
             f"residual RMS {cal.trunk_residual_rms_before[2]:.2f} -> "
             f"{cal.trunk_residual_rms_after[2]:.2f} N\n"
         )
