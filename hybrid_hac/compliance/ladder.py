@@ -18,7 +18,8 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     ``bridge_time`` -> ``WALK`` when the data return, else ``SIT``.
 ``SIT``
     still bad -> targets moved smoothly from the last ones to the sitting pose at
-    ``sit_kp`` / ``sit_kd`` -> ``sit_time`` (never cut short) -> ``DAMP``.
+    ``sit_kp`` / ``sit_kd``: the trunk lands slowly -> ``sit_time`` (never cut
+    short) -> ``DAMP``.
 ``DAMP``
     sat -> damping mode (no stiffness, ``damp_kd``; the vendor SDKs' safe state) ->
     until the data have been good for ``recovery_dwell`` -> ``STAND``.
@@ -79,11 +80,7 @@ class LadderConfig:
         bridge_time: how long the last targets bridge a fault before the sit-down [s]
             (a walking Go1 keeps its balance on held targets for about 0.1 s).
         sit_time: duration of the sit-down's target motion [s].
-        sit_kp: joint stiffness during the sit-down [N m/rad]. A quick, stiff fold
-            lowers the trunk before a robot still moving tips over its frozen feet: of
-            24 sit-downs from random walking commands (up to 1 m/s, sideways and
-            turning), 5 tipped past 60 degrees with 1.0 s at 30 N m/rad, 2 with 0.6 s
-            at 60.
+        sit_kp: joint stiffness during the sit-down [N m/rad].
         sit_kd: joint damping during the sit-down [N m s/rad].
         damp_kd: joint damping of the damping mode [N m s/rad] (no stiffness).
         recovery_dwell: how long the data must be good before standing up [s].
@@ -97,8 +94,8 @@ class LadderConfig:
     """
 
     bridge_time: float = 0.08
-    sit_time: float = 0.6
-    sit_kp: float = 60.0
+    sit_time: float = 1.0
+    sit_kp: float = 30.0
     sit_kd: float = 1.5
     damp_kd: float = 3.0
     recovery_dwell: float = 0.5

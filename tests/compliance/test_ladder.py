@@ -19,8 +19,6 @@ from hybrid_hac.robot import load_robot
 from hybrid_hac.sim.driver import MujocoDriver
 
 DT = 0.02
-CFG = LadderConfig(sit_time=1.0, sit_kp=30.0)
-"""The timings the state-machine tests work out by hand (a 1 s sit-down)."""
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +41,7 @@ def test_a_long_fault_bridges_sits_damps_and_stands_up_on_time(robot):
     """Bad data from 1.0 s to 2.5 s: BRIDGE 1.00-1.06 (0.08 s), SIT from 1.08 for 1 s,
     DAMP from 2.08; data good from 2.50, so STAND at 3.00 (0.5 s dwell) for 1.2 s and
     WALK again at 4.20."""
-    ladder = DegradationLadder(robot, CFG)
+    ladder = DegradationLadder(robot)
     ladder.last_targets = robot.default_joint_pos + 0.1
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 2.5, False), t1=5.0)
     assert rungs[0.98] is Rung.WALK
@@ -60,7 +58,7 @@ def test_a_long_fault_bridges_sits_damps_and_stands_up_on_time(robot):
 def test_the_sit_down_moves_the_targets_smoothly_to_the_sitting_pose(robot):
     """SIT: from the last walking targets (t = 0) to the sitting pose (t = sit_time)
     on a smoothstep (halfway at half time), at sit_kp / sit_kd; DAMP: no stiffness."""
-    cfg = CFG
+    cfg = LadderConfig()
     ladder = DegradationLadder(robot, cfg)
     start = robot.default_joint_pos + 0.1
     ladder.last_targets = start.copy()
@@ -102,7 +100,7 @@ def test_substitute_rates_while_the_gyro_is_bad(robot):
 
 
 def test_a_relapse_while_standing_up_sits_down_from_where_the_targets_are(robot):
-    ladder = DegradationLadder(robot, CFG)
+    ladder = DegradationLadder(robot)
     # bad 1.0-2.0, good 2.0-3.4 (STAND at 2.5 after DAMP at 2.08), bad again at 3.4
     _drive(ladder, lambda t: (not (1.0 <= t < 2.0 or t >= 3.4), False), t1=3.4)
     assert ladder.rung is Rung.STAND
@@ -114,7 +112,7 @@ def test_a_relapse_while_standing_up_sits_down_from_where_the_targets_are(robot)
 
 
 def test_data_good_during_the_sit_down_do_not_cut_it_short(robot):
-    ladder = DegradationLadder(robot, CFG)
+    ladder = DegradationLadder(robot)
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 1.2, False), t1=3.0)
     assert rungs[2.06] is Rung.SIT and rungs[2.08] is Rung.DAMP
     assert rungs[2.1] is Rung.STAND  # good since 1.2 s: the dwell held at once
@@ -226,7 +224,7 @@ def test_a_frozen_stream_ends_in_a_controlled_sit_down_and_a_stand_up():
     assert [r for _, r in changes] == [Rung.BRIDGE, Rung.SIT, Rung.DAMP, Rung.STAND, Rung.WALK]
     t = dict((r, tt) for tt, r in changes)
     assert t[Rung.SIT] - t[Rung.BRIDGE] == pytest.approx(0.08, abs=0.021)
-    assert t[Rung.DAMP] - t[Rung.SIT] == pytest.approx(0.6, abs=0.021)  # the default
+    assert t[Rung.DAMP] - t[Rung.SIT] == pytest.approx(1.0, abs=0.021)
     assert t[Rung.STAND] == pytest.approx(5.5, abs=0.021)  # 0.5 s after the stream is back
     assert t[Rung.WALK] - t[Rung.STAND] == pytest.approx(1.2, abs=0.021)
     assert touch is None or touch <= 0.5
