@@ -255,7 +255,7 @@ class DegradationLadder:
                     f"data back after {gap:.3f} s (bridged)",
                 )
             elif t - self._bad_since >= cfg.bridge_time - 1e-9:
-                self._start(t, Rung.SIT, self.last_targets)
+                self._start(t, self.last_targets)
                 self._change(
                     t, Rung.SIT, f"{problem or 'policy inputs unknown'} for {cfg.bridge_time} s"
                 )
@@ -265,11 +265,11 @@ class DegradationLadder:
         elif r is Rung.DAMP:
             if good_for >= cfg.recovery_dwell - 1e-9:
                 start = self.sit_pose if joint_pos is None else np.asarray(joint_pos, float)
-                self._start(t, Rung.STAND, start)
+                self._start(t, start)
                 self._change(t, Rung.STAND, f"data good for {cfg.recovery_dwell} s")
         elif r is Rung.STAND:
             if not feedable:
-                self._start(t, Rung.SIT, self._targets(t))
+                self._start(t, self._targets(t))
                 self._change(t, Rung.SIT, problem or "policy inputs unknown")
             elif t - self._phase_start >= cfg.stand_time - 1e-9:
                 self.stood_up = True
@@ -277,7 +277,7 @@ class DegradationLadder:
         # SIT finishes before DAMP can climb: a sit-down is never cut short.
         return self.rung
 
-    def _start(self, t: float, rung: Rung, start: np.ndarray) -> None:
+    def _start(self, t: float, start: np.ndarray) -> None:
         self._phase_start = t
         self._phase_from = np.asarray(start, dtype=np.float64).copy()
 

@@ -66,6 +66,7 @@ from typing import Literal
 
 import numpy as np
 
+from hybrid_hac.compliance.ladder import RateLimitedLog
 from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
 
@@ -387,8 +388,6 @@ class Supervisor:
     """
 
     def __init__(self, config: SupervisorConfig | None = None) -> None:
-        from hybrid_hac.compliance.ladder import RateLimitedLog
-
         self.config = config if config is not None else SupervisorConfig()
         self.transitions: collections.deque[Transition] = collections.deque(
             maxlen=self.config.max_transitions
