@@ -45,13 +45,12 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.num_threads is not None:
         scenario = replace(scenario, num_threads=args.num_threads)
-    names = args.controllers or list(scenario.controllers)
-    controllers: list = names
+    controllers: list | None = args.controllers
     if args.random_init:
-        from hybrid_hac.eval.controllers import make_controller
+        from hybrid_hac.eval.controllers import build_controllers
 
         pol = _random_policy(scenario)
-        controllers = [make_controller(c, scenario, high=args.high, policy=pol) for c in names]
+        controllers = build_controllers(scenario, controllers, high=args.high, policy=pol)
     out = Path(args.out or f"runs/eval/{scenario.name}")
     t0 = time.perf_counter()
     report = run_scenario(
@@ -86,14 +85,16 @@ def _logged_to_file(logger: str, path: Path):
         return True
 
     handler.addFilter(count)
-    propagate = lg.propagate
+    propagate, level = lg.propagate, lg.level
     lg.addHandler(handler)
     lg.propagate = False
+    lg.setLevel(min(logging.INFO, lg.getEffectiveLevel()))  # every mode change, whatever the root's
     try:
         yield lambda: counter["n"]
     finally:
         lg.removeHandler(handler)
         lg.propagate = propagate
+        lg.setLevel(level)
         handler.close()
 
 
@@ -104,7 +105,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from hybrid_hac.eval.scenario import load_scenario
 
     t0 = time.perf_counter()
-    scenario = load_scenario("cable-pulley")
+    scenario = load_scenario(args.scenario)
     policy = _random_policy(scenario) if args.random_init else None
     try:
         low_ctrl = make_controller("hac-low", scenario, low=args.low, policy=policy)
@@ -124,6 +125,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     with _logged_to_file("hybrid_hac.compliance", out / "supervisor.log") as count:
         report = run_scenario(scenario, [low_ctrl, second], out, num_envs=args.num_envs)
     _out(Path(report["files"]["table"]).read_text())
+    for line in _how_to_read(scenario, report["controllers"], low_ctrl.name, second.name):
+        _out(line)
     _out(f"supervisor: {count()} mode changes, logged to {out / 'supervisor.log'}")
     plots = sorted(v for k, v in report["files"].items() if k.startswith("plot_"))
     _out(f"plots written to {out / 'plots'}/: " + ", ".join(Path(p).name for p in plots))
@@ -140,10 +143,41 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pct(x) -> str:
+    return "-" if x is None else f"{100.0 * x:.0f} %"
+
+
+def _num(x) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
+def _how_to_read(scenario, results: dict, base: str, other: str) -> list[str]:
+    """Two lines on how to read the demo's table, with its own figures."""
+    a, b = results[base], results[other]
+    if scenario.disturbances.leash is not None:
+        fa, fb = a.get("interaction_force_rms"), b.get("interaction_force_rms")
+        ratio = f" ({fb / fa:.2f} x)" if fa and fb is not None else ""
+        ta, tb = a.get("peak_joint_torque"), b.get("peak_joint_torque")
+        return [
+            f"How to read it: a leash pulls each robot after a walking hand; {base} resists "
+            f"the pull, {other} yields to it (the pull becomes a velocity command).",
+            f"Interaction force RMS {base} {_num(fa)} N -> {other} {_num(fb)} N{ratio}; "
+            f"survival {_pct(a.get('survival_rate'))} -> {_pct(b.get('survival_rate'))}; "
+            f"peak joint torque {_num(ta)} -> {_num(tb)} N m.",
+        ]
+    return [
+        f"How to read it: the columns are the controllers on the same seeds; {scenario.name}: "
+        f"{scenario.description}.",
+        f"Survival {_pct(a.get('survival_rate'))} ({base}) and "
+        f"{_pct(b.get('survival_rate'))} ({other}); the rows below it are means over the "
+        "robots' first episodes.",
+    ]
+
+
 def register(subparsers) -> None:
     """Add ``eval`` and ``demo`` to the ``hybrid-hac`` subparsers."""
     from hybrid_hac.config import positive_int
-    from hybrid_hac.eval.scenario import CONTROLLER_NAMES, available_scenarios
+    from hybrid_hac.eval.names import CONTROLLER_NAMES, available_scenarios
 
     p = subparsers.add_parser(
         "eval",
@@ -152,7 +186,11 @@ def register(subparsers) -> None:
     )
     p.add_argument("scenario", help="shipped scenario name or path to a TOML file")
     p.add_argument(
-        "--controllers", nargs="+", choices=CONTROLLER_NAMES, help="default: the scenario's"
+        "--controllers",
+        nargs="+",
+        metavar="NAME",
+        help=f"some of {', '.join(CONTROLLER_NAMES)} or the scenario's variant labels "
+        "(default: all the scenario's)",
     )
     p.add_argument("--num-envs", type=positive_int, help="robots (default: the scenario's)")
     p.add_argument("--out", help="output folder (default runs/eval/<scenario>)")
@@ -166,7 +204,13 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_eval)
 
     p = subparsers.add_parser(
-        "demo", help="cable-pulley: hac-hybrid beside hac-low, table, plots and a video"
+        "demo",
+        help="a guided walk on a leash: hac-hybrid beside hac-low, table, plots and a video",
+    )
+    p.add_argument(
+        "--scenario",
+        default="guided-walk-stop",
+        help="shipped scenario name or TOML file (default guided-walk-stop)",
     )
     p.add_argument("--num-envs", type=positive_int, default=2, help="robots (default 2)")
     p.add_argument("--out", default="runs/demo", help="output folder")

@@ -33,7 +33,13 @@ import torch
 
 from hybrid_hac.compliance.admittance import residual_command
 from hybrid_hac.errors import CheckpointError, ConfigError
-from hybrid_hac.eval.scenario import CONTROLLER_NAMES, HighLevelSpec, Scenario, scenario_env_config
+from hybrid_hac.eval.scenario import (
+    CONTROLLER_NAMES,
+    ControllerVariant,
+    HighLevelSpec,
+    Scenario,
+    scenario_env_config,
+)
 from hybrid_hac.policy.checkpoint import ASSETS_DIR, resolve_checkpoint
 
 __all__ = [
@@ -45,6 +51,7 @@ __all__ = [
     "HacHybridController",
     "HacLowController",
     "ObserverBank",
+    "build_controllers",
     "make_controller",
     "resolve_checkpoint",
 ]
@@ -630,3 +637,57 @@ def make_controller(
     if name not in CONTROLLERS:
         raise ConfigError(f"controller: unknown {name!r}; expected one of {list(CONTROLLERS)}")
     return CONTROLLERS[name](scenario, low, high, policy)
+
+
+def build_controllers(
+    scenario: Scenario,
+    selection: list | tuple | None = None,
+    low: str | Path | None = None,
+    high: str | Path | None = None,
+    policy=None,
+) -> list[Controller]:
+    """The controllers a scenario runs, built (the runner's and the CLI's one path).
+
+    Args:
+        scenario: the experiment.
+        selection: items to build, in order: registered names, labels of the
+            scenario's variants, :class:`~hybrid_hac.eval.scenario.ControllerVariant`
+            objects or already built controllers; ``None`` = the scenario's
+            ``controllers`` then its ``variants``.
+        low, high: checkpoints, as for :func:`make_controller` (a variant's own
+            ``high_checkpoint`` wins over ``high``).
+        policy: an already built low level for every controller (smoke tests).
+
+    Raises:
+        ConfigError: an item that is neither a name nor one of the scenario's labels
+            (the message lists them), or two controllers with the same name.
+    """
+    by_label = {v.label: v for v in scenario.variants}
+    items = [*scenario.controllers, *scenario.variants] if selection is None else list(selection)
+    built: list[Controller] = []
+    for item in items:
+        if isinstance(item, str) and item in by_label:
+            item = by_label[item]
+        if isinstance(item, ControllerVariant):
+            c = make_controller(
+                item.controller,
+                item.scenario_for(scenario),
+                low=low,
+                high=item.high_checkpoint or high,
+                policy=policy,
+            )
+            c.name = item.label
+        elif isinstance(item, str):
+            if item not in CONTROLLERS:
+                raise ConfigError(
+                    f"controllers: unknown {item!r}; expected one of "
+                    f"{list(CONTROLLERS) + list(by_label)}"
+                )
+            c = make_controller(item, scenario, low=low, high=high, policy=policy)
+        else:
+            c = item
+        built.append(c)
+    names = [c.name for c in built]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"controllers: names must be unique, got {names}")
+    return built

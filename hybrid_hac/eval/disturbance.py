@@ -19,6 +19,7 @@ from hybrid_hac.sim.disturbances import (
     DisturbanceScript,
     ForceSegment,
     Impulse,
+    Leash,
     random_direction,
 )
 
@@ -33,6 +34,7 @@ def scripted_part(s: Scenario) -> DisturbanceScript:
         impulses=tuple(
             Impulse(i.time, tuple(i.lin_vel), tuple(i.ang_vel), i.frame) for i in d.impulses
         ),
+        leash=d.leash,
     )
 
 
@@ -86,6 +88,11 @@ class PerRobotScript:
             self.impulse_ang_world = (
                 random_direction(rng, n * k, 1.0).reshape(n, k, 3) * ang[..., None]
             )
+
+    @property
+    def leash(self) -> Leash | None:
+        """The shared part's leash (a robot's own position decides its pull)."""
+        return self.shared.leash
 
     @property
     def num_envs(self) -> int:

@@ -10,7 +10,11 @@ Definitions (each used once, by the runner and the report):
 
 * survival rate: share of robots whose first episode ends without a failure (trunk
   contact, tilt, height, non-finite state). Leaving the terrain tile is a time-out,
-  not a failure.
+  not a failure. ``survival_ci95_low`` / ``_high``: Wilson's 95 % score interval for
+  the rate (:func:`wilson_interval`; with no failure in n robots the upper bound of the
+  failure rate is about 3.8 / n). Two controllers run on the same seeds meet the same
+  robots, terrain and disturbances, so their outcomes are paired: :func:`paired_survival`
+  compares them with McNemar's exact test on the robots only one of them kept.
 * joint torque: per policy step and joint, ``|tau|`` of the motors' output
   (``LocomotionEnv.proprio()['motor_torque']``, within the torque limits) averaged over
   the step's physics samples (5 ms). ``mean_joint_torque`` [N m] is the mean of that
@@ -24,7 +28,13 @@ Definitions (each used once, by the runner and the report):
 * power [W]: mechanical power at the joints, ``sum_j |tau_j dq_j|`` (absolute: a
   motor spends energy braking too), averaged over physics samples;
   ``mean_positive_power`` uses ``sum_j max(tau_j dq_j, 0)``.
-* roll, pitch [deg]: ZYX Euler angles of the trunk (world <- trunk).
+* roll, pitch [deg]: ZYX Euler angles of the trunk (world <- trunk); ``rms_*_deg`` the
+  root mean square over valid samples.
+* interaction (a leash, :class:`~hybrid_hac.sim.disturbances.Leash`): ``|F|`` of the
+  leash's pull [N] over the valid samples from the anchor's start on:
+  ``interaction_force_rms`` = ``sqrt(mean |F|^2)``, ``interaction_force_peak`` the
+  largest of any robot, ``interaction_force_peak_mean`` the mean of each robot's
+  largest; ``anchor_distance_mean`` / ``_max`` [m] the trunk-to-anchor distance.
 * velocity tracking RMSE: ``sqrt(mean |v_xy - c_xy|^2)`` [m/s] of the trunk-frame
   horizontal velocity against the command, and ``sqrt(mean (w_z - c_wz)^2)``
   [rad/s]; per phase when the scenario has phases.
@@ -43,11 +53,15 @@ __all__ = [
     "estimation_rmse",
     "first_episode_mask",
     "masked_mean",
+    "paired_survival",
+    "survived",
+    "wilson_interval",
     "mode_shares",
     "power_metrics",
     "residual_metrics",
     "roll_pitch",
     "attitude_metrics",
+    "interaction_metrics",
     "survival_rate",
     "torque_metrics",
     "tracking_rmse",
@@ -73,6 +87,73 @@ def first_episode_mask(done: np.ndarray) -> np.ndarray:
     done = np.asarray(done, bool)
     ended_before = np.cumsum(done, axis=0) - done > 0
     return ~ended_before
+
+
+def survived(failures: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``[N]`` bool: robot n's first episode ended without a failure.
+
+    Args:
+        failures: ``[T, N]`` bool, True at the step a robot failed.
+        valid: ``[T, N]`` first-episode mask.
+    """
+    return ~(np.asarray(failures, bool) & np.asarray(valid, bool)).any(axis=0)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson's score interval for a proportion (95 % for the default ``z``).
+
+    Unlike the normal approximation it stays inside [0, 1] and is not empty at 0 or n
+    successes: for n = 128 and no failure the survival interval is [97.1 %, 100 %].
+
+    Args:
+        successes: k, 0 <= k <= n.
+        n: trials, >= 1 (0 gives ``(nan, nan)``).
+        z: standard-normal quantile of the two-sided level.
+    """
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    # at k = 0 or k = n one end is exact (0 or 1): keep it so, not 1 - 1e-16
+    return (0.0 if successes == 0 else float(lo)), (1.0 if successes == n else float(hi))
+
+
+def paired_survival(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """Compare two controllers' per-robot survival on the same robots (McNemar, exact).
+
+    Args:
+        a, b: ``[N]`` bool, :func:`survived` of each controller on the same seeds.
+
+    Returns:
+        ``only_a`` (robots that a kept and b lost), ``only_b``, ``difference`` (survival
+        of a minus b) and ``p_value``: two-sided exact binomial test of ``only_a``
+        against ``only_a + only_b`` draws at 1/2 (1.0 when both are 0). A p-value
+        below 0.05 separates the two.
+    """
+    a = np.asarray(a, bool)
+    b = np.asarray(b, bool)
+    if a.shape != b.shape:
+        raise ValueError(f"paired_survival: expected the same robots, got {a.shape} and {b.shape}")
+    only_a = int((a & ~b).sum())
+    only_b = int((b & ~a).sum())
+    m = only_a + only_b
+    if m == 0:
+        p = 1.0
+    else:
+        from math import comb
+
+        k = min(only_a, only_b)
+        tail = sum(comb(m, i) for i in range(k + 1)) / 2.0**m
+        p = min(1.0, 2.0 * tail)
+    return {
+        "only_a": only_a,
+        "only_b": only_b,
+        "difference": float(a.mean() - b.mean()) if len(a) else float("nan"),
+        "p_value": float(p),
+    }
 
 
 def survival_rate(failures: np.ndarray, valid: np.ndarray) -> float:
@@ -154,7 +235,45 @@ def attitude_metrics(quat_wxyz: np.ndarray, valid: np.ndarray) -> dict[str, floa
         deg = np.degrees(np.abs(a))
         out[f"max_abs_{name}_deg"] = float(deg[valid].max()) if valid.any() else float("nan")
         out[f"mean_abs_{name}_deg"] = masked_mean(deg, valid)
+        ms = masked_mean(deg**2, valid)
+        out[f"rms_{name}_deg"] = float(np.sqrt(ms)) if np.isfinite(ms) else float("nan")
     return out
+
+
+def interaction_metrics(
+    force_world: np.ndarray, distance: np.ndarray, valid: np.ndarray
+) -> dict[str, float]:
+    """Interaction-force metrics of a leash (see the module docstring).
+
+    Args:
+        force_world: ``[T, N, 3]`` the leash's pull [N].
+        distance: ``[T, N]`` trunk-to-anchor distance [m].
+        valid: ``[T, N]`` the samples to score (first episode, anchor started).
+    """
+    valid = np.asarray(valid, bool)
+    mag = np.linalg.norm(np.asarray(force_world, float), axis=-1)  # [T, N]
+    seen = valid.any(axis=0)
+    if not seen.any():
+        nan = float("nan")
+        return dict.fromkeys(
+            (
+                "interaction_force_rms",
+                "interaction_force_peak",
+                "interaction_force_peak_mean",
+                "anchor_distance_mean",
+                "anchor_distance_max",
+            ),
+            nan,
+        )
+    peak = np.where(valid, mag, -np.inf).max(axis=0)[seen]  # each robot's largest [N]
+    dist = np.asarray(distance, float)
+    return {
+        "interaction_force_rms": float(np.sqrt(masked_mean(mag**2, valid))),
+        "interaction_force_peak": float(peak.max()),
+        "interaction_force_peak_mean": float(peak.mean()),
+        "anchor_distance_mean": masked_mean(dist, valid),
+        "anchor_distance_max": float(dist[valid].max()),
+    }
 
 
 def tracking_rmse(

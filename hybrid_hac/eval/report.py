@@ -16,6 +16,13 @@ log = logging.getLogger(__name__)
 
 TABLE_ROWS: tuple[tuple[str, str, float, str], ...] = (
     ("Survival rate (%)", "survival_rate", 100.0, "{:.1f}"),
+    ("Survival 95 % interval, low (%)", "survival_ci95_low", 100.0, "{:.1f}"),
+    ("Survival 95 % interval, high (%)", "survival_ci95_high", 100.0, "{:.1f}"),
+    ("Interaction force RMS (N)", "interaction_force_rms", 1.0, "{:.1f}"),
+    ("Interaction force peak, largest (N)", "interaction_force_peak", 1.0, "{:.1f}"),
+    ("Interaction force peak, mean of robots (N)", "interaction_force_peak_mean", 1.0, "{:.1f}"),
+    ("Anchor distance, mean (m)", "anchor_distance_mean", 1.0, "{:.2f}"),
+    ("Anchor distance, max (m)", "anchor_distance_max", 1.0, "{:.2f}"),
     ("Mean joint torque, per joint (Nm)", "mean_joint_torque", 1.0, "{:.2f}"),
     ("Mean joint torque, largest joint (Nm)", "mean_max_joint_torque", 1.0, "{:.2f}"),
     ("Mean joint torque, sum of 12 joints (Nm)", "mean_total_joint_torque", 1.0, "{:.1f}"),
@@ -24,6 +31,8 @@ TABLE_ROWS: tuple[tuple[str, str, float, str], ...] = (
     ("Mean positive power (W)", "mean_positive_power", 1.0, "{:.1f}"),
     ("Max abs roll (deg)", "max_abs_roll_deg", 1.0, "{:.1f}"),
     ("Max abs pitch (deg)", "max_abs_pitch_deg", 1.0, "{:.1f}"),
+    ("Roll RMS (deg)", "rms_roll_deg", 1.0, "{:.2f}"),
+    ("Pitch RMS (deg)", "rms_pitch_deg", 1.0, "{:.2f}"),
     ("Velocity tracking RMSE (m/s)", "tracking.lin_vel_rmse", 1.0, "{:.3f}"),
     ("Yaw-rate tracking RMSE (rad/s)", "tracking.yaw_rate_rmse", 1.0, "{:.3f}"),
     ("Force est. RMSE, learned (N)", "estimation.learned.force.rmse", 1.0, "{:.1f}"),
@@ -57,12 +66,17 @@ def _fmt(v, scale: float, fmt: str) -> str:
     return fmt.format(float(v) * scale)
 
 
-def markdown_table(scenario: Scenario, results: dict[str, dict]) -> str:
+def markdown_table(
+    scenario: Scenario, results: dict[str, dict], pairs: dict[str, dict] | None = None
+) -> str:
     """The metrics as a Markdown table laid out like the paper's Table II.
 
     Args:
         scenario: gives the title.
         results: controller name -> :func:`~hybrid_hac.eval.runner.score` output.
+        pairs: ``"a vs b"`` -> :func:`~hybrid_hac.eval.metrics.paired_survival`; the
+            pairs where some robot was kept by one controller only are listed under
+            the table.
     """
     names = list(results)
     n = next(iter(results.values()))["num_robots"] if results else 0
@@ -92,6 +106,17 @@ def markdown_table(scenario: Scenario, results: dict[str, dict]) -> str:
             vals = [p[k]["lin_vel_rmse"] if k < len(p) else None for p in phases]
             label = f"{ph['start']:g}-{ph['end']:g} s"
             lines.append(f"| {label} | " + " | ".join(_fmt(v, 1.0, "{:.3f}") for v in vals) + " |")
+    differing = {k: p for k, p in (pairs or {}).items() if p["only_a"] + p["only_b"] > 0}
+    if differing:
+        lines += [
+            "",
+            "Survival, paired (same robots; McNemar's exact test, p < 0.05 separates):",
+            "",
+            "| Pair | kept by the first only | kept by the second only | p |",
+            "| --- | ---: | ---: | ---: |",
+        ]
+        for k, p in differing.items():
+            lines.append(f"| {k} | {p['only_a']} | {p['only_b']} | {p['p_value']:.3g} |")
     return "\n".join(lines) + "\n"
 
 

@@ -35,11 +35,11 @@ import numpy as np
 
 from hybrid_hac.config import replace, to_dict
 from hybrid_hac.eval import metrics as M
-from hybrid_hac.eval.controllers import Controller, make_controller
+from hybrid_hac.eval.controllers import Controller, build_controllers
 from hybrid_hac.eval.disturbance import build_script
 from hybrid_hac.eval.scenario import Scenario, scenario_env_config
 
-__all__ = ["Recording", "record_controller", "run_scenario", "score"]
+__all__ = ["Recording", "paired_survival_table", "record_controller", "run_scenario", "score"]
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +76,9 @@ class Recording:
         power_positive: ``[T, N]`` mean of sum_j max(tau_j dq_j, 0) [W].
         trunk_pos_saved: ``[T, K, 3]`` trunk position of the first K robots, world [m].
         joint_pos_saved: ``[T, K, 12]`` their joint angles (last physics sample) [rad].
+        leash_force_world: ``[T, N, 3]`` a leash's pull (scenarios with one) [N].
+        leash_distance: ``[T, N]`` trunk-to-anchor distance [m].
+        leash_anchor_saved: ``[T, K, 2]`` the anchor of the first K robots, world [m].
         est: controller records: ``force_learned_body`` etc. ``[T, N, 3]``, ``mode``
             ``[T, N]`` (see :mod:`hybrid_hac.eval.controllers`).
         modes: names of the mode codes.
@@ -100,6 +103,9 @@ class Recording:
     power_positive: np.ndarray
     trunk_pos_saved: np.ndarray | None = None
     joint_pos_saved: np.ndarray | None = None
+    leash_force_world: np.ndarray | None = None
+    leash_distance: np.ndarray | None = None
+    leash_anchor_saved: np.ndarray | None = None
     est: dict[str, np.ndarray] = field(default_factory=dict)
     modes: tuple[str, ...] = ()
     wall_time_s: float = 0.0
@@ -164,6 +170,7 @@ def record_controller(
     try:
         script = build_script(scenario, n)
         env.set_disturbance_script(script)
+        leash = scenario.disturbances.leash
         obs = env.reset()
         controller.reset(env)
         steps = cfg.max_episode_steps
@@ -211,6 +218,10 @@ def record_controller(
             put("tau_abs_max", np.abs(tau).max(axis=1))
             put("power_abs", np.abs(pw).sum(axis=-1).mean(axis=1))
             put("power_positive", np.clip(pw, 0, None).sum(axis=-1).mean(axis=1))
+            if leash is not None:
+                put("leash_force_world", truth.leash_force_world)
+                put("leash_distance", truth.leash_distance)
+                put("leash_anchor_saved", truth.leash_anchor_world[:keep])
             put("trunk_pos_saved", truth.trunk_pos_world[:keep])
             put("joint_pos_saved", p["joint_pos"][:keep, -1])
             ended |= done
@@ -240,6 +251,9 @@ def record_controller(
         power_positive=a["power_positive"],
         trunk_pos_saved=a["trunk_pos_saved"],
         joint_pos_saved=a["joint_pos_saved"],
+        leash_force_world=a.get("leash_force_world"),
+        leash_distance=a.get("leash_distance"),
+        leash_anchor_saved=a.get("leash_anchor_saved"),
         est={k: a[k] for k in (*_VEC_KEYS, "mode")},
         modes=tuple(getattr(controller, "modes", ())),
         wall_time_s=wall,
@@ -250,9 +264,13 @@ def score(rec: Recording, scenario: Scenario) -> dict:
     """Every metric of one recording (a JSON-ready dict; see :mod:`.metrics`)."""
     v = rec.valid
     n = v.shape[1]
+    kept = M.survived(rec.failures, v)
+    lo, hi = M.wilson_interval(int(kept.sum()), int(n))
     out: dict = {
         "num_robots": int(n),
         "survival_rate": M.survival_rate(rec.failures, v),
+        "survival_ci95_low": lo,
+        "survival_ci95_high": hi,
         "failures": int((rec.failures & v).any(axis=0).sum()),
         "left_tile": int(
             (rec.time_outs & v & (rec.time < scenario.episode_length - 1e-6)[:, None])
@@ -265,6 +283,14 @@ def score(rec: Recording, scenario: Scenario) -> dict:
     out.update(M.torque_metrics(rec.tau_abs_mean, rec.tau_abs_max, v))
     out.update(M.power_metrics(rec.power_abs, rec.power_positive, v))
     out.update(M.attitude_metrics(rec.quat_wxyz, v))
+    # The guided walk's names for two of them (the same numbers).
+    out["joint_torque_mean"] = out["mean_joint_torque"]
+    out["joint_torque_max"] = out["peak_joint_torque"]
+    leash = scenario.disturbances.leash
+    if leash is not None and rec.leash_force_world is not None:
+        t_start = rec.time - rec.time[0]
+        pulled = v & (t_start >= leash.start - 1e-9)[:, None]
+        out.update(M.interaction_metrics(rec.leash_force_world, rec.leash_distance, pulled))
     out["tracking"] = M.tracking_rmse(rec.velocity_body, rec.yaw_rate, rec.command, v)
     out["tracking_seen_command"] = M.tracking_rmse(
         rec.velocity_body, rec.yaw_rate, rec.command_seen, v
@@ -292,6 +318,19 @@ def score(rec: Recording, scenario: Scenario) -> dict:
     out["residual"]["gain_vs_true_force"] = M.compliance_gain(res, rec.force_body_prev, v)
     if rec.modes:
         out["mode_shares"] = M.mode_shares(rec.est["mode"], rec.modes, v)
+    return out
+
+
+def paired_survival_table(recordings: dict[str, Recording]) -> dict[str, dict]:
+    """Every pair of controllers compared robot by robot (:func:`~.metrics.paired_survival`):
+    ``"a vs b"`` -> its counts and p-value (pairs whose robot counts differ are left out)."""
+    kept = {k: M.survived(r.failures, r.valid) for k, r in recordings.items()}
+    out = {}
+    names = list(kept)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if kept[a].shape == kept[b].shape:
+                out[f"{a} vs {b}"] = M.paired_survival(kept[a], kept[b])
     return out
 
 
@@ -340,8 +379,9 @@ def run_scenario(
 
     Args:
         scenario: the experiment.
-        controllers: names (built with :func:`make_controller`) or controller objects;
-            ``None`` = ``scenario.controllers``.
+        controllers: names, variant labels or controller objects
+            (:func:`~hybrid_hac.eval.controllers.build_controllers`); ``None`` = the
+            scenario's controllers and variants.
         out_dir: output folder (created).
         num_envs: robots (default the scenario's).
         low, high: checkpoints for controllers given by name.
@@ -356,15 +396,7 @@ def run_scenario(
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    specs = list(scenario.controllers if controllers is None else controllers)
-    built: list[Controller] = [
-        make_controller(c, scenario, low=low, high=high) if isinstance(c, str) else c for c in specs
-    ]
-    names = [c.name for c in built]
-    if len(set(names)) != len(names):
-        from hybrid_hac.errors import ConfigError
-
-        raise ConfigError(f"controllers: names must be unique, got {names}")
+    built = build_controllers(scenario, controllers, low=low, high=high)
     results: dict[str, dict] = {}
     recordings: dict[str, Recording] = {}
     files: dict[str, str] = {}
@@ -387,8 +419,9 @@ def run_scenario(
         "scenario": to_dict(scenario),
         "num_envs": int(scenario.num_envs if num_envs is None else num_envs),
         "controllers": results,
+        "paired_survival": paired_survival_table(recordings),
     }
-    table = markdown_table(scenario, results)
+    table = markdown_table(scenario, results, report["paired_survival"])
     (out / "table.md").write_text(table)
     files["table"] = str(out / "table.md")
     if plots:

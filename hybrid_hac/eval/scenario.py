@@ -36,12 +36,12 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 from hybrid_hac.config import from_dict
 from hybrid_hac.errors import ConfigError
+from hybrid_hac.eval.names import CONTROLLER_NAMES, available_scenarios, shipped_scenarios_dir
 from hybrid_hac.sim.config import (
     TERRAIN_TYPES,
     CommandConfig,
@@ -51,10 +51,12 @@ from hybrid_hac.sim.config import (
     NoiseConfig,
     TerrainConfig,
 )
+from hybrid_hac.sim.disturbances import Leash
 
 __all__ = [
     "CONTROLLER_NAMES",
     "CommandPhase",
+    "ControllerVariant",
     "DisturbanceSpec",
     "ForceSegmentSpec",
     "HighLevelSpec",
@@ -71,8 +73,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid")
-"""Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
 
 Frame = Literal["world", "trunk"]
 
@@ -182,16 +182,21 @@ class DisturbanceSpec:
         segments: sustained forces; overlapping segments add up.
         impulses: velocity impulses.
         random: a per-robot random protocol added to the scripted part, or ``None``.
+        leash: a guiding leash (:class:`~hybrid_hac.sim.disturbances.Leash`: an anchor
+            moving along a path pulls the trunk through a spring-damper), or ``None``.
     """
 
     segments: tuple[ForceSegmentSpec, ...] = ()
     impulses: tuple[ImpulseSpec, ...] = ()
     random: RandomProtocol | None = None
+    leash: Leash | None = None
 
     @property
     def empty(self) -> bool:
         """No disturbance at all."""
-        return not self.segments and not self.impulses and self.random is None
+        return (
+            not self.segments and not self.impulses and self.random is None and self.leash is None
+        )
 
 
 @dataclass(frozen=True)
@@ -250,6 +255,44 @@ class HighLevelSpec:
 
 
 @dataclass(frozen=True)
+class ControllerVariant:
+    """A registered controller run under its own label with its own high level or law.
+
+    TOML: ``[[variants]]`` tables, run after ``controllers``, e.g.
+    ``label = "hac-b30"``, ``controller = "hac"``, ``high_checkpoint = "go1_high_b30"``;
+    or the impedance-conditioned policy at another impedance:
+    ``controller = "hac"``, ``high_checkpoint = "go1_high_conditioned"``, ``beta = 30.0``.
+
+    Attributes:
+        label: its column in the report and its key in ``metrics.json``; unique, not a
+            registered name.
+        controller: one of :data:`CONTROLLER_NAMES`.
+        high_checkpoint: replaces the scenario's high-level checkpoint (path or shipped
+            name), or ``None``.
+        alpha, beta: replace ``high_level.alpha`` / ``beta`` [N], [N s/m] (the law of
+            ``hac-analytic``, the inputs of a conditioned policy), or ``None``.
+    """
+
+    label: str
+    controller: str
+    high_checkpoint: str | None = None
+    alpha: float | None = None
+    beta: float | None = None
+
+    def scenario_for(self, s: Scenario) -> Scenario:
+        """``s`` with this variant's high level and law settings."""
+        h = s.high_level
+        h = dataclasses.replace(
+            h,
+            alpha=h.alpha if self.alpha is None else self.alpha,
+            beta=h.beta if self.beta is None else self.beta,
+        )
+        return dataclasses.replace(
+            s, high_level=h, high_checkpoint=self.high_checkpoint or s.high_checkpoint
+        )
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One evaluation experiment.
 
@@ -274,6 +317,8 @@ class Scenario:
             :class:`hybrid_hac.sim.config.EnvConfig`.
         controllers: names from :data:`CONTROLLER_NAMES`, run one after the other on
             the same seeds.
+        variants: labelled controllers with their own high level or law
+            (:class:`ControllerVariant`), run after ``controllers``.
         high_level: compliance-layer settings.
         low_checkpoint: low-level policy checkpoint (path or shipped name);
             ``None`` = the shipped ``go1_low``.
@@ -299,6 +344,7 @@ class Scenario:
     friction: tuple[float, float] | None = None
     friction_cone: Literal["elliptic", "pyramidal"] = "elliptic"
     controllers: tuple[str, ...] = ("hac-low",)
+    variants: tuple[ControllerVariant, ...] = ()
     high_level: HighLevelSpec = field(default_factory=HighLevelSpec)
     low_checkpoint: str | None = None
     high_checkpoint: str | None = None
@@ -307,6 +353,11 @@ class Scenario:
 
     def __post_init__(self) -> None:
         _validate(self)
+
+    @property
+    def controller_labels(self) -> tuple[str, ...]:
+        """Every controller the scenario runs: ``controllers`` then the variants' labels."""
+        return tuple(self.controllers) + tuple(v.label for v in self.variants)
 
     def command_at(self, t: float) -> tuple[float, float, float]:
         """The scheduled command at episode time ``t`` [s]."""
@@ -456,6 +507,27 @@ def _validate(s: Scenario) -> None:
             raise _err(
                 f"controllers[{i}]", f"unknown {c!r}; expected one of {list(CONTROLLER_NAMES)}"
             )
+    seen = set(s.controllers)
+    for i, v in enumerate(s.variants):
+        key = f"variants[{i}]"
+        if not v.label or v.label in CONTROLLER_NAMES or v.label in seen:
+            raise _err(
+                f"{key}.label",
+                f"expected a new name (not a registered controller or another label), "
+                f"got {v.label!r}",
+            )
+        seen.add(v.label)
+        if v.controller not in CONTROLLER_NAMES:
+            raise _err(
+                f"{key}.controller",
+                f"unknown {v.controller!r}; expected one of {list(CONTROLLER_NAMES)}",
+            )
+        if v.alpha is not None and v.alpha < 0:
+            raise _err(f"{key}.alpha", f"expected >= 0 [N], got {v.alpha}")
+        if v.beta is not None and not v.beta > 0:
+            raise _err(f"{key}.beta", f"expected > 0 [N s/m], got {v.beta}")
+    if d.leash is not None:
+        _in_episode("disturbances.leash.start", d.leash.start)
     h = s.high_level
     if h.alpha < 0:
         raise _err("high_level.alpha", f"expected >= 0 [N], got {h.alpha}")
@@ -484,17 +556,6 @@ def scenario_from_dict(data: dict, default_name: str = "") -> Scenario:
         raise ConfigError(f"scenario: {exc}") from exc
 
 
-def _shipped_dir():
-    return resources.files("hybrid_hac.eval") / "scenarios"
-
-
-def available_scenarios() -> list[str]:
-    """Names of the shipped scenarios."""
-    return sorted(
-        p.name[: -len(".toml")] for p in _shipped_dir().iterdir() if p.name.endswith(".toml")
-    )
-
-
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a shipped scenario by name, or a TOML file by path.
 
@@ -507,7 +568,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         text = p.read_bytes()
         stem, where = p.stem, str(p)
     else:
-        f = _shipped_dir() / f"{name_or_path}.toml"
+        f = shipped_scenarios_dir() / f"{name_or_path}.toml"
         if not f.is_file():
             raise ConfigError(
                 f"scenario {str(name_or_path)!r}: not a file and not a shipped scenario "

@@ -80,6 +80,12 @@ class StepTruth:
         trunk_pos_world: [N, 3] [m].
         trunk_quat_wxyz: [N, 4].
         trunk_height: [N] above the terrain [m].
+        leash_force_world: [N, 3] the part of ``force_world`` a scripted leash pulls
+            with (zeros without one) [N].
+        leash_anchor_world: [N, 2] the leash's anchor when the force was computed
+            (NaN without one) [m].
+        leash_distance: [N] trunk-to-anchor distance then, horizontal (NaN without
+            one) [m].
     """
 
     force_world: np.ndarray
@@ -93,6 +99,9 @@ class StepTruth:
     trunk_pos_world: np.ndarray
     trunk_quat_wxyz: np.ndarray
     trunk_height: np.ndarray
+    leash_force_world: np.ndarray | None = None
+    leash_anchor_world: np.ndarray | None = None
+    leash_distance: np.ndarray | None = None
 
 
 class LocomotionEnv:
@@ -209,6 +218,10 @@ class LocomotionEnv:
         self.force_history = np.zeros((n, cfg.history_length, 3))
         self.history = np.zeros((n, cfg.history_length, self.obs_layout.size), np.float32)
         self.start_xy = np.zeros((n, 2))
+        self.start_yaw = np.zeros(n)
+        self.leash_force_world = np.zeros((n, 3))
+        self.leash_anchor_world = np.full((n, 2), np.nan)
+        self.leash_distance = np.full(n, np.nan)
         self.commanded_distance = np.zeros(n)
         self.ep_sums: dict[str, np.ndarray] = {}
         self.ep_tracking = np.zeros((n, 2))
@@ -411,6 +424,9 @@ class LocomotionEnv:
             trunk_pos_world=qpos[:, 0:3].copy(),
             trunk_quat_wxyz=quat,
             trunk_height=height,
+            leash_force_world=self.leash_force_world.copy(),
+            leash_anchor_world=self.leash_anchor_world.copy(),
+            leash_distance=self.leash_distance.copy(),
         )
 
         # ----------------------------------------------------------- termination
@@ -551,6 +567,16 @@ class LocomotionEnv:
             return
         fw, ft = self.script.force_at(t_ep)
         self.force_world[:] = fw + np.einsum("nij,nj->ni", R, ft)
+        leash = getattr(self.script, "leash", None)
+        if leash is not None:
+            qpos, qvel = self.state[:, sl.qpos], self.state[:, sl.qvel]
+            f, anchor, dist = leash.force(
+                t_ep, qpos[:, 0:3], qvel[:, 0:3], self.start_xy, self.start_yaw
+            )
+            self.leash_force_world[:] = f
+            self.leash_anchor_world[:] = anchor
+            self.leash_distance[:] = dist
+            self.force_world += f
         qv = self.state[:, sl.qvel]
         for mask, imp in self.script.impulses_between(t_ep, t_ep + self.dt):
             dv = np.asarray(imp.lin_vel, float)
@@ -643,6 +669,7 @@ class LocomotionEnv:
         state[:, sl.qvel] = qvel
         self.state[ids] = state
         self.start_xy[ids] = 0.0
+        self.start_yaw[ids] = yaw
 
         self.commands[ids], self.command_bins[ids] = self.vel_curriculum.sample(k)
         self.command_offset[ids] = 0.0
@@ -777,7 +804,7 @@ class LocomotionEnv:
         "command_offset", "episode_step", "actions", "targets", "targets_prev",
         "targets_prev2", "applied_targets", "q_noisy_prev", "dq_noisy_prev", "q_prev",
         "dq_prev", "contact_prev", "air_time", "duty", "force_world", "force_history",
-        "history", "start_xy", "commanded_distance", "ep_tracking", "_v_body_obs",
+        "history", "start_xy", "start_yaw", "commanded_distance", "ep_tracking", "_v_body_obs",
     )  # fmt: skip
 
     def state_dict(self) -> dict:
@@ -797,8 +824,8 @@ class LocomotionEnv:
         """Restore :meth:`state_dict` (no :meth:`reset` needed afterwards)."""
         for k in self._PER_ROBOT:
             cur = getattr(self, k)
-            if k == "joint_factors" and k not in s["arrays"]:
-                continue  # a state from before actuator randomization: all ones
+            if k in ("joint_factors", "start_yaw") and k not in s["arrays"]:
+                continue  # a state from before actuator randomization / the leash: defaults
             setattr(self, k, np.array(s["arrays"][k], dtype=cur.dtype).reshape(cur.shape))
         self.ep_sums = {k: np.array(v) for k, v in s["ep_sums"].items()}
         self.vel_curriculum.load_state_dict(s["velocity_curriculum"])

@@ -24,15 +24,21 @@ def test_demo_runs_and_reports(tmp_path, capsys, caplog):
     assert f"supervisor: {len(changes)} mode changes, logged to" in printed
     assert "video: skipped (--no-video)" in printed
     report = json.loads((out / "metrics.json").read_text())
-    assert report["scenario"]["name"] == "cable-pulley"
+    assert report["scenario"]["name"] == "guided-walk-stop"
     low, hyb = report["controllers"]["hac-low"], report["controllers"]["hac-hybrid"]
+    # the two reading lines carry the table's own figures
+    assert "How to read it: a leash pulls" in printed
+    assert (
+        f"Interaction force RMS hac-low {low['interaction_force_rms']:.1f} N -> "
+        f"hac-hybrid {hyb['interaction_force_rms']:.1f} N"
+    ) in printed
     for c in (low, hyb):
         assert 0.0 <= c["survival_rate"] <= 1.0
         assert c["peak_joint_torque"] > 0.0
         assert c["num_robots"] == 1
     # the hybrid controller reports its supervisor's modes; their shares add up to 1
     assert sum(hyb["mode_shares"].values()) == pytest.approx(1.0)
-    # the 44 N cable pull is seen by the model-based observer of the hybrid controller
+    # the leash's pull is seen by the model-based observer of the hybrid controller
     assert hyb["estimation"]["observer"]["force"]["coverage"] > 0.5
     for name in ("force_hac-low", "force_hac-hybrid", "tracking", "torque_power"):
         assert (out / "plots" / f"{name}.png").is_file()

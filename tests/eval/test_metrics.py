@@ -96,3 +96,58 @@ def test_empty_masks_give_nan():
         M.torque_metrics(np.ones((2, 2, 3)), np.ones((2, 2, 3)), valid)["peak_joint_torque"]
     )
     assert math.isnan(M.power_metrics(np.ones((2, 2)), np.ones((2, 2)), valid)["mean_power"])
+
+
+def test_interaction_metrics_hand_worked():
+    # 3 steps, 2 robots; robot 1's last sample is not valid
+    f = np.zeros((3, 2, 3))
+    f[:, 0, 0] = [3.0, 4.0, 0.0]
+    f[:, 1, 1] = [0.0, 6.0, 100.0]
+    d = np.array([[0.5, 1.0], [0.7, 1.2], [0.6, 9.0]])
+    valid = np.array([[True, True], [True, True], [True, False]])
+    m = M.interaction_metrics(f, d, valid)
+    assert m["interaction_force_rms"] == pytest.approx(math.sqrt((9 + 16 + 0 + 0 + 36) / 5))
+    assert m["interaction_force_peak"] == 6.0
+    assert m["interaction_force_peak_mean"] == pytest.approx((4.0 + 6.0) / 2)
+    assert m["anchor_distance_mean"] == pytest.approx((0.5 + 0.7 + 0.6 + 1.0 + 1.2) / 5)
+    assert m["anchor_distance_max"] == 1.2
+    assert math.isnan(M.interaction_metrics(f, d, np.zeros((3, 2), bool))["interaction_force_rms"])
+
+
+def test_roll_rms_hand_worked():
+    # roll of 10 deg then 20 deg about x, pitch 0
+    q = np.zeros((2, 1, 4))
+    for k, deg in enumerate((10.0, 20.0)):
+        a = math.radians(deg) / 2
+        q[k, 0] = [math.cos(a), math.sin(a), 0.0, 0.0]
+    m = M.attitude_metrics(q, np.ones((2, 1), bool))
+    assert m["rms_roll_deg"] == pytest.approx(math.sqrt((100 + 400) / 2))
+    assert m["rms_pitch_deg"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_wilson_interval_hand_worked():
+    # k = n = 128: [n / (n + z^2), 1]
+    z = 1.959964
+    lo, hi = M.wilson_interval(128, 128)
+    assert lo == pytest.approx(128 / (128 + z * z)) and hi == 1.0
+    # k = 5, n = 10: centre 0.5, half-width z sqrt(1/40 + z^2/400) / (1 + z^2/10)
+    lo, hi = M.wilson_interval(5, 10)
+    half = z * math.sqrt(0.25 / 10 + z * z / 400) / (1 + z * z / 10)
+    assert (lo, hi) == pytest.approx((0.5 - half, 0.5 + half))
+    assert lo == pytest.approx(0.2366, abs=1e-4)  # the textbook value
+    assert all(math.isnan(x) for x in M.wilson_interval(0, 0))
+
+
+def test_paired_survival_is_mcnemars_exact_test():
+    a = np.array([True] * 90 + [True] * 8 + [False] * 1 + [False] * 1)
+    b = np.array([True] * 90 + [False] * 8 + [True] * 1 + [False] * 1)
+    r = M.paired_survival(a, b)
+    assert (r["only_a"], r["only_b"]) == (8, 1)
+    # two-sided: 2 * P(X <= 1), X ~ Bin(9, 1/2) = 2 * (1 + 9) / 512
+    assert r["p_value"] == pytest.approx(20 / 512)
+    assert r["difference"] == pytest.approx(0.07)
+    assert M.paired_survival(a, a)["p_value"] == 1.0
+    # 3 against 0 cannot separate: 2 / 8
+    c = a.copy()
+    c[:3] = False
+    assert M.paired_survival(a, c)["p_value"] == pytest.approx(0.25)

@@ -226,3 +226,70 @@ def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back):
     assert shares["no_compliance"] > 0.5 and shares.get("safe", 0.0) == 0.0
     assert hyb["survival_rate"] == pytest.approx(hac["survival_rate"])
     assert set(hyb["estimation"]) == {"learned", "observer"}
+
+
+LEASH_SCENARIO = """
+name = "tiny-leash"
+description = "a leash pulls a standing robot"
+num_envs = 2
+episode_length = 0.8
+seed = 5
+noise = false
+randomization = false
+controllers = ["hac-low"]
+num_threads = 1
+
+[terrain]
+types = ["flat"]
+
+[disturbances.leash]
+stiffness = 300.0
+damping = 10.0
+length = 0.3
+start = 0.2
+
+[[disturbances.leash.path]]
+duration = 2.0
+speed = 1.0
+
+[[variants]]
+label = "law-b20"
+controller = "hac-analytic"
+beta = 20.0
+"""
+
+
+def test_a_leash_scenario_reports_the_interaction_per_controller(tmp_path):
+    (tmp_path / "leash.toml").write_text(LEASH_SCENARIO)
+    low = _random_checkpoint(tmp_path / "low.pt")
+    scenario = load_scenario(tmp_path / "leash.toml")
+    report = run_scenario(scenario, None, tmp_path / "out", low=low, plots=False)
+    assert list(report["controllers"]) == ["hac-low", "law-b20"]
+    for name, m in report["controllers"].items():
+        for key in (
+            "interaction_force_rms",
+            "interaction_force_peak",
+            "joint_torque_mean",
+            "joint_torque_max",
+        ):
+            assert m[key] is not None and m[key] >= 0, (name, key)
+        assert m["joint_torque_mean"] == m["mean_joint_torque"]
+        # recomputed from the saved series: the pull over the first episode from 0.2 s
+        s = np.load(tmp_path / "out" / f"series_{name}.npz")
+        started = (s["time"] - s["time"][0]) >= 0.2 - 1e-9
+        mask = s["valid"] & started[:, None]
+        mag = np.linalg.norm(s["leash_force_world"], axis=-1)
+        assert m["interaction_force_rms"] == pytest.approx(np.sqrt(np.mean(mag[mask] ** 2)))
+        assert m["interaction_force_peak"] == pytest.approx(mag[mask].max())
+        # the anchor walks off at 1 m/s: the leash is taut and pulls
+        assert m["interaction_force_peak"] > 20.0
+        assert s["leash_anchor_saved"].shape[-1] == 2
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "Interaction force RMS (N)" in table and "law-b20" in table
+
+
+def test_an_unknown_controller_or_label_lists_the_choices(tmp_path):
+    (tmp_path / "leash.toml").write_text(LEASH_SCENARIO)
+    scenario = load_scenario(tmp_path / "leash.toml")
+    with pytest.raises(ConfigError, match="law-b20"):
+        run_scenario(scenario, ["law-b30"], tmp_path / "out")

@@ -19,7 +19,16 @@ from hybrid_hac.eval.scenario import (
 )
 from hybrid_hac.sim.disturbances import DisturbanceScript
 
-SHIPPED = ("table2-instant", "table2-constant", "tracking-ablation", "compliance", "cable-pulley")
+SHIPPED = (
+    "table2-instant",
+    "table2-constant",
+    "tracking-ablation",
+    "compliance",
+    "cable-pulley",
+    "guided-walk",
+    "guided-walk-fast",
+    "guided-walk-stop",
+)
 
 
 def test_shipped_scenarios_are_registered():
@@ -262,3 +271,57 @@ def test_benchmark_copy_of_the_force_card_differs_only_in_the_observer_run():
         high_level=shipped.high_level,
     )
     assert restored == shipped
+
+
+def test_the_guided_walks_lead_with_a_leash_and_compare_the_high_levels():
+    g = load_scenario("guided-walk")
+    leash = g.disturbances.leash
+    assert g.commands[0].command == (0.0, 0.0, 0.0)  # every step is yielded to the leash
+    assert [leg.speed for leg in leash.path] == [0.5, 0.5, 0.5]
+    turn = leash.path[1]
+    assert turn.turn_rate * turn.duration == pytest.approx(np.pi / 2, abs=1e-3)
+    assert turn.speed / turn.turn_rate == pytest.approx(1.5, abs=1e-3)  # radius [m]
+    assert g.controller_labels == (
+        "hac-low",
+        "hac-analytic",
+        "hac-hybrid",
+        "hac-b10",
+        "hac-b30",
+        "hac-cond-b10",
+        "hac-cond-b30",
+    )
+    cond = {v.label: v for v in g.variants}["hac-cond-b30"].scenario_for(g)
+    assert (cond.high_level.beta, cond.high_checkpoint) == (30.0, "go1_high_conditioned")
+    assert cond.high_level.alpha == g.high_level.alpha
+    assert isinstance(build_script(g, 2), DisturbanceScript) and build_script(g, 2).leash == leash
+    stop = load_scenario("guided-walk-stop").disturbances.leash
+    assert stop.path[-1].speed == 0.0 and stop.path[0].speed == 0.6
+
+
+@pytest.mark.parametrize(
+    "variant, key",
+    [
+        ({"label": "hac-low", "controller": "hac"}, "variants[0].label"),
+        ({"label": "x", "controller": "nope"}, "variants[0].controller"),
+        ({"label": "x", "controller": "hac", "beta": 0.0}, "variants[0].beta"),
+        ({"label": "x", "controller": "hac", "alpha": -1.0}, "variants[0].alpha"),
+    ],
+)
+def test_bad_variants_name_the_key(variant, key):
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        scenario_from_dict({"name": "v", "controllers": ["hac-low"], "variants": [variant]})
+
+
+def test_a_repeated_variant_label_is_refused():
+    v = {"label": "b30", "controller": "hac", "beta": 30.0}
+    with pytest.raises(ConfigError, match=re.escape("variants[1].label")):
+        scenario_from_dict({"name": "v", "variants": [v, v]})
+
+
+def test_a_bad_leash_names_the_key():
+    data = {"name": "v", "disturbances": {"leash": {"stiffness": -5.0}}}
+    with pytest.raises(ConfigError, match="stiffness"):
+        scenario_from_dict(data)
+    data = {"name": "v", "disturbances": {"leash": {"path": [{"duration": 1.0, "sped": 1}]}}}
+    with pytest.raises(ConfigError, match="sped"):
+        scenario_from_dict(data)
