@@ -25,6 +25,7 @@ __getattr__, __dir__ = lazy_exports(
         "admittance_correction": "admittance",
         "compliance_reward": "admittance",
         "limit_residual": "admittance",
+        "heading_rate": "admittance",
         "residual_command": "admittance",
         "Decision": "supervisor",
         "Flag": "supervisor",
@@ -41,6 +42,7 @@ __getattr__, __dir__ = lazy_exports(
 )
 
 __all__ = [
+    "heading_rate",
     "limit_residual",
     "residual_command",
     "FORMS",

@@ -4,8 +4,12 @@ The law maps the external force on the trunk to a residual velocity command
 ``a' = [dvx, dvy, dwz]`` (HAC-LOCO, Sec. III-B): no correction while the force stays
 under the threshold ``alpha`` [N] (the robot resists), and above it a horizontal
 velocity correction along the force whose size grows with slope ``1/beta``
-[(m/s)/N] (the robot complies). The yaw-rate residual ``dwz`` is always zero: the
-heading is held.
+[(m/s)/N] (the robot complies). The yaw-rate residual ``dwz`` is zero by default: the
+heading is held (the paper's reward penalises ``a'_z``). The paper's heading option
+("extended to align a robot's heading with the direction of an external force") is
+``heading_gain`` > 0: above the threshold ``dwz = clip(heading_gain * bearing,
++-max_heading_rate)``, ``bearing = atan2(f_y, f_x)`` the force's direction in the
+command's (trunk) frame, so the robot turns toward a pull (:func:`heading_rate`).
 
 Two forms are offered (``form``):
 
@@ -68,6 +72,7 @@ __all__ = [
     "AdmittanceLaw",
     "admittance_correction",
     "compliance_reward",
+    "heading_rate",
     "law_correction_unchecked",
 ]
 
@@ -259,6 +264,56 @@ def law_correction_unchecked(
     return f[..., :2] * gain[..., None]
 
 
+def _check_heading(heading_gain: float, max_heading_rate: float) -> None:
+    if not (heading_gain >= 0 and math.isfinite(heading_gain)):
+        raise ConfigError(
+            f"heading_gain: expected a finite gain >= 0 [(rad/s)/rad], got {heading_gain!r}"
+        )
+    if not (max_heading_rate > 0 and math.isfinite(max_heading_rate)):
+        raise ConfigError(
+            f"max_heading_rate: expected a finite bound > 0 [rad/s], got {max_heading_rate!r}"
+        )
+
+
+def heading_rate(
+    force: Any,
+    alpha: Any,
+    heading_gain: float,
+    max_heading_rate: float = 1.0,
+    threshold_on: ThresholdOn = "xy",
+) -> Any:
+    """The heading option's yaw-rate residual: turn toward the force above the threshold.
+
+    Args:
+        force: (..., 2) or (..., 3) trunk-frame force [N] (NumPy or torch).
+        alpha: force threshold [N] (the law's).
+        heading_gain: [(rad/s)/rad], >= 0; 0 holds the heading.
+        max_heading_rate: bound on ``|dwz|`` [rad/s], > 0.
+        threshold_on: as in :func:`admittance_correction`.
+
+    Returns:
+        (...,) ``dwz = clip(heading_gain * atan2(f_y, f_x), +-max_heading_rate)``
+        [rad/s] where the force is above the threshold, else 0; positive turns left.
+    """
+    _check_heading(heading_gain, max_heading_rate)
+    f = _as_float(force, "force")
+    _check_last_dim(f, (2, 3), "force", "N")
+    fx, fy = f[..., 0], f[..., 1]
+    sq_xy = fx * fx + fy * fy
+    sq = sq_xy + f[..., 2] * f[..., 2] if threshold_on == "xyz" else sq_xy
+    if _is_torch(f):
+        import torch
+
+        bearing = torch.atan2(fy, fx)
+    else:
+        bearing = np.arctan2(fy, fx)
+    rate = heading_gain * bearing
+    rate = _where(rate > max_heading_rate, rate * 0 + max_heading_rate, rate)
+    rate = _where(rate < -max_heading_rate, rate * 0 - max_heading_rate, rate)
+    above = (sq > alpha * alpha) & (sq_xy > 0)
+    return _where(above, rate, rate * 0)
+
+
 def compliance_reward(
     a_prime: Any,
     force: Any,
@@ -267,11 +322,14 @@ def compliance_reward(
     form: AdmittanceForm = "paper",
     threshold_on: ThresholdOn = "xy",
     max_correction: float | None = None,
+    heading_gain: float = 0.0,
+    max_heading_rate: float = 1.0,
 ) -> Any:
     """The resistance-compliance reward ``r_comp`` of HAC-LOCO (Sec. III-B).
 
     ``-||a'||^2`` below the threshold, ``-||a'_xy - target_xy||^2 - a'_wz^2`` above it,
-    where ``target_xy`` is :func:`admittance_correction`. Since the law is zero below
+    where ``target_xy`` is :func:`admittance_correction` (with the heading option the
+    yaw term is ``-(a'_wz - heading_rate(f))^2``, :func:`heading_rate`). Since the law is zero below
     the threshold, both cases are ``-||a' - law(f)||^2`` with
     ``law(f) = [target_xy, 0]``: the reward is 0, its maximum, exactly at the law's
     output, and its gradient in ``a'`` there is zero. (The paper's ``a'_z`` is the
@@ -285,6 +343,8 @@ def compliance_reward(
         alpha, beta, form, threshold_on, max_correction: as in
             :func:`admittance_correction`. ``threshold_on="xyz"`` is the paper's
             ``||f|| > alpha`` condition.
+        heading_gain, max_heading_rate: the heading option (:func:`heading_rate`);
+            0 (default) holds the heading.
 
     Returns:
         (...,) reward [(m/s)^2 in mixed units], <= 0. NaN propagates.
@@ -302,6 +362,8 @@ def compliance_reward(
     dx = a[..., 0] - target_xy[..., 0]
     dy = a[..., 1] - target_xy[..., 1]
     dwz = a[..., 2]
+    if heading_gain > 0:
+        dwz = dwz - heading_rate(f, alpha, heading_gain, max_heading_rate, threshold_on)
     return -(dx * dx + dy * dy + dwz * dwz)
 
 
@@ -320,6 +382,10 @@ class AdmittanceLaw:
             acts in) or ``"xyz"`` (the paper's ``||f||``).
         max_correction: optional bound on the horizontal correction's magnitude
             [m/s]; ``None`` leaves it unbounded (the paper's reward).
+        heading_gain: the heading option [(rad/s)/rad] (:func:`heading_rate`): above
+            the threshold the robot turns toward the force; 0 (default, the paper's
+            experiments) holds the heading.
+        max_heading_rate: bound on the heading option's ``|dwz|`` [rad/s].
     """
 
     alpha: float = 10.0
@@ -327,6 +393,8 @@ class AdmittanceLaw:
     form: AdmittanceForm = "paper"
     threshold_on: ThresholdOn = "xy"
     max_correction: float | None = None
+    heading_gain: float = 0.0
+    max_heading_rate: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta"):
@@ -334,6 +402,7 @@ class AdmittanceLaw:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"{name}: expected a float, got {type(value).__name__}")
         _check_law_params(self.alpha, self.beta, self.form, self.threshold_on, self.max_correction)
+        _check_heading(self.heading_gain, self.max_heading_rate)
 
     @property
     def slope(self) -> float:
@@ -365,7 +434,8 @@ class AdmittanceLaw:
         )
 
     def correction(self, force: Any) -> Any:
-        """The residual command ``a' = [dvx, dvy, dwz]`` for a force; ``dwz = 0``.
+        """The residual command ``a' = [dvx, dvy, dwz]`` for a force; ``dwz = 0`` unless
+        the heading option is on (:attr:`heading_gain`).
 
         Args:
             force: (..., 2) or (..., 3) external trunk force [N] in the frame the
@@ -382,6 +452,11 @@ class AdmittanceLaw:
         else:
             out = np.zeros((*xy.shape[:-1], 3), dtype=xy.dtype)
         out[..., :2] = xy
+        if self.heading_gain > 0:
+            f = _like(_as_float(force, "force"), xy)
+            out[..., 2] = heading_rate(
+                f, self.alpha, self.heading_gain, self.max_heading_rate, self.threshold_on
+            )
         return out
 
     def reward(self, a_prime: Any, force: Any) -> Any:
@@ -394,6 +469,8 @@ class AdmittanceLaw:
             self.form,
             self.threshold_on,
             self.max_correction,
+            self.heading_gain,
+            self.max_heading_rate,
         )
 
 

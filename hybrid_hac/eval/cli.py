@@ -71,6 +71,30 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_stress(args: argparse.Namespace) -> int:
+    from hybrid_hac.eval.scenario import load_scenario
+    from hybrid_hac.eval.stress import stress_curve
+
+    name = args.scenario or {"force": "table2-constant", "impulse": "table2-instant"}[args.kind]
+    scenario = load_scenario(name)
+    out = Path(args.out or f"runs/stress/{scenario.name}")
+    t0 = time.perf_counter()
+    result = stress_curve(
+        scenario,
+        args.kind,
+        args.bounds,
+        args.controllers,
+        out,
+        num_envs=args.num_envs,
+        low=args.low,
+        high=args.high,
+    )
+    _out(Path(result["files"]["table"]).read_text())
+    _out(f"curve: {result['files'].get('plot', '(no matplotlib: no plot)')}")
+    _out(f"took {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 @contextlib.contextmanager
 def _logged_to_file(logger: str, path: Path):
     """Send ``logger``'s records to ``path`` instead of the console for the block;
@@ -202,6 +226,29 @@ def register(subparsers) -> None:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_cmd_eval)
+
+    p = subparsers.add_parser(
+        "stress",
+        help="survival against the disturbance bound, per controller (curve, table, PNG)",
+    )
+    p.add_argument("kind", choices=("force", "impulse"), help="which bound to raise")
+    p.add_argument(
+        "--scenario",
+        help="scenario with a random protocol of that kind (default table2-constant for "
+        "force, table2-instant for impulse)",
+    )
+    p.add_argument(
+        "--bounds",
+        nargs="+",
+        type=float,
+        help="increasing bounds [N] or [m/s] (default 50-150 N, 1.5-4 m/s)",
+    )
+    p.add_argument("--controllers", nargs="+", metavar="NAME", help="default: the scenario's")
+    p.add_argument("--num-envs", type=positive_int, help="robots per run (default the scenario's)")
+    p.add_argument("--out", help="output folder (default runs/stress/<scenario>)")
+    p.add_argument("--low", help="low-level checkpoint (path or shipped name)")
+    p.add_argument("--high", help="high-level checkpoint (path or shipped name)")
+    p.set_defaults(func=_cmd_stress)
 
     p = subparsers.add_parser(
         "demo",

@@ -481,7 +481,13 @@ class HacHybridController:
 def _law(h: HighLevelSpec):
     from hybrid_hac.compliance import AdmittanceLaw
 
-    return AdmittanceLaw(alpha=h.alpha, beta=h.beta, form=h.form, max_correction=h.max_correction)
+    return AdmittanceLaw(
+        alpha=h.alpha,
+        beta=h.beta,
+        form=h.form,
+        max_correction=h.max_correction,
+        heading_gain=h.heading_gain,
+    )
 
 
 def _load_low(scenario: Scenario, low: str | Path | None, policy):

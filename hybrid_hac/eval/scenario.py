@@ -245,6 +245,9 @@ class HighLevelSpec:
         max_correction: bound on |a'_xy| [m/s], or ``None``.
         feed_back: write the correction into the command the low level sees; False
             only records it (the paper's compliance-characteristic experiment).
+        heading_gain: the law's heading option [(rad/s)/rad]
+            (:func:`~hybrid_hac.compliance.admittance.heading_rate`: turn toward the
+            force), for ``hac-analytic``; 0 holds the heading (the paper's default).
     """
 
     alpha: float = 10.0
@@ -252,6 +255,7 @@ class HighLevelSpec:
     form: Literal["paper", "continuous"] = "paper"
     max_correction: float | None = 1.5
     feed_back: bool = True
+    heading_gain: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -271,6 +275,7 @@ class ControllerVariant:
             name), or ``None``.
         alpha, beta: replace ``high_level.alpha`` / ``beta`` [N], [N s/m] (the law of
             ``hac-analytic``, the inputs of a conditioned policy), or ``None``.
+        heading_gain: replaces ``high_level.heading_gain`` (``hac-analytic``), or ``None``.
     """
 
     label: str
@@ -278,6 +283,7 @@ class ControllerVariant:
     high_checkpoint: str | None = None
     alpha: float | None = None
     beta: float | None = None
+    heading_gain: float | None = None
 
     def scenario_for(self, s: Scenario) -> Scenario:
         """``s`` with this variant's high level and law settings."""
@@ -286,6 +292,7 @@ class ControllerVariant:
             h,
             alpha=h.alpha if self.alpha is None else self.alpha,
             beta=h.beta if self.beta is None else self.beta,
+            heading_gain=h.heading_gain if self.heading_gain is None else self.heading_gain,
         )
         return dataclasses.replace(
             s, high_level=h, high_checkpoint=self.high_checkpoint or s.high_checkpoint
@@ -526,6 +533,8 @@ def _validate(s: Scenario) -> None:
             raise _err(f"{key}.alpha", f"expected >= 0 [N], got {v.alpha}")
         if v.beta is not None and not v.beta > 0:
             raise _err(f"{key}.beta", f"expected > 0 [N s/m], got {v.beta}")
+        if v.heading_gain is not None and v.heading_gain < 0:
+            raise _err(f"{key}.heading_gain", f"expected >= 0, got {v.heading_gain}")
     if d.leash is not None:
         _in_episode("disturbances.leash.start", d.leash.start)
     h = s.high_level
@@ -533,6 +542,8 @@ def _validate(s: Scenario) -> None:
         raise _err("high_level.alpha", f"expected >= 0 [N], got {h.alpha}")
     if not h.beta > 0:
         raise _err("high_level.beta", f"expected > 0 [N s/m], got {h.beta}")
+    if h.heading_gain < 0:
+        raise _err("high_level.heading_gain", f"expected >= 0 [(rad/s)/rad], got {h.heading_gain}")
     if h.max_correction is not None and not h.max_correction > 0:
         raise _err(
             "high_level.max_correction", f"expected > 0 [m/s] or absent, got {h.max_correction}"

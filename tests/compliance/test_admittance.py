@@ -285,3 +285,41 @@ def test_residual_command_hand_worked():
     np.testing.assert_allclose(same, c)
     batch, _ = residual_command(np.tile(c, (4, 1)), np.tile(a, (4, 1)), lim)
     np.testing.assert_allclose(batch, np.tile([0.2, 0.4, -0.3], (4, 1)))
+
+
+def test_the_heading_option_turns_toward_the_force_hand_worked():
+    from hybrid_hac.compliance.admittance import heading_rate
+
+    b = 0.3  # bearing [rad]
+    f = np.array(
+        [
+            [20 * math.cos(b), 20 * math.sin(b)],  # 20 N at 0.3 rad to the left
+            [0.0, -20.0],  # to the right, 90 deg: the bound
+            [5.0, 5.0],  # under the threshold
+            [-20.0, 1e-9],  # from behind, a shade left: a full turn left
+        ]
+    )
+    want = [2.0 * b, -1.0, 0.0, 1.0]
+    np.testing.assert_allclose(heading_rate(f, 10.0, 2.0, 1.0), want, atol=1e-9)
+    np.testing.assert_allclose(
+        heading_rate(torch.tensor(f), 10.0, 2.0, 1.0).numpy(), want, atol=1e-9
+    )
+    law = AdmittanceLaw(alpha=10.0, beta=10.0, form="continuous", heading_gain=2.0)
+    a = law.correction(f)
+    np.testing.assert_allclose(a[:, 2], want, atol=1e-9)
+    # the reward's maximum (0) is still the law's own output, heading included
+    np.testing.assert_allclose(law.reward(a, f), 0.0, atol=1e-12)
+    held = a.copy()
+    held[:, 2] = 0.0
+    np.testing.assert_allclose(law.reward(held, f), -np.square(want), atol=1e-9)
+    # off by default: the paper's heading is held
+    assert np.all(AdmittanceLaw(alpha=10.0, beta=10.0).correction(f)[:, 2] == 0.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"heading_gain": -1.0}, "heading_gain"), ({"max_heading_rate": 0.0}, "max_heading_rate")],
+)
+def test_bad_heading_settings_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        AdmittanceLaw(**kwargs)

@@ -285,6 +285,7 @@ def test_the_guided_walks_lead_with_a_leash_and_compare_the_high_levels():
         "hac-low",
         "hac-analytic",
         "hac-hybrid",
+        "hac-analytic-heading",
         "hac-b10",
         "hac-b30",
         "hac-cond-b10",
@@ -293,6 +294,9 @@ def test_the_guided_walks_lead_with_a_leash_and_compare_the_high_levels():
     cond = {v.label: v for v in g.variants}["hac-cond-b30"].scenario_for(g)
     assert (cond.high_level.beta, cond.high_checkpoint) == (30.0, "go1_high_conditioned")
     assert cond.high_level.alpha == g.high_level.alpha
+    assert g.high_level.heading_gain == 0.0  # the paper's default: the heading is held
+    heading = {v.label: v for v in g.variants}["hac-analytic-heading"].scenario_for(g)
+    assert heading.high_level.heading_gain == 1.0 and heading.high_level.beta == 10.0
     assert isinstance(build_script(g, 2), DisturbanceScript) and build_script(g, 2).leash == leash
     stop = load_scenario("guided-walk-stop").disturbances.leash
     assert stop.path[-1].speed == 0.0 and stop.path[0].speed == 0.6
