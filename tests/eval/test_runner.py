@@ -12,8 +12,7 @@ from hybrid_hac.config import to_dict
 from hybrid_hac.errors import CheckpointError, ConfigError
 from hybrid_hac.eval import load_scenario, make_controller, run_scenario
 from hybrid_hac.policy.checkpoint import save_checkpoint
-from hybrid_hac.policy.layouts import critic_layout, policy_layout
-from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
+from hybrid_hac.policy.layouts import policy_layout
 
 SCENARIO = """
 name = "tiny-push"
@@ -54,32 +53,11 @@ feed_back = true
 """
 
 
-def _random_checkpoint(path):
-    torch.manual_seed(0)
-    cfg = LowLevelConfig()
-    pol = policy_layout()
-    n_scan = len(cfg.env.height_scan_x) * len(cfg.env.height_scan_y)
-    crit = critic_layout(12, cfg.env.history_length, n_scan)
-    ac = build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12))
-    with torch.no_grad():  # a quiet random policy: stands a little longer
-        ac.actor[-1].weight.mul_(0.01)
-    save_checkpoint(
-        {
-            "stage": "low",
-            "config": to_dict(cfg),
-            "layouts": {"policy": pol.signature(), "critic": crit.signature()},
-            "model": ac.state_dict(),
-        },
-        path,
-    )
-    return path
-
-
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, random_low_checkpoint):
     tmp = tmp_path_factory.mktemp("eval")
     (tmp / "tiny.toml").write_text(SCENARIO)
-    ckpt = _random_checkpoint(tmp / "low.pt")
+    ckpt = random_low_checkpoint
     scenario = load_scenario(tmp / "tiny.toml")
     report = run_scenario(scenario, None, tmp / "out", num_envs=2, low=ckpt)
     return tmp, report
@@ -201,7 +179,7 @@ def _random_high_checkpoint(path, conditioned=False):
 
 
 @pytest.mark.parametrize("feed_back", [True, False])
-def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back):
+def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back, random_low_checkpoint):
     (tmp_path / "tiny.toml").write_text(
         SCENARIO.replace(
             'controllers = ["hac-low", "hac-analytic"]', 'controllers = ["hac", "hac-hybrid"]'
@@ -209,7 +187,7 @@ def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back):
         .replace("feed_back = true", f"feed_back = {str(feed_back).lower()}")
         .replace("episode_length = 1.0", "episode_length = 0.6")
     )
-    low = _random_checkpoint(tmp_path / "low.pt")
+    low = random_low_checkpoint
     high = _random_high_checkpoint(tmp_path / "high.pt")
     scenario = load_scenario(tmp_path / "tiny.toml")
     report = run_scenario(
@@ -259,9 +237,9 @@ beta = 20.0
 """
 
 
-def test_a_leash_scenario_reports_the_interaction_per_controller(tmp_path):
+def test_a_leash_scenario_reports_the_interaction_per_controller(tmp_path, random_low_checkpoint):
     (tmp_path / "leash.toml").write_text(LEASH_SCENARIO)
-    low = _random_checkpoint(tmp_path / "low.pt")
+    low = random_low_checkpoint
     scenario = load_scenario(tmp_path / "leash.toml")
     report = run_scenario(scenario, None, tmp_path / "out", low=low, plots=False)
     assert list(report["controllers"]) == ["hac-low", "law-b20"]
