@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from hybrid_hac import seeding
 from hybrid_hac.compliance.admittance import compliance_reward, residual_command
@@ -46,7 +46,6 @@ from hybrid_hac.policy.checkpoint import (
     code_version,
     from_storable,
     resume_config,
-    save_checkpoint,
     to_storable,
     weights_digest,
 )
@@ -55,9 +54,10 @@ from hybrid_hac.policy.layouts import (
     high_level_layout,
     high_level_observation,
 )
+from hybrid_hac.rl.driver import drive
 from hybrid_hac.rl.ppo import (
     PPOConfig,
-    adapt_learning_rate,
+    PPOSteps,
     bootstrap_time_outs,
     compute_gae,
     gaussian_kl,
@@ -340,17 +340,48 @@ class HighLevelEnv:
         self.force_filter.y[:] = s["force_filter"]
 
 
-class HighLevelPPO:
+class HighLevelPPO(PPOSteps):
     """Plain PPO (clipped surrogate, clipped value loss, entropy, adaptive KL) for
-    :class:`HighLevelActorCritic`, built from the pure functions of
-    :mod:`hybrid_hac.rl.ppo`."""
+    :class:`HighLevelActorCritic`: its losses per mini-batch over the step both stages
+    share (:class:`~hybrid_hac.rl.ppo.PPOSteps`)."""
+
+    _LOSS_KEYS = ("surrogate", "value", "entropy", "kl")
 
     def __init__(self, net: HighLevelActorCritic, cfg: PPOConfig, seed: int = 0):
         self.net = net
-        self.cfg = cfg
+        self.cfg = self.config = cfg
         self.learning_rate = cfg.learning_rate
         self.optimizer = torch.optim.Adam(net.parameters(), lr=self.learning_rate)
+        self.parameters = list(net.parameters())
         self.generator = torch.Generator().manual_seed(seed)
+
+    def mini_batches(self, flat: dict[str, torch.Tensor]) -> Iterator[dict[str, torch.Tensor]]:
+        """``num_learning_epochs`` shuffled passes of ``num_mini_batches`` each over the
+        flattened rollout (``[T * N, ...]`` tensors); a remainder is left out."""
+        cfg = self.cfg
+        total = flat["advantages"].shape[0]
+        size = total // cfg.num_mini_batches
+        for _ in range(cfg.num_learning_epochs):
+            perm = torch.randperm(total, generator=self.generator)
+            for i in range(cfg.num_mini_batches):
+                idx = perm[i * size : (i + 1) * size]
+                yield {k: v[idx] for k, v in flat.items()}
+
+    def minibatch_losses(self, mb: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """``surrogate, value, entropy, kl`` and ``total`` of one mini-batch."""
+        cfg = self.cfg
+        dist = self.net.distribution(mb["obs"])
+        logp = dist.log_prob(mb["actions"]).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        values = self.net.evaluate(mb["critic_obs"])
+        with torch.no_grad():
+            kl = gaussian_kl(mb["mean"], mb["std"], dist.mean, dist.stddev).mean()
+        surr = surrogate_loss(logp, mb["log_probs"], mb["advantages"], cfg.clip_param)
+        v_loss = value_loss(
+            values, mb["values"], mb["returns"], cfg.clip_param, cfg.use_clipped_value_loss
+        )
+        total = surr + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
+        return {"surrogate": surr, "value": v_loss, "entropy": entropy, "kl": kl, "total": total}
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One PPO update over a rollout ``batch`` of [T, N, ...] tensors."""
@@ -367,55 +398,7 @@ class HighLevelPPO:
         }
         flat["advantages"] = adv.reshape(-1)
         flat["returns"] = ret.reshape(-1)
-        total = flat["advantages"].shape[0]
-        size = total // cfg.num_mini_batches
-        sums: dict[str, float] = {"surrogate": 0.0, "value": 0.0, "entropy": 0.0, "kl": 0.0}
-        count = 0
-        for _ in range(cfg.num_learning_epochs):
-            perm = torch.randperm(total, generator=self.generator)
-            for i in range(cfg.num_mini_batches):
-                idx = perm[i * size : (i + 1) * size]
-                dist = self.net.distribution(flat["obs"][idx])
-                logp = dist.log_prob(flat["actions"][idx]).sum(-1)
-                entropy = dist.entropy().sum(-1).mean()
-                values = self.net.evaluate(flat["critic_obs"][idx])
-                with torch.no_grad():
-                    kl = gaussian_kl(
-                        flat["mean"][idx], flat["std"][idx], dist.mean, dist.stddev
-                    ).mean()
-                if cfg.schedule == "adaptive":
-                    self.learning_rate = adapt_learning_rate(
-                        self.learning_rate,
-                        float(kl),
-                        cfg.desired_kl,
-                        cfg.min_learning_rate,
-                        cfg.max_learning_rate,
-                    )
-                    for g in self.optimizer.param_groups:
-                        g["lr"] = self.learning_rate
-                surr = surrogate_loss(
-                    logp, flat["log_probs"][idx], flat["advantages"][idx], cfg.clip_param
-                )
-                v_loss = value_loss(
-                    values,
-                    flat["values"][idx],
-                    flat["returns"][idx],
-                    cfg.clip_param,
-                    cfg.use_clipped_value_loss,
-                )
-                loss = surr + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
-                sums["surrogate"] += float(surr.detach())
-                sums["value"] += float(v_loss.detach())
-                sums["entropy"] += float(entropy.detach())
-                sums["kl"] += float(kl)
-                count += 1
-        out = {k: v / max(count, 1) for k, v in sums.items()}
-        out["lr"] = self.learning_rate
-        return out
+        return self.optimize(self.mini_batches(flat), self.minibatch_losses, self._LOSS_KEYS)
 
     def state_dict(self) -> dict:
         return {
@@ -566,8 +549,6 @@ def train_high(
     ``overrides``: dotted config fields set after loading (also on resume), e.g.
     ``{"max_residual": 3.0}``, as in :func:`hybrid_hac.rl.train.train_low`.
     """
-    from torch.utils.tensorboard import SummaryWriter
-
     from hybrid_hac.config import override
     from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.train import load_low_level_policy
@@ -604,7 +585,6 @@ def train_high(
     ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)
     obs, critic = env.reset()
     iteration, samples, wall = 0, 0, 0.0
-    metrics: dict[str, float] = {}
     if ckpt is not None:
         net.load_state_dict(ckpt["model"])
         ppo.load_state_dict(ckpt["ppo"])
@@ -616,7 +596,6 @@ def train_high(
             int(ckpt["samples"]),
             float(ckpt["wall_time_s"]),
         )
-    path = out_dir / "checkpoint.pt"
     warm: dict[str, float] = dict(ckpt.get("warm_start", {})) if ckpt is not None else {}
     if ckpt is None and cfg.warm_start_steps > 0:
         obs, critic, warm = warm_start(
@@ -630,12 +609,57 @@ def train_high(
             warm["warm_start/last_loss"],
         )
 
-    def checkpoint() -> dict:
+    run = _HighRun(cfg, env, net, ppo, net_cfg, obs, critic, low_path, low_meta, low_digest)
+    run.iteration, run.samples, run.wall, run.warm = iteration, samples, wall, warm
+    return drive(
+        run,
+        cfg.total_samples,
+        out_dir,
+        progress=progress,
+        checkpoint_interval_s=cfg.checkpoint_interval_s,
+        max_wall_time_s=cfg.max_wall_time_s,
+        postfix=lambda m: {
+            "sps": f"{m['perf/samples_per_s']:.0f}",
+            "rew": f"{m['train/mean_reward_per_s']:.3f}",
+            "comp": f"{m['train/compliance_reward']:.3f}",
+        },
+    )
+
+
+class _HighRun:
+    """Stage two's run for :func:`~hybrid_hac.rl.driver.drive`: its state, one
+    iteration and the checkpoint holding all of it."""
+
+    def __init__(self, cfg, env, net, ppo, net_cfg, obs, critic, low_path, low_meta, low_digest):
+        self.cfg, self.env, self.net, self.ppo, self.net_cfg = cfg, env, net, ppo, net_cfg
+        self.obs, self.critic = obs, critic
+        self.low_path, self.low_meta, self.low_digest = low_path, low_meta, low_digest
+        self.iteration, self.samples, self.wall = 0, 0, 0.0
+        self.warm: dict[str, float] = {}
+        self.metrics: dict[str, float] = {}
+
+    def iterate(self) -> dict[str, float]:
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        self.obs, self.critic, metrics = rollout_and_update(
+            self.env, self.net, self.ppo, self.obs, self.critic, cfg.num_steps_per_env
+        )
+        dt = time.perf_counter() - t0
+        n = cfg.num_steps_per_env * self.env.num_envs
+        self.iteration += 1
+        self.samples += n
+        self.wall += dt
+        metrics["perf/samples_per_s"] = n / dt
+        self.metrics = metrics
+        return metrics
+
+    def checkpoint(self) -> dict:
+        cfg, env = self.cfg, self.env
         return {
             "stage": "high",
-            "warm_start": dict(warm),
+            "warm_start": dict(self.warm),
             "config": to_dict(cfg),
-            "network": to_dict(net_cfg),
+            "network": to_dict(self.net_cfg),
             "layouts": {
                 "policy": env.env.obs_layout.signature(),
                 "high_level": env.obs_layout.signature(),
@@ -647,64 +671,21 @@ def train_high(
             "form": cfg.form,
             "threshold_on": cfg.threshold_on,
             "low_level": {
-                "path": str(low_path),
-                "samples": low_meta.get("samples"),
-                "code_version": low_meta.get("code_version"),
-                "weights_digest": low_digest,
+                "path": str(self.low_path),
+                "samples": self.low_meta.get("samples"),
+                "code_version": self.low_meta.get("code_version"),
+                "weights_digest": self.low_digest,
             },
-            "model": net.state_dict(),
-            "ppo": ppo.state_dict(),
+            "model": self.net.state_dict(),
+            "ppo": self.ppo.state_dict(),
             "env": to_storable(env.state_dict()),
             "torch_rng": torch.get_rng_state(),
-            "iteration": iteration,
-            "samples": samples,
-            "wall_time_s": wall,
+            "iteration": self.iteration,
+            "samples": self.samples,
+            "wall_time_s": self.wall,
             "code_version": code_version(),
-            "metrics": dict(metrics),
+            "metrics": dict(self.metrics),
         }
 
-    from hybrid_hac.rl.train import _StopFlag
-
-    writer = SummaryWriter(str(out_dir / "tb"))
-    bar = tqdm(
-        total=cfg.total_samples,
-        initial=min(samples, cfg.total_samples),
-        unit="sample",
-        unit_scale=True,
-        disable=not progress,
-    )
-    stop = _StopFlag()
-    last = time.monotonic()
-    start = time.monotonic()
-    try:
-        while samples < cfg.total_samples and not stop.requested:
-            t0 = time.perf_counter()
-            obs, critic, metrics = rollout_and_update(
-                env, net, ppo, obs, critic, cfg.num_steps_per_env
-            )
-            dt = time.perf_counter() - t0
-            n = cfg.num_steps_per_env * env.num_envs
-            iteration += 1
-            samples += n
-            wall += dt
-            metrics["perf/samples_per_s"] = n / dt
-            for k, v in metrics.items():
-                writer.add_scalar(k, v, samples)
-            bar.update(n)
-            bar.set_postfix(
-                sps=f"{n / dt:.0f}",
-                rew=f"{metrics['train/mean_reward_per_s']:.3f}",
-                comp=f"{metrics['train/compliance_reward']:.3f}",
-            )
-            if time.monotonic() - last > cfg.checkpoint_interval_s:
-                save_checkpoint(checkpoint(), path)
-                last = time.monotonic()
-            if cfg.max_wall_time_s is not None and time.monotonic() - start > cfg.max_wall_time_s:
-                break
-    finally:
-        save_checkpoint(checkpoint(), path)
-        stop.restore()
-        bar.close()
-        writer.close()
-        env.env.close()
-    return path
+    def close(self) -> None:
+        self.env.env.close()

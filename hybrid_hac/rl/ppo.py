@@ -37,7 +37,7 @@ carrying a fork.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
@@ -51,6 +51,7 @@ from hybrid_hac.policy.networks import HacActorCritic
 __all__ = [
     "PPOConfig",
     "PPO",
+    "PPOSteps",
     "RolloutStorage",
     "MiniBatch",
     "compute_gae",
@@ -674,7 +675,73 @@ class RolloutStorage:
 # ----------------------------------------------------------------------------------
 
 
-class PPO:
+class PPOSteps:
+    """The mini-batch step of PPO, written once for both training stages.
+
+    A stage defines its losses per mini-batch (a dict of scalar tensors with at least
+    ``"total"``, the loss back-propagated, and ``"kl"``, the mini-batch's mean KL from
+    the rollout policy, without gradient) and how its rollout splits into
+    mini-batches; :meth:`optimize` runs them: the KL-adaptive learning rate is set
+    from each mini-batch's KL before its step (:func:`adapt_learning_rate`), then the
+    gradient of ``total`` is clipped to ``max_grad_norm`` and Adam steps. Parameter
+    groups marked ``adaptive=False`` keep their own fixed rate.
+
+    Subclasses set :attr:`config` (a :class:`PPOConfig`), :attr:`optimizer`,
+    :attr:`learning_rate` and :attr:`parameters` (the clipped tensors).
+    """
+
+    config: PPOConfig
+    optimizer: torch.optim.Optimizer
+    learning_rate: float
+    parameters: list[torch.Tensor]
+
+    def _set_learning_rate(self, learning_rate: float) -> None:
+        self.learning_rate = float(learning_rate)
+        for group in self.optimizer.param_groups:
+            if group.get("adaptive", True):
+                group["lr"] = self.learning_rate
+
+    def optimize(
+        self,
+        mini_batches: Iterable[Any],
+        losses: Callable[[Any], dict[str, torch.Tensor]],
+        keys: tuple[str, ...],
+    ) -> dict[str, float]:
+        """Step on every mini-batch; returns the mean over them of ``keys`` and ``lr``.
+
+        Args:
+            mini_batches: the mini-batches of all epochs, in order.
+            losses: ``mini_batch -> {name: scalar tensor}`` with ``"total"`` and ``"kl"``.
+            keys: the loss names to average.
+        """
+        cfg = self.config
+        sums = dict.fromkeys(keys, 0.0)
+        count = 0
+        for mb in mini_batches:
+            out = losses(mb)
+            if cfg.schedule == "adaptive":
+                self._set_learning_rate(
+                    adapt_learning_rate(
+                        self.learning_rate,
+                        float(out["kl"]),
+                        cfg.desired_kl,
+                        cfg.min_learning_rate,
+                        cfg.max_learning_rate,
+                    )
+                )
+            self.optimizer.zero_grad(set_to_none=True)
+            out["total"].backward()
+            nn.utils.clip_grad_norm_(self.parameters, cfg.max_grad_norm)
+            self.optimizer.step()
+            for key in keys:
+                sums[key] += float(out[key].detach())
+            count += 1
+        stats = {key: sums[key] / max(count, 1) for key in keys}
+        stats["lr"] = self.learning_rate
+        return stats
+
+
+class PPO(PPOSteps):
     """PPO + supervised estimator loss over a :class:`HacActorCritic`; owns the Adam optimizer.
 
     Args:
@@ -702,6 +769,7 @@ class PPO:
             self._param_groups(), lr=self.learning_rate, fused=self._fused or None
         )
         self.precision = resolve_precision(self.config.update_precision, self.device)
+        self.parameters = list(actor_critic.parameters())
 
     def _param_groups(self) -> list[dict]:
         ac = self.actor_critic
@@ -716,12 +784,6 @@ class PPO:
             {"params": rest, "adaptive": True},
             {"params": est, "lr": float(est_lr), "adaptive": False},
         ]
-
-    def _set_learning_rate(self, learning_rate: float) -> None:
-        self.learning_rate = float(learning_rate)
-        for group in self.optimizer.param_groups:
-            if group.get("adaptive", True):
-                group["lr"] = self.learning_rate
 
     @torch.no_grad()
     def compute_returns(self, storage: RolloutStorage, last_critic_obs: torch.Tensor) -> None:
@@ -816,31 +878,12 @@ class PPO:
         The KL-adaptive rate is set from each mini-batch's KL before its step.
         """
         cfg = self.config
-        ac = self.actor_critic
-        ac.train()
-        sums = dict.fromkeys(self._LOSS_KEYS, 0.0)
-        count = 0
-        for mb in storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs):
-            losses = self.minibatch_losses(mb)
-            if cfg.schedule == "adaptive":
-                self._set_learning_rate(
-                    adapt_learning_rate(
-                        self.learning_rate,
-                        float(losses["kl"]),
-                        cfg.desired_kl,
-                        cfg.min_learning_rate,
-                        cfg.max_learning_rate,
-                    )
-                )
-            self.optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
-            self.optimizer.step()
-            for key in self._LOSS_KEYS:
-                sums[key] += float(losses[key].detach())
-            count += 1
-        stats = {key: sums[key] / max(count, 1) for key in self._LOSS_KEYS}
-        stats["lr"] = self.learning_rate
+        self.actor_critic.train()
+        stats = self.optimize(
+            storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs),
+            self.minibatch_losses,
+            self._LOSS_KEYS,
+        )
         logger.debug("PPO update: %s", stats)
         return stats
 

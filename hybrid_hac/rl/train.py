@@ -46,7 +46,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from hybrid_hac.config import from_dict, override, to_dict
 from hybrid_hac.errors import CheckpointError
@@ -63,6 +62,7 @@ from hybrid_hac.policy.checkpoint import (
 )
 from hybrid_hac.policy.layouts import ObsLayout
 from hybrid_hac.policy.networks import ABLATIONS, HacActorCritic, actor_critic_config
+from hybrid_hac.rl.driver import drive
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 from hybrid_hac.sim.config import EnvConfig
 from hybrid_hac.sim.env import LocomotionEnv
@@ -256,6 +256,10 @@ class _Run:
         self.last_metrics: dict[str, float] = {}
         self.warm_started: dict | None = None
 
+    def close(self) -> None:
+        """Release the simulator."""
+        self.env.close()
+
     # ---------------------------------------------------------------- checkpoint
     def checkpoint(self) -> dict:
         return {
@@ -440,8 +444,6 @@ def train_low(
             config and sample count). Ignored with ``resume`` (the resumed run keeps
             its own record of it).
     """
-    from torch.utils.tensorboard import SummaryWriter
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = None
@@ -463,75 +465,20 @@ def train_low(
             prov["samples"],
             prov["new_critic_parts"] or "none",
         )
-    path = out_dir / "checkpoint.pt"
-    writer = SummaryWriter(str(out_dir / "tb"))
-    bar = tqdm(
-        total=cfg.total_samples,
-        initial=min(run.samples, cfg.total_samples),
-        unit="sample",
-        unit_scale=True,
-        disable=not progress,
-        dynamic_ncols=True,
+    return drive(
+        run,
+        cfg.total_samples,
+        out_dir,
+        progress=progress,
+        checkpoint_interval_s=cfg.checkpoint_interval_s,
+        max_wall_time_s=cfg.max_wall_time_s,
+        postfix=lambda m: {
+            "sps": f"{m['perf/samples_per_s']:.0f}",
+            "rew": f"{m['train/mean_reward_per_s']:.3f}",
+            "terrain": f"{m.get('episode/terrain_level', float('nan')):.2f}",
+            "vx": f"{m.get('episode/max_command_vx', float('nan')):.1f}",
+        },
     )
-    last_ckpt = time.monotonic()
-    start = time.monotonic()
-    stop = _StopFlag()
-    try:
-        while run.samples < cfg.total_samples and not stop.requested:
-            m = run.iterate()
-            for k, v in m.items():
-                writer.add_scalar(k, v, run.samples)
-            bar.update(cfg.num_steps_per_env * run.env.num_envs)
-            bar.set_postfix(
-                sps=f"{m['perf/samples_per_s']:.0f}",
-                rew=f"{m['train/mean_reward_per_s']:.3f}",
-                terrain=f"{m.get('episode/terrain_level', float('nan')):.2f}",
-                vx=f"{m.get('episode/max_command_vx', float('nan')):.1f}",
-            )
-            if time.monotonic() - last_ckpt > cfg.checkpoint_interval_s:
-                save_checkpoint(run.checkpoint(), path)
-                last_ckpt = time.monotonic()
-            if cfg.max_wall_time_s is not None and time.monotonic() - start > cfg.max_wall_time_s:
-                log.info("wall-time limit reached")
-                break
-    finally:
-        save_checkpoint(run.checkpoint(), path)
-        stop.restore()
-        bar.close()
-        writer.close()
-        run.env.close()
-    if stop.requested:
-        log.info("stopped by signal at %d samples; checkpoint %s", run.samples, path)
-    return path
-
-
-class _StopFlag:
-    """SIGTERM/SIGINT ask the loop to stop after the current iteration (and checkpoint).
-
-    A background job started with ``&`` ignores SIGINT, so SIGTERM is the way to stop
-    it cleanly: ``kill <pid>``.
-    """
-
-    def __init__(self):
-        import signal
-        import threading
-
-        self.requested = False
-        self._old = {}
-        if threading.current_thread() is not threading.main_thread():
-            return
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            self._old[sig] = signal.signal(sig, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        log.warning("signal %d: stopping after this iteration", signum)
-        self.requested = True
-
-    def restore(self) -> None:
-        import signal
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
 
 
 def load_low_level_policy(path: str | Path) -> tuple[HacActorCritic, LowLevelConfig, dict]:

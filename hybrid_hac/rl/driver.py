@@ -1,0 +1,142 @@
+"""The training loop both stages run: progress bar, TensorBoard, a clean stop on a
+signal, checkpoints on a cadence and at the end.
+
+A stage supplies a :class:`TrainingRun`: its state, one iteration (rollout and update)
+and the checkpoint that holds all of it; :func:`drive` runs it to a sample budget::
+
+    path = drive(run, cfg.total_samples, out_dir, checkpoint_interval_s=300.0)
+
+Stopping: SIGTERM or SIGINT (``kill <pid>``, Ctrl-C) finishes the current iteration
+and writes the checkpoint; so do the wall-time limit and the end of the budget. The
+checkpoint is written atomically (:func:`hybrid_hac.policy.checkpoint.save_checkpoint`),
+so an interruption at any moment leaves the previous one intact.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+from tqdm import tqdm
+
+from hybrid_hac.policy.checkpoint import save_checkpoint
+
+__all__ = ["StopFlag", "TrainingRun", "drive"]
+
+log = logging.getLogger(__name__)
+
+
+class TrainingRun(Protocol):
+    """What :func:`drive` needs of a stage's run."""
+
+    samples: int
+    """Environment samples so far (robots x policy steps)."""
+
+    def iterate(self) -> dict[str, float]:
+        """One rollout and update; advances :attr:`samples`; returns scalar metrics."""
+        ...
+
+    def checkpoint(self) -> dict:
+        """Everything a resumed run needs (a :func:`save_checkpoint` mapping)."""
+        ...
+
+    def close(self) -> None:
+        """Release the simulator."""
+        ...
+
+
+class StopFlag:
+    """SIGTERM/SIGINT ask the loop to stop after the current iteration (and checkpoint).
+
+    A background job started with ``&`` ignores SIGINT, so SIGTERM is the way to stop
+    it cleanly: ``kill <pid>``. Outside the main thread no handler is installed.
+    """
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.requested = False
+        self._old = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        log.warning("signal %d: stopping after this iteration", signum)
+        self.requested = True
+
+    def restore(self) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def drive(
+    run: TrainingRun,
+    total_samples: int,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+    checkpoint_interval_s: float = 300.0,
+    max_wall_time_s: float | None = None,
+    postfix: Callable[[dict[str, float]], dict[str, str]] | None = None,
+) -> Path:
+    """Run ``run`` until ``total_samples``, a stop signal or the wall-time limit.
+
+    Args:
+        run: the stage's run (restored or fresh).
+        total_samples: the budget.
+        out_dir: holds ``checkpoint.pt`` and the TensorBoard files (``tb/``).
+        progress: show a tqdm bar.
+        checkpoint_interval_s: wall time between checkpoints [s].
+        max_wall_time_s: stop after this long [s], or ``None``.
+        postfix: metrics -> the bar's postfix fields.
+
+    Returns:
+        ``out_dir / "checkpoint.pt"`` (written on every way out, exceptions included).
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    out_dir = Path(out_dir)
+    path = out_dir / "checkpoint.pt"
+    writer = SummaryWriter(str(out_dir / "tb"))
+    bar = tqdm(
+        total=total_samples,
+        initial=min(run.samples, total_samples),
+        unit="sample",
+        unit_scale=True,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    last_ckpt = start = time.monotonic()
+    stop = StopFlag()
+    try:
+        while run.samples < total_samples and not stop.requested:
+            before = run.samples
+            metrics = run.iterate()
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, run.samples)
+            bar.update(run.samples - before)
+            if postfix is not None:
+                bar.set_postfix(**postfix(metrics))
+            if time.monotonic() - last_ckpt > checkpoint_interval_s:
+                save_checkpoint(run.checkpoint(), path)
+                last_ckpt = time.monotonic()
+            if max_wall_time_s is not None and time.monotonic() - start > max_wall_time_s:
+                log.info("wall-time limit reached")
+                break
+    finally:
+        save_checkpoint(run.checkpoint(), path)
+        stop.restore()
+        bar.close()
+        writer.close()
+        run.close()
+    if stop.requested:
+        log.info("stopped by signal at %d samples; checkpoint %s", run.samples, path)
+    return path
