@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from hybrid_hac.config import positive_int
@@ -194,6 +195,43 @@ def _cmd_train_high(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_nproc_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--nproc",
+        type=positive_int,
+        default=1,
+        help="data-parallel processes on this machine (torchrun --standalone; each steps "
+        "--num-envs robots of its own; see hybrid_hac.rl.distributed)",
+    )
+
+
+def _launch_ranks(nproc: int, argv: list[str]) -> int:
+    """Run this command line again as ``nproc`` ranks under torchrun; its exit status."""
+    import subprocess
+
+    rest, skip = [], False
+    for a in argv:  # the same arguments without --nproc
+        if skip or a.startswith("--nproc="):
+            skip = False
+            continue
+        if a == "--nproc":
+            skip = True
+            continue
+        rest.append(a)
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        f"--nproc-per-node={nproc}",
+        "-m",
+        "hybrid_hac.cli",
+        *rest,
+    ]
+    log.info("launching %d ranks: %s", nproc, " ".join(cmd))
+    return subprocess.call(cmd)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every working subcommand (imports nothing heavy: the
     subcommands import what they need when they run)."""
@@ -239,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="runs/low", help="output folder (checkpoint.pt, tb/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_nproc_option(p)
     p.set_defaults(func=_cmd_train_low)
 
     p = tsub.add_parser("high", help="stage two: the residual-command compliance policy")
@@ -267,6 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", help="checkpoint to continue from")
     p.add_argument("--out", default="runs/high", help="output folder")
     p.add_argument("--no-progress", action="store_true")
+    _add_nproc_option(p)
     p.set_defaults(func=_cmd_train_high)
 
     p = sub.add_parser(
@@ -310,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     from hybrid_hac.errors import HybridHacError
 
+    if getattr(args, "nproc", 1) > 1 and "WORLD_SIZE" not in os.environ:
+        return _launch_ranks(args.nproc, list(sys.argv[1:] if argv is None else argv))
     try:
         return int(args.func(args) or 0)
     except HybridHacError as exc:

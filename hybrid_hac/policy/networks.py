@@ -167,11 +167,9 @@ class EmpiricalNormalizer(nn.Module):
         if self.until is not None and self.count.item() >= self.until:
             return
         x64 = x.detach().reshape(-1, self.dim).to(torch.float64)
-        n_b = x64.shape[0]
+        n_b, mean_b, var_b = _batch_moments(x64)
         if n_b == 0:
             return
-        mean_b = x64.mean(dim=0)
-        var_b = x64.var(dim=0, unbiased=False)
         n_a = self.count
         n = n_a + n_b
         delta = mean_b - self.mean64
@@ -185,6 +183,29 @@ class EmpiricalNormalizer(nn.Module):
 
     def extra_repr(self) -> str:
         return f"dim={self.dim}, eps={self.eps}, until={self.until}, clip={self.clip}"
+
+
+def _batch_moments(x64: torch.Tensor) -> tuple[float, torch.Tensor, torch.Tensor]:
+    """``(count, mean, population variance)`` of the rows of ``x64`` ``[n, dim]``; in a
+    data-parallel training run, of every rank's rows (so that every rank's normalizer
+    holds the same statistics)."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        d = x64.shape[1]
+        stats = torch.cat([torch.tensor([float(x64.shape[0])], dtype=torch.float64), x64.sum(0)])
+        dist.all_reduce(stats, op=dist.ReduceOp.SUM)
+        n = float(stats[0])
+        if n == 0:
+            return 0, stats[1:], stats[1:]
+        mean = stats[1 : d + 1] / n
+        sq = ((x64 - mean) ** 2).sum(0)
+        dist.all_reduce(sq, op=dist.ReduceOp.SUM)
+        return n, mean, sq / n
+    n = x64.shape[0]
+    if n == 0:
+        return 0, x64.sum(0), x64.sum(0)
+    return n, x64.mean(dim=0), x64.var(dim=0, unbiased=False)
 
 
 # ----------------------------------------------------------------------------------

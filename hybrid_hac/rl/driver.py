@@ -7,9 +7,11 @@ and the checkpoint that holds all of it; :func:`drive` runs it to a sample budge
     path = drive(run, cfg.total_samples, out_dir, checkpoint_interval_s=300.0)
 
 Stopping: SIGTERM or SIGINT (``kill <pid>``, Ctrl-C) finishes the current iteration
-and writes the checkpoint; so do the wall-time limit and the end of the budget. The
-checkpoint is written atomically (:func:`hybrid_hac.policy.checkpoint.save_checkpoint`),
-so an interruption at any moment leaves the previous one intact.
+and writes the checkpoint; so do the wall-time limit and the end of the budget. In a
+data-parallel run (:mod:`hybrid_hac.rl.distributed`) the ranks stop together and rank
+0 alone writes the checkpoint and TensorBoard files. The checkpoint is written
+atomically (:func:`hybrid_hac.policy.checkpoint.save_checkpoint`), so an interruption
+at any moment leaves the previous one intact.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Protocol
 from tqdm import tqdm
 
 from hybrid_hac.policy.checkpoint import save_checkpoint
+from hybrid_hac.rl import distributed
 
 __all__ = ["StopFlag", "TrainingRun", "drive"]
 
@@ -103,39 +106,45 @@ def drive(
     """
     from torch.utils.tensorboard import SummaryWriter
 
+    main = distributed.is_main()  # rank 0 writes; every rank steps
     out_dir = Path(out_dir)
     path = out_dir / "checkpoint.pt"
-    writer = SummaryWriter(str(out_dir / "tb"))
+    writer = SummaryWriter(str(out_dir / "tb")) if main else None
     bar = tqdm(
         total=total_samples,
         initial=min(run.samples, total_samples),
         unit="sample",
         unit_scale=True,
-        disable=not progress,
+        disable=not (progress and main),
         dynamic_ncols=True,
     )
     last_ckpt = start = time.monotonic()
     stop = StopFlag()
     try:
-        while run.samples < total_samples and not stop.requested:
+        while run.samples < total_samples:
             before = run.samples
             metrics = run.iterate()
-            for k, v in metrics.items():
-                writer.add_scalar(k, v, run.samples)
+            if writer is not None:
+                for k, v in metrics.items():
+                    writer.add_scalar(k, v, run.samples)
             bar.update(run.samples - before)
             if postfix is not None:
                 bar.set_postfix(**postfix(metrics))
-            if time.monotonic() - last_ckpt > checkpoint_interval_s:
+            if main and time.monotonic() - last_ckpt > checkpoint_interval_s:
                 save_checkpoint(run.checkpoint(), path)
                 last_ckpt = time.monotonic()
-            if max_wall_time_s is not None and time.monotonic() - start > max_wall_time_s:
-                log.info("wall-time limit reached")
+            late = max_wall_time_s is not None and time.monotonic() - start > max_wall_time_s
+            if distributed.any_true(late or stop.requested):  # all ranks stop together
+                if late:
+                    log.info("wall-time limit reached")
                 break
     finally:
-        save_checkpoint(run.checkpoint(), path)
+        if main:
+            save_checkpoint(run.checkpoint(), path)
         stop.restore()
         bar.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
         run.close()
     if stop.requested:
         log.info("stopped by signal at %d samples; checkpoint %s", run.samples, path)

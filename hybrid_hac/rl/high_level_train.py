@@ -54,6 +54,7 @@ from hybrid_hac.policy.layouts import (
     high_level_layout,
     high_level_observation,
 )
+from hybrid_hac.rl import distributed
 from hybrid_hac.rl.driver import drive
 from hybrid_hac.rl.ppo import (
     PPOConfig,
@@ -61,6 +62,7 @@ from hybrid_hac.rl.ppo import (
     bootstrap_time_outs,
     compute_gae,
     gaussian_kl,
+    standardize,
     surrogate_loss,
     value_loss,
 )
@@ -218,7 +220,8 @@ class HighLevelEnv:
 
     def __init__(self, cfg: HighLevelTrainConfig, low_policy, seed: int | None = None):
         self.cfg = cfg
-        self.env = LocomotionEnv(cfg.env, seed=cfg.seed if seed is None else seed)
+        seed = cfg.seed if seed is None else seed
+        self.env = LocomotionEnv(cfg.env, seed=seed)
         self.env.reward_terms = HIGH_LEVEL_TERMS
         self.low = low_policy.eval()
         for p in self.low.parameters():
@@ -238,12 +241,12 @@ class HighLevelEnv:
         )
         crit = self.env.critic_obs_layout
         self._priv = slice(crit.slice("base_lin_vel").start, crit.size)
-        self.rng = seeding.stream(cfg.seed, seeding.HIGH_LEVEL_IMPEDANCE)
+        self.rng = seeding.stream(seed, seeding.HIGH_LEVEL_IMPEDANCE)
         self.latent = np.zeros((n, lat), np.float32)
         self.residual = np.zeros((n, 3))
         self.alpha = np.full(n, cfg.alpha)
         self.beta = np.full(n, cfg.beta)
-        surrogate_rng = seeding.stream(cfg.seed, seeding.OBSERVER_SURROGATE)
+        surrogate_rng = seeding.stream(seed, seeding.OBSERVER_SURROGATE)
         self.surrogate = ObserverSurrogate(n, self.env.dt, cfg.observer_surrogate, surrogate_rng)
         self.force_filter = ForceInputFilter(n, cfg.force_filter_tau, self.env.dt)
         self.force_observer = np.zeros((n, 3))
@@ -392,7 +395,7 @@ class HighLevelPPO(PPOSteps):
         adv, ret = compute_gae(
             rewards, batch["values"], batch["dones"], batch["last_values"], cfg.gamma, cfg.lam
         )
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        adv = standardize(adv)
         flat = {
             k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items() if k not in ("last_values",)
         }
@@ -553,6 +556,7 @@ def train_high(
     from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.rl.train import load_low_level_policy
 
+    distributed.setup()  # joins the process group a launcher (torchrun) describes
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = None
@@ -568,7 +572,7 @@ def train_high(
     low_path = _resolve(cfg.low_checkpoint)
     low, _, low_meta = load_low_level_policy(low_path)
     low_digest = weights_digest(low.state_dict())
-    env = HighLevelEnv(cfg, low)
+    env = HighLevelEnv(cfg, low, seed=cfg.seed + distributed.rank())  # a rank's own robots
     net_cfg = HighLevelConfig(
         obs_dim=env.obs_layout.size,
         critic_obs_dim=env.critic_layout.size,
@@ -582,15 +586,17 @@ def train_high(
         **_beta_indices(cfg, env),
     )
     net = HighLevelActorCritic(net_cfg)
+    distributed.broadcast_parameters(net)
     ppo = HighLevelPPO(net, cfg.ppo, seed=cfg.seed)
     obs, critic = env.reset()
     iteration, samples, wall = 0, 0, 0.0
     if ckpt is not None:
         net.load_state_dict(ckpt["model"])
         ppo.load_state_dict(ckpt["ppo"])
-        env.load_state_dict(from_storable(ckpt["env"]))
-        obs, critic = env.observe()
-        torch.set_rng_state(ckpt["torch_rng"])
+        if distributed.is_main():  # rank 0's robots were saved; the others start afresh
+            env.load_state_dict(from_storable(ckpt["env"]))
+            obs, critic = env.observe()
+            torch.set_rng_state(ckpt["torch_rng"])
         iteration, samples, wall = (
             int(ckpt["iteration"]),
             int(ckpt["samples"]),
@@ -601,7 +607,8 @@ def train_high(
         obs, critic, warm = warm_start(
             env, net, cfg.warm_start_steps, cfg.warm_start_updates, cfg.warm_start_lr, cfg.seed
         )
-        samples += cfg.warm_start_steps * env.num_envs
+        distributed.broadcast_parameters(net)  # rank 0's warm start for every rank
+        samples += cfg.warm_start_steps * env.num_envs * distributed.world_size()
         log.info(
             "warm start: %d samples, behaviour-cloning loss %.4f -> %.4f (m/s)^2",
             cfg.warm_start_steps * env.num_envs,
@@ -645,7 +652,7 @@ class _HighRun:
             self.env, self.net, self.ppo, self.obs, self.critic, cfg.num_steps_per_env
         )
         dt = time.perf_counter() - t0
-        n = cfg.num_steps_per_env * self.env.num_envs
+        n = cfg.num_steps_per_env * self.env.num_envs * distributed.world_size()
         self.iteration += 1
         self.samples += n
         self.wall += dt

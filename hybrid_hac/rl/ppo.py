@@ -47,6 +47,7 @@ from torch.distributions import Normal
 
 from hybrid_hac.errors import ConfigError, HybridHacError, InputError
 from hybrid_hac.policy.networks import HacActorCritic
+from hybrid_hac.rl import distributed
 
 __all__ = [
     "PPOConfig",
@@ -61,6 +62,7 @@ __all__ = [
     "gaussian_kl",
     "adapt_learning_rate",
     "squared_error",
+    "standardize",
     "cpu_has_fast_bf16",
     "resolve_precision",
 ]
@@ -345,6 +347,13 @@ def gaussian_kl(
     return kl.sum(dim=-1)
 
 
+def standardize(x: torch.Tensor) -> torch.Tensor:
+    """``(x - mean) / (std + 1e-8)`` over all of ``x``'s elements (every rank's, in a
+    data-parallel run: :func:`hybrid_hac.rl.distributed.global_mean_std`)."""
+    mean, std = distributed.global_mean_std(x)
+    return (x - mean) / (std + 1e-8)
+
+
 def adapt_learning_rate(
     learning_rate: float, kl: float, desired_kl: float, min_lr: float, max_lr: float
 ) -> float:
@@ -614,7 +623,7 @@ class RolloutStorage:
         )
         self.returns.copy_(returns)
         if normalize_advantages:
-            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+            advantages = standardize(advantages)
         self.advantages.copy_(advantages)
         self._returns_ready = True
 
@@ -684,7 +693,9 @@ class PPOSteps:
     mini-batches; :meth:`optimize` runs them: the KL-adaptive learning rate is set
     from each mini-batch's KL before its step (:func:`adapt_learning_rate`), then the
     gradient of ``total`` is clipped to ``max_grad_norm`` and Adam steps. Parameter
-    groups marked ``adaptive=False`` keep their own fixed rate.
+    groups marked ``adaptive=False`` keep their own fixed rate. In a data-parallel run
+    (:mod:`hybrid_hac.rl.distributed`) the KL is averaged over the ranks, rank 0's
+    learning rate is broadcast and the gradient is averaged before the clip.
 
     Subclasses set :attr:`config` (a :class:`PPOConfig`), :attr:`optimizer`,
     :attr:`learning_rate` and :attr:`parameters` (the clipped tensors).
@@ -720,17 +731,18 @@ class PPOSteps:
         for mb in mini_batches:
             out = losses(mb)
             if cfg.schedule == "adaptive":
-                self._set_learning_rate(
-                    adapt_learning_rate(
-                        self.learning_rate,
-                        float(out["kl"]),
-                        cfg.desired_kl,
-                        cfg.min_learning_rate,
-                        cfg.max_learning_rate,
-                    )
+                kl = float(distributed.all_reduce_mean(out["kl"].detach().clone()))
+                lr = adapt_learning_rate(
+                    self.learning_rate,
+                    kl,
+                    cfg.desired_kl,
+                    cfg.min_learning_rate,
+                    cfg.max_learning_rate,
                 )
+                self._set_learning_rate(distributed.broadcast_float(lr))
             self.optimizer.zero_grad(set_to_none=True)
             out["total"].backward()
+            distributed.average_gradients(self.parameters)
             nn.utils.clip_grad_norm_(self.parameters, cfg.max_grad_norm)
             self.optimizer.step()
             for key in keys:

@@ -62,6 +62,7 @@ from hybrid_hac.policy.checkpoint import (
 )
 from hybrid_hac.policy.layouts import ObsLayout
 from hybrid_hac.policy.networks import ABLATIONS, HacActorCritic, actor_critic_config
+from hybrid_hac.rl import distributed
 from hybrid_hac.rl.driver import drive
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 from hybrid_hac.sim.config import EnvConfig
@@ -238,8 +239,10 @@ class _Run:
         self.cfg = cfg
         self.out_dir = out_dir
         torch.manual_seed(cfg.seed)
-        self.env = LocomotionEnv(cfg.env, seed=cfg.seed)
+        # each rank of a data-parallel run walks its own robots
+        self.env = LocomotionEnv(cfg.env, seed=cfg.seed + distributed.rank())
         self.ac = build_actor_critic(cfg, self.env)
+        distributed.broadcast_parameters(self.ac)
         self.ppo = PPO(self.ac, cfg.ppo)
         self.storage = RolloutStorage(
             cfg.num_steps_per_env,
@@ -332,12 +335,14 @@ class _Run:
         check_layout(ckpt, "critic", self.env.critic_obs_layout.signature(), path)
         self.ac.load_state_dict(ckpt["model"])
         self.ppo.load_state_dict(ckpt["ppo"])
-        self.storage.load_state_dict(ckpt["storage"])
-        self.env.load_state_dict(from_storable(ckpt["env"]))
-        self.obs = from_storable(ckpt["obs"])
-        self.env.history = self.obs["history"].copy()
-        self.obs["history"] = self.env.history
-        torch.set_rng_state(ckpt["torch_rng"])
+        if distributed.is_main():
+            # rank 0's robots are the ones saved; another rank's start afresh
+            self.storage.load_state_dict(ckpt["storage"])
+            self.env.load_state_dict(from_storable(ckpt["env"]))
+            self.obs = from_storable(ckpt["obs"])
+            self.env.history = self.obs["history"].copy()
+            self.obs["history"] = self.env.history
+            torch.set_rng_state(ckpt["torch_rng"])
         self.iteration = int(ckpt["iteration"])
         self.samples = int(ckpt["samples"])
         self.wall_time = float(ckpt["wall_time_s"])
@@ -400,11 +405,11 @@ class _Run:
         dt = time.perf_counter() - t0
         n = self.cfg.num_steps_per_env * env.num_envs
         self.iteration += 1
-        self.samples += n
+        self.samples += n * distributed.world_size()  # every rank's robots
         self.wall_time += dt
         metrics = {f"loss/{k}": float(v) for k, v in losses.items()}
         metrics.update({f"reward_step/{k}": v / env.dt for k, v in terms.items()})
-        metrics["perf/samples_per_s"] = n / dt
+        metrics["perf/samples_per_s"] = n * distributed.world_size() / dt  # all ranks
         metrics["perf/env_samples_per_s"] = n / max(sim_time, 1e-9)
         metrics["perf/rollout_s"] = t_roll
         metrics["perf/update_s"] = dt - t_roll
@@ -444,6 +449,7 @@ def train_low(
             config and sample count). Ignored with ``resume`` (the resumed run keeps
             its own record of it).
     """
+    distributed.setup()  # joins the process group a launcher (torchrun) describes
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt = None
