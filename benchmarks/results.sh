@@ -1,12 +1,17 @@
 #!/usr/bin/env bash
 # The experiments of docs/results.md on the shipped checkpoints, one folder per scenario.
 #
-#   bash benchmarks/results.sh [OUT]      # OUT default runs/results; about 7 min on 2 cores
+#   bash benchmarks/results.sh [OUT]          # OUT default runs/results
+#   QUICK=1 bash benchmarks/results.sh [OUT]  # the flat-ground part only (about 7 min)
 #
-# Table II (128 robots; hac = go1_high_b10), the compliance experiment (64 robots) and
-# the cable-pulley scenario (32 robots), each with its JSON, Markdown table and plots
-# under OUT/<scenario>/. The tracking ablation has its own script
-# (benchmarks/tracking_ablation.py: it trains four low levels).
+# Flat ground (about 7 min on 2 cores): Table II (128 robots; hac = go1_high_b10), the
+# compliance experiment (64 robots), the cable-pulley scenario (32 robots) and the three
+# guided walks (16 robots, every controller and variant of the scenario). Then, unless
+# QUICK=1 (about 2.5 h on 2 cores, most of it hac-analytic's per-robot observer on 1024
+# robots): Table II on the training terrains (1024 robots, with 95 % intervals and
+# paired comparisons) and the stress curves (128 robots per bound). Each run writes its
+# JSON, Markdown table and plots under OUT/<name>/. The tracking ablation has its own
+# command (python -m hybrid_hac.experiments.tracking_ablation: it trains four low levels).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-runs/results}"
@@ -18,3 +23,14 @@ hybrid-hac eval compliance --controllers hac-low hac-analytic hac-hybrid hac --n
   --out "$OUT/compliance"
 hybrid-hac eval cable-pulley --controllers hac-low hac-analytic hac-hybrid hac --num-envs 32 \
   --out "$OUT/cable-pulley"
+for s in guided-walk guided-walk-fast guided-walk-stop; do
+  hybrid-hac eval "$s" --num-envs 16 --out "$OUT/$s"
+done
+if [[ "${QUICK:-0}" == "1" ]]; then
+  exit 0
+fi
+for s in table2-instant-terrain table2-constant-terrain; do
+  hybrid-hac eval "$s" --out "$OUT/$s"                      # 1024 robots, hac-low hac-analytic hac
+done
+hybrid-hac stress force --controllers hac-low hac --num-envs 128 --out "$OUT/stress-force"
+hybrid-hac stress impulse --controllers hac-low hac --num-envs 128 --out "$OUT/stress-impulse"

@@ -3,12 +3,12 @@
 #
 #   bash benchmarks/stage2.sh [LOW] [OUT]      # LOW default go1_low, OUT default runs/stage2
 #
-# The recipe of the shipped go1_high_*.pt (session 9): the observer's force in o'_t, the
+# The recipe of the shipped go1_high_*.pt (version 1.0.0): the observer's force in o'_t, the
 # admittance law on it as the prior of the policy's mean (--law-prior), the continuous
 # law form, compliance weight 50, 512 robots; 2 M samples for beta = 10, 3 M for
 # beta = 30, 8 M for the impedance-conditioned policy (about 4.5 / 6.5 / 19 min on the
-# 2-core VM with nothing else running). Then benchmarks/high_level_card.py on the three
-# (about 12 min), its card in OUT/card.md. Copy the policies into hybrid_hac/assets/ with
+# 2-core VM with nothing else running). Then hybrid_hac.experiments.high_level_card on the
+# three (about 12 min), its card in OUT/card.md. Copy the policies into hybrid_hac/assets/ with
 # `python -c "from hybrid_hac.rl.train import policy_checkpoint; ..."` (see
 # docs/model_card_go1_high.md).
 set -euo pipefail
@@ -26,7 +26,7 @@ hybrid-hac train high "${common[@]}" --conditioned --samples 8000000 \
   --out "$OUT/high_conditioned" >"$OUT/high_conditioned.log" 2>&1
 low_args=()
 [[ "$LOW" != go1_low ]] && low_args=(--low "$LOW")
-python benchmarks/high_level_card.py --b10 "$OUT/high_b10/checkpoint.pt" \
+python -m hybrid_hac.experiments.high_level_card --b10 "$OUT/high_b10/checkpoint.pt" \
   --b30 "$OUT/high_b30/checkpoint.pt" --conditioned "$OUT/high_conditioned/checkpoint.pt" \
   "${low_args[@]}" --num-envs-fit 16 --num-envs-table 64 --out "$OUT/card" \
   --card "$OUT/card.md" >"$OUT/card.log" 2>&1

@@ -34,6 +34,7 @@ LAYERS: dict[str, int] = {
     "compliance": 5,
     "rl": 6,
     "eval": 7,
+    "experiments": 8,
     "cli": 8,
 }
 """Top-level part of ``hybrid_hac`` -> its layer."""

@@ -368,7 +368,7 @@ def compliance_gain(residual: np.ndarray, force_body: np.ndarray, valid: np.ndar
     zone pulls it below: for the continuous law at (10, 10) over equal time at 15 N
     and 30 N it is ``(0.5 * 15 + 2 * 30) / (15**2 + 30**2) = 0.06``, not 0.1. The
     slope of the law above its threshold is the fit with an intercept over the
-    steady parts (``benchmarks/compliance_fit.py``).
+    steady parts (``hybrid_hac/experiments/compliance_fit.py``).
 
     Args:
         residual: ``[T, N, 3]``.

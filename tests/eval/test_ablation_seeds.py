@@ -1,13 +1,9 @@
-"""Pooling the tracking ablation over terrain seeds (benchmarks/ablation_seeds.py)."""
+"""Pooling the tracking ablation over terrain seeds (hybrid_hac/experiments/ablation_seeds.py)."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from ablation_seeds import pool
-from tracking_ablation import VARIANTS
+from hybrid_hac.experiments.ablation_seeds import pool
+from hybrid_hac.experiments.tracking_ablation import VARIANTS
 
 
 def _est(force: float, vel: float) -> dict:

@@ -1,15 +1,12 @@
-"""The compliance experiment's linear fit (benchmarks/compliance_fit.py) on constructed data."""
+"""The compliance experiment's linear fit (``hybrid_hac.experiments.compliance_fit``) on
+constructed data."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from compliance_fit import fit
+from hybrid_hac.experiments.compliance_fit import fit
 
 
 def _trajectory(n=4):

@@ -1,15 +1,11 @@
-"""The offline force probe's fits and scores (benchmarks/force_probe.py)."""
+"""The offline force probe's fits and scores (hybrid_hac/experiments/force_probe.py)."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from force_probe import fit_ridge, scores
+from hybrid_hac.experiments.force_probe import fit_ridge, scores
 
 
 def test_ridge_recovers_an_exact_linear_map():

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,9 +200,6 @@ def test_scripted_only_gives_a_shared_script():
     np.testing.assert_allclose(ft, 0.0)
 
 
-BENCH_SCENARIOS = Path(__file__).resolve().parents[2] / "benchmarks" / "scenarios"
-
-
 @pytest.mark.parametrize(
     ("stem", "command", "impulse_vx", "terrain_level"),
     [
@@ -214,11 +210,11 @@ BENCH_SCENARIOS = Path(__file__).resolve().parents[2] / "benchmarks" / "scenario
 def test_benchmark_copies_of_tracking_ablation_differ_only_where_they_say(
     stem, command, impulse_vx, terrain_level
 ):
-    """The benchmark's scenario copies are the shipped Fig. 5 scenario with the command,
+    """The ablation's scenario copies are the Fig. 5 scenario with the command,
     the impulse and the terrain level changed, and nothing else (so their tables compare
     with its)."""
     shipped = load_scenario("tracking-ablation")
-    copy = load_scenario(BENCH_SCENARIOS / f"{stem}.toml")
+    copy = load_scenario(stem)
     assert copy.name == stem
     assert copy.commands[0].command == (command, 0.0, 0.0)
     assert copy.disturbances.impulses[0].lin_vel == (impulse_vx, 0.0, 0.0)
@@ -260,7 +256,7 @@ def test_benchmark_copy_of_the_force_card_differs_only_in_the_observer_run():
     forces) with ``hac-analytic`` beside ``hac-low`` and the law not fed back, so the
     observer and the head are scored on the same walk."""
     shipped = load_scenario("model-card-force")
-    copy = load_scenario(BENCH_SCENARIOS / "model-card-force-observer.toml")
+    copy = load_scenario("model-card-force-observer")
     assert copy.controllers == ("hac-low", "hac-analytic")
     assert copy.high_level.feed_back is False
     restored = dataclasses.replace(

@@ -1,4 +1,4 @@
-"""The commands benchmarks/tracking_ablation.py gives each variant's training."""
+"""The commands hybrid_hac/experiments/tracking_ablation.py gives each variant's training."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-import tracking_ablation
+from hybrid_hac.experiments import tracking_ablation
 
 
 def _args(tmp_path: Path, overrides: list[str]) -> argparse.Namespace:

@@ -15,8 +15,9 @@ in the paper's form, ``(|f| - alpha) / beta`` in the continuous one, both of slo
 admittance law on the model-based observer's force; ``hac`` the learned high level
 (``--high`` checkpoint).
 
-    python benchmarks/compliance_fit.py --controllers hac-analytic --beta 10
-    python benchmarks/compliance_fit.py --controllers hac --high runs/high_b10/checkpoint.pt
+    python -m hybrid_hac.experiments.compliance_fit --controllers hac-analytic --beta 10
+    python -m hybrid_hac.experiments.compliance_fit --controllers hac \
+        --high runs/high_b10/checkpoint.pt
 """
 
 from __future__ import annotations

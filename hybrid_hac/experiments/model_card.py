@@ -1,6 +1,7 @@
 """Evaluate a low-level checkpoint for its model card (its figures against their targets).
 
-    python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
+    python -m hybrid_hac.experiments.model_card [--low go1_low] [--num-envs 256] \
+        [--out runs/model_card]
                                     [--card docs/model_card_go1_low.md]
                                     [--friction-cone elliptic|pyramidal]
 
@@ -162,7 +163,7 @@ def main() -> None:
     )
     if args.card:
         cmd = (
-            f"python benchmarks/model_card.py --low {args.low} "
+            f"python -m hybrid_hac.experiments.model_card --low {args.low} "
             f"--num-envs {args.num_envs} --card {args.card}"
         )
         text = [

@@ -1,6 +1,6 @@
 """Pool ``tracking_ablation.py --json`` results of several scenario seeds into one table.
 
-    python benchmarks/ablation_seeds.py RESULT.json [RESULT.json ...] [--md FILE]
+    python -m hybrid_hac.experiments.ablation_seeds RESULT.json [RESULT.json ...] [--md FILE]
 
 Each file is one evaluation of the four variants (the same checkpoints) on one
 terrain seed of the ``tracking-ablation`` scenario, or several (``tracking_ablation.py
@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from tracking_ablation import LABELS, REACH_ROWS, VARIANTS, head_rmse
+from hybrid_hac.experiments.tracking_ablation import LABELS, REACH_ROWS, VARIANTS, head_rmse
 
 
 def _cell(vals: list[float | None], nd: int) -> str:

@@ -8,7 +8,7 @@ fallen), the velocity head's bias, the correlation of falls and of speed with ea
 randomized parameter (``hybrid_hac.policy.layouts.PRIVILEGED_PARAMS``), and, for
 every robot that fell, its ground friction, when it fell and its speed just before.
 
-    python benchmarks/flat_diagnosis.py --low go1_low --num-envs 256 [--command 1.0]
+    python -m hybrid_hac.experiments.flat_diagnosis --low go1_low --num-envs 256 [--command 1.0]
 
 ``--friction LO HI`` draws every robot's ground friction uniformly from ``[LO, HI]``
 instead of the training's range (an icy-ground study: all robots in the slippery band

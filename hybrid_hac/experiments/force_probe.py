@@ -21,7 +21,8 @@ from the same input does much better than the head, the head is under-trained; i
 the figure is bounded by what the history carries (e.g. a vertical push against the
 trunk-mass randomization, the first steps after a re-draw).
 
-    python benchmarks/force_probe.py --low go1_low --num-envs 256 [--train-seeds 100 ...]
+    python -m hybrid_hac.experiments.force_probe --low go1_low --num-envs 256 \
+        [--train-seeds 100 ...]
         [--nominal] [--epochs 30] [--hidden 512 256 128] [--json FILE]
 
 ``--nominal`` runs the protocol on the nominal robot (no domain randomization): what the
@@ -37,12 +38,12 @@ import time
 
 import numpy as np
 import torch
-from force_diagnosis import _rmse  # norm-of-the-3D-error RMSE, defined once
 from torch import nn
 
 from hybrid_hac.eval.controllers import make_controller
 from hybrid_hac.eval.runner import record_controller
 from hybrid_hac.eval.scenario import load_scenario
+from hybrid_hac.experiments.force_diagnosis import _rmse  # norm-of-the-3D-error RMSE, defined once
 
 SINCE_BINS = ((0.0, 0.2), (0.2, 0.5), (0.5, 1.0), (1.0, 4.0))  # [s] after a re-draw
 

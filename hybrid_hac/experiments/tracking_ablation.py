@@ -1,6 +1,7 @@
 """The paper's Fig. 5 study: four low-level policies, same budget and seed, one scenario.
 
-    python benchmarks/tracking_ablation.py [--samples 4000000] [--num-envs 512] [--seed 0]
+    python -m hybrid_hac.experiments.tracking_ablation [--samples 4000000] [--num-envs 512] \
+        [--seed 0]
         [--out runs/ablation] [--resume-from checkpoints/ablation] [--eval-envs 32]
         [--init-from TRAINING_STATE] [--scenario NAME_OR_FILE] [--seeds S [S ...]]
         [--eval-only] [--shipped] [--ship] [--no-eval] [--set KEY=VALUE ...] [--json FILE]
@@ -379,7 +380,8 @@ def main() -> None:
             rec = _record(ck)
             note = (
                 f"tracking ablation '{rec['ablation']}': {rec['samples']} samples, seed "
-                f"{rec['seed']}, {rec['num_envs']} robots (benchmarks/tracking_ablation.py)"
+                f"{rec['seed']}, {rec['num_envs']} robots "
+                "(python -m hybrid_hac.experiments.tracking_ablation)"
             )
             init = rec["init_from"]
             if init is not None:
@@ -418,7 +420,7 @@ def main() -> None:
     if len(runs) == 1:
         table, out = runs[0]["table"], runs[0]
     else:
-        from ablation_seeds import pool, summary
+        from hybrid_hac.experiments.ablation_seeds import pool, summary
 
         table, pooled = pool(runs)
         print(f"pooled over seeds {[r['seed'] for r in runs]}:\n{table}\n\n{summary(pooled)}")

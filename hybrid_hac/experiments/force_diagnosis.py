@@ -14,7 +14,7 @@ Reading it: the vertical component is confounded with the trunk-mass randomizati
 vertical push from a payload; the first 0.2 s after a re-draw are what a 10-step
 (0.2 s) history cannot know yet.
 
-    python benchmarks/force_diagnosis.py --low go1_low --num-envs 64 [--json FILE]
+    python -m hybrid_hac.experiments.force_diagnosis --low go1_low --num-envs 64 [--json FILE]
 """
 
 from __future__ import annotations
