@@ -6,10 +6,11 @@
 #
 # Flat ground (about 7 min on 2 cores): Table II (128 robots; hac = go1_high_b10), the
 # compliance experiment (64 robots), the cable-pulley scenario (32 robots) and the three
-# guided walks (16 robots, every controller and variant of the scenario). Then, unless
-# QUICK=1 (about 2.5 h on 2 cores, most of it hac-analytic's per-robot observer on 1024
-# robots): Table II on the training terrains (1024 robots, with 95 % intervals and
-# paired comparisons) and the stress curves (128 robots per bound). Each run writes its
+# guided walks (8 robots, every controller and variant of the scenario). Then, unless
+# QUICK=1 (about 2 h on 2 cores): Table II on the training terrains (1024 robots, with
+# 95 % intervals and paired comparisons; hac-analytic, whose observer runs robot by
+# robot, takes 40 min of it and is left out of the constant-force protocol) and the
+# stress curves of hac-low and hac (128 robots per bound). Each run writes its
 # JSON, Markdown table and plots under OUT/<name>/. The tracking ablation has its own
 # command (python -m hybrid_hac.experiments.tracking_ablation: it trains four low levels).
 set -euo pipefail
@@ -24,13 +25,13 @@ hybrid-hac eval compliance --controllers hac-low hac-analytic hac-hybrid hac --n
 hybrid-hac eval cable-pulley --controllers hac-low hac-analytic hac-hybrid hac --num-envs 32 \
   --out "$OUT/cable-pulley"
 for s in guided-walk guided-walk-fast guided-walk-stop; do
-  hybrid-hac eval "$s" --num-envs 16 --out "$OUT/$s"
+  hybrid-hac eval "$s" --out "$OUT/$s"
 done
 if [[ "${QUICK:-0}" == "1" ]]; then
   exit 0
 fi
-for s in table2-instant-terrain table2-constant-terrain; do
-  hybrid-hac eval "$s" --out "$OUT/$s"                      # 1024 robots, hac-low hac-analytic hac
-done
+hybrid-hac eval table2-instant-terrain --out "$OUT/table2-instant-terrain"   # 1024 robots
+hybrid-hac eval table2-constant-terrain --controllers hac-low hac \
+  --out "$OUT/table2-constant-terrain"
 hybrid-hac stress force --controllers hac-low hac --num-envs 128 --out "$OUT/stress-force"
 hybrid-hac stress impulse --controllers hac-low hac --num-envs 128 --out "$OUT/stress-impulse"

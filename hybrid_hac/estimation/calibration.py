@@ -184,7 +184,11 @@ def load_log(path: str | Path) -> list[ProprioSample]:
     ]
 
 
-def _check_log(samples: Sequence[ProprioSample], min_duration: float) -> np.ndarray:
+def _check_log(
+    samples: Sequence[ProprioSample], min_duration: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Refuse a log that cannot calibrate; its times ``[N]`` [s] and trunk rotations
+    ``[N, 3, 3]`` (world <- trunk)."""
     if len(samples) < 3:
         raise InputError(f"calibrate: the log has {len(samples)} samples; expected thousands")
     for k, s in enumerate(samples):
@@ -203,14 +207,16 @@ def _check_log(samples: Sequence[ProprioSample], min_duration: float) -> np.ndar
             f"calibrate: the log covers {t[-1] - t[0]:.2f} s; expected at least "
             f"{min_duration:g} s of a robot stepping or walking"
         )
-    for k, s in enumerate(samples):
-        up = quat_to_rotmat_wxyz(np.asarray(s.quat_wxyz))[2, 2]  # trunk z against world z
-        if up < _FELL_TILT:
-            raise InputError(
-                f"calibrate: the robot is tilted {math.degrees(math.acos(max(-1.0, up))):.0f} "
-                f"deg at sample {k} (t = {t[k]:.2f} s): it fell; record a log without a fall"
-            )
-    return t
+    Rs = quat_to_rotmat_wxyz(np.stack([np.asarray(s.quat_wxyz, float) for s in samples]))
+    ups = Rs[:, 2, 2]  # trunk z against world z
+    fell = np.flatnonzero(ups < _FELL_TILT)
+    if len(fell):
+        k, up = int(fell[0]), float(ups[fell[0]])
+        raise InputError(
+            f"calibrate: the robot is tilted {math.degrees(math.acos(max(-1.0, up))):.0f} "
+            f"deg at sample {k} (t = {t[k]:.2f} s): it fell; record a log without a fall"
+        )
+    return t, Rs
 
 
 def _box_least_squares(
@@ -261,7 +267,7 @@ def calibrate(
             with an external force on the robot (the message names when); nothing is
             identified then.
     """
-    t = _check_log(samples, min_duration)
+    t, Rs_all = _check_log(samples, min_duration)
     pm = robot.pin_model.copy()
     pm.armature = np.zeros(pm.nv)  # the URDF's rigid bodies alone
     pd = pm.createData()
@@ -282,7 +288,7 @@ def calibrate(
     # The trunk origin's classical acceleration from the IMU (trunk frame), vectorized.
     gyro = np.stack([np.asarray(x.gyro) for x in samples])
     accel = np.stack([np.asarray(x.accel) for x in samples])
-    Rs = np.stack([quat_to_rotmat_wxyz(np.asarray(x.quat_wxyz)) for x in samples[:-1]])
+    Rs = Rs_all[:-1]
     w0s = gyro[:-1]
     alphas = (gyro[1:] - gyro[:-1]) / np.diff(t)[:, None]
     a_imu = accel[:-1] - GRAVITY * Rs[:, 2, :]  # minus R^T (0, 0, g)
