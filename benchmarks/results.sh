@@ -28,6 +28,7 @@ for s in guided-walk guided-walk-fast guided-walk-stop; do
   hybrid-hac eval "$s" --out "$OUT/$s"
 done
 if [[ "${QUICK:-0}" == "1" ]]; then
+  python -m hybrid_hac.experiments.results_doc "$OUT" docs/results.md
   exit 0
 fi
 hybrid-hac eval table2-instant-terrain --out "$OUT/table2-instant-terrain"   # 1024 robots
@@ -35,3 +36,4 @@ hybrid-hac eval table2-constant-terrain --controllers hac-low hac \
   --out "$OUT/table2-constant-terrain"
 hybrid-hac stress force --controllers hac-low hac --num-envs 128 --out "$OUT/stress-force"
 hybrid-hac stress impulse --controllers hac-low hac --num-envs 128 --out "$OUT/stress-impulse"
+python -m hybrid_hac.experiments.results_doc "$OUT" docs/results.md   # the generated blocks
