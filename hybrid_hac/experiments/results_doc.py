@@ -11,7 +11,7 @@ Blocks: ``guided-walk``, ``guided-walk-fast``, ``guided-walk-stop`` (the interac
 force, torque, power and attitude of every controller), ``table2-instant-terrain`` and
 ``table2-constant-terrain`` (survival with Wilson 95 % intervals, torque, power, roll,
 and the pairs McNemar's test separates), ``stress-force`` and ``stress-impulse`` (the
-curves' tables and pictures).
+curves' tables, and their pictures copied to ``img/`` beside the document).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import re
+import shutil
 from pathlib import Path
 
 __all__ = ["BLOCKS", "render", "update_document"]
@@ -154,14 +155,12 @@ def _stress(result: dict, folder: str, doc_dir: Path) -> list[str]:
     )
     lines = [cmd + ":", "", *stress_table(result).strip().splitlines()]
     png = result.get("files", {}).get("plot")
-    if png:
-        rel = Path(png)
-        try:
-            rel = Path(png).resolve().relative_to(doc_dir.resolve().parent)
-            rel = Path("..") / rel
-        except ValueError:
-            pass
-        lines += ["", f"![{kind} stress curve]({rel.as_posix()})"]
+    if png and Path(png).is_file():
+        # the picture travels with the document (runs/ is not part of the repository)
+        img = doc_dir / "img" / f"stress_{kind}.png"
+        img.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(png, img)
+        lines += ["", f"![{kind} stress curve](img/{img.name})"]
     return lines
 
 
