@@ -4,7 +4,7 @@ signal, checkpoints on a cadence and at the end.
 A stage supplies a :class:`TrainingRun`: its state, one iteration (rollout and update)
 and the checkpoint that holds all of it; :func:`drive` runs it to a sample budget::
 
-    path = drive(run, cfg.total_samples, out_dir, checkpoint_interval_s=300.0)
+    path = drive(run, cfg, out_dir)   # cfg: total_samples, checkpoint_interval_s, max_wall_time_s
 
 Stopping: SIGTERM or SIGINT (``kill <pid>``, Ctrl-C) finishes the current iteration
 and writes the checkpoint; so do the wall-time limit and the end of the budget. In a
@@ -27,7 +27,7 @@ from tqdm import tqdm
 from hybrid_hac.policy.checkpoint import save_checkpoint
 from hybrid_hac.rl import distributed
 
-__all__ = ["StopFlag", "TrainingRun", "drive"]
+__all__ = ["Budget", "StopFlag", "TrainingRun", "drive"]
 
 log = logging.getLogger(__name__)
 
@@ -80,25 +80,32 @@ class StopFlag:
             signal.signal(sig, old)
 
 
+class Budget(Protocol):
+    """The three fields of a stage's config that the loop reads."""
+
+    total_samples: int
+    """The sample budget."""
+    checkpoint_interval_s: float
+    """Wall time between checkpoints [s]."""
+    max_wall_time_s: float | None
+    """Stop after this long [s], or ``None``."""
+
+
 def drive(
     run: TrainingRun,
-    total_samples: int,
+    budget: Budget,
     out_dir: str | Path,
     *,
     progress: bool = True,
-    checkpoint_interval_s: float = 300.0,
-    max_wall_time_s: float | None = None,
     postfix: Callable[[dict[str, float]], dict[str, str]] | None = None,
 ) -> Path:
-    """Run ``run`` until ``total_samples``, a stop signal or the wall-time limit.
+    """Run ``run`` until the budget's samples, a stop signal or its wall-time limit.
 
     Args:
         run: the stage's run (restored or fresh).
-        total_samples: the budget.
+        budget: the stage's config (:class:`Budget`'s fields).
         out_dir: holds ``checkpoint.pt`` and the TensorBoard files (``tb/``).
         progress: show a tqdm bar.
-        checkpoint_interval_s: wall time between checkpoints [s].
-        max_wall_time_s: stop after this long [s], or ``None``.
         postfix: metrics -> the bar's postfix fields.
 
     Returns:
@@ -106,6 +113,9 @@ def drive(
     """
     from torch.utils.tensorboard import SummaryWriter
 
+    total_samples = budget.total_samples
+    checkpoint_interval_s = budget.checkpoint_interval_s
+    max_wall_time_s = budget.max_wall_time_s
     main = distributed.is_main()  # rank 0 writes; every rank steps
     out_dir = Path(out_dir)
     path = out_dir / "checkpoint.pt"

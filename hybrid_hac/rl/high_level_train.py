@@ -620,11 +620,9 @@ def train_high(
     run.iteration, run.samples, run.wall, run.warm = iteration, samples, wall, warm
     return drive(
         run,
-        cfg.total_samples,
+        cfg,
         out_dir,
         progress=progress,
-        checkpoint_interval_s=cfg.checkpoint_interval_s,
-        max_wall_time_s=cfg.max_wall_time_s,
         postfix=lambda m: {
             "sps": f"{m['perf/samples_per_s']:.0f}",
             "rew": f"{m['train/mean_reward_per_s']:.3f}",
