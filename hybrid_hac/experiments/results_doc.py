@@ -73,16 +73,22 @@ def _table(header: str, names: list[str], rows: list[tuple[str, list[str]]]) -> 
     return out
 
 
-def _guided(report: dict, folder: str) -> list[str]:
-    ctrl = report["controllers"]
-    names = list(ctrl)
+def _header(report: dict, folder: str, name_controllers: bool) -> list[str]:
+    """The run's command, robots, length and description (a paragraph)."""
     s = report["scenario"]
     n = report.get("num_envs", s.get("num_envs"))
-    lines = [
-        f"`hybrid-hac eval {s['name']} --out {folder}` ({n} robots, "
+    which = f" --controllers {' '.join(report['controllers'])}" if name_controllers else ""
+    return [
+        f"`hybrid-hac eval {s['name']}{which} --out {folder}` ({n} robots, "
         f"{s['episode_length']:g} s): {s['description']}.",
         "",
     ]
+
+
+def _guided(report: dict, folder: str) -> list[str]:
+    ctrl = report["controllers"]
+    names = list(ctrl)
+    lines = _header(report, folder, name_controllers=False)
     rows = [
         (label, [_fmt(ctrl[c].get(key), scale, fmt) for c in names])
         for label, key, scale, fmt in _GUIDED_ROWS
@@ -107,13 +113,7 @@ def _guided(report: dict, folder: str) -> list[str]:
 def _table2(report: dict, folder: str) -> list[str]:
     ctrl = report["controllers"]
     names = list(ctrl)
-    s = report["scenario"]
-    n = report.get("num_envs", s.get("num_envs"))
-    lines = [
-        f"`hybrid-hac eval {s['name']} --controllers {' '.join(names)} --out {folder}` "
-        f"({n} robots, {s['episode_length']:g} s): {s['description']}.",
-        "",
-    ]
+    lines = _header(report, folder, name_controllers=True)
     rows = [
         (
             "Survival (%) [95 % interval]",
