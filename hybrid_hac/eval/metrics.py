@@ -163,8 +163,7 @@ def survival_rate(failures: np.ndarray, valid: np.ndarray) -> float:
         failures: ``[T, N]`` bool, True at the step a robot failed.
         valid: ``[T, N]`` first-episode mask.
     """
-    failed = (np.asarray(failures, bool) & np.asarray(valid, bool)).any(axis=0)
-    return float(1.0 - failed.mean())
+    return float(survived(failures, valid).mean())
 
 
 def torque_metrics(

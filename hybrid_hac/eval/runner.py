@@ -268,10 +268,10 @@ def score(rec: Recording, scenario: Scenario) -> dict:
     lo, hi = M.wilson_interval(int(kept.sum()), int(n))
     out: dict = {
         "num_robots": int(n),
-        "survival_rate": M.survival_rate(rec.failures, v),
+        "survival_rate": float(kept.mean()),
         "survival_ci95_low": lo,
         "survival_ci95_high": hi,
-        "failures": int((rec.failures & v).any(axis=0).sum()),
+        "failures": int((~kept).sum()),
         "left_tile": int(
             (rec.time_outs & v & (rec.time < scenario.episode_length - 1e-6)[:, None])
             .any(axis=0)
