@@ -37,6 +37,22 @@ def _random_policy(scenario, seed: int = 0):
     return build_actor_critic(cfg, (pol.size, crit.size, cfg.env.history_length, 12)).eval()
 
 
+def _baselines(args: argparse.Namespace) -> dict[str, str]:
+    """``--baseline NAME=PATH`` options as ``{NAME: PATH}``."""
+    from hybrid_hac.eval.controllers import BASELINE_CHECKPOINTS
+
+    out: dict[str, str] = {}
+    for item in getattr(args, "baseline", None) or []:
+        name, sep, path = item.partition("=")
+        if not sep or name not in BASELINE_CHECKPOINTS or not path:
+            raise ConfigError(
+                f"--baseline: expected NAME=PATH with NAME one of "
+                f"{sorted(BASELINE_CHECKPOINTS)}, got {item!r}"
+            )
+        out[name] = path
+    return out
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from hybrid_hac.config import replace
     from hybrid_hac.eval.runner import run_scenario
@@ -50,7 +66,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from hybrid_hac.eval.controllers import build_controllers
 
         pol = _random_policy(scenario)
-        controllers = build_controllers(scenario, controllers, high=args.high, policy=pol)
+        controllers = build_controllers(
+            scenario, controllers, high=args.high, policy=pol, baselines=_baselines(args)
+        )
     out = Path(args.out or f"runs/eval/{scenario.name}")
     t0 = time.perf_counter()
     report = run_scenario(
@@ -61,6 +79,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         low=args.low,
         high=args.high,
         plots=not args.no_plots,
+        baselines=_baselines(args),
     )
     _out(Path(report["files"]["table"]).read_text())
     _out(f"metrics: {report['files']['metrics']}")
@@ -220,6 +239,12 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="output folder (default runs/eval/<scenario>)")
     p.add_argument("--low", help="low-level checkpoint (path or shipped name)")
     p.add_argument("--high", help="high-level checkpoint (path or shipped name)")
+    p.add_argument(
+        "--baseline",
+        action="append",
+        metavar="NAME=PATH",
+        help="a baseline controller's checkpoint (e.g. dcc=runs/dcc/checkpoint.pt)",
+    )
     p.add_argument("--num-threads", type=int, help="MuJoCo threads (0 = all cores)")
     p.add_argument(
         "--random-init", action="store_true", help="untrained low-level policy (smoke test)"

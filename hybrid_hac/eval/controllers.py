@@ -18,7 +18,10 @@ Registered names (:data:`CONTROLLERS`): ``hac-low`` (the low-level policy alone)
 ``hac-analytic`` (low level + :class:`~hybrid_hac.compliance.AdmittanceLaw` on the
 model-based observer's force), ``hac`` (low level + learned high level; needs a
 trained high-level checkpoint) and ``hac-hybrid`` (the supervised
-``HybridController``).
+``HybridController``); the published baselines ``dcc`` (a DCC-style policy: recovery
+stages in training, :mod:`hybrid_hac.sim.stages`) and, where trained, ``pa-loco``, each
+run from its own checkpoint (:data:`BASELINE_CHECKPOINTS`; ``baselines=`` or the CLI's
+``--baseline NAME=PATH`` give another).
 """
 
 from __future__ import annotations
@@ -42,10 +45,12 @@ from hybrid_hac.eval.scenario import (
 from hybrid_hac.policy.checkpoint import ASSETS_DIR, resolve_checkpoint
 
 __all__ = [
+    "BASELINE_CHECKPOINTS",
     "CONTROLLERS",
     "DEFAULT_HIGH",
     "DEFAULT_LOW",
     "Controller",
+    "DccController",
     "HacAnalyticController",
     "HacHybridController",
     "HacLowController",
@@ -62,6 +67,9 @@ DEFAULT_LOW = "go1_low"
 DEFAULT_HIGH = "go1_high_b10"
 """Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high_b10.pt``: alpha 10,
 beta 10; ``go1_high_b30`` and ``go1_high_conditioned`` are the others)."""
+BASELINE_CHECKPOINTS: dict[str, str] = {"dcc": "go1_dcc"}
+"""Baseline controller -> its shipped checkpoint name, and the preset that trains it
+(``hybrid-hac train low --config dcc``)."""
 
 
 class Controller(Protocol):
@@ -487,16 +495,51 @@ def _load_low(scenario: Scenario, low: str | Path | None, policy):
     return pol
 
 
-def _make_low(scenario, low, high, policy):
+def _make_low(scenario, low, high, policy, baselines):
     return HacLowController(_load_low(scenario, low, policy))
 
 
-def _make_analytic(scenario, low, high, policy):
+def _baseline_path(name: str, baselines) -> Path:
+    ref = (baselines or {}).get(name)
+    default = BASELINE_CHECKPOINTS[name]
+    try:
+        return resolve_checkpoint(ref, default, f"{name} baseline")
+    except CheckpointError as exc:
+        raise CheckpointError(
+            f"controller {name!r} needs its trained checkpoint: {exc} (train it with "
+            f"`hybrid-hac train low --config {name}` and pass --baseline {name}=PATH)"
+        ) from exc
+
+
+class DccController(HacLowController):
+    """The DCC-style baseline: a low-level policy trained with recovery stages (preset
+    ``dcc``: :mod:`hybrid_hac.sim.stages`, a 2-step history, a velocity estimate and no
+    force head), run as HAC-Low runs. It makes no force estimate: its record's learned
+    force is ``nan``."""
+
+    def __init__(self, policy, name: str = "dcc"):
+        super().__init__(policy, name)
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        actions, record = super().act(obs, env)
+        record["force_learned_body"] = np.full((env.num_envs, 3), np.nan)
+        return actions, record
+
+
+def _make_dcc(scenario, low, high, policy, baselines):
+    if policy is None:
+        from hybrid_hac.policy.checkpoint import load_low_level
+
+        policy, _, _ = load_low_level(_baseline_path("dcc", baselines))
+    return DccController(policy)
+
+
+def _make_analytic(scenario, low, high, policy, baselines):
     h = scenario.high_level
     return HacAnalyticController(_load_low(scenario, low, policy), h.law, h.feed_back)
 
 
-def _make_hac(scenario, low, high, policy):
+def _make_hac(scenario, low, high, policy, baselines):
     ref = high or scenario.high_checkpoint
     try:
         path = resolve_checkpoint(ref, DEFAULT_HIGH, "high-level")
@@ -520,7 +563,7 @@ def _make_hac(scenario, low, high, policy):
     return HacController(low_policy, net, conditioned, h.law.alpha, h.law.beta, h.feed_back)
 
 
-def _make_hybrid(scenario, low, high, policy):
+def _make_hybrid(scenario, low, high, policy, baselines):
     """One :class:`~hybrid_hac.compliance.HybridController` per robot, loaded as a user
     loads it (:meth:`~hybrid_hac.compliance.HybridController.from_pretrained`: the
     checkpoints' deploy facts and robot, the law the high level was trained against);
@@ -589,8 +632,9 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "hac-analytic": _make_analytic,
     "hac": _make_hac,
     "hac-hybrid": _make_hybrid,
+    "dcc": _make_dcc,
 }
-"""name -> factory ``(scenario, low, high, policy) -> Controller``."""
+"""name -> factory ``(scenario, low, high, policy, baselines) -> Controller``."""
 assert tuple(CONTROLLERS) == CONTROLLER_NAMES
 
 
@@ -600,6 +644,7 @@ def make_controller(
     low: str | Path | None = None,
     high: str | Path | None = None,
     policy=None,
+    baselines: dict[str, str | Path] | None = None,
 ) -> Controller:
     """Build a registered controller.
 
@@ -610,7 +655,9 @@ def make_controller(
             ``go1_low``.
         high: high-level checkpoint, likewise (``go1_high_b10``).
         policy: an already built low-level ``HacActorCritic`` (e.g. randomly
-            initialised for tests); overrides ``low``.
+            initialised for tests); overrides ``low`` (and a baseline's checkpoint).
+        baselines: baseline name -> checkpoint (path or shipped name); default
+            :data:`BASELINE_CHECKPOINTS`.
 
     Raises:
         ConfigError: unknown name, or a controller that cannot be built yet.
@@ -618,7 +665,7 @@ def make_controller(
     """
     if name not in CONTROLLERS:
         raise ConfigError(f"controller: unknown {name!r}; expected one of {list(CONTROLLERS)}")
-    return CONTROLLERS[name](scenario, low, high, policy)
+    return CONTROLLERS[name](scenario, low, high, policy, baselines)
 
 
 def build_controllers(
@@ -627,6 +674,7 @@ def build_controllers(
     low: str | Path | None = None,
     high: str | Path | None = None,
     policy=None,
+    baselines: dict[str, str | Path] | None = None,
 ) -> list[Controller]:
     """The controllers a scenario runs, built (the runner's and the CLI's one path).
 
@@ -639,6 +687,7 @@ def build_controllers(
         low, high: checkpoints, as for :func:`make_controller` (a variant's own
             ``high_checkpoint`` wins over ``high``).
         policy: an already built low level for every controller (smoke tests).
+        baselines: baseline checkpoints, as for :func:`make_controller`.
 
     Raises:
         ConfigError: an item that is neither a name nor one of the scenario's labels
@@ -657,6 +706,7 @@ def build_controllers(
                 low=low,
                 high=item.high_checkpoint or high,
                 policy=policy,
+                baselines=baselines,
             )
             c.name = item.label
         elif isinstance(item, str):
@@ -665,7 +715,9 @@ def build_controllers(
                     f"controllers: unknown {item!r}; expected one of "
                     f"{list(CONTROLLERS) + list(by_label)}"
                 )
-            c = make_controller(item, scenario, low=low, high=high, policy=policy)
+            c = make_controller(
+                item, scenario, low=low, high=high, policy=policy, baselines=baselines
+            )
         else:
             c = item
         built.append(c)

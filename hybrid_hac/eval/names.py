@@ -7,7 +7,7 @@ from importlib import resources
 
 __all__ = ["CONTROLLER_NAMES", "available_scenarios", "shipped_scenarios_dir"]
 
-CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid")
+CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid", "dcc")
 """Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
 
 

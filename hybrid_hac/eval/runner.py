@@ -374,6 +374,7 @@ def run_scenario(
     high: str | Path | None = None,
     plots: bool = True,
     save_robots: int = 8,
+    baselines: dict[str, str | Path] | None = None,
 ) -> dict:
     """Run every controller through ``scenario`` and write the report.
 
@@ -387,6 +388,7 @@ def run_scenario(
         low, high: checkpoints for controllers given by name.
         plots: write the PNG plots (matplotlib).
         save_robots: robots whose series go to ``series_<name>.npz``.
+        baselines: baseline name -> checkpoint, for ``dcc`` and the like.
 
     Returns:
         The content of ``metrics.json``: ``{"scenario": ..., "controllers": {name:
@@ -396,7 +398,7 @@ def run_scenario(
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    built = build_controllers(scenario, controllers, low=low, high=high)
+    built = build_controllers(scenario, controllers, low=low, high=high, baselines=baselines)
     results: dict[str, dict] = {}
     recordings: dict[str, Recording] = {}
     files: dict[str, str] = {}

@@ -20,6 +20,7 @@ __all__ = [
     "DomainRandConfig",
     "EnvConfig",
     "NoiseConfig",
+    "RecoveryConfig",
     "RewardConfig",
     "TerrainConfig",
 ]
@@ -418,6 +419,33 @@ class DisturbanceConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """Recovery stages after a disturbance: the DCC-style reward (Hartmann et al. 2024).
+
+    While a robot recovers, its two tracking terms pay a frozen value instead of how
+    well it tracks, so the policy is not paid to fight the push; every other term
+    (energy, posture, smoothness) stays as it is. Off by default: the HAC low level's
+    reward is unchanged.
+
+    Attributes:
+        enabled: use recovery stages.
+        recovery_time: [s] length of a recovery stage. A disturbance (an impulse or a
+            re-draw of the persistent force of the random protocol; a scripted impulse)
+            starts one, or extends the one under way to this long after it.
+    """
+
+    enabled: bool = False
+    recovery_time: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.recovery_time, (int, float)) and self.recovery_time > 0):
+            raise ConfigError(
+                f"recovery.recovery_time: expected a positive number of seconds, "
+                f"got {self.recovery_time!r}"
+            )
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """The locomotion environment.
 
@@ -443,7 +471,8 @@ class EnvConfig:
             :data:`hybrid_hac.robot.FRICTION_CONES`.
         backend: physics engine: ``"mujoco"`` (CPU) or ``"warp"``.
         warp_device: ``"cuda"`` or ``"cpu"`` for the warp backend.
-        terrain, commands, domain_rand, noise, disturbances, rewards: see each class.
+        terrain, commands, domain_rand, noise, disturbances, rewards, recovery: see
+            each class.
         initial_yaw: heading of every robot at reset [rad]; ``None`` draws it uniformly
             (training); evaluation fixes it so that world-frame forces have a meaning
             relative to the robot.
@@ -472,6 +501,7 @@ class EnvConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     initial_yaw: float | None = None
     height_scan_x: tuple[float, ...] = (-0.5, -0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
     height_scan_y: tuple[float, ...] = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)

@@ -49,6 +49,8 @@ class RandomDisturbances:
         force_world: [N, 3] current persistent force [N].
         next_force_time: [N] episode time of the next re-draw [s].
         next_impulse_time: [N] episode time of the next impulse [s].
+        last_redraw: [N] bool, the persistent force was re-drawn at the last
+            :meth:`step`.
     """
 
     def __init__(self, cfg: DisturbanceConfig, num_envs: int, rng: np.random.Generator):
@@ -57,6 +59,7 @@ class RandomDisturbances:
         self.force_world = np.zeros((num_envs, 3))
         self.next_force_time = np.zeros(num_envs)
         self.next_impulse_time = np.zeros(num_envs)
+        self.last_redraw = np.zeros(num_envs, bool)
         self.level = 1.0 if not cfg.curriculum else cfg.initial_level
 
     def reset(self, ids: np.ndarray) -> None:
@@ -76,6 +79,7 @@ class RandomDisturbances:
         cfg = self.cfg
         n = len(t)
         redraw = t >= self.next_force_time
+        self.last_redraw = redraw
         k = int(redraw.sum())
         if k:
             mag = self.rng.uniform(0, self.level * cfg.force_max, k)

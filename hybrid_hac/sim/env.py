@@ -53,6 +53,7 @@ from hybrid_hac.sim.rewards import (
     tracking_lin_vel,
 )
 from hybrid_hac.sim.sensors import actuator_parameters, realized_readings
+from hybrid_hac.sim.stages import RecoveryStages, freeze_tracking
 from hybrid_hac.sim.terrain import HFIELD_Z_RANGE, TerrainBank, tile_shape
 
 __all__ = ["LocomotionEnv", "StepTruth"]
@@ -179,6 +180,10 @@ class LocomotionEnv:
         self.terrain_curriculum = TerrainCurriculum(tcfg, n, self.rng)
         self.disturbances = RandomDisturbances(cfg.disturbances, n, self.rng)
         self.script: DisturbanceScript | None = None
+        self.recovery = RecoveryStages(cfg.recovery, n) if cfg.recovery.enabled else None
+        """The DCC-style recovery stages (``EnvConfig.recovery``), or ``None``."""
+        self._disturbance_events = np.zeros(n, bool)
+        self.ep_recovering = np.zeros(n)
         self.reward_terms = LOW_LEVEL_TERMS
         self.base_height_target = cfg.rewards.base_height_target or r.trunk_height
         if cfg.rewards.air_time_target is None:  # the clock gait's swing time
@@ -401,13 +406,25 @@ class LocomotionEnv:
             base_height_target=self.base_height_target,
         )
         reward, parts = compute_rewards(inputs, self.reward_cfg, self.reward_terms)
+        # The curricula's tracking score: the tracking terms' kernels, unweighted.
+        sigma = cfg.rewards.tracking_sigma
+        kernels = np.stack(
+            [
+                tracking_lin_vel(cmd_seen[:, :2], v_body[:, :2], sigma),
+                tracking_ang_vel(cmd_seen[:, 2], w_body[:, 2], sigma),
+            ],
+            axis=1,
+        )
+        self.ep_tracking += kernels
+        if self.recovery is not None:
+            recovering = self.recovery.update(t_ep, self._disturbance_events, kernels)
+            reward, parts = freeze_tracking(
+                parts, recovering, self.recovery.frozen, self.reward_cfg, self.dt
+            )
+            self.ep_recovering += recovering
         for name, val in parts.items():
             self.ep_sums.setdefault(name, np.zeros(n))
             self.ep_sums[name] += val
-        # The curricula's tracking score: the tracking terms' kernels, unweighted.
-        sigma = cfg.rewards.tracking_sigma
-        self.ep_tracking[:, 0] += tracking_lin_vel(cmd_seen[:, :2], v_body[:, :2], sigma)
-        self.ep_tracking[:, 1] += tracking_ang_vel(cmd_seen[:, 2], w_body[:, 2], sigma)
 
         force_body = np.einsum("nji,nj->ni", R, self.force_world)
         self.force_history = np.roll(self.force_history, -1, axis=1)
@@ -550,12 +567,14 @@ class LocomotionEnv:
     def _apply_disturbances(self, t_ep: np.ndarray, R: np.ndarray) -> None:
         mode = self.cfg.disturbances.mode
         sl = self.sl
+        self._disturbance_events[:] = False
         if mode == "none":
             self.force_world[:] = 0.0
             return
         if mode == "random":
             hit, dv, dw = self.disturbances.step(t_ep)
             self.force_world[:] = self.disturbances.force_world
+            self._disturbance_events[:] = hit | self.disturbances.last_redraw
             if hit.any():
                 qv = self.state[:, sl.qvel]
                 qv[hit, 0:3] += dv[hit]
@@ -589,6 +608,7 @@ class LocomotionEnv:
                 dw_body = np.einsum("nji,j->ni", R[mask], dw)
             qv[mask, 0:3] += dv_world
             qv[mask, 3:6] += dw_body
+            self._disturbance_events |= mask
         self.state[:, sl.qvel] = qv
 
     def _note_command_distance(self, ids: np.ndarray) -> None:
@@ -622,6 +642,8 @@ class LocomotionEnv:
             info["episode_length_s"] = float(np.mean(self.episode_step[ids]) * self.dt)
             fail = failures[ids] if failures is not None else np.zeros(len(ids), bool)
             info["failure_rate"] = float(np.mean(fail))
+            if self.recovery is not None:
+                info["recovery_frac"] = float(np.mean(self.ep_recovering[ids] / steps))
             info["tracking_lin"] = float(np.mean(lin))
             info["tracking_ang"] = float(np.mean(ang))
             judged = self._disturbance_judged(ids)
@@ -634,6 +656,9 @@ class LocomotionEnv:
             v[ids] = 0.0
         self.ep_tracking[ids] = 0.0
         self.commanded_distance[ids] = 0.0
+        self.ep_recovering[ids] = 0.0
+        if self.recovery is not None:
+            self.recovery.reset(ids)
 
         k = len(ids)
         self.params[ids] = sample_params(cfg.domain_rand, k, self.rng)
@@ -816,8 +841,16 @@ class LocomotionEnv:
             "velocity_curriculum": self.vel_curriculum.state_dict(),
             "terrain_curriculum": self.terrain_curriculum.state_dict(),
             "disturbances": self.disturbances.state_dict(),
+            **self._recovery_state(),
             "rng": self.rng.bit_generator.state,
             "noise_rng": self.noise_rng.bit_generator.state,
+        }
+
+    def _recovery_state(self) -> dict:
+        if self.recovery is None:
+            return {}
+        return {
+            "recovery": {**self.recovery.state_dict(), "ep_recovering": self.ep_recovering.copy()}
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -831,6 +864,9 @@ class LocomotionEnv:
         self.vel_curriculum.load_state_dict(s["velocity_curriculum"])
         self.terrain_curriculum.load_state_dict(s["terrain_curriculum"])
         self.disturbances.load_state_dict(s["disturbances"])
+        if self.recovery is not None and "recovery" in s:
+            self.recovery.load_state_dict(s["recovery"])
+            self.ep_recovering[:] = s["recovery"]["ep_recovering"]
         self.rng.bit_generator.state = s["rng"]
         if "noise_rng" in s:
             self.noise_rng.bit_generator.state = s["noise_rng"]

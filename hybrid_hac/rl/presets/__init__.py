@@ -1,8 +1,10 @@
 """Shipped training configurations (TOML files of ``LowLevelConfig`` or
 ``HighLevelTrainConfig`` fields), by name: ``hybrid-hac train low --config NAME``.
 
-``go1_low_v2``: the paper's stage one with real-actuator randomization and a 50-step
-history read by a temporal-convolution encoder (the file says why each field is set).
+``go1_low_v2``: the paper's stage one with real-actuator randomization (the 10-step
+history and MLP encoder; the file says why each field is set). ``hac_low_scratch``: the
+HAC low level from scratch on the baselines' budget; ``dcc``: the DCC-style baseline
+on that budget (recovery stages, :mod:`hybrid_hac.sim.stages`).
 """
 
 from __future__ import annotations
