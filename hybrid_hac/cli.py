@@ -114,6 +114,32 @@ def _cmd_train_low(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_paloco(args: argparse.Namespace) -> int:
+    from hybrid_hac.config import from_dict, replace
+    from hybrid_hac.rl.paloco_train import PaLocoTrainConfig, train_paloco
+
+    cfg = from_dict(PaLocoTrainConfig, _load_toml(args.config))
+    changes = _given(
+        stage=args.paloco_stage,
+        budget=args.budget,
+        seed=args.seed,
+        max_wall_time_s=args.max_wall_time,
+    )
+    if args.num_envs is not None:
+        changes["env"] = replace(cfg.env, num_envs=args.num_envs)
+    cfg = replace(cfg, **changes)
+    path = train_paloco(
+        cfg,
+        args.out,
+        resume=args.resume,
+        init_from=args.init_from,
+        progress=not args.no_progress,
+        overrides=_assignments(args) or None,
+    )
+    _log_checkpoint(path)
+    return 0
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from hybrid_hac.estimation.calibration import calibrate, load_log
     from hybrid_hac.robot import load_robot
@@ -288,6 +314,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_nproc_option(p)
     p.set_defaults(func=_cmd_train_low)
+
+    p = tsub.add_parser(
+        "paloco", help="the PA-LOCO-style baseline, one stage: teacher, student or residual"
+    )
+    p.add_argument("--config", help="TOML file of PaLocoTrainConfig fields")
+    p.add_argument(
+        "--stage",
+        dest="paloco_stage",
+        choices=["teacher", "student", "residual"],
+        help="the stage to train (default: the config's, teacher)",
+    )
+    p.add_argument("--budget", type=positive_int, help="samples of all three stages (default 60 M)")
+    p.add_argument("--num-envs", type=positive_int, help="robots in parallel")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--max-wall-time", type=float, help="stop after this many seconds")
+    _add_set_option(p, "distill_lr=5e-5")
+    p.add_argument("--resume", help="this stage's checkpoint to continue from")
+    p.add_argument("--init-from", help="the previous stage's checkpoint (student, residual)")
+    p.add_argument("--out", default="runs/paloco", help="output folder (checkpoint.pt, tb/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_paloco)
 
     p = tsub.add_parser("high", help="stage two: the residual-command compliance policy")
     p.add_argument("--config", help="TOML file of HighLevelTrainConfig fields")

@@ -51,6 +51,7 @@ __all__ = [
     "DEFAULT_LOW",
     "Controller",
     "DccController",
+    "PaLocoController",
     "HacAnalyticController",
     "HacHybridController",
     "HacLowController",
@@ -67,9 +68,14 @@ DEFAULT_LOW = "go1_low"
 DEFAULT_HIGH = "go1_high_b10"
 """Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high_b10.pt``: alpha 10,
 beta 10; ``go1_high_b30`` and ``go1_high_conditioned`` are the others)."""
-BASELINE_CHECKPOINTS: dict[str, str] = {"dcc": "go1_dcc"}
-"""Baseline controller -> its shipped checkpoint name, and the preset that trains it
-(``hybrid-hac train low --config dcc``)."""
+BASELINE_CHECKPOINTS: dict[str, str] = {"dcc": "go1_dcc", "pa-loco": "go1_paloco"}
+"""Baseline -> its shipped checkpoint name (``pa-loco-teacher`` reads ``pa-loco``'s).
+``dcc`` is trained by ``hybrid-hac train low --config dcc``, ``pa-loco`` by the three
+stages of ``hybrid-hac train paloco``."""
+_TRAIN_HINT = {
+    "dcc": "hybrid-hac train low --config dcc",
+    "pa-loco": "hybrid-hac train paloco --stage teacher|student|residual",
+}
 
 
 class Controller(Protocol):
@@ -507,7 +513,7 @@ def _baseline_path(name: str, baselines) -> Path:
     except CheckpointError as exc:
         raise CheckpointError(
             f"controller {name!r} needs its trained checkpoint: {exc} (train it with "
-            f"`hybrid-hac train low --config {name}` and pass --baseline {name}=PATH)"
+            f"`{_TRAIN_HINT[name]}` and pass --baseline {name}=PATH)"
         ) from exc
 
 
@@ -532,6 +538,73 @@ def _make_dcc(scenario, low, high, policy, baselines):
 
         policy, _, _ = load_low_level(_baseline_path("dcc", baselines))
     return DccController(policy)
+
+
+class PaLocoController:
+    """The PA-LOCO-style baseline (:mod:`hybrid_hac.policy.paloco`): the student
+    encoder over the 50-step history, its actor and (``use_residual``) the residual;
+    or, ``teacher``, the teacher on the privileged observation (simulation only). It
+    makes no force or velocity estimate in physical units: those records are ``nan``.
+
+    Args:
+        net: a ``PaLocoNetworks`` (eval mode is set here).
+        use_residual: add the residual actor (a residual-stage checkpoint).
+        teacher: act with the teacher instead.
+        name: registry name.
+    """
+
+    modes: tuple[str, ...] = ()
+
+    def __init__(self, net, use_residual: bool, teacher: bool = False, name: str = "pa-loco"):
+        self.net = net.eval()
+        self.use_residual = bool(use_residual)
+        self.teacher = bool(teacher)
+        self.name = name
+
+    @property
+    def history_length(self) -> int:
+        return int(self.net.config.history_len)
+
+    def reset(self, env) -> None:
+        c = self.net.config
+        if (env.history_length, env.obs_dim) != (c.history_len, c.obs_dim):
+            raise CheckpointError(
+                f"{self.name} expects a history of {c.history_len} x {c.obs_dim} "
+                f"observations; the environment gives {env.history_length} x {env.obs_dim}"
+            )
+        if self.teacher and env.critic_obs_layout.signature() != c.critic_signature:
+            raise CheckpointError(
+                f"{self.name}: the environment's privileged observation "
+                f"({env.critic_obs_layout.signature()}) is not the teacher's "
+                f"({c.critic_signature})"
+            )
+        env.set_command_offset(0.0)
+
+    def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        history = torch.from_numpy(np.ascontiguousarray(obs["history"], dtype=np.float32))
+        critic = None
+        if self.teacher:
+            critic = torch.from_numpy(np.ascontiguousarray(obs["critic"], dtype=np.float32))
+        actions = self.net.act_inference(history, self.use_residual, critic)
+        n = env.num_envs
+        return actions.numpy().astype(np.float64), {
+            "force_learned_body": np.full((n, 3), np.nan),
+            "velocity_learned_body": np.full((n, 3), np.nan),
+            "residual": np.zeros((n, 3)),
+        }
+
+
+def _make_paloco(teacher: bool):
+    def make(scenario, low, high, policy, baselines):
+        from hybrid_hac.policy.paloco import PaLocoNetworks, load_paloco
+
+        name = "pa-loco-teacher" if teacher else "pa-loco"
+        if isinstance(policy, PaLocoNetworks):  # built by a caller (tests)
+            return PaLocoController(policy, not teacher, teacher, name)
+        net, meta = load_paloco(_baseline_path("pa-loco", baselines))
+        return PaLocoController(net, meta["paloco_stage"] == "residual", teacher, name)
+
+    return make
 
 
 def _make_analytic(scenario, low, high, policy, baselines):
@@ -633,6 +706,8 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "hac": _make_hac,
     "hac-hybrid": _make_hybrid,
     "dcc": _make_dcc,
+    "pa-loco": _make_paloco(teacher=False),
+    "pa-loco-teacher": _make_paloco(teacher=True),
 }
 """name -> factory ``(scenario, low, high, policy, baselines) -> Controller``."""
 assert tuple(CONTROLLERS) == CONTROLLER_NAMES

@@ -7,7 +7,15 @@ from importlib import resources
 
 __all__ = ["CONTROLLER_NAMES", "available_scenarios", "shipped_scenarios_dir"]
 
-CONTROLLER_NAMES: tuple[str, ...] = ("hac-low", "hac-analytic", "hac", "hac-hybrid", "dcc")
+CONTROLLER_NAMES: tuple[str, ...] = (
+    "hac-low",
+    "hac-analytic",
+    "hac",
+    "hac-hybrid",
+    "dcc",
+    "pa-loco",
+    "pa-loco-teacher",
+)
 """Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
 
 
