@@ -428,7 +428,7 @@ class TemporalConvEncoder(nn.Module):
     ``--flatten-->`` ``[B, C L]`` ``--MLP(hidden)-->`` ``z [B, Z]``, with ``L`` =
     :func:`conv_output_length`. The arrangement of RMA's adaptation module (a 50-step
     history: embed 32, kernels 8 / 5 / 5, strides 4 / 1 / 1). (PA-LOCO's configured
-    student is an MLP over the flattened 50-step history: ``docs/baselines_design.md``.)
+    student is an MLP over the flattened 50-step history: ``docs/baselines.md``.)
 
     Alignment: an unpadded strided convolution leaves the last ``(n - k) mod s`` of
     its ``n`` inputs out (at 50 steps, kernel 8, stride 4: the NEWEST two

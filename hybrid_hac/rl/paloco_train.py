@@ -359,7 +359,9 @@ class _Run:
         return metrics
 
     def _step_env(self, actions: torch.Tensor, metrics_acc: dict) -> tuple:
+        t0 = time.perf_counter()
         obs, rew, done, info = self.env.step(actions.numpy())
+        metrics_acc["env_s"] = metrics_acc.get("env_s", 0.0) + time.perf_counter() - t0
         if info["episode"]:
             metrics_acc.setdefault("episodes", []).append(info["episode"])
         metrics_acc["reward"] = metrics_acc.get("reward", 0.0) + float(rew.mean())
@@ -368,7 +370,8 @@ class _Run:
     def _episode_metrics(self, acc: dict) -> dict[str, float]:
         out = {
             "train/mean_reward_per_s": acc.get("reward", 0.0)
-            / (self.cfg.num_steps_per_env * self.env.dt)
+            / (self.cfg.num_steps_per_env * self.env.dt),
+            "perf/env_s": acc.get("env_s", 0.0),
         }
         eps = acc.get("episodes", [])
         if eps:
@@ -419,9 +422,11 @@ class _Run:
         with torch.no_grad():
             last = net.evaluate(_torch(self.obs["critic"]))
         st.compute_returns(last, ppo.config.gamma, ppo.config.lam, ppo.config.normalize_advantages)
+        t_update = time.perf_counter()
         losses = ppo.update(st)
         st.clear()
         metrics = {f"loss/{k}": float(v) for k, v in losses.items()}
+        metrics["perf/update_s"] = time.perf_counter() - t_update
         metrics["train/action_std"] = float(ppo.std().detach().mean())
         metrics.update(self._episode_metrics(acc))
         return metrics
