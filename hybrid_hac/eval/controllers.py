@@ -565,6 +565,11 @@ class PaLocoController:
     def history_length(self) -> int:
         return int(self.net.config.history_len)
 
+    @property
+    def force_history_length(self) -> int:
+        """Force entries of the privileged observation the teacher was trained on."""
+        return dict(self.net.config.critic_layout.parts)["force_history"] // 3
+
     def reset(self, env) -> None:
         c = self.net.config
         if (env.history_length, env.obs_dim) != (c.history_len, c.obs_dim):
@@ -601,7 +606,9 @@ def _make_paloco(teacher: bool):
         name = "pa-loco-teacher" if teacher else "pa-loco"
         if isinstance(policy, PaLocoNetworks):  # built by a caller (tests)
             return PaLocoController(policy, not teacher, teacher, name)
-        net, meta = load_paloco(_baseline_path("pa-loco", baselines))
+        net, meta = load_paloco(
+            _baseline_path("pa-loco", baselines), stage="teacher" if teacher else "student"
+        )
         return PaLocoController(net, meta["paloco_stage"] == "residual", teacher, name)
 
     return make

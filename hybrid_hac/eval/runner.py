@@ -156,7 +156,9 @@ def record_controller(
 
     ``save_robots``: robots whose trunk position and joint angles are kept (for videos).
     A controller with a ``history_length`` attribute gets an environment with that
-    history (its low-level policy's H); otherwise the scenario's.
+    history (its low-level policy's H); otherwise the scenario's. One with a
+    ``force_history_length`` (a policy that reads the privileged observation) gets
+    that many force entries in it.
     """
     from hybrid_hac.sim.env import LocomotionEnv
 
@@ -164,6 +166,9 @@ def record_controller(
     history = getattr(controller, "history_length", None)
     if history is not None:  # the history its low-level policy reads
         cfg = replace(cfg, history_length=int(history))
+    force_history = getattr(controller, "force_history_length", None)
+    if force_history is not None:
+        cfg = replace(cfg, force_history_length=int(force_history))
     n = cfg.num_envs
     env = LocomotionEnv(cfg, seed=scenario.seed)
     threads = _one_torch_thread()

@@ -189,6 +189,9 @@ def critic_layout(
 ) -> ObsLayout:
     """Layout of the privileged observation [o_t, v_t, d_t, f^H_t, h_t].
 
+    ``history_length``: H of f^H_t, the external-force entries
+    (``EnvConfig.force_history_steps``).
+
     ``actuator_params``: d_t also holds :data:`ACTUATOR_PARAMS` (a part of its own,
     ``actuator_params``, after ``env_params``; absent otherwise, so that the layout of
     a run without actuator randomization is the paper's).

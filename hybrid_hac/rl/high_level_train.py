@@ -230,7 +230,7 @@ class HighLevelEnv:
             lat,
             cfg.conditioned,
             nj,
-            cfg.env.history_length,
+            cfg.env.force_history_steps,
             cfg.env.num_height_samples,
             cfg.force_input,
             actuator_params=cfg.env.domain_rand.actuator.enabled,

@@ -77,7 +77,8 @@ class PaLocoTrainConfig:
     """One PA-LOCO stage's configuration.
 
     Attributes:
-        env: the environment (the HAC low level's, with the student's 50-step history).
+        env: the environment (the HAC low level's, with the student's 50-step history;
+            the critic's force history stays the HAC low level's 10 entries).
         network: network sizes (its ``critic_signature`` and ``history_len`` are set
             from ``env`` when the networks are built).
         ppo: PPO settings of the teacher and residual stages.
@@ -94,7 +95,9 @@ class PaLocoTrainConfig:
         max_wall_time_s: stop (with a checkpoint) after this long; ``None`` = no limit.
     """
 
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(history_length=50))
+    env: EnvConfig = field(
+        default_factory=lambda: EnvConfig(history_length=50, force_history_length=10)
+    )
     network: PaLocoConfig = field(default_factory=lambda: PaLocoConfig(critic_signature=""))
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(num_learning_epochs=3))
     stage: Literal["teacher", "student", "residual"] = "teacher"

@@ -459,6 +459,9 @@ class EnvConfig:
             (legged_gym's 0.25).
         clip_actions: actions are clipped to +-clip_actions before scaling.
         history_length: H, observations in the policy's history (paper: 10).
+        force_history_length: external-force entries in the critic's observation;
+            ``None`` = ``history_length`` (the paper's f^H_t). Set apart so that
+            controllers with other histories keep the same critic input.
         clock_frequency: f of the clock signal [Hz] (paper: 2.5).
         num_threads: threads stepping MuJoCo (0 = all cores).
         solver_iterations: MuJoCo Newton iterations per physics step (4: converged
@@ -488,6 +491,7 @@ class EnvConfig:
     action_scale: float = 0.25
     clip_actions: float = 10.0
     history_length: int = 10
+    force_history_length: int | None = None
     clock_frequency: float = 2.5
     num_threads: int = 0
     solver_iterations: int = 4
@@ -513,6 +517,17 @@ class EnvConfig:
             raise ConfigError(f"decimation: expected >= 1, got {self.decimation}")
         if self.history_length < 1:
             raise ConfigError(f"history_length: expected >= 1, got {self.history_length}")
+        if self.force_history_length is not None and self.force_history_length < 1:
+            raise ConfigError(
+                f"force_history_length: expected None or >= 1, got {self.force_history_length}"
+            )
+
+    @property
+    def force_history_steps(self) -> int:
+        """Entries of the critic's force history (``force_history_length`` resolved)."""
+        if self.force_history_length is None:
+            return self.history_length
+        return self.force_history_length
 
     @property
     def num_height_samples(self) -> int:
@@ -526,7 +541,7 @@ class EnvConfig:
 
         return critic_layout(
             num_joints,
-            self.history_length,
+            self.force_history_steps,
             self.num_height_samples,
             actuator_params=self.domain_rand.actuator.enabled,
         )

@@ -220,7 +220,7 @@ class LocomotionEnv:
         self.air_time = np.zeros((n, 4))
         self.duty = np.full((n, 4), 0.5)
         self.force_world = np.zeros((n, 3))
-        self.force_history = np.zeros((n, cfg.history_length, 3))
+        self.force_history = np.zeros((n, cfg.force_history_steps, 3))
         self.history = np.zeros((n, cfg.history_length, self.obs_layout.size), np.float32)
         self.start_xy = np.zeros((n, 2))
         self.start_yaw = np.zeros(n)

@@ -30,6 +30,8 @@ def test_the_preset_is_dcc_on_the_from_scratch_hac_budget_and_seed():
     assert dcc.total_samples == hac.total_samples and dcc.seed == hac.seed
     for part in ("domain_rand", "disturbances", "rewards", "terrain", "commands", "noise"):
         assert getattr(dcc.env, part) == getattr(hac.env, part), part
+    # and the same critic input (the force history is not the policy's 2 steps)
+    assert dcc.env.critic_layout() == hac.env.critic_layout()
     assert replace(dcc.ppo, w_reconstruction=0.02) == hac.ppo
 
 

@@ -31,7 +31,7 @@ def _cfg(stage: str, budget: int = 5 * 32 * 2) -> PaLocoTrainConfig:
     # 4 robots x 8 steps = 32 samples per iteration; the default budget 320 gives the
     # teacher 4 iterations, the student 2, the residual 4
     return PaLocoTrainConfig(
-        env=EnvConfig(num_envs=4, num_threads=1, history_length=50),
+        env=EnvConfig(num_envs=4, num_threads=1, history_length=50, force_history_length=10),
         network=SMALL,
         stage=stage,
         budget=budget,
@@ -46,8 +46,10 @@ def _shapes(seq) -> list[tuple[int, ...]]:
 
 
 def test_default_networks_have_the_sources_sizes():
-    env = EnvConfig(history_length=50)
+    env = PaLocoTrainConfig().env
     layout = env.critic_layout()
+    # the critic's input is the HAC low level's: the same 10 force entries
+    assert layout == EnvConfig().critic_layout()
     net = PaLocoNetworks(PaLocoConfig(critic_signature=layout.signature()))
     assert _shapes(net.terrain_encoder) == [(256, 77), (128, 256), (16, 128)]
     # extrinsics: trunk velocity (3) and the drawn parameters (11)
@@ -59,9 +61,13 @@ def test_default_networks_have_the_sources_sizes():
     assert _shapes(net.residual) == [(256, 93), (128, 256), (64, 128), (12, 64)]
     n_student = sum(p.numel() for p in net.student_encoder.parameters())
     assert n_student == 3550 * 1024 + 1024 + 1024 * 512 + 512 + 512 * 256 + 256 + 256 * 22 + 22
-    # the force encoder reads the newest 10 of the 50 force entries
+    # the force encoder reads the 10 force entries (the newest, from a longer one)
     fh = layout.slice("force_history")
-    assert net.force_index.tolist() == list(range(fh.stop - 30, fh.stop))
+    assert net.force_index.tolist() == list(range(fh.start, fh.stop))
+    longer = EnvConfig(history_length=50).critic_layout()
+    fh = longer.slice("force_history")
+    idx = PaLocoNetworks(PaLocoConfig(critic_signature=longer.signature())).force_index
+    assert fh.stop - fh.start == 150 and idx.tolist() == list(range(fh.stop - 30, fh.stop))
     # the residual starts near zero: stage three begins at the student's behaviour
     x = torch.randn(64, 71)
     assert net.residual_mean(x, torch.randn(64, 22)).abs().max() < 0.05
@@ -176,6 +182,10 @@ def test_the_controllers_run_a_scenario_from_a_checkpoint(tmp_path):
     assert meta["paloco_stage"] == "student" and not net.training
     with pytest.raises(CheckpointError, match="residual stage trained"):
         load_paloco(t, stage="residual")
+    with pytest.raises(CheckpointError, match="student stage trained"):
+        run_scenario(
+            load_scenario("table2-constant"), ["pa-loco"], tmp_path / "no", baselines={"pa-loco": t}
+        )
     sc = replace(load_scenario("table2-constant"), episode_length=0.2, num_threads=1)
     report = run_scenario(
         sc,
