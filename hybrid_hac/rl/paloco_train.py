@@ -61,6 +61,7 @@ from hybrid_hac.rl.ppo import (
     PPOSteps,
     RolloutStorage,
     gaussian_kl,
+    resolve_precision,
     surrogate_loss,
     value_loss,
 )
@@ -165,6 +166,8 @@ class PaLocoPPO(PPOSteps):
             extra = [net.residual_std]
         self.parameters = [p for m in (*modules, net.critic) for p in m.parameters()] + extra
         self.optimizer = torch.optim.Adam(self.parameters, lr=self.learning_rate)
+        # as the HAC low level's update: bfloat16 networks where the CPU has AMX
+        self.precision = resolve_precision(config.update_precision, "cpu")
 
     def std(self) -> torch.Tensor:
         """The stage's action std [A] (floored at 0.01)."""
@@ -182,14 +185,16 @@ class PaLocoPPO(PPOSteps):
     def minibatch_losses(self, mb) -> dict[str, torch.Tensor]:
         """Surrogate, value, entropy, KL (no gradient) and their PPO total."""
         cfg = self.config
-        mean = self.mean(mb.history, mb.critic_obs)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            mean = self.mean(mb.history, mb.critic_obs)
+            values = self.net.evaluate(mb.critic_obs)
+        mean, values = mean.float(), values.float()
         dist = Normal(mean, self.std().expand_as(mean))
         log_probs = dist.log_prob(mb.actions).sum(-1)
         entropy = dist.entropy().sum(-1).mean()
         with torch.no_grad():
             kl = gaussian_kl(mb.old_mean, mb.old_std, dist.mean, dist.stddev).mean()
         surrogate = surrogate_loss(log_probs, mb.old_log_probs, mb.advantages, cfg.clip_param)
-        values = self.net.evaluate(mb.critic_obs)
         v_loss = value_loss(
             values, mb.old_values, mb.returns, cfg.clip_param, cfg.use_clipped_value_loss
         )
