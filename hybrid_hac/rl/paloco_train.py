@@ -404,8 +404,9 @@ class _Run:
                     actor_input = torch.cat([o, latent], dim=-1)
                 mean = ppo.mean(actor_input[:, None], critic)
                 std = ppo.std().expand_as(mean)
-                actions = Normal(mean, std).sample()
-                logp = Normal(mean, std).log_prob(actions).sum(-1)
+                dist = Normal(mean, std)
+                actions = dist.sample()
+                logp = dist.log_prob(actions).sum(-1)
                 values = net.evaluate(critic)
             env_actions = actions if teacher else base + net.config.residual_scale * actions
             obs, rew, done, info = self._step_env(env_actions, acc)
