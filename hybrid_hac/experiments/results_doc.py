@@ -63,8 +63,18 @@ BLOCKS = (
 PAPER_TABLE2 = {
     # The paper's Table II (its Isaac Gym figures): survival (share), mean joint torque
     # (N m, in the range of the sum over the 12 joints), mean power (W).
-    "table2-instant": {"HAC-Low": (0.89, 32.8, 75.9), "HAC": (0.87, 31.0, 81.2)},
-    "table2-constant": {"HAC-Low": (0.85, 42.0, 142.5), "HAC": (0.83, 29.1, 149.2)},
+    "table2-instant": {
+        "DCC": (0.79, 29.1, 72.6),
+        "PA-LOCO": (0.86, 44.6, 156.3),
+        "HAC-Low": (0.89, 32.8, 75.9),
+        "HAC": (0.87, 31.0, 81.2),
+    },
+    "table2-constant": {
+        "DCC": (0.62, 31.6, 160.7),
+        "PA-LOCO": (0.74, 49.7, 203.3),
+        "HAC-Low": (0.85, 42.0, 142.5),
+        "HAC": (0.83, 29.1, 149.2),
+    },
 }
 """The paper's Table II rows per flat-ground protocol: ``{column: (survival, torque,
 power)}``."""

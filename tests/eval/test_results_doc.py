@@ -135,23 +135,33 @@ def test_table2_flat_blocks_set_the_paper_beside_the_run(tmp_path):
         f"`hybrid-hac eval table2-instant --controllers hac-low hac --num-envs 128 --out "
         f"{runs / 'table2-instant'}` (128 robots, 20 s): random pushes." in inst
     )
-    assert "| Metric | paper HAC-Low | paper HAC | hac-low | hac |" in inst
-    # the paper's instant row (89 / 87 %, 32.8 / 31.0 N m, 75.9 / 81.2 W) beside the run's
     assert (
-        "| Survival (%) [95 % interval] | 89 | 87 | 100.0 [97.1, 100.0] | 50.0 [25.0, 75.0] |"
-        in (inst)
+        "| Metric | paper DCC | paper PA-LOCO | paper HAC-Low | paper HAC | hac-low | hac |" in inst
     )
-    assert "| Mean joint torque, sum of 12 joints (N m) | 32.8 | 31.0 | 44.0 | 46.2 |" in inst
-    assert "| Mean power (W) | 75.9 | 81.2 | 80.0 | 100.0 |" in inst
-    assert "| Mean joint torque, largest joint (N m) |  |  | 11.00 | 12.50 |" in inst
-    assert "| Max abs roll (deg) |  |  | 20.0 | 80.0 |" in inst
+    # the paper's instant row (DCC 79 %, 29.1 N m, 72.6 W; PA-LOCO 86 %, 44.6 N m,
+    # 156.3 W; HAC-Low / HAC 89 / 87 %, 32.8 / 31.0 N m, 75.9 / 81.2 W) beside the run's
+    assert (
+        "| Survival (%) [95 % interval] | 79 | 86 | 89 | 87 | 100.0 [97.1, 100.0] | "
+        "50.0 [25.0, 75.0] |" in inst
+    )
+    assert (
+        "| Mean joint torque, sum of 12 joints (N m) | 29.1 | 44.6 | 32.8 | 31.0 | 44.0 | 46.2 |"
+        in inst
+    )
+    assert "| Mean power (W) | 72.6 | 156.3 | 75.9 | 81.2 | 80.0 | 100.0 |" in inst
+    assert "| Mean joint torque, largest joint (N m) |  |  |  |  | 11.00 | 12.50 |" in inst
+    assert "| Max abs roll (deg) |  |  |  |  | 20.0 | 80.0 |" in inst
     # 46.2 / 44.0 = 1.05, 100 / 80 = 1.25
     assert "hac 1.05 x torque, 1.25 x power." in inst
     assert "| hac-low vs hac | 64 | 0 | 1.1e-19 | yes |" in inst
-    # the constant-force protocol's paper figures: 85 / 83 %, 42.0 / 29.1 N m, 142.5 / 149.2 W
-    assert "| Survival (%) [95 % interval] | 85 | 83 | 100.0 [97.1, 100.0] |" in const
-    assert "| Mean joint torque, sum of 12 joints (N m) | 42.0 | 29.1 | 44.0 | 46.2 |" in const
-    assert "| Mean power (W) | 142.5 | 149.2 | 80.0 | 100.0 |" in const
+    # the constant-force protocol's paper figures: DCC 62 %, 31.6 N m, 160.7 W; PA-LOCO
+    # 74 %, 49.7 N m, 203.3 W; HAC-Low / HAC 85 / 83 %, 42.0 / 29.1 N m, 142.5 / 149.2 W
+    assert "| Survival (%) [95 % interval] | 62 | 74 | 85 | 83 | 100.0 [97.1, 100.0] |" in const
+    assert (
+        "| Mean joint torque, sum of 12 joints (N m) | 31.6 | 49.7 | 42.0 | 29.1 | 44.0 | 46.2 |"
+        in const
+    )
+    assert "| Mean power (W) | 160.7 | 203.3 | 142.5 | 149.2 | 80.0 | 100.0 |" in const
 
 
 def _compliance_series(path, residual_x, mode=None, failures=None):
