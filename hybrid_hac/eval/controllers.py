@@ -785,7 +785,7 @@ def build_controllers(
             c = make_controller(
                 item.controller,
                 item.scenario_for(scenario),
-                low=low,
+                low=item.low_checkpoint or low,
                 high=item.high_checkpoint or high,
                 policy=policy,
                 baselines=baselines,

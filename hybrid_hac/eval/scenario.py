@@ -268,7 +268,9 @@ class ControllerVariant:
     TOML: ``[[variants]]`` tables, run after ``controllers``, e.g.
     ``label = "hac-b30"``, ``controller = "hac"``, ``high_checkpoint = "go1_high_b30"``;
     or the impedance-conditioned policy at another impedance:
-    ``controller = "hac"``, ``high_checkpoint = "go1_high_conditioned"``, ``beta = 30.0``.
+    ``controller = "hac"``, ``high_checkpoint = "go1_high_conditioned"``, ``beta = 30.0``;
+    or another low level: ``label = "hac-low-b60"``, ``controller = "hac-low"``,
+    ``low_checkpoint = "runs/baselines/hac_low_scratch/checkpoint.pt"``.
 
     Attributes:
         label: its column in the report and its key in ``metrics.json``; unique, not a
@@ -276,6 +278,8 @@ class ControllerVariant:
         controller: one of :data:`CONTROLLER_NAMES`.
         high_checkpoint: replaces the scenario's high-level checkpoint (path or shipped
             name), or ``None``.
+        low_checkpoint: replaces the scenario's (and the command line's) low-level
+            checkpoint, or ``None``.
         alpha, beta: replace ``high_level.law.alpha`` / ``beta`` [N], [N s/m] (the law
             of ``hac-analytic``, the inputs of a conditioned policy), or ``None``.
         heading_gain: replaces ``high_level.law.heading_gain`` (``hac-analytic``), or
@@ -285,6 +289,7 @@ class ControllerVariant:
     label: str
     controller: str
     high_checkpoint: str | None = None
+    low_checkpoint: str | None = None
     alpha: float | None = None
     beta: float | None = None
     heading_gain: float | None = None
@@ -304,7 +309,10 @@ class ControllerVariant:
         h = s.high_level
         h = dataclasses.replace(h, law=h.law.replace(**changes))
         return dataclasses.replace(
-            s, high_level=h, high_checkpoint=self.high_checkpoint or s.high_checkpoint
+            s,
+            high_level=h,
+            high_checkpoint=self.high_checkpoint or s.high_checkpoint,
+            low_checkpoint=self.low_checkpoint or s.low_checkpoint,
         )
 
 

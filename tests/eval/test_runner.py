@@ -275,3 +275,23 @@ def test_an_unknown_controller_or_label_lists_the_choices(tmp_path):
     scenario = load_scenario(tmp_path / "leash.toml")
     with pytest.raises(ConfigError, match="law-b20"):
         run_scenario(scenario, ["law-b30"], tmp_path / "out")
+
+
+def test_a_variant_with_its_own_low_level_runs_beside_the_default(tmp_path, random_low_checkpoint):
+    from hybrid_hac.eval.controllers import build_controllers
+    from hybrid_hac.eval.scenario import ControllerVariant
+
+    other = tmp_path / "other.pt"
+    ckpt = torch.load(random_low_checkpoint, weights_only=True)
+    ckpt["model"] = {k: v + 1.0 if v.is_floating_point() else v for k, v in ckpt["model"].items()}
+    save_checkpoint(ckpt, other)
+    scenario = load_scenario("table2-instant")
+    variant = ControllerVariant(
+        label="hac-low-b60", controller="hac-low", low_checkpoint=str(other)
+    )
+    a, b = build_controllers(scenario, ["hac-low", variant], low=random_low_checkpoint)
+    assert (a.name, b.name) == ("hac-low", "hac-low-b60")
+    w = "actor.0.weight"
+    base = torch.load(random_low_checkpoint, weights_only=True)["model"][w]
+    torch.testing.assert_close(a.policy.state_dict()[w], base)
+    torch.testing.assert_close(b.policy.state_dict()[w], base + 1.0)
