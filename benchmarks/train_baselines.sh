@@ -39,10 +39,12 @@ paloco() {
     >>"$OUT/paloco_$stage.log" 2>&1
 }
 
-# Stop with the run that was stopped: a later stage must not begin from an unfinished one.
-finished() {
-  python - "$1" <<'PY'
+# "done" when a run's checkpoint has reached its budget, else "todo" (the interpreter is
+# the one that runs hybrid-hac; a failure stops the script).
+state() {
+  "$(dirname "$(command -v hybrid-hac)")/python" - "$1" <<'PY'
 import sys
+
 import torch
 
 from hybrid_hac.config import from_dict
@@ -51,19 +53,19 @@ from hybrid_hac.rl.train import LowLevelConfig
 
 c = torch.load(sys.argv[1], map_location="cpu", weights_only=True)
 cls = PaLocoTrainConfig if c["stage"] == "paloco" else LowLevelConfig
-sys.exit(0 if c["samples"] >= from_dict(cls, c["config"]).total_samples else 1)
+print("done" if c["samples"] >= from_dict(cls, c["config"]).total_samples else "todo")
 PY
 }
 
+# A later stage must not begin from an unfinished one: stop with the run that stopped.
 stopped() { echo "$1 stopped before the end of its budget; start the script again"; exit 0; }
-low hac_low_scratch
-finished "$OUT/hac_low_scratch/checkpoint.pt" || stopped hac_low_scratch
-low dcc
-finished "$OUT/dcc/checkpoint.pt" || stopped dcc
-paloco teacher ""
-finished "$OUT/paloco_teacher/checkpoint.pt" || stopped paloco_teacher
-paloco student teacher
-finished "$OUT/paloco_student/checkpoint.pt" || stopped paloco_student
-paloco residual student
-finished "$OUT/paloco_residual/checkpoint.pt" || stopped paloco_residual
+for run in hac_low_scratch dcc paloco_teacher paloco_student paloco_residual; do
+  case "$run" in
+    paloco_teacher) paloco teacher "" ;;
+    paloco_student) paloco student teacher ;;
+    paloco_residual) paloco residual student ;;
+    *) low "$run" ;;
+  esac
+  [[ "$(state "$OUT/$run/checkpoint.pt")" == done ]] || stopped "$run"
+done
 echo "all runs finished: $OUT"

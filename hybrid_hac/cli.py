@@ -135,6 +135,7 @@ def _cmd_train_paloco(args: argparse.Namespace) -> int:
         init_from=args.init_from,
         progress=not args.no_progress,
         overrides=_assignments(args) or None,
+        expect_stage=args.paloco_stage,
     )
     _log_checkpoint(path)
     return 0

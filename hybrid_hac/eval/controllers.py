@@ -604,12 +604,24 @@ def _make_paloco(teacher: bool):
         from hybrid_hac.policy.paloco import PaLocoNetworks, load_paloco
 
         name = "pa-loco-teacher" if teacher else "pa-loco"
-        if isinstance(policy, PaLocoNetworks):  # built by a caller (tests)
+        if policy is not None:
+            # a caller's networks, or (given another kind of policy: an untrained run)
+            # untrained ones of the training configuration's sizes
+            if not isinstance(policy, PaLocoNetworks):
+                from hybrid_hac.config import replace
+                from hybrid_hac.rl.paloco_train import PaLocoTrainConfig
+
+                cfg = PaLocoTrainConfig()
+                sig = cfg.env.critic_layout().signature()
+                policy = PaLocoNetworks(replace(cfg.network, critic_signature=sig))
             return PaLocoController(policy, not teacher, teacher, name)
         net, meta = load_paloco(
             _baseline_path("pa-loco", baselines), stage="teacher" if teacher else "student"
         )
-        return PaLocoController(net, meta["paloco_stage"] == "residual", teacher, name)
+        residual = meta["paloco_stage"] == "residual"
+        if not teacher and not residual:
+            log.info("%s: a student-stage checkpoint: the student alone, no residual", name)
+        return PaLocoController(net, residual, teacher, name)
 
     return make
 

@@ -133,8 +133,8 @@ class PaLocoNetworks(nn.Module):
     """All of PA-LOCO's networks; each stage trains some of them.
 
     Buffers ``terrain_index``, ``extrinsic_index``, ``force_index`` pick the encoders'
-    inputs from the (normalized) critic observation. ``stage`` (a buffer-free
-    attribute saved in the checkpoint) says which stages have been trained.
+    inputs from the (normalized) critic observation. Which stages have been trained is
+    the checkpoint's ``paloco_stage``, not the module's.
     """
 
     def __init__(self, config: PaLocoConfig) -> None:

@@ -497,6 +497,7 @@ def train_paloco(
     init_from: str | Path | None = None,
     progress: bool = True,
     overrides: dict | None = None,
+    expect_stage: str | None = None,
 ) -> Path:
     """Train (or continue) one PA-LOCO stage; returns its checkpoint path.
 
@@ -509,9 +510,12 @@ def train_paloco(
         init_from: the previous stage's checkpoint (required for the student and the
             residual stages unless resuming).
         overrides: dotted config fields to set.
+        expect_stage: when given, the stage asked for: a resumed checkpoint of another
+            stage is an error (``--stage`` with ``--resume``).
 
     Raises:
-        ConfigError: a student or residual stage without ``init_from`` or ``resume``.
+        ConfigError: a student or residual stage without ``init_from`` or ``resume``;
+            a teacher stage with ``init_from``; ``expect_stage`` not the resumed one.
         CheckpointError: a checkpoint of the wrong stage or layout.
     """
     out_dir = Path(out_dir)
@@ -519,6 +523,11 @@ def train_paloco(
     ckpt = None
     if resume is not None:
         ckpt = load_checkpoint(resume, "paloco")
+        if expect_stage is not None and ckpt.get("paloco_stage") != expect_stage:
+            raise ConfigError(
+                f"--resume {resume} is a {ckpt.get('paloco_stage')}-stage checkpoint, "
+                f"--stage asks for {expect_stage}"
+            )
         cfg = replace(
             from_dict(PaLocoTrainConfig, ckpt["config"]),
             budget=cfg.budget,
@@ -527,6 +536,8 @@ def train_paloco(
     if overrides:
         cfg = override(cfg, overrides)
         log.info("config overrides: %s", overrides)
+    if ckpt is None and init_from is not None and cfg.stage == "teacher":
+        raise ConfigError("paloco --stage teacher: the first stage takes no --init-from")
     if ckpt is None and init_from is None and cfg.stage != "teacher":
         raise ConfigError(
             f"paloco --stage {cfg.stage}: give --init-from, the previous stage's checkpoint"

@@ -180,7 +180,9 @@ class LocomotionEnv:
         self.terrain_curriculum = TerrainCurriculum(tcfg, n, self.rng)
         self.disturbances = RandomDisturbances(cfg.disturbances, n, self.rng)
         self.script: DisturbanceScript | None = None
-        self.recovery = RecoveryStages(cfg.recovery, n) if cfg.recovery.enabled else None
+        self.recovery = (
+            RecoveryStages(cfg.recovery, n, cfg.policy_dt) if cfg.recovery.enabled else None
+        )
         """The DCC-style recovery stages (``EnvConfig.recovery``), or ``None``."""
         self._disturbance_events = np.zeros(n, bool)
         self.ep_recovering = np.zeros(n)
@@ -417,7 +419,10 @@ class LocomotionEnv:
         )
         self.ep_tracking += kernels
         if self.recovery is not None:
-            recovering = self.recovery.update(t_ep, self._disturbance_events, kernels)
+            # the episode step at the start of this step (t_ep's)
+            recovering = self.recovery.update(
+                self.episode_step - 1, self._disturbance_events, kernels
+            )
             reward, parts = freeze_tracking(
                 parts, recovering, self.recovery.frozen, self.reward_cfg, self.dt
             )

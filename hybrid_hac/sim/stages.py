@@ -1,11 +1,12 @@
 """Recovery stages: the episodic reward structure of DCC (Hartmann et al., 2024).
 
-A disturbance opens a recovery stage of ``recovery_time`` seconds for the robot it
-hits. During the stage the robot's two tracking terms pay a frozen value, the mean
-of their unweighted kernels over the walking stage before it, instead of how well it
-tracks; the stage after it pays the full reward again. The policy is thereby neither
-paid for fighting the push nor punished for yielding to it, while the energy,
-posture and smoothness terms keep shaping how it recovers.
+A disturbance opens a recovery stage of ``recovery_time`` seconds (a whole number of
+policy steps) for the robot it hits. During the stage the robot's two tracking terms
+pay a frozen value, the mean of their unweighted kernels over the walking stage
+before it, instead of how well it tracks; the stage after it pays the full reward
+again. The policy is thereby neither paid for fighting the push nor punished for
+yielding to it, while the energy, posture and smoothness terms keep shaping how it
+recovers.
 
 :class:`RecoveryStages` is the per-robot state machine (numpy, resettable,
 checkpointable); :func:`freeze_tracking` applies it to one step's reward terms.
@@ -24,36 +25,48 @@ TRACKING_TERMS: tuple[str, str] = ("tracking_lin_vel", "tracking_ang_vel")
 
 
 class RecoveryStages:
-    """Per-robot recovery stages.
+    """Per-robot recovery stages, counted in policy steps.
+
+    Args:
+        cfg: the stages' settings.
+        num_envs: N.
+        dt: [s] policy period: a stage lasts ``round(recovery_time / dt)`` steps.
 
     Attributes:
-        until: [N] episode time at which the current recovery stage ends [s] (a robot
-            with ``t >= until`` is walking).
+        length: policy steps of a stage.
+        until: [N] int, the episode step at which the current stage ends (a robot at
+            step ``k >= until`` is walking).
         frozen: [N, 2] the tracking kernels' frozen values (linear, yaw), set when a
-            stage opens.
+            stage opens; ``has_frozen`` [N] bool, one was set in this episode.
         sums: [N, 2] the kernels summed over the walking steps since the last stage
             opened (or the episode began); ``counts`` [N] their number.
     """
 
-    def __init__(self, cfg: RecoveryConfig, num_envs: int) -> None:
+    _STATE = ("until", "frozen", "has_frozen", "sums", "counts")
+
+    def __init__(self, cfg: RecoveryConfig, num_envs: int, dt: float) -> None:
         self.cfg = cfg
-        self.until = np.zeros(num_envs)
+        self.length = max(1, round(cfg.recovery_time / dt))
+        self.until = np.zeros(num_envs, np.int64)
         self.frozen = np.zeros((num_envs, 2))
+        self.has_frozen = np.zeros(num_envs, bool)
         self.sums = np.zeros((num_envs, 2))
         self.counts = np.zeros(num_envs)
 
     def reset(self, ids: np.ndarray) -> None:
         """New episodes for robots ``ids``: walking, no statistics."""
-        self.until[ids] = 0.0
+        self.until[ids] = 0
         self.frozen[ids] = 0.0
+        self.has_frozen[ids] = False
         self.sums[ids] = 0.0
         self.counts[ids] = 0.0
 
-    def update(self, t: np.ndarray, events: np.ndarray, kernels: np.ndarray) -> np.ndarray:
+    def update(self, step: np.ndarray, events: np.ndarray, kernels: np.ndarray) -> np.ndarray:
         """Advance one policy step.
 
         Args:
-            t: [N] episode time at the start of the step [s].
+            step: [N] int, the episode step (policy steps since the reset) at the start
+                of this step.
             events: [N] bool, a disturbance began at this step.
             kernels: [N, 2] the step's unweighted tracking kernels in [0, 1] (linear,
                 yaw), i.e. what the tracking terms would pay per unit weight.
@@ -62,18 +75,22 @@ class RecoveryStages:
             [N] bool: the robot is recovering at this step (its tracking terms are to
             be frozen at :attr:`frozen`).
         """
-        walking = t >= self.until
+        walking = step >= self.until
         opening = events & walking
         if opening.any():
-            # the walking stage's mean; a stage opening at its first step freezes
-            # that step's own kernels
+            # the walking stage's mean; with no walking step since the last stage, that
+            # stage's value; at an episode's first step, the step's own kernels
             counts = self.counts[opening, None]
-            mean = np.where(counts > 0, self.sums[opening] / np.maximum(counts, 1.0), 0.0)
-            self.frozen[opening] = np.where(counts > 0, mean, kernels[opening])
+            mean = self.sums[opening] / np.maximum(counts, 1.0)
+            fallback = np.where(
+                self.has_frozen[opening, None], self.frozen[opening], kernels[opening]
+            )
+            self.frozen[opening] = np.where(counts > 0, mean, fallback)
+            self.has_frozen[opening] = True
             self.sums[opening] = 0.0
             self.counts[opening] = 0.0
-        self.until[events] = t[events] + self.cfg.recovery_time
-        recovering = t < self.until
+        self.until[events] = step[events] + self.length
+        recovering = step < self.until
         out = ~recovering
         self.sums[out] += kernels[out]
         self.counts[out] += 1.0
@@ -81,11 +98,11 @@ class RecoveryStages:
 
     def state_dict(self) -> dict:
         """The per-robot arrays (copies)."""
-        return {k: getattr(self, k).copy() for k in ("until", "frozen", "sums", "counts")}
+        return {k: getattr(self, k).copy() for k in self._STATE}
 
     def load_state_dict(self, s: dict) -> None:
         """Restore :meth:`state_dict`."""
-        for k in ("until", "frozen", "sums", "counts"):
+        for k in self._STATE:
             getattr(self, k)[:] = s[k]
 
 

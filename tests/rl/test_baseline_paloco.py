@@ -87,6 +87,12 @@ def test_three_stages_train_resume_and_count_their_samples(tmp_path):
         train_paloco(_cfg("student"), tmp_path / "x", progress=False)
     with pytest.raises(CheckpointError, match="begins from a student-stage checkpoint"):
         train_paloco(_cfg("residual"), tmp_path / "x", init_from=t, progress=False)
+    with pytest.raises(ConfigError, match="takes no --init-from"):
+        train_paloco(_cfg("teacher"), tmp_path / "x", init_from=t, progress=False)
+    with pytest.raises(ConfigError, match="teacher-stage checkpoint, --stage asks for student"):
+        train_paloco(
+            _cfg("student"), tmp_path / "x", resume=t, progress=False, expect_stage="student"
+        )
     s = train_paloco(_cfg("student"), tmp_path / "s", init_from=t, progress=False)
     r = train_paloco(_cfg("residual"), tmp_path / "r", init_from=s, progress=False)
     ckpt = load_checkpoint(r)
@@ -198,3 +204,12 @@ def test_the_controllers_run_a_scenario_from_a_checkpoint(tmp_path):
     assert set(report["controllers"]) == {"pa-loco", "pa-loco-teacher"}
     series = np.load(report["files"]["series_pa-loco"])
     assert np.isnan(series["est_force_learned_body"]).all()
+
+
+def test_an_untrained_run_gets_untrained_paloco_networks_of_the_training_sizes():
+    from hybrid_hac.eval import make_controller
+    from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
+
+    hac = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
+    c = make_controller("pa-loco", load_scenario("table2-constant"), policy=hac)
+    assert c.history_length == 50 and c.force_history_length == 10 and c.use_residual

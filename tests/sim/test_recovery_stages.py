@@ -14,15 +14,15 @@ DT = 0.02
 
 
 def test_a_disturbance_opens_a_stage_of_recovery_time_frozen_at_the_walking_mean():
-    st = RecoveryStages(RecoveryConfig(enabled=True, recovery_time=1.0), 2)
+    st = RecoveryStages(RecoveryConfig(enabled=True, recovery_time=1.0), 2, DT)
+    assert st.length == 50
     kern = np.array([[0.8, 0.4], [0.2, 0.6]])
     flags = []
     for step in range(200):
-        t = np.full(2, step * DT)
         # robot 0 pushed at step 20 (t = 0.4 s); robot 1 never
         events = np.array([step == 20, False])
         k = kern if step < 20 else np.array([[0.1, 0.1], [0.2, 0.6]])
-        flags.append(st.update(t, events, k))
+        flags.append(st.update(np.full(2, step), events, k))
         if step == 20:
             # the mean of its 20 walking steps, all 0.8 / 0.4
             np.testing.assert_allclose(st.frozen[0], [0.8, 0.4])
@@ -34,26 +34,29 @@ def test_a_disturbance_opens_a_stage_of_recovery_time_frozen_at_the_walking_mean
 
 
 def test_a_second_disturbance_extends_the_stage_and_keeps_the_frozen_value():
-    st = RecoveryStages(RecoveryConfig(enabled=True, recovery_time=0.5), 1)
+    st = RecoveryStages(RecoveryConfig(enabled=True, recovery_time=0.5), 1, DT)
     on = []
     for step in range(100):
-        events = np.array([step in (10, 30)])
+        # pushed at steps 10, 30 (inside the stage: extends it) and 55 (the step the
+        # extended stage ends: a new stage with no walking step between)
+        events = np.array([step in (10, 30, 55)])
         k = np.array([[0.5 if step < 10 else 0.0, 1.0]])
-        on.append(bool(st.update(np.array([step * DT]), events, k)[0]))
-    # 0.2 s .. 0.6 s + 0.5 s = 1.1 s: steps 10..54
-    assert sum(on) == 45 and on[10] and on[54] and not on[55]
+        on.append(bool(st.update(np.array([step]), events, k)[0]))
+    # 0.2 s .. 0.6 s + 0.5 s = 1.1 s: steps 10..54, then 55..79
+    assert sum(on) == 70 and on[10] and on[54] and on[79] and not on[80]
+    # the frozen value is the first walking stage's, kept through the second stage
     np.testing.assert_allclose(st.frozen[0], [0.5, 1.0])
 
 
 def test_a_stage_opening_at_the_first_step_freezes_that_steps_kernels_and_reset_clears():
-    st = RecoveryStages(RecoveryConfig(enabled=True), 1)
-    st.update(np.zeros(1), np.array([True]), np.array([[0.3, 0.7]]))
+    st = RecoveryStages(RecoveryConfig(enabled=True), 1, DT)
+    st.update(np.zeros(1, np.int64), np.array([True]), np.array([[0.3, 0.7]]))
     np.testing.assert_allclose(st.frozen[0], [0.3, 0.7])
     saved = st.state_dict()
     st.reset(np.array([0]))
-    assert st.until[0] == 0.0 and st.counts[0] == 0.0
+    assert st.until[0] == 0 and st.counts[0] == 0.0 and not st.has_frozen[0]
     st.load_state_dict(saved)
-    assert st.until[0] == pytest.approx(1.0)
+    assert st.until[0] == 50 and st.has_frozen[0]
 
 
 def test_freeze_replaces_only_the_recovering_robots_tracking_parts():
@@ -103,8 +106,7 @@ def test_in_the_env_only_recovering_robots_rewards_change_by_the_frozen_tracking
         if d0.any():
             break
         kernels = plain.ep_tracking - before
-        t = (staged.episode_step - 1) * staged.dt
-        rec = t < staged.recovery.until
+        rec = (staged.episode_step - 1) < staged.recovery.until
         seen_recovering += int(rec.sum())
         np.testing.assert_array_equal(r1[~rec], r0[~rec])
         fz = staged.recovery.frozen[rec]
