@@ -51,6 +51,7 @@ import numpy as np
 __all__ = [
     "compliance_gain",
     "estimation_rmse",
+    "settled_mask",
     "first_episode_mask",
     "masked_mean",
     "paired_survival",
@@ -315,19 +316,55 @@ def estimation_rmse(estimate: np.ndarray, truth: np.ndarray, valid: np.ndarray) 
 
     Returns:
         ``rmse`` (``sqrt(mean |e|^2)``, the norm of the 3D error), ``rmse_xy``
-        (horizontal components only) and ``coverage`` (share of valid samples with an
-        estimate).
+        (horizontal components only), per axis ``rmse_x``, ``rmse_y``, ``rmse_z`` and
+        the mean absolute errors ``mae_x``, ``mae_y``, ``mae_z``, and ``coverage``
+        (share of valid samples with an estimate).
     """
     est = np.asarray(estimate, float)
     tru = np.asarray(truth, float)
     valid = np.asarray(valid, bool)
     have = valid & np.isfinite(est).all(axis=-1)
     err = est - tru
-    return {
+    out = {
         "rmse": float(np.sqrt(masked_mean(np.sum(err**2, axis=-1), have))),
         "rmse_xy": float(np.sqrt(masked_mean(np.sum(err[..., :2] ** 2, axis=-1), have))),
-        "coverage": float(have.sum() / valid.sum()) if valid.any() else float("nan"),
     }
+    for i, axis in enumerate("xyz"):
+        out[f"rmse_{axis}"] = float(np.sqrt(masked_mean(err[..., i] ** 2, have)))
+        out[f"mae_{axis}"] = masked_mean(np.abs(err[..., i]), have)
+    out["coverage"] = float(have.sum() / valid.sum()) if valid.any() else float("nan")
+    return out
+
+
+def settled_mask(
+    force_world: np.ndarray, dt: float, settle_s: float = 0.3, jump: float = 0.5
+) -> np.ndarray:
+    """The estimation samples outside the ``settle_s`` after each change of the force.
+
+    A change is a step whose true force differs from the step before by more than
+    ``jump`` [N] in norm (a re-drawn or switched force; a force that drifts by less per
+    step is not one); the first step of the run counts as one. Estimates at step t
+    describe step t - 1 (the ``*_prev`` truths of a recording), so sample t is settled
+    when step t - 1 began at least ``settle_s`` after the last change.
+
+    Args:
+        force_world: ``[T, N, 3]`` the true force during each step [N].
+        dt: [s] policy period.
+
+    Returns:
+        ``[T, N]`` bool (sample 0 is never settled).
+    """
+    f = np.asarray(force_world, float)
+    T, N = f.shape[:2]
+    changed = np.zeros((T, N), bool)
+    changed[0] = True
+    if T > 1:
+        changed[1:] = np.linalg.norm(np.diff(f, axis=0), axis=-1) > jump
+    idx = np.where(changed, np.arange(T)[:, None], 0)
+    last = np.maximum.accumulate(idx, axis=0)  # [T, N] the last change at or before k
+    out = np.zeros((T, N), bool)
+    out[1:] = (np.arange(T - 1)[:, None] - last[:-1]) * dt >= settle_s - 1e-9
+    return out
 
 
 def residual_metrics(

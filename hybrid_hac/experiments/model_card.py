@@ -1,9 +1,10 @@
 """Evaluate a low-level checkpoint for its model card (its figures against their targets).
 
-    python -m hybrid_hac.experiments.model_card [--low go1_low] [--num-envs 256] \
-        [--out runs/model_card]
-                                    [--card docs/model_card_go1_low.md]
-                                    [--friction-cone elliptic|pyramidal]
+    python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
+        [--card docs/model_card_go1_low.md] [--friction-cone elliptic|pyramidal]
+        [--episode-length S]
+
+(``python -m hybrid_hac.experiments.model_card`` is the same.)
 
 Runs, with the project's evaluation code and the ``hac-low`` controller, the shipped
 scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s; and
@@ -11,7 +12,11 @@ scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s; and
 ``model-card-force`` (persistent forces up to 50 N re-drawn every 4 s),
 ``table2-instant``, ``table2-constant`` and ``compliance``; prints a table of every
 figure against its target, and writes it with the checkpoint's training record into
-the model card.
+the model card. The learned force is scored on all steps and "settled", outside the
+0.3 s after each change of the true force, per axis as RMSE and as mean absolute
+error (the published estimator's figures are MAE). The last line printed is
+``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``
+(the force figures settled, survival as a share).
 """
 
 from __future__ import annotations
@@ -21,15 +26,23 @@ import dataclasses
 import json
 from pathlib import Path
 
+# The published proprioceptive force estimator the learned head is compared with (a
+# Go2, Isaac Lab, constant forces up to 30 N per axis): mean absolute error per axis [N].
+PUBLISHED_MAE = {"x": 3.00, "y": 2.57, "z": 6.24}
+
+_F = ("estimation", "learned", "force")
+_FS = ("estimation", "learned", "force_settled")
+
 TARGETS = [
-    # (label, scenario, metric path, comparison, target)
+    # (label, scenario, metric path, comparison, target): the low level's targets
+    # (flat walking, the learned estimator outside the 0.3 s after each force change)
     ("survival, flat, no disturbances (%)", "model-card-flat", ("survival_rate",), ">=", 99.0),
     (
         "forward-velocity tracking RMSE at 1 m/s (m/s)",
         "model-card-flat",
         ("tracking", "vx_rmse"),
         "<=",
-        0.15,
+        0.10,
     ),
     (
         "horizontal tracking RMSE at 1 m/s (m/s)",
@@ -43,15 +56,30 @@ TARGETS = [
         "model-card-flat",
         ("estimation", "learned", "velocity", "rmse"),
         "<=",
-        0.15,
+        0.10,
     ),
-    (
-        "force-head RMSE, forces <= 50 N (N)",
-        "model-card-force",
-        ("estimation", "learned", "force", "rmse"),
-        "<=",
-        5.0,
-    ),
+    ("force-head horizontal RMSE, settled (N)", "model-card-force", (*_FS, "rmse_xy"), "<=", 3.0),
+    ("force-head 3-D RMSE, settled (N)", "model-card-force", (*_FS, "rmse"), "<=", 5.0),
+    *[
+        (
+            f"force-head MAE {a}, settled (N)",
+            "model-card-force",
+            (*_FS, f"mae_{a}"),
+            "<",
+            PUBLISHED_MAE[a],
+        )
+        for a in "xyz"
+    ],
+    *[
+        (f"force-head RMSE {a}, settled (N)", "model-card-force", (*_FS, f"rmse_{a}"), "", None)
+        for a in "xyz"
+    ],
+    ("force-head horizontal RMSE, all steps (N)", "model-card-force", (*_F, "rmse_xy"), "", None),
+    ("force-head 3-D RMSE, all steps (N)", "model-card-force", (*_F, "rmse"), "", None),
+    *[
+        (f"force-head MAE {a}, all steps (N)", "model-card-force", (*_F, f"mae_{a}"), "", None)
+        for a in "xyz"
+    ],
     (
         "velocity-head RMSE, forces <= 50 N (m/s)",
         "model-card-force",
@@ -86,6 +114,31 @@ TARGETS = [
     # What stage two stands on: walking and turning under 15 then 30 N (Section IV-D).
     ("survival, compliance scenario (%)", "compliance", ("survival_rate",), "", None),
 ]
+"""The card's rows. "Settled": outside the 0.3 s after each change of the true force
+(:func:`hybrid_hac.eval.metrics.settled_mask`)."""
+
+LAST_LINE = (
+    ("force_hrmse", "model-card-force", (*_FS, "rmse_xy")),
+    ("force_rmse", "model-card-force", (*_FS, "rmse")),
+    ("vel_head_rmse", "model-card-flat", ("estimation", "learned", "velocity", "rmse")),
+    ("vx_rmse", "model-card-flat", ("tracking", "vx_rmse")),
+    ("flat_survival", "model-card-flat", ("survival_rate",)),
+)
+"""The figures of the printed last line ``model_card force_hrmse=... flat_survival=...``
+(the force ones settled; survival as a share)."""
+
+
+def last_line(results: dict) -> str:
+    """``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``."""
+    parts = []
+    for key, sc, path in LAST_LINE:
+        v = _get(results.get(sc), path)
+        parts.append(f"{key}={'nan' if v is None else f'{float(v):.3f}'}")
+    return "model_card " + " ".join(parts)
+
+
+def _met(v: float, cmp: str, target: float) -> bool:
+    return {">=": v >= target, "<=": v <= target, "<": v < target}[cmp]
 
 
 def _get(d: dict, path: tuple[str, ...]):
@@ -96,14 +149,18 @@ def _get(d: dict, path: tuple[str, ...]):
     return d
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     from hybrid_hac.eval import load_scenario, run_scenario
     from hybrid_hac.policy.checkpoint import load_checkpoint
     from hybrid_hac.policy.checkpoint import resolve_checkpoint as _resolve
     from hybrid_hac.robot import FRICTION_CONES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--low", default="go1_low")
+    from hybrid_hac.eval.controllers import DEFAULT_LOW
+
+    ap.add_argument(
+        "--low", default=DEFAULT_LOW, help=f"checkpoint (path or shipped name; {DEFAULT_LOW})"
+    )
     ap.add_argument("--num-envs", type=int, default=256)
     ap.add_argument("--out", default="runs/model_card")
     ap.add_argument("--card", help="write the model card markdown here")
@@ -114,7 +171,12 @@ def main() -> None:
         help="MuJoCo friction cone of every scenario (default: theirs, elliptic; "
         "pyramidal: the cards before 2026-12-18)",
     )
-    args = ap.parse_args()
+    ap.add_argument(
+        "--episode-length",
+        type=float,
+        help="[s] every scenario's episode length (default theirs, 20 s; shorter: a smoke run)",
+    )
+    args = ap.parse_args(argv)
     path = _resolve(args.low)
     ckpt = load_checkpoint(path)
     out = Path(args.out)
@@ -123,6 +185,8 @@ def main() -> None:
         sc = load_scenario(name)
         if args.friction_cone is not None:
             sc = dataclasses.replace(sc, friction_cone=args.friction_cone)
+        if args.episode_length is not None:
+            sc = dataclasses.replace(sc, episode_length=args.episode_length)
         rep = run_scenario(
             sc, ["hac-low"], out / name, num_envs=args.num_envs, low=path, plots=False
         )
@@ -134,7 +198,7 @@ def main() -> None:
             v = 100.0 * v
         met = ""
         if target is not None and v is not None:
-            met = "met" if (v >= target if cmp == ">=" else v <= target) else "not met"
+            met = "met" if _met(v, cmp, target) else "not met"
         rows.append((label, v, f"{cmp} {target}" if target is not None else "", met))
     lines = [
         "| figure | value | target | |",
@@ -163,9 +227,13 @@ def main() -> None:
     )
     if args.card:
         cmd = (
-            f"python -m hybrid_hac.experiments.model_card --low {args.low} "
+            f"python benchmarks/model_card.py --low {args.low} "
             f"--num-envs {args.num_envs} --card {args.card}"
         )
+        length = "20 s episodes"
+        if args.episode_length is not None:
+            cmd += f" --episode-length {args.episode_length:g}"
+            length = f"{args.episode_length:g} s episodes"
         text = [
             f"# Model card: `{path.name}` (Go1 low-level HAC policy)",
             "",
@@ -175,12 +243,17 @@ def main() -> None:
             "",
             "## Evaluation",
             "",
-            f"`{cmd}` ({args.num_envs} robots per scenario, 20 s episodes, hac-low):",
+            f"`{cmd}` ({args.num_envs} robots per scenario, {length}, hac-low). "
+            "Settled: outside the 0.3 s after each change of the true force; the MAE "
+            "targets are the published estimator's (3.00 / 2.57 / 6.24 N).",
             "",
             table,
             "",
+            last_line(results),
+            "",
         ]
         Path(args.card).write_text("\n".join(text))
+    print(last_line(results))
 
 
 if __name__ == "__main__":

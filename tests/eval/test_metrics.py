@@ -151,3 +151,32 @@ def test_paired_survival_is_mcnemars_exact_test():
     c = a.copy()
     c[:3] = False
     assert M.paired_survival(a, c)["p_value"] == pytest.approx(0.25)
+
+
+def test_estimation_errors_per_axis_and_as_mean_absolute_error():
+    # two samples, errors (3, -4, 0) and (1, 0, 2): per axis RMSE sqrt(5), sqrt(8), sqrt(2);
+    # MAE 2, 2, 1; 3-D RMSE sqrt((25 + 5) / 2) = sqrt(15), horizontal sqrt((25 + 1) / 2)
+    from hybrid_hac.eval.metrics import estimation_rmse
+
+    est = np.array([[[3.0, -4.0, 0.0]], [[1.0, 0.0, 2.0]]])
+    e = estimation_rmse(est, np.zeros_like(est), np.ones((2, 1), bool))
+    assert e["rmse_x"] == pytest.approx(np.sqrt(5)) and e["rmse_y"] == pytest.approx(np.sqrt(8))
+    assert e["rmse_z"] == pytest.approx(np.sqrt(2))
+    assert (e["mae_x"], e["mae_y"], e["mae_z"]) == pytest.approx((2.0, 2.0, 1.0))
+    assert e["rmse"] == pytest.approx(np.sqrt(15)) and e["rmse_xy"] == pytest.approx(np.sqrt(13))
+
+
+def test_settled_samples_start_settle_time_after_each_change():
+    from hybrid_hac.eval.metrics import settled_mask
+
+    # dt 0.1 s, settle 0.3 s; robot 0: 10 N from step 0, 20 N from step 5; robot 1: a
+    # force drifting by 0.1 N per step (no change after the first step)
+    T = 12
+    f = np.zeros((T, 2, 3))
+    f[:, 0, 0] = np.where(np.arange(T) < 5, 10.0, 20.0)
+    f[:, 1, 1] = 0.1 * np.arange(T)
+    m = settled_mask(f, dt=0.1, settle_s=0.3)
+    # sample t describes step t - 1: settled when (t - 1 - last change) * 0.1 >= 0.3
+    # robot 0: changes at 0 and 5 -> settled t = 4, 5 and t >= 9
+    assert m[:, 0].tolist() == [False] * 4 + [True, True] + [False] * 3 + [True] * 3
+    assert m[:, 1].tolist() == [False] * 4 + [True] * 8
