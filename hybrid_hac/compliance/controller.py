@@ -50,6 +50,7 @@ from hybrid_hac.compliance.supervisor import (
 )
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, ObserverConfig
+from hybrid_hac.estimation.fusion import ForceFusion, FusionConfig
 from hybrid_hac.estimation.learned import learned_force_estimate
 from hybrid_hac.estimation.types import SAMPLE_SHAPES, ForceEstimate, ProprioSample
 from hybrid_hac.policy.checkpoint import PAPER_DEPLOY, DeployInfo, resolve_checkpoint
@@ -124,6 +125,10 @@ class ControllerConfig:
         apply_residual: add the residual to the command (the deployed behaviour);
             False computes and reports it, uncut by ``command_limits``, but walks on
             the user's command (an evaluation that records the correction only).
+        fusion: the third estimate, the learned and the model-based forces fused by
+            their errors (:class:`~hybrid_hac.estimation.fusion.FusionConfig`), reported
+            as :attr:`ControlOutput.fused` and used by nothing else (the supervisor
+            compares the two it fuses); ``None``: not computed.
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -134,6 +139,7 @@ class ControllerConfig:
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     command_limits: tuple[tuple[float, float], ...] | Literal["trained"] | None = "trained"
     apply_residual: bool = True
+    fusion: FusionConfig | None = field(default_factory=FusionConfig)
 
 
 def align_with_high_level(
@@ -204,6 +210,8 @@ class ControlOutput:
         reason: why.
         t: control time [s].
         rung: what drove the joints (:class:`~hybrid_hac.compliance.ladder.Rung`).
+        fused: the two estimates fused (:mod:`hybrid_hac.estimation.fusion`), or None
+            (``ControllerConfig.fusion = None``).
     """
 
     joint_targets: np.ndarray
@@ -220,6 +228,7 @@ class ControlOutput:
     reason: str
     t: float
     rung: Rung = Rung.WALK
+    fused: ForceEstimate | None = None
 
 
 class HybridController:
@@ -279,6 +288,7 @@ class HybridController:
             robot, self.dt / cfg.observer_substeps, cfg.observer, strict=False
         )
         self.supervisor = Supervisor(cfg.supervisor)
+        self.fusion = ForceFusion(cfg.fusion) if cfg.fusion is not None else None
         self.ladder = DegradationLadder(robot, cfg.ladder)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
@@ -396,6 +406,8 @@ class HybridController:
         self.learned_estimate: ForceEstimate | None = None
         self.last_good: ProprioSample | None = None
         self.observer.reset()
+        if self.fusion is not None:
+            self.fusion.reset()
         self._force_filter.reset()
         self.supervisor.reset()
         self.ladder.reset()
@@ -513,6 +525,10 @@ class HybridController:
             s_t = self._proprio_features(sample)
             if self.high is not None and compliance_problem is None:
                 proposal = self._high_level(s_t, command, observer_est)
+        fused = None
+        if self.fusion is not None:
+            q = None if "quat_wxyz" in bad else sample.quat_wxyz  # unit: checked above
+            fused = self.fusion.update(self.dt, learned_est, observer_est, q)
         decision: Decision = self.supervisor.step(
             learned_est,
             observer_est,
@@ -596,6 +612,7 @@ class HybridController:
             reason=reason,
             t=t,
             rung=rung,
+            fused=fused,
         )
 
     # ------------------------------------------------------------- internals

@@ -8,7 +8,9 @@ The model-based chain (no torch needed)::
 
 Parts, usable alone: :class:`MomentumObserver` (residual r (18,)),
 :class:`ContactWrenchQP` (r -> foot forces + trunk force), :class:`BaseVelocityKF`
-(trunk linear velocity, world frame). They are the reference implementation; by
+(trunk linear velocity, world frame); :class:`ForceFusion`, a third estimate (the
+learned and the model-based forces fused by their errors). They are the reference
+implementation; by
 default the observer runs the same arithmetic compiled (numba,
 :mod:`hybrid_hac.estimation.compiled_observer`; ``engine="numpy"`` selects the parts).
 """
@@ -27,6 +29,8 @@ __getattr__, __dir__ = lazy_exports(
         "AttitudeFilter": "external_force_observer",
         "ExternalForceObserver": "external_force_observer",
         "ObserverConfig": "external_force_observer",
+        "ForceFusion": "fusion",
+        "FusionConfig": "fusion",
         "MomentumObserver": "momentum_observer",
         "joint_friction_torque": "momentum_observer",
         "Estimator": "types",
@@ -47,6 +51,8 @@ __all__ = [
     "ExternalForceObserver",
     "ObserverConfig",
     "ForceEstimate",
+    "ForceFusion",
+    "FusionConfig",
     "LearnedEstimator",
     "MomentumObserver",
     "ProprioSample",

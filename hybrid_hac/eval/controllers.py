@@ -8,7 +8,8 @@ A controller drives all N robots of a :class:`~hybrid_hac.sim.LocomotionEnv`:
 
 ``record`` maps names to per-robot arrays of that step (all optional):
 ``force_learned_body`` [N, 3] [N], ``velocity_learned_body`` [N, 3] [m/s],
-``force_observer_body`` [N, 3] [N], ``velocity_observer_body`` [N, 3] [m/s]
+``force_observer_body`` [N, 3] [N], ``velocity_observer_body`` [N, 3] [m/s],
+``force_fused_body`` [N, 3] [N] (the hybrid's fused estimate)
 (``nan`` where there is no estimate), ``residual`` [N, 3] (a' computed, fed back or
 not), ``mode`` [N] int (index into the controller's ``modes``). Estimates made at
 step t describe the previous policy step, the one whose truth is in ``obs``
@@ -452,6 +453,7 @@ class HacHybridController:
         v_l = np.full((n, 3), np.nan)
         f_o = np.full((n, 3), np.nan)
         v_o = np.full((n, 3), np.nan)
+        f_f = np.full((n, 3), np.nan)
         residual = np.zeros((n, 3))
         mode = np.full(n, -1)
         q0 = env.robot.default_joint_pos
@@ -480,11 +482,14 @@ class HacHybridController:
             f_o[i] = out.observer.force_body
             R = _rotmat_wxyz(sample.quat_wxyz)
             v_o[i] = R.T @ out.observer.base_velocity_world
+            if out.fused is not None and out.fused.healthy:
+                f_f[i] = out.fused.force_body
         return actions, {
             "force_learned_body": f_l,
             "velocity_learned_body": v_l,
             "force_observer_body": f_o,
             "velocity_observer_body": v_o,
+            "force_fused_body": f_f,
             "residual": residual,
             "mode": mode,
         }

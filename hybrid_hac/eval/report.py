@@ -156,6 +156,9 @@ def write_plots(
             ax.plot(t, mask(rec.force_body_prev[:, robot, j]), "k", lw=1.5, label="truth")
             ax.plot(t, mask(rec.est["force_learned_body"][:, robot, j]), lw=1, label="learned")
             ax.plot(t, mask(rec.est["force_observer_body"][:, robot, j]), lw=1, label="observer")
+            fused = rec.est.get("force_fused_body")
+            if fused is not None and np.isfinite(fused[:, robot, j]).any():
+                ax.plot(t, mask(fused[:, robot, j]), lw=1, ls="--", label="fused")
             ax.set_ylabel(f"f_{'xyz'[j]} body [N]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="upper left", fontsize=8)

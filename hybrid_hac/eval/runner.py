@@ -48,6 +48,7 @@ _VEC_KEYS = (
     "velocity_learned_body",
     "force_observer_body",
     "velocity_observer_body",
+    "force_fused_body",
     "residual",
 )
 
@@ -341,23 +342,24 @@ def paired_survival_table(recordings: dict[str, Recording]) -> dict[str, dict]:
 
 def _estimation(rec, valid: np.ndarray) -> dict:
     """Force [N] and velocity [m/s] estimation errors (trunk frame) of the learned
-    heads and the observer over the ``valid`` [T, N] samples (an estimator that gave
-    no estimate in the run is left out); ``force_settled``: the force's outside the
-    0.3 s after each change of the true force (:func:`~.metrics.settled_mask`)."""
+    heads, the observer and their fusion (force only) over the ``valid`` [T, N]
+    samples (an estimator that gave no estimate in the run is left out);
+    ``force_settled``: the force's outside the 0.3 s after each change of the true
+    force (:func:`~.metrics.settled_mask`)."""
     est = {}
     dt = float(rec.time[0]) if len(rec.time) else 0.0
     settled = valid & M.settled_mask(rec.force_world, dt)
-    for who in ("learned", "observer"):
-        f = rec.est[f"force_{who}_body"]
-        if not np.isfinite(f).any():
+    for who in ("learned", "observer", "fused"):
+        f = rec.est.get(f"force_{who}_body")
+        if f is None or not np.isfinite(f).any():
             continue
         est[who] = {
             "force": M.estimation_rmse(f, rec.force_body_prev, valid),
             "force_settled": M.estimation_rmse(f, rec.force_body_prev, settled),
-            "velocity": M.estimation_rmse(
-                rec.est[f"velocity_{who}_body"], rec.velocity_body_prev, valid
-            ),
         }
+        vel = rec.est.get(f"velocity_{who}_body")
+        if vel is not None and np.isfinite(vel).any():
+            est[who]["velocity"] = M.estimation_rmse(vel, rec.velocity_body_prev, valid)
     return est
 
 

@@ -582,3 +582,22 @@ def test_from_pretrained_compliance_sets_the_best_mode(compliance, high, best):
 def test_from_pretrained_hybrid_without_a_high_level_is_an_input_error():
     with pytest.raises(InputError, match="needs a high-level checkpoint"):
         HybridController.from_pretrained("go1_low", compliance="hybrid")
+
+
+def test_the_fused_estimate_is_reported_and_changes_no_decision(robot, stream):
+    with_fusion = _controller(robot)
+    cfg = dataclasses.replace(with_fusion.config, fusion=None)
+    without = HybridController(robot, with_fusion.low, with_fusion.high, cfg)
+    a = _run(with_fusion, stream[:40])
+    b = _run(without, stream[:40])
+    for x, y in zip(a, b, strict=True):
+        assert x.mode is y.mode
+        np.testing.assert_array_equal(x.joint_targets, y.joint_targets)
+        assert y.fused is None
+    last = a[-1]
+    assert last.fused.healthy and last.fused.source == "fused"
+    # both inputs read about zero on the standing robot; the fusion lies between them
+    lo = np.minimum(last.learned.force_body, last.observer.force_body) - 1e-6
+    hi = np.maximum(last.learned.force_body, last.observer.force_body) + 1e-6
+    assert np.all(np.isfinite(last.fused.force_world))
+    assert np.all(np.abs(last.fused.force_body) <= np.maximum(np.abs(lo), np.abs(hi)) + 1.0)

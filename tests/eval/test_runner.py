@@ -207,7 +207,9 @@ def test_learned_high_level_and_hybrid_controllers_run(tmp_path, feed_back, rand
     # hybrid starts in NO_COMPLIANCE (a' = 0) and is never in SAFE on a clean stream.
     assert shares["no_compliance"] > 0.5 and shares.get("safe", 0.0) == 0.0
     assert hyb["survival_rate"] == pytest.approx(hac["survival_rate"])
-    assert set(hyb["estimation"]) == {"learned", "observer"}
+    # the hybrid reports its fused estimate beside the two it fuses
+    assert set(hyb["estimation"]) == {"learned", "observer", "fused"}
+    assert "velocity" not in hyb["estimation"]["fused"]
 
 
 LEASH_SCENARIO = """
