@@ -10,8 +10,7 @@ Parts, usable alone: :class:`MomentumObserver` (residual r (18,)),
 :class:`ContactWrenchQP` (r -> foot forces + trunk force), :class:`BaseVelocityKF`
 (trunk linear velocity, world frame); :class:`ForceFusion`, a third estimate (the
 learned and the model-based forces fused by their errors). They are the reference
-implementation; by
-default the observer runs the same arithmetic compiled (numba,
+implementation; by default the observer runs the same arithmetic compiled (numba,
 :mod:`hybrid_hac.estimation.compiled_observer`; ``engine="numpy"`` selects the parts).
 """
 
