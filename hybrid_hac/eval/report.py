@@ -44,6 +44,8 @@ TABLE_ROWS: tuple[tuple[str, str, float, str], ...] = (
         1.0,
         "{:.1f}",
     ),
+    ("Force est. RMSE, fused (N)", "estimation.fused.force.rmse", 1.0, "{:.1f}"),
+    ("Force est. RMSE, horizontal, fused (N)", "estimation.fused.force.rmse_xy", 1.0, "{:.1f}"),
     ("Velocity est. RMSE, learned (m/s)", "estimation.learned.velocity.rmse", 1.0, "{:.3f}"),
     ("Velocity est. RMSE, observer (m/s)", "estimation.observer.velocity.rmse", 1.0, "{:.3f}"),
     ("Mean residual abs xy (m/s)", "residual.mean_abs_xy", 1.0, "{:.3f}"),

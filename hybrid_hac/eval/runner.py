@@ -343,23 +343,24 @@ def paired_survival_table(recordings: dict[str, Recording]) -> dict[str, dict]:
 def _estimation(rec, valid: np.ndarray) -> dict:
     """Force [N] and velocity [m/s] estimation errors (trunk frame) of the learned
     heads, the observer and their fusion (force only) over the ``valid`` [T, N]
-    samples (an estimator that gave no estimate in the run is left out);
+    samples (a quantity an estimator never estimated in the run is left out: the
+    DCC baseline's force, the fusion's velocity);
     ``force_settled``: the force's outside the 0.3 s after each change of the true
     force (:func:`~.metrics.settled_mask`)."""
     est = {}
     dt = float(rec.time[0]) if len(rec.time) else 0.0
     settled = valid & M.settled_mask(rec.force_world, dt)
     for who in ("learned", "observer", "fused"):
+        out = {}
         f = rec.est.get(f"force_{who}_body")
-        if f is None or not np.isfinite(f).any():
-            continue
-        est[who] = {
-            "force": M.estimation_rmse(f, rec.force_body_prev, valid),
-            "force_settled": M.estimation_rmse(f, rec.force_body_prev, settled),
-        }
+        if f is not None and np.isfinite(f).any():
+            out["force"] = M.estimation_rmse(f, rec.force_body_prev, valid)
+            out["force_settled"] = M.estimation_rmse(f, rec.force_body_prev, settled)
         vel = rec.est.get(f"velocity_{who}_body")
         if vel is not None and np.isfinite(vel).any():
-            est[who]["velocity"] = M.estimation_rmse(vel, rec.velocity_body_prev, valid)
+            out["velocity"] = M.estimation_rmse(vel, rec.velocity_body_prev, valid)
+        if out:
+            est[who] = out
     return est
 
 
