@@ -12,9 +12,10 @@ scenarios ``model-card-flat`` (flat, no disturbances, 1 m/s, 20 s; and
 ``model-card-force`` (persistent forces up to 50 N re-drawn every 4 s),
 ``table2-instant``, ``table2-constant`` and ``compliance``; prints a table of every
 figure against its target, and writes it with the checkpoint's training record into
-the model card. The learned force is scored on all steps and "settled", outside the
-0.3 s after each change of the true force, per axis as RMSE and as mean absolute
-error (the published estimator's figures are MAE). The last line printed is
+the model card's generated block (the card's other text is kept). The learned force
+is scored on all steps and "settled", outside the 0.3 s after each change of the true
+force, per axis as RMSE and as mean absolute error (the published estimator's figures
+are MAE). The last line printed is
 ``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``
 (the force figures settled, survival as a share).
 """
@@ -149,6 +150,26 @@ def _get(d: dict, path: tuple[str, ...]):
     return d
 
 
+CARD_BLOCK = "model-card"
+"""The generated block of a card: its training record and evaluation."""
+
+
+def write_card(card: Path, title: str, body: str) -> None:
+    """Put ``body`` in ``card``'s generated block (``<!-- begin generated: model-card -->``),
+    leaving the text around it (the recipe, the reasons) as it is; a card without the
+    block gets it appended; a new card is ``title`` and the block."""
+    from hybrid_hac.experiments.results_doc import generated_block, replace_block
+
+    if card.is_file():
+        text = card.read_text()
+        new = replace_block(text, CARD_BLOCK, body)
+        if new is None:
+            new = text.rstrip("\n") + "\n\n" + generated_block(CARD_BLOCK, body)
+    else:
+        new = f"{title}\n\n" + generated_block(CARD_BLOCK, body)
+    card.write_text(new)
+
+
 def main(argv: list[str] | None = None) -> None:
     from hybrid_hac.eval import load_scenario, run_scenario
     from hybrid_hac.policy.checkpoint import load_checkpoint
@@ -235,8 +256,6 @@ def main(argv: list[str] | None = None) -> None:
             cmd += f" --episode-length {args.episode_length:g}"
             length = f"{args.episode_length:g} s episodes"
         text = [
-            f"# Model card: `{path.name}` (Go1 low-level HAC policy)",
-            "",
             "## Training",
             "",
             *[f"- {k}: {v}" for k, v in training.items()],
@@ -250,9 +269,9 @@ def main(argv: list[str] | None = None) -> None:
             table,
             "",
             last_line(results),
-            "",
         ]
-        Path(args.card).write_text("\n".join(text))
+        title = f"# Model card: `{path.name}` (Go1 low-level HAC policy)"
+        write_card(Path(args.card), title, "\n".join(text) + "\n")
     print(last_line(results))
 
 

@@ -580,18 +580,35 @@ def render(name: str, runs: Path, doc_dir: Path) -> list[str] | None:
     return _table2(report, str(folder))
 
 
+def _block_pattern(name: str) -> re.Pattern:
+    return re.compile(
+        rf"(<!-- begin generated: {re.escape(name)} -->\n)(.*?)(<!-- end generated: "
+        rf"{re.escape(name)} -->)",
+        re.S,
+    )
+
+
+def replace_block(text: str, name: str, body: str) -> str | None:
+    """``text`` with the generated block ``name`` holding ``body`` (a string ending in a
+    newline); ``None`` when ``text`` has no such block."""
+    pattern = _block_pattern(name)
+    if not pattern.search(text):
+        return None
+    return pattern.sub(lambda m: m.group(1) + body + m.group(3), text)
+
+
+def generated_block(name: str, body: str) -> str:
+    """A new generated block ``name`` holding ``body``."""
+    return f"<!-- begin generated: {name} -->\n{body}<!-- end generated: {name} -->\n"
+
+
 def update_document(runs: str | Path, doc: str | Path) -> dict[str, bool]:
     """Replace every generated block of ``doc`` whose run exists; block -> replaced."""
     doc = Path(doc)
     text = doc.read_text()
     done = {}
     for name in BLOCKS:
-        pattern = re.compile(
-            rf"(<!-- begin generated: {re.escape(name)} -->\n)(.*?)(<!-- end generated: "
-            rf"{re.escape(name)} -->)",
-            re.S,
-        )
-        if not pattern.search(text):
+        if not _block_pattern(name).search(text):
             done[name] = False
             continue
         lines = render(name, Path(runs), doc.parent)
@@ -599,8 +616,7 @@ def update_document(runs: str | Path, doc: str | Path) -> dict[str, bool]:
             log.warning("%s: no run under %s; the block is left as it is", name, runs)
             done[name] = False
             continue
-        body = "\n".join(lines) + "\n"
-        text = pattern.sub(lambda m, b=body: m.group(1) + b + m.group(3), text)
+        text = replace_block(text, name, "\n".join(lines) + "\n")
         done[name] = True
     doc.write_text(text)
     return done

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import re
 
-from hybrid_hac.experiments.model_card import last_line, main
+from hybrid_hac.experiments.model_card import last_line, main, write_card
 
 
 def test_the_card_scores_settled_force_per_axis_and_prints_the_summary_last(
@@ -42,3 +42,23 @@ def test_the_card_scores_settled_force_per_axis_and_prints_the_summary_last(
     text = card.read_text()
     assert "force-head MAE x, settled (N)" in text and "< 3.0" in text
     assert last in text and "--episode-length 0.6" in text
+
+
+def test_a_card_keeps_its_own_text_around_the_generated_block(tmp_path):
+    card = tmp_path / "card.md"
+    write_card(card, "# Title", "first\n")
+    assert card.read_text() == (
+        "# Title\n\n<!-- begin generated: model-card -->\nfirst\n"
+        "<!-- end generated: model-card -->\n"
+    )
+    card.write_text("# Title\n\n## Recipe\nkept\n\n" + card.read_text().split("\n\n", 1)[1]
+                    + "\n## Why\nalso kept\n")  # fmt: skip
+    write_card(card, "# Title", "second\n")
+    text = card.read_text()
+    assert "## Recipe\nkept" in text and "## Why\nalso kept" in text
+    assert "second\n<!-- end generated" in text and "first" not in text
+    # a hand-written card without the block gets it appended
+    plain = tmp_path / "plain.md"
+    plain.write_text("# Card\nprose\n")
+    write_card(plain, "# unused", "body\n")
+    assert plain.read_text().startswith("# Card\nprose\n\n<!-- begin generated: model-card -->")
