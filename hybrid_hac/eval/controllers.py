@@ -69,13 +69,20 @@ DEFAULT_LOW = "go1_low"
 DEFAULT_HIGH = "go1_high_b10"
 """Shipped high-level checkpoint name (``hybrid_hac/assets/go1_high_b10.pt``: alpha 10,
 beta 10; ``go1_high_b30`` and ``go1_high_conditioned`` are the others)."""
-BASELINE_CHECKPOINTS: dict[str, str] = {"dcc": "go1_dcc", "pa-loco": "go1_paloco"}
+BASELINE_CHECKPOINTS: dict[str, str] = {
+    "dcc": "go1_dcc",
+    "pa-loco": "go1_paloco",
+    "hac-low-scratch": "go1_low_scratch",
+}
 """Baseline -> its shipped checkpoint name (``pa-loco-teacher`` reads ``pa-loco``'s).
 ``dcc`` is trained by ``hybrid-hac train low --config dcc``, ``pa-loco`` by the three
-stages of ``hybrid-hac train paloco``."""
+stages of ``hybrid-hac train paloco``, ``hac-low-scratch`` (the HAC low level on the
+baselines' budget, run as ``hac-low``) by ``hybrid-hac train low --config
+hac_low_scratch``."""
 _TRAIN_HINT = {
     "dcc": "hybrid-hac train low --config dcc",
     "pa-loco": "hybrid-hac train paloco --stage teacher|student|residual",
+    "hac-low-scratch": "hybrid-hac train low --config hac_low_scratch",
 }
 
 
@@ -537,6 +544,14 @@ class DccController(HacLowController):
         return actions, record
 
 
+def _make_low_scratch(scenario, low, high, policy, baselines):
+    if policy is None:
+        from hybrid_hac.policy.checkpoint import load_low_level
+
+        policy, _, _ = load_low_level(_baseline_path("hac-low-scratch", baselines))
+    return HacLowController(policy, name="hac-low-scratch")
+
+
 def _make_dcc(scenario, low, high, policy, baselines):
     if policy is None:
         from hybrid_hac.policy.checkpoint import load_low_level
@@ -732,6 +747,7 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "dcc": _make_dcc,
     "pa-loco": _make_paloco(teacher=False),
     "pa-loco-teacher": _make_paloco(teacher=True),
+    "hac-low-scratch": _make_low_scratch,
 }
 """name -> factory ``(scenario, low, high, policy, baselines) -> Controller``."""
 assert tuple(CONTROLLERS) == CONTROLLER_NAMES

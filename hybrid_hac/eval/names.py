@@ -15,6 +15,7 @@ CONTROLLER_NAMES: tuple[str, ...] = (
     "dcc",
     "pa-loco",
     "pa-loco-teacher",
+    "hac-low-scratch",
 )
 """Controllers a scenario may name (see :mod:`hybrid_hac.eval.controllers`)."""
 

@@ -435,6 +435,8 @@ def run_scenario(
         "controllers": results,
         "paired_survival": paired_survival_table(recordings),
     }
+    if baselines:
+        report["baselines"] = {k: str(v) for k, v in baselines.items()}
     table = markdown_table(scenario, results, report["paired_survival"])
     (out / "table.md").write_text(table)
     files["table"] = str(out / "table.md")

@@ -181,6 +181,8 @@ def _header(report: dict, folder: str, name_controllers: bool) -> list[str]:
     which = f" --controllers {' '.join(report['controllers'])}" if name_controllers else ""
     if s.get("num_envs") is not None and n != s["num_envs"]:
         which += f" --num-envs {n}"
+    for name, path in (report.get("baselines") or {}).items():
+        which += f" --baseline {name}={path}"
     return [
         f"`hybrid-hac eval {s['name']}{which} --out {folder}` ({n} robots, "
         f"{s['episode_length']:g} s): {s['description']}.",
