@@ -6,23 +6,12 @@ import tomllib
 
 from hybrid_hac.config import from_dict, replace
 from hybrid_hac.experiments.baseline_card import main
-from hybrid_hac.policy.paloco import PaLocoConfig
-from hybrid_hac.rl.paloco_train import PaLocoTrainConfig, train_paloco
+from hybrid_hac.rl.paloco_train import train_paloco
 from hybrid_hac.rl.presets import preset_path
 from hybrid_hac.rl.train import LowLevelConfig, NetworkConfig, train_low
 
 TINY_NET = NetworkConfig(
     encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,), decoder_hidden=(8,)
-)
-TINY_PALOCO = PaLocoConfig(
-    critic_signature="",
-    terrain_hidden=(8,),
-    extrinsic_hidden=(8,),
-    force_hidden=(8,),
-    actor_hidden=(16,),
-    critic_hidden=(16,),
-    student_hidden=(16,),
-    residual_hidden=(8,),
 )
 
 
@@ -41,20 +30,10 @@ def _low(preset: str, out):
     train_low(cfg, out, progress=False)
 
 
-def _paloco(stage: str, out, init=None):
-    cfg = PaLocoTrainConfig(
-        env=replace(PaLocoTrainConfig().env, num_envs=4, num_threads=1),
-        network=TINY_PALOCO,
-        stage=stage,
-        budget=160,  # 32 samples per iteration: 2 + 1 + 2 iterations
-        num_steps_per_env=8,
-        torch_threads=1,
-        checkpoint_interval_s=1e9,
-    )
-    return train_paloco(cfg, out, init_from=init, progress=False)
+def test_the_card_states_each_budget_and_runs_every_column(tmp_path, tiny_paloco):
+    def _paloco(stage, out, init=None):  # 32 samples per iteration: 2 + 1 + 2 iterations
+        return train_paloco(tiny_paloco(stage, budget=160), out, init_from=init, progress=False)
 
-
-def test_the_card_states_each_budget_and_runs_every_column(tmp_path, capsys):
     runs = tmp_path / "runs"
     _low("hac_low_scratch", runs / "hac_low_scratch")
     _low("dcc", runs / "dcc")

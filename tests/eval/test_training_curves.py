@@ -5,35 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from hybrid_hac.experiments.training_curves import controller_curves, main, markdown
-from hybrid_hac.policy.paloco import PaLocoConfig
-from hybrid_hac.rl.paloco_train import PaLocoTrainConfig, train_paloco
-from hybrid_hac.sim.config import EnvConfig
-
-SMALL = PaLocoConfig(
-    critic_signature="",
-    terrain_hidden=(8,),
-    extrinsic_hidden=(8,),
-    force_hidden=(8,),
-    actor_hidden=(16,),
-    critic_hidden=(16,),
-    student_hidden=(16,),
-    residual_hidden=(8,),
-)
+from hybrid_hac.rl.paloco_train import train_paloco
 
 
-def _cfg(stage: str) -> PaLocoTrainConfig:
-    return PaLocoTrainConfig(
-        env=EnvConfig(num_envs=4, num_threads=1, history_length=50, force_history_length=10),
-        network=SMALL,
-        stage=stage,
-        budget=320,  # 32 samples per iteration: 4 + 2 + 4 iterations
-        num_steps_per_env=8,
-        torch_threads=1,
-        checkpoint_interval_s=1e9,
-    )
-
-
-def test_stages_are_shifted_by_the_samples_before_them(tmp_path, capsys):
+def test_stages_are_shifted_by_the_samples_before_them(tmp_path, capsys, tiny_paloco):
+    _cfg = tiny_paloco  # 32 samples per iteration, budget 320: 4 + 2 + 4 iterations
     t = train_paloco(_cfg("teacher"), tmp_path / "t", progress=False)
     s = train_paloco(_cfg("student"), tmp_path / "s", init_from=t, progress=False)
     train_paloco(_cfg("residual"), tmp_path / "r", init_from=s, progress=False)

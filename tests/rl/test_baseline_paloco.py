@@ -15,30 +15,12 @@ from hybrid_hac.policy.paloco import PaLocoConfig, PaLocoNetworks, load_paloco
 from hybrid_hac.rl.paloco_train import PaLocoTrainConfig, _Run, stage_samples, train_paloco
 from hybrid_hac.sim.config import EnvConfig
 
-SMALL = PaLocoConfig(
-    critic_signature="",
-    terrain_hidden=(16,),
-    extrinsic_hidden=(8,),
-    force_hidden=(8,),
-    actor_hidden=(32,),
-    critic_hidden=(32,),
-    student_hidden=(64,),
-    residual_hidden=(16,),
-)
 
-
-def _cfg(stage: str, budget: int = 5 * 32 * 2) -> PaLocoTrainConfig:
-    # 4 robots x 8 steps = 32 samples per iteration; the default budget 320 gives the
-    # teacher 4 iterations, the student 2, the residual 4
-    return PaLocoTrainConfig(
-        env=EnvConfig(num_envs=4, num_threads=1, history_length=50, force_history_length=10),
-        network=SMALL,
-        stage=stage,
-        budget=budget,
-        num_steps_per_env=8,
-        torch_threads=1,
-        checkpoint_interval_s=1e9,
-    )
+@pytest.fixture
+def _cfg(tiny_paloco):
+    """4 robots x 8 steps = 32 samples per iteration; the default budget 320 gives the
+    teacher 4 iterations, the student 2, the residual 4."""
+    return tiny_paloco
 
 
 def _shapes(seq) -> list[tuple[int, ...]]:
@@ -73,7 +55,7 @@ def test_default_networks_have_the_sources_sizes():
     assert net.residual_mean(x, torch.randn(64, 22)).abs().max() < 0.05
 
 
-def test_the_budget_splits_two_one_two_and_sums():
+def test_the_budget_splits_two_one_two_and_sums(_cfg):
     s = stage_samples(60_000_000)
     assert s == {"teacher": 24_000_000, "student": 12_000_000, "residual": 24_000_000}
     odd = stage_samples(1001)
@@ -81,7 +63,7 @@ def test_the_budget_splits_two_one_two_and_sums():
     assert _cfg("student", 1000).total_samples == 200
 
 
-def test_three_stages_train_resume_and_count_their_samples(tmp_path):
+def test_three_stages_train_resume_and_count_their_samples(tmp_path, _cfg):
     t = train_paloco(_cfg("teacher"), tmp_path / "t", progress=False)
     with pytest.raises(ConfigError, match="--init-from"):
         train_paloco(_cfg("student"), tmp_path / "x", progress=False)
@@ -116,10 +98,10 @@ def test_three_stages_train_resume_and_count_their_samples(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def student_run(tmp_path_factory):
+def student_run(tmp_path_factory, tiny_paloco):
     tmp = tmp_path_factory.mktemp("paloco")
-    teacher = train_paloco(_cfg("teacher"), tmp / "t", progress=False)
-    run = _Run(_cfg("student"))
+    teacher = train_paloco(tiny_paloco("teacher"), tmp / "t", progress=False)
+    run = _Run(tiny_paloco("student"))
     run.begin_from(load_checkpoint(teacher), str(teacher))
     return run
 
@@ -164,7 +146,7 @@ def test_the_students_rate_decays_over_its_stage(student_run):
     run.samples = 0
 
 
-def test_the_residual_stage_sends_the_student_action_plus_its_scaled_residual(tmp_path):
+def test_the_residual_stage_sends_the_student_action_plus_its_scaled_residual(tmp_path, _cfg):
     t = train_paloco(_cfg("teacher"), tmp_path / "t", progress=False)
     s = train_paloco(_cfg("student"), tmp_path / "s", init_from=t, progress=False)
     run = _Run(_cfg("residual"))
@@ -181,7 +163,7 @@ def test_the_residual_stage_sends_the_student_action_plus_its_scaled_residual(tm
     np.testing.assert_allclose(sent[0], (base + 0.4 * a_r).numpy(), rtol=1e-5, atol=1e-6)
 
 
-def test_the_controllers_run_a_scenario_from_a_checkpoint(tmp_path):
+def test_the_controllers_run_a_scenario_from_a_checkpoint(tmp_path, _cfg):
     t = train_paloco(_cfg("teacher"), tmp_path / "t", progress=False)
     s = train_paloco(_cfg("student"), tmp_path / "s", init_from=t, progress=False)
     net, meta = load_paloco(s)
