@@ -26,7 +26,7 @@ from tqdm import tqdm
 from hybrid_hac.policy.checkpoint import save_checkpoint
 from hybrid_hac.rl import distributed
 
-__all__ = ["Budget", "StopFlag", "TrainingRun", "drive"]
+__all__ = ["Budget", "StopFlag", "TrainingRun", "drive", "episode_metrics"]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,16 @@ class Budget(Protocol):
     """Wall time between checkpoints [s]."""
     max_wall_time_s: float | None
     """Stop after this long [s], or ``None``."""
+
+
+def episode_metrics(infos: list[dict]) -> dict[str, float]:
+    """``{"episode/<key>": mean}`` over the ended-episode summaries of one iteration
+    (each the ``info["episode"]`` of a step that ended some; a key only some of them
+    have is averaged over those)."""
+    out: dict[str, float] = {}
+    for k in set().union(*infos) if infos else ():
+        out[f"episode/{k}"] = sum(e[k] for e in infos if k in e) / sum(k in e for e in infos)
+    return out
 
 
 def _postfix(metrics: dict[str, float], extra: dict[str, str]) -> dict[str, str]:

@@ -55,7 +55,7 @@ from hybrid_hac.policy.layouts import (
     high_level_observation,
 )
 from hybrid_hac.rl import distributed
-from hybrid_hac.rl.driver import drive
+from hybrid_hac.rl.driver import drive, episode_metrics
 from hybrid_hac.rl.ppo import (
     PPOConfig,
     PPOSteps,
@@ -467,9 +467,7 @@ def rollout_and_update(
     metrics["train/mean_reward_per_s"] = float(batch["rewards"].mean()) / env.env.dt
     metrics["train/compliance_reward"] = float(np.mean(comp))
     metrics["train/residual_xy"] = float(np.mean(resid))
-    if ep:
-        for k in set().union(*ep):
-            metrics[f"episode/{k}"] = float(np.mean([e[k] for e in ep if k in e]))
+    metrics.update(episode_metrics(ep))
     return obs, critic, metrics
 
 

@@ -55,7 +55,7 @@ from hybrid_hac.policy.checkpoint import (
     to_storable,
 )
 from hybrid_hac.policy.paloco import PALOCO_STAGES, PaLocoConfig, PaLocoNetworks
-from hybrid_hac.rl.driver import drive
+from hybrid_hac.rl.driver import drive, episode_metrics
 from hybrid_hac.rl.ppo import (
     PPOConfig,
     PPOSteps,
@@ -381,10 +381,7 @@ class _Run:
             / (self.cfg.num_steps_per_env * self.env.dt),
             "perf/env_s": acc.get("env_s", 0.0),
         }
-        eps = acc.get("episodes", [])
-        if eps:
-            for k in set().union(*eps):
-                out[f"episode/{k}"] = float(np.mean([e[k] for e in eps if k in e]))
+        out.update(episode_metrics(acc.get("episodes", [])))
         return out
 
     def _ppo_iteration(self) -> dict[str, float]:

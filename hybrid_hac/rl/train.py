@@ -68,7 +68,7 @@ from hybrid_hac.policy.networks import (
     actor_critic_config,
 )
 from hybrid_hac.rl import distributed
-from hybrid_hac.rl.driver import drive
+from hybrid_hac.rl.driver import drive, episode_metrics
 from hybrid_hac.rl.ppo import PPO, PPOConfig, RolloutStorage
 from hybrid_hac.sim.config import EnvConfig
 from hybrid_hac.sim.env import LocomotionEnv
@@ -381,11 +381,7 @@ class _Run:
         metrics["estimation/velocity_rmse"] = float(np.sqrt(np.mean(vel_err)))
         metrics["estimation/force_rmse"] = float(np.sqrt(np.mean(force_err)))
         metrics["train/action_std"] = float(ac.action_std.detach().mean())
-        if ep_infos:
-            keys = set().union(*ep_infos)
-            for k in keys:
-                vals = [e[k] for e in ep_infos if k in e]
-                metrics[f"episode/{k}"] = float(np.mean(vals))
+        metrics.update(episode_metrics(ep_infos))
         self.last_metrics = metrics
         return metrics
 

@@ -217,3 +217,11 @@ def test_the_progress_bar_fields_are_written_once_for_both_stages():
         "vx": "nan",
     }
     assert _postfix(m, {"comp": "train/compliance_reward"})["comp"] == "-0.123"
+
+
+def test_episode_metrics_average_each_key_over_the_summaries_that_have_it():
+    from hybrid_hac.rl.driver import episode_metrics
+
+    out = episode_metrics([{"a": 1.0, "b": 2.0}, {"a": 3.0}, {"a": 5.0, "b": 4.0}])
+    assert out == {"episode/a": 3.0, "episode/b": 3.0}
+    assert episode_metrics([]) == {}
