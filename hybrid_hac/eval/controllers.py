@@ -544,20 +544,22 @@ class DccController(HacLowController):
         return actions, record
 
 
-def _make_low_scratch(scenario, low, high, policy, baselines):
-    if policy is None:
-        from hybrid_hac.policy.checkpoint import load_low_level
+def _baseline_low(name: str, baselines, policy):
+    """A baseline that is a low-level checkpoint: ``policy`` if given, else loaded."""
+    if policy is not None:
+        return policy
+    from hybrid_hac.policy.checkpoint import load_low_level
 
-        policy, _, _ = load_low_level(_baseline_path("hac-low-scratch", baselines))
+    return load_low_level(_baseline_path(name, baselines))[0]
+
+
+def _make_low_scratch(scenario, low, high, policy, baselines):
+    policy = _baseline_low("hac-low-scratch", baselines, policy)
     return HacLowController(policy, name="hac-low-scratch")
 
 
 def _make_dcc(scenario, low, high, policy, baselines):
-    if policy is None:
-        from hybrid_hac.policy.checkpoint import load_low_level
-
-        policy, _, _ = load_low_level(_baseline_path("dcc", baselines))
-    return DccController(policy)
+    return DccController(_baseline_low("dcc", baselines, policy))
 
 
 class PaLocoController:
