@@ -8,11 +8,12 @@ direction; then one fault segment of ``--durations`` seconds (``--fault``: a fro
 stream, the last period again, or NaN joints), then 3 s of good data. A fall is the
 trunk tilted past 60 degrees, or below 0.12 m on a rung where the policy walks.
 The same trials (same seeds) run for each ladder setting of ``--variants``
-(``NAME:KEY=VALUE,...`` over :class:`~hybrid_hac.compliance.ladder.LadderConfig`;
-``default`` is the shipped configuration), so the falls compare pair by pair.
+(``NAME:KEY=VALUE,...`` over :class:`~hybrid_hac.compliance.ladder.LadderConfig` and
+``ControllerConfig.transfer_time``; ``default`` is the shipped configuration), so the
+falls compare pair by pair.
 
     python benchmarks/bench_fault_trials.py [--trials 24] [--durations 0.3 0.6 3.0]
-        [--fault frozen] [--variants default no-stop:stop_time=0] [--json F]
+        [--fault frozen] [--variants default hold:replay_gait=false] [--json F]
 
 Last line per variant: ``fault_trials variant=NAME falls=A trials=N sitdown_speed_max=S``.
 """
@@ -34,10 +35,17 @@ from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
 
 
-def _variant(text: str) -> tuple[str, LadderConfig]:
+def _variant(text: str) -> tuple[str, ControllerConfig]:
+    """``NAME:KEY=VALUE,...``: keys of :class:`LadderConfig` or of :class:`ControllerConfig`
+    (``transfer_time``) over the deploy recipe's configuration."""
     name, _, sets = text.partition(":")
     changes = dict(parse_assignment(a) for a in sets.split(",") if a)
-    return name, dataclasses.replace(LadderConfig(), **changes)
+    ladder_keys = {f.name for f in dataclasses.fields(LadderConfig)}
+    ladder = dataclasses.replace(
+        LadderConfig(), **{k: v for k, v in changes.items() if k in ladder_keys}
+    )
+    rest = {k: v for k, v in changes.items() if k not in ladder_keys}
+    return name, ControllerConfig(observer_substeps=4, ladder=ladder, **rest)
 
 
 def _trunk_contact(drv: MujocoDriver, trunk_geoms: set) -> bool:
@@ -104,13 +112,16 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=24, help="trials per duration")
     ap.add_argument("--durations", type=float, nargs="+", default=[0.3, 0.6, 3.0])
     ap.add_argument("--fault", choices=["frozen", "joints"], default="frozen")
-    ap.add_argument("--variants", nargs="+", default=["default", "no-stop:stop_time=0"])
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=["default", "hold:replay_gait=false", "no-transfer:transfer_time=0"],
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     results = {}
     for text in args.variants:
-        name, ladder = _variant(text)
-        cfg = ControllerConfig(observer_substeps=4, ladder=ladder)
+        name, cfg = _variant(text)
         ctrl = HybridController.from_pretrained("go1_low", "go1_high_b10", cfg)
         wall = time.perf_counter()
         runs = [
@@ -124,7 +135,8 @@ def main() -> None:
             str(d): sum(r["fell"] for r in runs if r["duration"] == d) for d in args.durations
         }
         results[name] = {
-            "ladder": dataclasses.asdict(ladder),
+            "ladder": dataclasses.asdict(cfg.ladder),
+            "transfer_time": cfg.transfer_time,
             "falls_by_duration": by_duration,
             "falls_by_rung": dict(Counter(r["fall"]["rung"] for r in falls)),
             "falls_pushed": sum(r["push"] > 0 for r in falls),

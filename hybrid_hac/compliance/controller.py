@@ -48,6 +48,7 @@ from hybrid_hac.compliance.supervisor import (
     SupervisorConfig,
     implausible_values,
 )
+from hybrid_hac.compliance.transfer import ResidualTransfer
 from hybrid_hac.errors import CheckpointError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, ObserverConfig
 from hybrid_hac.estimation.fusion import ForceFusion, FusionConfig
@@ -129,6 +130,11 @@ class ControllerConfig:
             their errors (:class:`~hybrid_hac.estimation.fusion.FusionConfig`), reported
             as :attr:`ControlOutput.fused` and used by nothing else (the supervisor
             compares the two it fuses); ``None``: not computed.
+        transfer_time: a change of supervisor mode hands the applied residual over to
+            the new mode's linearly over this much walking time [s]
+            (:class:`~hybrid_hac.compliance.transfer.ResidualTransfer`); 0 switches at
+            once. Not applied with ``apply_residual`` False (the correction is
+            reported as the mode computed it).
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -140,6 +146,7 @@ class ControllerConfig:
     command_limits: tuple[tuple[float, float], ...] | Literal["trained"] | None = "trained"
     apply_residual: bool = True
     fusion: FusionConfig | None = field(default_factory=FusionConfig)
+    transfer_time: float = 1.0
 
 
 def align_with_high_level(
@@ -289,7 +296,8 @@ class HybridController:
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.fusion = ForceFusion(cfg.fusion) if cfg.fusion is not None else None
-        self.ladder = DegradationLadder(robot, cfg.ladder)
+        self.ladder = DegradationLadder(robot, cfg.ladder, self.dt)
+        self.transfer = ResidualTransfer(cfg.transfer_time)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
@@ -411,6 +419,7 @@ class HybridController:
         self._force_filter.reset()
         self.supervisor.reset()
         self.ladder.reset()
+        self.transfer.reset()
         self.monitor.reset()
         self._gaps = 0
         self._quat_prev: np.ndarray | None = None  # the last good orientation, its time
@@ -509,8 +518,8 @@ class HybridController:
         compliance_problem = None
         if sample_ok and problems:
             compliance_problem = f"no compliance on a partial sample ({why})"
-        elif sample_ok and rung is Rung.WALK and self.ladder.stood_up:
-            compliance_problem = "just stood up"
+        elif sample_ok and self.ladder.fresh_start:
+            compliance_problem = f"the policy started afresh ({self.ladder.changes[-1].cause})"
 
         for s in intermediate:
             self.observer.update(s)
@@ -519,7 +528,7 @@ class HybridController:
 
         proposal = None
         if sample_ok:
-            if self.ladder.stood_up:  # a fresh start of the gait after a stand-up
+            if self.ladder.fresh_start:  # the gait starts over (after a fault)
                 self._restart_policy()
                 learned_est = None
             s_t = self._proprio_features(sample)
@@ -547,9 +556,13 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
+        if cfg.apply_residual:  # continuous across mode changes (bumpless transfer)
+            residual = self.transfer.step(mode, residual, sample_ok, self.dt)
         residual, final_command = residual_command(
             command, residual, self.command_limits, cfg.apply_residual
         )
+        if sample_ok:
+            self.transfer.applied(residual)
 
         nj = self.robot.num_joints
         kp = np.full(nj, self.robot.kp)
@@ -575,7 +588,7 @@ class HybridController:
                 self.latent = latent
                 self.learned_estimate = est
                 targets = self.robot.default_joint_pos + self.deploy.action_scale * action
-                self.ladder.last_targets = targets
+                self.ladder.walked(targets)
             self.q_prev = np.asarray(sample.joint_pos, dtype=np.float64)
             self.dq_prev = np.asarray(sample.joint_vel, dtype=np.float64)
             self.last_action = action

@@ -13,27 +13,35 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     from the orientation's change, no compliance -> while they hold -> ``WALK`` when
     the gyro is back, ``BRIDGE`` when more fails.
 ``BRIDGE``
-    the joints or the orientation bad, or the stream stale -> the last walking targets
-    held at the walking gains (the policy's history kept for its return) -> up to
-    ``bridge_time`` -> ``WALK`` when the data return, else ``STOP``.
+    the joints or the orientation bad, or the stream stale -> the gait carried on
+    blind: the last gait cycle of the walking targets replayed in phase
+    (:func:`gait_cycle`; the last targets held when the robot was not stepping) at the
+    walking gains -> up to ``bridge_time`` -> ``WALK`` when the data return (the
+    policy afresh), else ``STOP``.
 ``STOP``
-    still bad -> the feet planted: targets moved smoothly from the last walking ones
-    (often a leg pair in swing) to the standing pose in ``stop_time`` at the walking
-    gains, then held for ``stop_hold`` while the gait's momentum dies out -> ``WALK``
-    when the data return (the policy's history afresh, as after a stand-up), else
-    ``SIT`` (from the standing pose: a symmetric fold, never one from mid-stride).
+    still bad -> the robot folds while it steps: the bridge's targets (the replayed
+    cycle, or the held targets) blended on a smoothstep into the sitting pose over
+    ``stop_time`` at the walking gains, so the trunk is low and the stride short
+    before the feet stop (planting a robot that walks, or that a push drags along at
+    1-2 m/s, tips it over) -> ``WALK`` when the data return (the policy afresh), else
+    ``SIT``.
 ``SIT``
-    still bad -> targets moved smoothly from the last ones to the sitting pose at
-    ``sit_kp`` / ``sit_kd``: the trunk lands slowly -> ``sit_time`` (never cut
-    short) -> ``DAMP``.
+    still bad -> targets moved smoothly from the last ones (the sitting pose after a
+    ``STOP``) to the sitting pose at ``sit_kp`` / ``sit_kd``: the trunk lands
+    slowly -> ``sit_time`` (never cut short) -> ``DAMP``.
 ``DAMP``
     sat -> damping mode (no stiffness, ``damp_kd``; the vendor SDKs' safe state) ->
     until the data have been good for ``recovery_dwell`` -> ``STAND``.
 ``STAND``
     data good again -> targets moved from the joints' pose to the standing pose at the
-    walking gains -> ``stand_time`` -> ``WALK`` (the policy's history afresh, the
-    supervisor held at ``NO_COMPLIANCE`` for that step, climbing after its own
-    dwell); ``SIT`` on a relapse.
+    walking gains -> ``stand_time`` -> ``WALK`` (the policy afresh); ``SIT`` on a
+    relapse.
+
+"The policy afresh" (:attr:`DegradationLadder.fresh_start`): its history refilled
+from the first good sample, as at the start of an episode (a history with a gap in it
+is not one the policy was trained on), and the supervisor held at ``NO_COMPLIANCE``
+for that step, climbing after its own dwell. The controller hands the compliance
+residual over smoothly across the mode changes (``ControllerConfig.transfer_time``).
 
 An accelerometer or torque fault alone does not stop the policy (it reads neither);
 it takes the observer, hence the cross-check: the controller then walks without
@@ -57,7 +65,14 @@ import numpy as np
 from hybrid_hac.errors import ConfigError
 from hybrid_hac.robot import RobotModel
 
-__all__ = ["LadderConfig", "DegradationLadder", "RateLimitedLog", "Rung", "RungChange"]
+__all__ = [
+    "LadderConfig",
+    "DegradationLadder",
+    "RateLimitedLog",
+    "Rung",
+    "RungChange",
+    "gait_cycle",
+]
 
 log = logging.getLogger(__name__)
 
@@ -84,11 +99,20 @@ class LadderConfig:
     """Timings, gains and the sitting pose of the :class:`DegradationLadder`.
 
     Attributes:
-        bridge_time: how long the last targets bridge a fault before the stop [s]
-            (a walking Go1 keeps its balance on held targets for about 0.1 s).
-        stop_time: duration of the stop's target motion to the standing pose [s]; 0
-            leaves the stop out (the bridge hands over to the sit-down).
-        stop_hold: how long the standing pose is held before the sit-down [s].
+        bridge_time: how long the bridge carries the gait on blind before the stop [s]
+            (a walking Go1 keeps its balance on a replayed cycle for about 1 s, on
+            held targets for about 0.1 s).
+        replay_gait: replay the last gait cycle on the bridge; False holds the last
+            walking targets (a standing robot's bridge either way).
+        stop_time: duration of the stop's blend into the sitting pose [s]; 0 leaves
+            the stop out (the bridge hands over to the sit-down).
+        gait_window: walking targets kept to find the gait cycle in [s].
+        gait_period: ``(shortest, longest)`` gait period looked for [s].
+        gait_correlation: the least normalized autocorrelation of the targets at the
+            period for a cycle to count as one (a trot: 0.9-0.99).
+        gait_amplitude: the least RMS deviation of the targets from their mean [rad]
+            for the robot to count as stepping (a standing robot's policy jitter:
+            ~0.01).
         sit_time: duration of the sit-down's target motion [s].
         sit_kp: joint stiffness during the sit-down [N m/rad].
         sit_kd: joint damping during the sit-down [N m s/rad].
@@ -101,11 +125,19 @@ class LadderConfig:
         max_changes: rung changes kept in :attr:`DegradationLadder.changes`.
         log_interval: at most one log line per this many seconds [s] (the others are
             counted and reported with the next).
+
+    The defaults come from ``benchmarks/bench_fault_trials.py`` (a frozen stream of
+    0.2-3 s in the middle of a walk, half of the trials under a 15-30 N push; see
+    ``docs/benchmarks.md``), not from the tests' cases.
     """
 
-    bridge_time: float = 0.08
-    stop_time: float = 0.25
-    stop_hold: float = 0.35
+    bridge_time: float = 0.6
+    replay_gait: bool = True
+    stop_time: float = 1.0
+    gait_window: float = 1.0
+    gait_period: tuple[float, float] = (0.2, 0.8)
+    gait_correlation: float = 0.5
+    gait_amplitude: float = 0.03
     sit_time: float = 1.0
     sit_kp: float = 30.0
     sit_kd: float = 1.5
@@ -118,14 +150,33 @@ class LadderConfig:
     log_interval: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("bridge_time", "stop_time", "stop_hold", "recovery_dwell", "log_interval"):
+        for name in ("bridge_time", "stop_time", "recovery_dwell", "log_interval"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 <= v < math.inf):
                 raise ConfigError(f"LadderConfig.{name}: expected a duration >= 0 [s], got {v!r}")
-        for name in ("sit_time", "stand_time", "sit_kp", "sit_kd", "damp_kd"):
+        for name in ("sit_time", "stand_time", "sit_kp", "sit_kd", "damp_kd", "gait_window"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 < v < math.inf):
                 raise ConfigError(f"LadderConfig.{name}: expected a value > 0, got {v!r}")
+        lo_hi = self.gait_period
+        if not (
+            isinstance(lo_hi, tuple | list)
+            and len(lo_hi) == 2
+            and 0 < lo_hi[0] < lo_hi[1] <= self.gait_window
+        ):
+            raise ConfigError(
+                "LadderConfig.gait_period: expected (shortest, longest) [s] with "
+                f"0 < shortest < longest <= gait_window ({self.gait_window}), got {lo_hi!r}"
+            )
+        if not 0 < self.gait_correlation <= 1:
+            raise ConfigError(
+                f"LadderConfig.gait_correlation: expected in (0, 1], got {self.gait_correlation!r}"
+            )
+        if not 0 <= self.gait_amplitude < math.inf:
+            raise ConfigError(
+                "LadderConfig.gait_amplitude: expected an RMS >= 0 [rad], got "
+                f"{self.gait_amplitude!r}"
+            )
         if not (isinstance(self.max_changes, int) and self.max_changes >= 1):
             raise ConfigError(
                 f"LadderConfig.max_changes: expected an int >= 1, got {self.max_changes!r}"
@@ -167,6 +218,53 @@ class RateLimitedLog:
         self.logger.log(level, "t=%.3f s: " + msg, t, *args)
 
 
+def gait_cycle(
+    targets: np.ndarray,
+    min_lag: int,
+    max_lag: int,
+    min_correlation: float = 0.5,
+    min_amplitude: float = 0.0,
+) -> np.ndarray | None:
+    """The last gait cycle of a periodic sequence of joint targets, or ``None``.
+
+    The period is the lag ``p`` in ``[min_lag, max_lag]`` (steps) of the largest
+    normalized autocorrelation of the targets about their mean,
+
+        c(p) = sum_k <x_k, x_(k-p)> / sqrt(sum_k |x_k|^2 sum_k |x_(k-p)|^2),  x = q - mean(q),
+
+    the sums over the ``n - p`` pairs in the window. With ``c(p) >= min_correlation``
+    and an RMS of ``x`` of at least ``min_amplitude``, the last ``p`` targets are the
+    cycle: replayed from its first entry, they continue the gait in phase (entry ``j``
+    is the target of ``p`` steps before step ``n + j``).
+
+    Args:
+        targets: (n, 12) joint targets, oldest first, one per control step [rad].
+        min_lag, max_lag: the periods looked for [steps]; ``max_lag < n``.
+        min_correlation: the least ``c(p)``.
+        min_amplitude: the least RMS of ``x`` over the window [rad].
+
+    Returns:
+        (p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
+    """
+    q = np.asarray(targets, dtype=np.float64)
+    n = len(q)
+    if n <= max_lag or min_lag < 1:
+        return None
+    x = q - q.mean(axis=0)
+    if np.sqrt(np.mean(np.sum(x * x, axis=1) / q.shape[1])) < max(min_amplitude, 1e-12):
+        return None
+    best, period = -np.inf, None
+    for p in range(min_lag, max_lag + 1):
+        a, b = x[p:], x[:-p]
+        den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
+        c = float(np.sum(a * b)) / den if den > 0 else 0.0
+        if c > best:
+            best, period = c, p
+    if period is None or best < min_correlation:
+        return None
+    return q[n - period :].copy()
+
+
 def _smoothstep(s: float) -> float:
     s = min(max(s, 0.0), 1.0)
     return s * s * (3.0 - 2.0 * s)
@@ -183,9 +281,17 @@ class DegradationLadder:
     then, on a rung where the policy does not run, :meth:`command` for the joints.
     """
 
-    def __init__(self, robot: RobotModel, config: LadderConfig | None = None) -> None:
+    def __init__(
+        self, robot: RobotModel, config: LadderConfig | None = None, dt: float = 0.02
+    ) -> None:
         self.config = cfg = config or LadderConfig()
+        if not 0 < dt < math.inf:
+            raise ConfigError(
+                f"DegradationLadder.dt: expected a control period > 0 [s], got {dt!r}"
+            )
         self.robot = robot
+        self.dt = float(dt)
+        """The control period [s]: one walking target per step (:meth:`walked`)."""
         stand = np.asarray(robot.default_joint_pos, dtype=np.float64)
         lower = robot.pin_model.lowerPositionLimit[robot.pin_joint_q_index]
         sit = stand.copy()
@@ -197,6 +303,13 @@ class DegradationLadder:
         """(12,) the sitting pose [rad]: hips as standing, thighs forward, calves folded."""
         self.changes: collections.deque[RungChange] = collections.deque(maxlen=cfg.max_changes)
         self._log = RateLimitedLog(log, cfg.log_interval)
+        self._lags = (
+            max(1, round(cfg.gait_period[0] / self.dt)),
+            max(1, round(cfg.gait_period[1] / self.dt)),
+        )
+        self._walked: collections.deque[np.ndarray] = collections.deque(
+            maxlen=max(self._lags[1] + 1, round(cfg.gait_window / self.dt))
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -204,14 +317,41 @@ class DegradationLadder:
         self.rung = Rung.WALK
         self.changes.clear()
         self._log.reset()
+        self._walked.clear()
         self._bad_since: float | None = None
         self._good_since: float | None = None
         self._phase_start = 0.0
         self._phase_from = self.stand_pose.copy()
+        self._cycle: np.ndarray | None = None
+        self._cycle_start = 0.0
         self.last_targets = self.stand_pose.copy()
-        self.stood_up = False
-        """True in the step in which ``STAND`` or ``STOP`` hands over to ``WALK`` (the
-        controller starts the policy afresh)."""
+        """(12,) the last walking targets [rad] (:meth:`walked`)."""
+        self.fresh_start = False
+        """True in the step in which the ladder hands back to ``WALK`` after
+        ``BRIDGE``, ``STOP`` or ``STAND``: the controller starts the policy afresh."""
+
+    def walked(self, targets: np.ndarray) -> None:
+        """Record the policy's joint targets of this walking step (12,) [rad]: the
+        bridge holds the last ones or replays their last gait cycle."""
+        self.last_targets = np.asarray(targets, dtype=np.float64).copy()
+        self._walked.append(self.last_targets)
+
+    @property
+    def cycle(self) -> np.ndarray | None:
+        """(p, 12) the gait cycle the bridge replays [rad], ``None`` when it holds."""
+        return None if self._cycle is None else self._cycle.copy()
+
+    def _start_bridge(self, t: float) -> None:
+        cfg = self.config
+        self._cycle = None
+        if cfg.replay_gait and self._walked:
+            self._cycle = gait_cycle(
+                np.asarray(self._walked),
+                *self._lags,
+                min_correlation=cfg.gait_correlation,
+                min_amplitude=cfg.gait_amplitude,
+            )
+        self._cycle_start = t
 
     def _change(self, t: float, new: Rung, cause: str) -> None:
         old = self.rung
@@ -240,7 +380,7 @@ class DegradationLadder:
                 starts there).
         """
         cfg = self.config
-        self.stood_up = False
+        self.fresh_start = False
         if feedable:
             self._bad_since = None
             if self._good_since is None:
@@ -253,7 +393,9 @@ class DegradationLadder:
         r = self.rung
         if r.policy_runs:
             if not feedable:
-                self._change(t, Rung.BRIDGE, problem or "policy inputs unknown")
+                self._start_bridge(t)
+                how = "the gait cycle replayed" if self._cycle is not None else "targets held"
+                self._change(t, Rung.BRIDGE, f"{problem or 'policy inputs unknown'} ({how})")
             elif substitute and r is Rung.WALK:
                 self._change(t, Rung.SUBSTITUTE, problem or "gyro bad")
             elif not substitute and r is Rung.SUBSTITUTE:
@@ -261,13 +403,16 @@ class DegradationLadder:
         elif r is Rung.BRIDGE:
             if feedable:
                 gap = t - self.changes[-1].t if self.changes else 0.0
+                self.fresh_start = True
                 self._change(
                     t,
                     Rung.SUBSTITUTE if substitute else Rung.WALK,
                     f"data back after {gap:.3f} s (bridged)",
                 )
             elif t - self._bad_since >= cfg.bridge_time - 1e-9:
-                self._start(t, self.last_targets)
+                self._start(t, self._bridge_targets(t))
+                if cfg.stop_time <= 0:
+                    self._cycle = None
                 self._change(
                     t,
                     Rung.STOP if cfg.stop_time > 0 else Rung.SIT,
@@ -275,19 +420,20 @@ class DegradationLadder:
                 )
         elif r is Rung.STOP:
             if feedable:
-                self.stood_up = True  # the policy starts afresh on the planted feet
+                self.fresh_start = True
                 self._change(
                     t,
                     Rung.SUBSTITUTE if substitute else Rung.WALK,
                     f"data back after {t - self._phase_start:.3f} s of the stop",
                 )
-            elif t - self._phase_start >= cfg.stop_time + cfg.stop_hold - 1e-9:
+            elif t - self._phase_start >= cfg.stop_time - 1e-9:
                 self._start(t, self._targets(t))
+                self._cycle = None
                 self._change(
                     t,
                     Rung.SIT,
                     f"{problem or 'policy inputs unknown'} for "
-                    f"{cfg.bridge_time + cfg.stop_time + cfg.stop_hold:.2f} s",
+                    f"{cfg.bridge_time + cfg.stop_time:.2f} s",
                 )
         elif r is Rung.SIT:
             if t - self._phase_start >= cfg.sit_time - 1e-9:
@@ -302,14 +448,23 @@ class DegradationLadder:
                 self._start(t, self._targets(t))
                 self._change(t, Rung.SIT, problem or "policy inputs unknown")
             elif t - self._phase_start >= cfg.stand_time - 1e-9:
-                self.stood_up = True
+                self.fresh_start = True
                 self._change(t, Rung.SUBSTITUTE if substitute else Rung.WALK, "stood up")
         # SIT finishes before DAMP can climb: a sit-down is never cut short.
+        if self.fresh_start:  # the gait starts over: its cycle is looked for afresh
+            self._walked.clear()
         return self.rung
 
     def _start(self, t: float, start: np.ndarray) -> None:
         self._phase_start = t
         self._phase_from = np.asarray(start, dtype=np.float64).copy()
+
+    def _bridge_targets(self, t: float) -> np.ndarray:
+        """The bridge's targets at ``t``: the cycle's entry in phase, or the last ones."""
+        if self._cycle is None:
+            return self.last_targets.copy()
+        j = round((t - self._cycle_start) / self.dt)
+        return self._cycle[j % len(self._cycle)].copy()
 
     def _targets(self, t: float) -> np.ndarray:
         cfg = self.config
@@ -321,9 +476,11 @@ class DegradationLadder:
             return self._phase_from + s * (self.stand_pose - self._phase_from)
         if self.rung is Rung.STOP:
             s = _smoothstep((t - self._phase_start) / cfg.stop_time)
-            return self._phase_from + s * (self.stand_pose - self._phase_from)
+            return (1.0 - s) * self._bridge_targets(t) + s * self.sit_pose
         if self.rung is Rung.DAMP:
             return self.sit_pose.copy()
+        if self.rung is Rung.BRIDGE:
+            return self._bridge_targets(t)
         return self.last_targets.copy()
 
     def command(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

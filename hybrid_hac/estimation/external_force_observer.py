@@ -444,6 +444,7 @@ class ExternalForceObserver:
         self._fz_filtered = [0.0] * 4
         self._split_x[:] = 0.0
         self._last: ForceEstimate | None = None
+        self._last_timestamp: float | None = None
         if self._core is not None:
             self._core.reset()
 
@@ -542,18 +543,29 @@ class ExternalForceObserver:
             trunk COM, ``foot_forces_world`` (4, 3) [N], ``contacts`` (4,),
             ``base_velocity_world`` (3,) [m/s], ``residual`` (18,) Pinocchio's
             convention, ``source="observer"``. On a bad sample with ``strict=False``:
-            the previous values with ``healthy=False`` and ``problems``.
+            the previous values with ``healthy=False`` and ``problems``. A sample whose
+            ``timestamp`` does not advance past the last good one's (a stale stream
+            repeating itself) is a bad sample that counts as missed (:meth:`skip`).
 
         Raises:
             InputError: a bad sample with ``strict=True`` (the message names the field).
         """
         problems = self._problems(sample)
+        stamp = sample.timestamp if not problems else None
+        if stamp is not None and self._last_timestamp is not None:
+            if stamp <= self._last_timestamp:
+                # A stale stream repeats its last sample: integrating it again would
+                # read the repeated torques as force; it stands for a sample missed.
+                problems = [f"timestamp did not advance ({stamp!r} after "
+                            f"{self._last_timestamp!r} s)"]  # fmt: skip
         if problems:
             if self.strict:
                 raise InputError("bad proprioception sample: " + "; ".join(problems))
             logger.debug("skipping a bad sample: %s", problems)
             self._missed += 1
             return self._unhealthy(problems)
+        if stamp is not None:
+            self._last_timestamp = float(stamp)
         buf = self._buf
         h = self.dt * (self._missed + 1)
         if h > self.max_gap + 1e-12:

@@ -107,8 +107,10 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
     out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
     assert (out.mode, out.rung) == _LADDER[field]
     assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] == robot.kd
-    if out.rung is Rung.BRIDGE:  # the last walking targets, held
-        np.testing.assert_array_equal(out.joint_targets, outs[-1].joint_targets)
+    if out.rung is Rung.BRIDGE:  # the gait's last cycle from its start, or the last targets
+        cycle = ctrl.ladder.cycle
+        expected = outs[-1].joint_targets if cycle is None else cycle[0]
+        np.testing.assert_array_equal(out.joint_targets, expected)
     # Recovery after the fault clears, only after the recovery dwell (0.5 s = 25 steps).
     modes = [o.mode for o in _run(ctrl, stream[61:100])]
     first = modes.index(Mode.LEARNED)
@@ -119,18 +121,18 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
 
 
 def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(robot, stream):
-    """A stream whose timestamp stops: the last targets bridge it for 0.08 s (4 steps
-    at 50 Hz), the stop plants the feet for 0.6 s (30 steps), then the sit-down; the
+    """A stream whose timestamp stops: the bridge carries it for 0.6 s (30 steps at
+    50 Hz), the stop folds the legs for 1.0 s (50 steps), then the sit-down; the
     ladder's log names the cause."""
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
     frozen = stream[59]
-    outs = [ctrl.step(frozen, np.array([0.5, 0, 0])) for _ in range(40)]
+    outs = [ctrl.step(frozen, np.array([0.5, 0, 0])) for _ in range(85)]
     assert all(o.mode is Mode.SAFE for o in outs)
-    assert [o.rung for o in outs[:35]] == [Rung.BRIDGE] * 4 + [Rung.STOP] * 30 + [Rung.SIT]
+    assert [o.rung for o in outs[:81]] == [Rung.BRIDGE] * 30 + [Rung.STOP] * 50 + [Rung.SIT]
     causes = [c.cause for c in ctrl.ladder.changes]
-    assert "timestamp did not advance" in causes[0] and "for 0.08 s" in causes[1]
-    assert "for 0.68 s" in causes[2]
+    assert "timestamp did not advance" in causes[0] and "for 0.6 s" in causes[1]
+    assert "for 1.60 s" in causes[2]
 
 
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):

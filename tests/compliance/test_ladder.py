@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
-from hybrid_hac.compliance.ladder import DegradationLadder, LadderConfig, RateLimitedLog, Rung
+from hybrid_hac.compliance.ladder import (
+    DegradationLadder,
+    LadderConfig,
+    RateLimitedLog,
+    Rung,
+    gait_cycle,
+)
 from hybrid_hac.compliance.supervisor import Mode, Supervisor, SupervisorConfig
 from hybrid_hac.errors import ConfigError
 from hybrid_hac.robot import load_robot
@@ -38,97 +44,169 @@ def _drive(ladder, feed, t0=0.0, t1=10.0, joint_pos=None):
 
 
 def test_a_long_fault_bridges_stops_sits_damps_and_stands_up_on_time(robot):
-    """Bad data from 1.0 s to 2.5 s: BRIDGE 1.00-1.06 (0.08 s), STOP from 1.08 for 0.6 s
-    (0.25 s to the standing pose, 0.35 s held), SIT from 1.68 for 1 s, DAMP from 2.68;
-    data good since 2.50, so STAND at 3.00 (0.5 s dwell) for 1.2 s and WALK again at
-    4.20."""
+    """Bad data from 1.0 s to 3.0 s: BRIDGE 1.00-1.58 (0.6 s), STOP from 1.60 for 1.0 s,
+    SIT from 2.60 for 1 s, DAMP at 3.60; the data good since 3.0, so STAND one step
+    later (the 0.5 s dwell over) for 1.2 s and WALK again at 4.82."""
     ladder = DegradationLadder(robot)
     ladder.last_targets = robot.default_joint_pos + 0.1
-    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 2.5, False), t1=5.0)
+    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t1=5.0)
     assert rungs[0.98] is Rung.WALK
-    assert rungs[1.0] is Rung.BRIDGE and rungs[1.06] is Rung.BRIDGE
-    assert rungs[1.08] is Rung.STOP and rungs[1.66] is Rung.STOP
-    assert rungs[1.68] is Rung.SIT and rungs[2.66] is Rung.SIT
-    assert rungs[2.68] is Rung.DAMP and rungs[2.98] is Rung.DAMP
-    assert rungs[3.0] is Rung.STAND and rungs[4.18] is Rung.STAND
-    assert rungs[4.2] is Rung.WALK
+    assert rungs[1.0] is Rung.BRIDGE and rungs[1.58] is Rung.BRIDGE
+    assert rungs[1.6] is Rung.STOP and rungs[2.58] is Rung.STOP
+    assert rungs[2.6] is Rung.SIT and rungs[3.58] is Rung.SIT
+    assert rungs[3.6] is Rung.DAMP
+    assert rungs[3.62] is Rung.STAND and rungs[4.8] is Rung.STAND
+    assert rungs[4.82] is Rung.WALK
     assert [c.to_rung for c in ladder.changes] == [
         Rung.BRIDGE, Rung.STOP, Rung.SIT, Rung.DAMP, Rung.STAND, Rung.WALK
     ]  # fmt: skip
 
 
-def test_the_stop_plants_the_feet_in_the_standing_pose_then_sits_from_it(robot):
-    """STOP: from the last walking targets (t = 1.08) to the standing pose in
-    stop_time = 0.25 s on a smoothstep (halfway at 1.205), held to 1.68, at the walking
-    gains; the sit-down then starts at the standing pose."""
+def _trot(k: np.ndarray, period: int = 25) -> np.ndarray:
+    """(len(k), 12) a trot-like target sequence of integer ``period`` [steps]: each
+    joint a sinusoid about the standing pose, the diagonal pairs in antiphase."""
+    phase = np.array([0, 0, 0, np.pi, np.pi, np.pi, np.pi, np.pi, np.pi, 0, 0, 0])
+    amp = np.tile([0.05, 0.3, 0.4], 4)
+    stand = load_robot("go1").default_joint_pos
+    return stand + amp * np.sin(2 * np.pi * np.asarray(k)[:, None] / period + phase)
+
+
+def test_gait_cycle_finds_the_period_and_continues_it_in_phase():
+    """50 steps of a 25-step trot: the cycle is the last 25 targets, and entry j is the
+    target of step 50 + j (the sequence is exactly periodic); constant targets, an
+    amplitude below the bound, noise and too short a window give no cycle."""
+    q = _trot(np.arange(50))
+    cyc = gait_cycle(q, 10, 40, min_correlation=0.5, min_amplitude=0.03)
+    assert cyc is not None and cyc.shape == (25, 12)
+    np.testing.assert_allclose(cyc, _trot(np.arange(50, 75)), atol=1e-12)
+    # a 20-step gait among lags 10-40: its period (or a multiple) replays it in phase
+    q20 = _trot(np.arange(50), period=20)
+    cyc20 = gait_cycle(q20, 10, 40)
+    assert len(cyc20) % 20 == 0
+    np.testing.assert_allclose(cyc20[:20], _trot(np.arange(50, 70), period=20), atol=1e-12)
+    assert gait_cycle(np.tile(q[0], (50, 1)), 10, 40) is None
+    small = q[0] + 0.01 * (q - q[0])  # 1 % of the trot: a robot standing still
+    assert gait_cycle(small, 10, 40, min_amplitude=0.03) is None
+    noise = np.random.default_rng(0).normal(0.0, 0.2, (50, 12))
+    assert gait_cycle(noise, 10, 40, min_correlation=0.5) is None
+    assert gait_cycle(q[:40], 10, 40) is None
+
+
+def test_the_bridge_replays_the_last_gait_cycle_then_the_stop_folds_it_into_sitting(robot):
+    """A robot that walked a 25-step trot for 1 s: from the fault at t = 1.0 (step 50)
+    the bridge gives the trot's own targets of steps 50..79 (in phase) at the walking
+    gains; the STOP from 1.60 blends the continued trot into the sitting pose on a
+    smoothstep over 1.0 s (halfway at 2.10); SIT starts at the sitting pose."""
+    ladder = DegradationLadder(robot)
+    for q in _trot(np.arange(50)):
+        ladder.walked(q)
+    expected = _trot(np.arange(50, 130))
+    for k in range(50, 80):
+        t = round(k * DT, 6)
+        assert ladder.step(t, False, False, "test fault") is Rung.BRIDGE
+        q, kp, kd = ladder.command(t)
+        np.testing.assert_allclose(q, expected[k - 50], atol=1e-12)
+        assert (kp == robot.kp).all() and (kd == robot.kd).all()
+    assert "the gait cycle replayed" in ladder.changes[0].cause
+    assert ladder.cycle.shape == (25, 12)
+    assert ladder.step(1.6, False, False, "test fault") is Rung.STOP
+    np.testing.assert_allclose(ladder.command(1.6)[0], expected[80 - 50], atol=1e-12)
+    half = 0.5 * (expected[105 - 50] + ladder.sit_pose)
+    np.testing.assert_allclose(ladder.command(2.1)[0], half, atol=1e-12)
+    _drive(ladder, lambda t: (False, False), t0=1.62, t1=2.62)
+    assert ladder.rung is Rung.SIT
+    np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose, atol=1e-12)
+
+
+def test_the_stop_folds_held_targets_into_the_sitting_pose_then_sits(robot):
+    """No gait to replay (targets held): STOP from the last walking targets (t = 1.60)
+    to the sitting pose in stop_time = 1.0 s on a smoothstep (halfway at 2.10), at the
+    walking gains; the sit-down then starts at the sitting pose."""
     ladder = DegradationLadder(robot)
     start = robot.default_joint_pos + 0.2
     ladder.last_targets = start.copy()
-    _drive(ladder, lambda t: (t < 1.0, False), t1=1.1)
-    assert ladder.rung is Rung.STOP
-    q, kp, kd = ladder.command(1.08)
+    _drive(ladder, lambda t: (t < 1.0, False), t1=1.62)
+    assert ladder.rung is Rung.STOP and ladder.cycle is None
+    assert "targets held" in ladder.changes[0].cause
+    q, kp, kd = ladder.command(1.6)
     np.testing.assert_allclose(q, start)
     assert (kp == robot.kp).all() and (kd == robot.kd).all()
-    half = ladder.command(1.08 + 0.125)[0]
-    np.testing.assert_allclose(half, 0.5 * (start + ladder.stand_pose))
-    np.testing.assert_allclose(ladder.command(1.08 + 0.25)[0], ladder.stand_pose)
-    np.testing.assert_allclose(ladder.command(1.08 + 0.5)[0], ladder.stand_pose)
-    _drive(ladder, lambda t: (False, False), t0=1.1, t1=1.7)
+    np.testing.assert_allclose(ladder.command(2.1)[0], 0.5 * (start + ladder.sit_pose))
+    np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose)
+    _drive(ladder, lambda t: (False, False), t0=1.62, t1=2.62)
     assert ladder.rung is Rung.SIT
-    np.testing.assert_allclose(ladder.command(1.68)[0], ladder.stand_pose)
+    np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose)
 
 
 def test_a_fault_shorter_than_the_stop_walks_on_afresh(robot):
-    """0.3 s of bad data: BRIDGE 1.00-1.06, STOP 1.08-1.28, WALK at 1.30 with a fresh
-    policy start (``stood_up``); never SIT."""
+    """0.8 s of bad data: BRIDGE 1.00-1.58, STOP 1.60-1.78, WALK at 1.80 with a fresh
+    policy start (``fresh_start``); never SIT."""
     ladder = DegradationLadder(robot)
     starts = []
     for k in range(100):
         t = round(k * DT, 6)
-        ladder.step(t, not 1.0 <= t < 1.3, False, "test fault")
-        starts.append(ladder.stood_up)
+        ladder.step(t, not 1.0 <= t < 1.8, False, "test fault")
+        starts.append(ladder.fresh_start)
     rungs = [c.to_rung for c in ladder.changes]
     assert rungs == [Rung.BRIDGE, Rung.STOP, Rung.WALK]
-    assert ladder.changes[-1].t == pytest.approx(1.3)
-    assert [round(k * DT, 2) for k, s in enumerate(starts) if s] == [1.3]
+    assert ladder.changes[-1].t == pytest.approx(1.8)
+    assert [round(k * DT, 2) for k, s in enumerate(starts) if s] == [1.8]
     assert "of the stop" in ladder.changes[-1].cause
 
 
 def test_the_sit_down_moves_the_targets_smoothly_to_the_sitting_pose(robot):
-    """SIT: from the last walking targets (t = 0) to the sitting pose (t = sit_time)
-    on a smoothstep (halfway at half time), at sit_kp / sit_kd; DAMP: no stiffness."""
+    """SIT: from the last walking targets (t = 1.60) to the sitting pose (t = 1.60 +
+    sit_time) on a smoothstep (halfway at half time), at sit_kp / sit_kd; DAMP: no
+    stiffness."""
     cfg = LadderConfig(stop_time=0.0)  # no stop: the sit-down from the walking targets
     ladder = DegradationLadder(robot, cfg)
     start = robot.default_joint_pos + 0.1
     ladder.last_targets = start.copy()
-    _drive(ladder, lambda t: (t < 1.0, False), t1=1.1)  # BRIDGE 1.00, SIT at 1.08
+    _drive(ladder, lambda t: (t < 1.0, False), t1=1.62)  # BRIDGE 1.00, SIT at 1.60
     assert ladder.rung is Rung.SIT
-    q, kp, kd = ladder.command(1.08)
+    q, kp, kd = ladder.command(1.6)
     np.testing.assert_allclose(q, start)
-    np.testing.assert_allclose(ladder.command(1.08 + 0.5)[0], 0.5 * (start + ladder.sit_pose))
-    np.testing.assert_allclose(ladder.command(1.08 + 1.0)[0], ladder.sit_pose)
+    np.testing.assert_allclose(ladder.command(1.6 + 0.5)[0], 0.5 * (start + ladder.sit_pose))
+    np.testing.assert_allclose(ladder.command(1.6 + 1.0)[0], ladder.sit_pose)
     assert (kp == cfg.sit_kp).all() and (kd == cfg.sit_kd).all()
     # the sitting pose: hips as standing, thighs forward, calves folded short of the stop
     lower = robot.pin_model.lowerPositionLimit[robot.pin_joint_q_index]
     np.testing.assert_allclose(ladder.sit_pose[0::3], robot.default_joint_pos[0::3])
     np.testing.assert_allclose(ladder.sit_pose[1::3], robot.default_joint_pos[1::3] + 0.35)
     np.testing.assert_allclose(ladder.sit_pose[2::3], lower[2::3] + 0.2)
-    _drive(ladder, lambda t: (False, False), t0=1.1, t1=2.2)
+    _drive(ladder, lambda t: (False, False), t0=1.62, t1=2.7)
     assert ladder.rung is Rung.DAMP
-    _, kp, kd = ladder.command(2.2)
+    _, kp, kd = ladder.command(2.7)
     assert (kp == 0.0).all() and (kd == cfg.damp_kd).all()
 
 
-def test_a_short_fault_is_bridged_on_the_last_targets(robot):
-    """60 ms of bad data: BRIDGE on the last walking targets at the walking gains, then
-    WALK; never SIT."""
+def test_a_short_fault_is_bridged_and_the_policy_starts_afresh(robot):
+    """60 ms of bad data on a robot that was not stepping: BRIDGE on the last walking
+    targets at the walking gains, then WALK with a fresh policy start; never SIT."""
     ladder = DegradationLadder(robot)
     last = robot.default_joint_pos - 0.05
-    ladder.last_targets = last.copy()
+    ladder.walked(last)
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 1.06, False), t1=2.0)
     assert {r for r in rungs.values()} == {Rung.WALK, Rung.BRIDGE}
     assert rungs[1.04] is Rung.BRIDGE and rungs[1.06] is Rung.WALK
+    np.testing.assert_array_equal(ladder.command(1.04)[0], last)
     assert "bridged" in ladder.changes[-1].cause
+
+
+def test_the_gait_is_looked_for_afresh_after_a_fault(robot):
+    """After a return to WALK the targets of before the fault are dropped: a second
+    fault 0.5 s later (too few new targets for a cycle) holds instead of replaying."""
+    ladder = DegradationLadder(robot)
+    for q in _trot(np.arange(50)):
+        ladder.walked(q)
+    ladder.step(1.0, False, False, "first")
+    assert ladder.cycle is not None
+    ladder.step(1.02, True)
+    assert ladder.fresh_start
+    for q in _trot(np.arange(51, 76)):
+        ladder.walked(q)
+    ladder.step(1.5, False, False, "second")
+    assert ladder.rung is Rung.BRIDGE and ladder.cycle is None
 
 
 def test_substitute_rates_while_the_gyro_is_bad(robot):
@@ -140,21 +218,21 @@ def test_substitute_rates_while_the_gyro_is_bad(robot):
 
 def test_a_relapse_while_standing_up_sits_down_from_where_the_targets_are(robot):
     ladder = DegradationLadder(robot)
-    # bad 1.0-2.0, good 2.0-3.4 (STAND at 2.70 after DAMP at 2.68), bad again at 3.4
-    _drive(ladder, lambda t: (not (1.0 <= t < 2.0 or t >= 3.4), False), t1=3.4)
+    # bad 1.0-3.0, good 3.0-4.4 (STAND at 3.62 after DAMP at 3.60), bad again at 4.4
+    _drive(ladder, lambda t: (not (1.0 <= t < 3.0 or t >= 4.4), False), t1=4.4)
     assert ladder.rung is Rung.STAND
-    before = ladder.command(3.38)[0]
-    ladder.step(3.4, False, False, "again")
+    before = ladder.command(4.38)[0]
+    ladder.step(4.4, False, False, "again")
     assert ladder.rung is Rung.SIT
-    after = ladder.command(3.4)[0]
+    after = ladder.command(4.4)[0]
     assert np.abs(after - before).max() < 0.05  # continuous targets, no jump
 
 
 def test_data_good_during_the_sit_down_do_not_cut_it_short(robot):
     ladder = DegradationLadder(robot)
-    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 1.8, False), t1=3.5)
-    assert rungs[1.68] is Rung.SIT and rungs[2.66] is Rung.SIT and rungs[2.68] is Rung.DAMP
-    assert rungs[2.7] is Rung.STAND  # good since 1.8 s: the dwell held at once
+    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 2.8, False), t1=4.0)
+    assert rungs[2.6] is Rung.SIT and rungs[3.58] is Rung.SIT and rungs[3.6] is Rung.DAMP
+    assert rungs[3.62] is Rung.STAND  # good since 2.8 s: the dwell held at once
 
 
 def test_ladder_settings_are_checked_naming_the_field():
@@ -164,8 +242,16 @@ def test_ladder_settings_are_checked_naming_the_field():
         LadderConfig(bridge_time=-1.0)
     with pytest.raises(ConfigError, match=r"LadderConfig\.max_changes"):
         LadderConfig(max_changes=0)
-    with pytest.raises(ConfigError, match=r"LadderConfig\.stop_hold"):
-        LadderConfig(stop_hold=-0.1)
+    with pytest.raises(ConfigError, match=r"LadderConfig\.stop_time"):
+        LadderConfig(stop_time=-0.1)
+    with pytest.raises(ConfigError, match=r"LadderConfig\.gait_period"):
+        LadderConfig(gait_period=(0.5, 0.2))
+    with pytest.raises(ConfigError, match=r"LadderConfig\.gait_period"):
+        LadderConfig(gait_period=(0.2, 2.0))  # longer than the window
+    with pytest.raises(ConfigError, match=r"LadderConfig\.gait_correlation"):
+        LadderConfig(gait_correlation=1.5)
+    with pytest.raises(ConfigError, match=r"DegradationLadder\.dt"):
+        DegradationLadder(load_robot("go1"), dt=0.0)
 
 
 def test_logs_are_rate_limited_with_counts(caplog):
@@ -190,23 +276,26 @@ def test_the_supervisors_mode_log_is_bounded():
 # ------------------------------------------------------------------ simulated Go1
 
 
-def _controller():
-    cfg = ControllerConfig(observer_substeps=4, inference="eager")
+def _controller(**changes):
+    cfg = ControllerConfig(observer_substeps=4, inference="eager", **changes)
     return HybridController.from_pretrained("go1_low", "go1_high_b10", cfg, compliance="hybrid")
 
 
-def _simulate(fault, t0, t1, seconds, vx=0.5):
-    """The shipped hybrid driving a Go1 at ``vx``; from t0 to t1 the samples get
+def _simulate(fault, t0, t1, seconds, vx=0.5, push=None, ctrl=None):
+    """The shipped hybrid (or ``ctrl``) driving a Go1 at ``vx``, under a constant
+    world-frame ``push`` (3,) [N] on the trunk when given; from t0 to t1 the samples get
     ``fault``: a field name (set to NaN) or ``"frozen"`` (the last good period again).
     Returns outputs, trunk heights [m], the trunk's vertical speed at the first trunk
     contact with the ground [m/s] (None without one), the driver."""
-    ctrl = _controller()
+    ctrl = ctrl or _controller()
     drv = MujocoDriver(load_robot("go1"), substeps=4)
     trunk_geoms = set(np.flatnonzero(drv.model.geom_bodyid == drv.trunk))
     outs, z, touch = [], [], None
     frozen = None
     for k in range(round(seconds / ctrl.dt)):
         t = k * ctrl.dt
+        if push is not None:
+            drv.data.xfrc_applied[drv.trunk, 0:3] = push
         if t0 <= t < t1 and fault == "frozen" and frozen is not None:
             inter, s = frozen
             for _ in range(drv.substeps):
@@ -257,23 +346,49 @@ def test_a_60_ms_joint_dropout_is_bridged_and_walking_resumes():
 
 
 def test_a_frozen_stream_ends_in_a_controlled_sit_down_and_a_stand_up():
-    """The stream frozen for 3 s while walking at 0.5 m/s: bridge, stop, sit-down (the trunk
-    touches the ground at <= 0.5 m/s, or not at all), damping mode; when the stream
-    returns, the stand-up after 0.5 s and walking again."""
+    """The stream frozen for 3 s while walking at 0.5 m/s: the gait replayed for 0.6 s,
+    the stop's fold for 1.0 s, the sit-down (the trunk touches the ground at <= 0.5 m/s,
+    or not at all), damping mode; when the stream returns, the stand-up after 0.5 s
+    and walking again."""
     outs, z, touch, _ = _simulate("frozen", 2.0, 5.0, 9.0)
     changes = [(round(o.t, 2), o.rung) for a, o in itertools.pairwise(outs) if o.rung != a.rung]
     assert [r for _, r in changes] == [
         Rung.BRIDGE, Rung.STOP, Rung.SIT, Rung.DAMP, Rung.STAND, Rung.WALK
     ]  # fmt: skip
     t = dict((r, tt) for tt, r in changes)
-    assert t[Rung.STOP] - t[Rung.BRIDGE] == pytest.approx(0.08, abs=0.021)
-    assert t[Rung.SIT] - t[Rung.STOP] == pytest.approx(0.6, abs=0.021)
+    assert t[Rung.STOP] - t[Rung.BRIDGE] == pytest.approx(0.6, abs=0.021)
+    assert t[Rung.SIT] - t[Rung.STOP] == pytest.approx(1.0, abs=0.021)
     assert t[Rung.DAMP] - t[Rung.SIT] == pytest.approx(1.0, abs=0.021)
     assert t[Rung.STAND] == pytest.approx(5.5, abs=0.021)  # 0.5 s after the stream is back
     assert t[Rung.WALK] - t[Rung.STAND] == pytest.approx(1.2, abs=0.021)
     assert touch is None or touch <= 0.5
-    assert z[round(4.5 / 0.02)] < 0.12  # sat
+    assert z[round(4.9 / 0.02)] < 0.12  # sat
     assert z[-1] > 0.25  # standing and walking again
+
+
+def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
+    """Walking at 0.5 m/s under a constant 25 N push from the side (the law moving it
+    sideways), the stream frozen for 0.6 s: the bridge replays the gait (a 2 s walk
+    gives it its cycle), the policy restarts on the returning data, and compliance
+    comes back without a step in the command (the residual handed over): the trunk
+    stays up, and the robot keeps yielding to the push. (The ladder of commit 8ea6859,
+    0.08 s of held targets then a stop in the standing pose, no transfer, the observer
+    fed the repeated samples, let this robot fall.)"""
+    ctrl = _controller()
+    push = np.array([0.0, 25.0, 0.0])
+    outs, z, _, drv = _simulate("frozen", 2.0, 2.6, 5.0, push=push, ctrl=ctrl)
+    assert _rungs_between(outs, 2.02, 2.6) == {Rung.BRIDGE}  # 2.0: the last fresh period
+    assert _rungs_between(outs, 2.6, 5.0) == {Rung.WALK}
+    assert "the gait cycle replayed" in ctrl.ladder.changes[0].cause
+    assert z.min() > 0.2
+    after = [o for o in outs if o.t >= 2.6]
+    changes = [(a, b) for a, b in itertools.pairwise(after) if a.mode != b.mode]
+    assert {b.mode for _, b in changes} >= {Mode.NO_COMPLIANCE, Mode.ANALYTIC}
+    for a, b in changes:  # no step in the command at a mode change
+        assert np.abs(b.final_command - a.final_command).max() < 0.05
+    # the observer skipped the repeated samples: it reads the push right after the return
+    assert after[0].observer.force_world[1] == pytest.approx(25.0, abs=5.0)
+    assert drv.data.qpos[drv.qpos_free + 1] > 1.0  # moved along the push
 
 
 def test_rates_from_the_orientation_track_the_gyro(robot):
