@@ -94,7 +94,10 @@ def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> 
     sitdowns: list[float] = []
     in_sit, touched = False, False
     modes, rungs = Counter(), Counter()
-    lat: list[float] = []
+    # The latency of the current 60 s window only, preallocated: a list of every step's
+    # time would itself grow the resident memory by ~1 MB per robot-hour.
+    window = round(60.0 / dt)
+    lat = np.zeros(window)
     lat_windows, rss = [], []
     last_fault_end = -math.inf
     seg_i = 0
@@ -145,7 +148,7 @@ def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> 
                     inter = [dataclasses.replace(x, **nan) for x in inter]
         t0 = time.perf_counter()
         out = ctrl.step(s, command, inter)
-        lat.append(time.perf_counter() - t0)
+        lat[k % window] = time.perf_counter() - t0
         drv.apply(out)
         modes[out.mode.value] += 1
         rungs[out.rung.value] += 1
@@ -165,8 +168,8 @@ def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> 
             drv.reset()
             ctrl.reset()
             frozen = None
-        if (k + 1) % round(60.0 / dt) == 0:
-            w = np.array(lat[-round(60.0 / dt) :]) * 1e3
+        if (k + 1) % window == 0:
+            w = lat * 1e3
             lat_windows.append((float(np.median(w)), float(np.percentile(w, 99))))
         if (k + 1) % round(10.0 / dt) == 0:
             rss.append((t, _rss_mb()))
