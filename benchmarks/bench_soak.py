@@ -95,7 +95,7 @@ def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> 
     in_sit, touched = False, False
     modes, rungs = Counter(), Counter()
     # The latency of the current 60 s window only, preallocated: a list of every step's
-    # time would itself grow the resident memory by ~1 MB per robot-hour.
+    # time would itself grow the resident memory by ~6 MB per robot-hour.
     window = round(60.0 / dt)
     lat = np.zeros(window)
     lat_windows, rss = [], []

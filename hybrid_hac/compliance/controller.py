@@ -13,8 +13,9 @@ One step, in order:
    non-unit quaternion or a frozen stream are faults and are handled (never raise):
    the :class:`~hybrid_hac.compliance.ladder.DegradationLadder` chooses by what is
    still known whether the low-level policy walks (on substituted body rates when the
-   gyro alone is bad), bridges a short fault on its last targets, or sits the robot
-   down and stands it up again (its module docstring lists the rungs);
+   gyro alone is bad), bridges a fault by replaying the last gait cycle, or folds the
+   legs, sits the robot down and stands it up again (its module docstring lists the
+   rungs);
 2. the model-based observer (momentum observer + contact QP + velocity KF) updates;
 3. the learned estimate comes from the low-level encoder's latent of the previous
    step ``l_{t-1}`` (the high level's input, paper eq. o'_t);
@@ -23,8 +24,10 @@ One step, in order:
    ``LEARNED`` (use a'_t), ``ANALYTIC`` (the admittance law on the observer's
    force), ``NO_COMPLIANCE`` (a' = 0) or ``SAFE`` (the policies are not fed: the
    ladder's rung drives the joints);
-6. ``c*_t = c_t + a'_t`` enters the low-level observation o_t; the low-level policy
-   gives a_t and the joint targets ``q* = q_default + action_scale * a_t``.
+6. ``c*_t = c_t + a'_t`` enters the low-level observation o_t (``a'_t`` handed over
+   smoothly across mode changes: :class:`~hybrid_hac.compliance.transfer.ResidualTransfer`);
+   the low-level policy gives a_t and the joint targets
+   ``q* = q_default + action_scale * a_t``.
 """
 
 from __future__ import annotations
@@ -207,8 +210,9 @@ class ControlOutput:
         kp, kd: (12,) PD gains to apply with them.
         action: (12,) low-level policy action a_t (zeros in SAFE).
         command: (3,) the user's command c_t.
-        residual: (3,) a'_t applied (with ``apply_residual=False``: computed, not
-            applied, and not cut by ``command_limits``).
+        residual: (3,) a'_t applied, the transfer's offset included (zeros while the
+            policies are not fed; with ``apply_residual=False``: computed, not applied,
+            and not cut by ``command_limits``).
         final_command: (3,) c*_t = c_t + a'_t.
         learned: the learned estimate (from l_{t-1}), or None.
         observer: the model-based estimate.
@@ -556,12 +560,16 @@ class HybridController:
             src = learned_est if decision.force_source == "learned" else observer_est
             if src is not None and np.isfinite(src.force_body).all():
                 residual = np.asarray(self.law.correction(src.force_body), dtype=np.float64)
-        if cfg.apply_residual:  # continuous across mode changes (bumpless transfer)
-            residual = self.transfer.step(mode, residual, sample_ok, self.dt)
+        if rung in (Rung.SIT, Rung.DAMP, Rung.STAND):
+            self.transfer.reset()  # sat down: compliance starts over from nothing
+        elif cfg.apply_residual:  # continuous across mode changes (bumpless transfer)
+            handed = self.transfer.step(mode, residual, sample_ok, self.dt)
+            if sample_ok:  # a mode change while the ladder drives waits for the walk
+                residual = handed
         residual, final_command = residual_command(
             command, residual, self.command_limits, cfg.apply_residual
         )
-        if sample_ok:
+        if sample_ok and cfg.apply_residual:
             self.transfer.applied(residual)
 
         nj = self.robot.num_joints

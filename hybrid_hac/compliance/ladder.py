@@ -150,6 +150,17 @@ class LadderConfig:
     log_interval: float = 1.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.replay_gait, bool):
+            raise ConfigError(
+                f"LadderConfig.replay_gait: expected true or false, got {self.replay_gait!r}"
+            )
+        for name in ("gait_correlation", "gait_amplitude"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ConfigError(f"LadderConfig.{name}: expected a number, got {v!r}")
+        lo_hi = self.gait_period
+        if isinstance(lo_hi, list):
+            object.__setattr__(self, "gait_period", tuple(lo_hi))
         for name in ("bridge_time", "stop_time", "recovery_dwell", "log_interval"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 <= v < math.inf):
@@ -160,13 +171,14 @@ class LadderConfig:
                 raise ConfigError(f"LadderConfig.{name}: expected a value > 0, got {v!r}")
         lo_hi = self.gait_period
         if not (
-            isinstance(lo_hi, tuple | list)
+            isinstance(lo_hi, tuple)
             and len(lo_hi) == 2
-            and 0 < lo_hi[0] < lo_hi[1] <= self.gait_window
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in lo_hi)
+            and 0 < lo_hi[0] < lo_hi[1] < self.gait_window
         ):
             raise ConfigError(
                 "LadderConfig.gait_period: expected (shortest, longest) [s] with "
-                f"0 < shortest < longest <= gait_window ({self.gait_window}), got {lo_hi!r}"
+                f"0 < shortest < longest < gait_window ({self.gait_window}), got {lo_hi!r}"
             )
         if not 0 < self.gait_correlation <= 1:
             raise ConfigError(
@@ -276,9 +288,12 @@ class DegradationLadder:
     Args:
         robot: its standing pose, gains and joint limits.
         config: the :class:`LadderConfig`.
+        dt: the control period [s] (one :meth:`walked` target and one :meth:`step`
+            per period; the replayed cycle advances one entry per period).
 
-    Per control step the controller calls :meth:`step` with what the sample allows,
-    then, on a rung where the policy does not run, :meth:`command` for the joints.
+    Per control step the controller calls :meth:`step` with what the sample allows;
+    then, on a rung where the policy runs, :meth:`walked` with the policy's targets,
+    and on one where it does not, :meth:`command` for the joints.
     """
 
     def __init__(
@@ -453,6 +468,7 @@ class DegradationLadder:
         # SIT finishes before DAMP can climb: a sit-down is never cut short.
         if self.fresh_start:  # the gait starts over: its cycle is looked for afresh
             self._walked.clear()
+            self._cycle = None
         return self.rung
 
     def _start(self, t: float, start: np.ndarray) -> None:

@@ -48,7 +48,7 @@ Rules (``cfg`` is :class:`SupervisorConfig`):
    the mode from chattering.
 
 8. ``compliance_problem`` (the controller's: a partial sample on which the policy
-   still walks, a robot that just stood up) forbids ``ANALYTIC`` and ``LEARNED``.
+   still walks, a policy started afresh after a fault) forbids ``ANALYTIC`` and ``LEARNED``.
 
 Every mode change is appended to :attr:`Supervisor.transitions` (the latest
 ``cfg.max_transitions``) with its time and cause, and logged at most once per

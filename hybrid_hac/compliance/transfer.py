@@ -19,7 +19,9 @@ residual and decays linearly to zero over ``transfer_time`` of WALKING time:
 with ``tau`` the time the policy walked since the change (a change while the ladder
 drives the joints, at a fault, waits for the policy to walk again; ``r_applied`` is
 the residual of the last walking step). A change during a transfer starts a new one
-from the residual applied at that moment, so the residual never jumps. The transfer
+from the residual applied at that moment, so the residual never jumps. After a
+sit-down the controller resets the transfer: the robot stands up with no residual
+(the push it answered before the fault is long gone). The transfer
 does not slow the response within a mode: a push that grows under ``ANALYTIC`` moves
 the command as fast as the law does.
 """
@@ -62,8 +64,9 @@ class ResidualTransfer:
     @property
     def offset(self) -> np.ndarray:
         """(3,) the part of the residual still being handed over [m/s, m/s, rad/s]."""
-        frac = self._left / self.transfer_time if self.transfer_time > 0 else 0.0
-        return self._offset * frac
+        if self._left <= 0.0:
+            return np.zeros(3)
+        return self._offset * (self._left / self.transfer_time)
 
     def step(self, mode, residual: np.ndarray, walking: bool, dt: float) -> np.ndarray:
         """The residual to apply this control step.
@@ -80,8 +83,10 @@ class ResidualTransfer:
         """
         r = np.asarray(residual, dtype=np.float64)
         if self._mode is not None and mode != self._mode and self.transfer_time > 0:
-            self._offset = self._applied - r
-            self._left = self.transfer_time
+            offset = self._applied - r
+            if np.isfinite(offset).all():
+                self._offset = offset
+                self._left = self.transfer_time
         self._mode = mode
         out = r + self.offset
         if walking and self._left > 0:
@@ -89,5 +94,8 @@ class ResidualTransfer:
         return out
 
     def applied(self, residual: np.ndarray) -> None:
-        """Record the residual applied in a walking step (3,) (after the limits)."""
-        self._applied = np.asarray(residual, dtype=np.float64).copy()
+        """Record the residual applied in a walking step (3,) (after the limits); a
+        non-finite one is not kept (the next change hands over from the last finite)."""
+        r = np.asarray(residual, dtype=np.float64)
+        if np.isfinite(r).all():
+            self._applied = r.copy()

@@ -545,7 +545,9 @@ class ExternalForceObserver:
             convention, ``source="observer"``. On a bad sample with ``strict=False``:
             the previous values with ``healthy=False`` and ``problems``. A sample whose
             ``timestamp`` does not advance past the last good one's (a stale stream
-            repeating itself) is a bad sample that counts as missed (:meth:`skip`).
+            re-sending its last samples) is a bad sample that counts as missed
+            (:meth:`skip`); one more than ``max_gap`` before it (a clock that started
+            over) restarts the observer.
 
         Raises:
             InputError: a bad sample with ``strict=True`` (the message names the field).
@@ -553,11 +555,17 @@ class ExternalForceObserver:
         problems = self._problems(sample)
         stamp = sample.timestamp if not problems else None
         if stamp is not None and self._last_timestamp is not None:
-            if stamp <= self._last_timestamp:
-                # A stale stream repeats its last sample: integrating it again would
-                # read the repeated torques as force; it stands for a sample missed.
-                problems = [f"timestamp did not advance ({stamp!r} after "
+            if self._last_timestamp - self.max_gap <= stamp <= self._last_timestamp:
+                # A stale stream re-sends its last samples: integrating them again would
+                # read the repeated torques as force; each stands for a sample missed.
+                problems = [f"timestamp did not advance ({stamp!r} s after "
                             f"{self._last_timestamp!r} s)"]  # fmt: skip
+            elif stamp < self._last_timestamp:  # a clock that started over
+                logger.warning(
+                    "observer restarted: timestamp %r s after %r s", stamp, self._last_timestamp
+                )
+                self._restart()
+                self._missed = 0
         if problems:
             if self.strict:
                 raise InputError("bad proprioception sample: " + "; ".join(problems))

@@ -449,7 +449,7 @@ class HacHybridController:
             gyro=qvel[3:6].copy(),
             accel=R.T @ np.array([0.0, 0.0, 9.81]),
             quat_wxyz=quat,
-            timestamp=0.0,
+            timestamp=None,  # repeated as its own intermediates: no time of its own
         )
 
     def act(self, obs: dict, env) -> tuple[np.ndarray, dict[str, np.ndarray]]:

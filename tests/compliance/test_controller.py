@@ -82,9 +82,9 @@ def test_nominal_stream_reaches_learned_and_outputs_targets(robot, stream):
 
 
 # What each bad field leaves: the policy's inputs (joints, orientation) -> the bridge
-# on the last targets, the policies not fed (SAFE); the gyro -> walking on rates from
-# the orientation; the accelerometer or the torques (the observer's alone) -> walking;
-# either way without compliance.
+# (the last gait cycle replayed, or the last targets), the policies not fed (SAFE); the
+# gyro -> walking on rates from the orientation; the accelerometer or the torques (the
+# observer's alone) -> walking; either way without compliance.
 _LADDER = {
     "joint_pos": (Mode.SAFE, Rung.BRIDGE),
     "joint_vel": (Mode.SAFE, Rung.BRIDGE),
@@ -107,9 +107,9 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
     out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
     assert (out.mode, out.rung) == _LADDER[field]
     assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] == robot.kd
-    if out.rung is Rung.BRIDGE:  # the gait's last cycle from its start, or the last targets
+    if out.rung is Rung.BRIDGE:  # the gait one cycle ago (in phase), or the last targets
         cycle = ctrl.ladder.cycle
-        expected = outs[-1].joint_targets if cycle is None else cycle[0]
+        expected = outs[-1 if cycle is None else -len(cycle)].joint_targets
         np.testing.assert_array_equal(out.joint_targets, expected)
     # Recovery after the fault clears, only after the recovery dwell (0.5 s = 25 steps).
     modes = [o.mode for o in _run(ctrl, stream[61:100])]
@@ -130,6 +130,9 @@ def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(ro
     outs = [ctrl.step(frozen, np.array([0.5, 0, 0])) for _ in range(85)]
     assert all(o.mode is Mode.SAFE for o in outs)
     assert [o.rung for o in outs[:81]] == [Rung.BRIDGE] * 30 + [Rung.STOP] * 50 + [Rung.SIT]
+    # while the ladder drives, no residual is applied; sitting down clears the transfer
+    assert all(not o.residual.any() for o in outs)
+    assert not ctrl.transfer.offset.any() and ctrl.transfer._mode is None
     causes = [c.cause for c in ctrl.ladder.changes]
     assert "timestamp did not advance" in causes[0] and "for 0.6 s" in causes[1]
     assert "for 1.60 s" in causes[2]

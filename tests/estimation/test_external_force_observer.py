@@ -226,6 +226,43 @@ def test_non_strict_recovers_after_bad_samples(robot):
     }
 
 
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_repeated_timestamp_is_a_missed_sample_and_an_earlier_one_restarts(robot, engine):
+    """A frozen stream repeats its last sample: each repeat is unhealthy ("did not
+    advance") and counts as missed, so the next new sample gives exactly what an
+    observer told of the same gap with ``skip`` gives (the repeated torques are not
+    integrated); a timestamp more than ``max_gap`` before the last good one (a clock
+    started over) restarts the observer (unhealthy while it settles)."""
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    d.xfrc_applied[robot.mujoco_layout.trunk_body, :3] = [10.0, 0.0, 0.0]
+    samples = [step_and_sample(robot, m, d, timestamp=k * 0.005) for k in range(300)]
+    fed = ExternalForceObserver(robot, dt=0.005, engine=engine, strict=False)
+    told = ExternalForceObserver(robot, dt=0.005, engine=engine, strict=False)
+    for s in samples[:200]:
+        fed.update(s)
+        told.update(s)
+    for k in range(8):  # the last period (samples 196-199) re-sent twice
+        e = fed.update(samples[196 + k % 4])
+        assert not e.healthy and "did not advance" in " ".join(e.problems)
+    told.skip(8)
+    for s in samples[208:300]:
+        a, b = fed.update(s), told.update(s)
+        np.testing.assert_array_equal(a.force_world, b.force_world)
+    assert a.healthy and abs(a.force_world[0] - 10.0) < 2.0
+    back = fed.update(dataclasses.replace(samples[250], timestamp=0.0))  # 1.5 s earlier
+    assert not back.healthy  # restarted: settling again
+    later = [fed.update(dataclasses.replace(s, timestamp=0.005 * (k + 1)))
+             for k, s in enumerate(samples[251:300])]  # fmt: skip
+    assert not any("did not advance" in " ".join(e.problems) for e in later)
+    strict = ExternalForceObserver(robot, dt=0.005, engine=engine)
+    strict.update(samples[0])
+    with pytest.raises(InputError, match="timestamp did not advance"):
+        strict.update(samples[0])
+
+
 def test_reset_and_protocol(robot):
     obs = ExternalForceObserver(robot, dt=0.005)
     est_protocol: Estimator = obs  # structural: update() and reset()
