@@ -15,16 +15,16 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
 ``BRIDGE``
     the joints or the orientation bad, or the stream stale -> the gait carried on
     blind: the last gait cycle of the walking targets replayed in phase
-    (:func:`gait_cycle`; the last targets held when the robot was not stepping) at the
-    walking gains -> up to ``bridge_time`` -> ``WALK`` when the data return (the
-    policy afresh), else ``STOP``.
+    (:func:`gait_cycle`; the replayed targets count as walked, so a fault soon after
+    finds the cycle again) at the walking gains; the last targets held when the robot
+    was not stepping -> up to ``bridge_time`` -> ``WALK`` when the data return (the
+    policy afresh), else ``STOP`` (stepping) or ``SIT`` (not stepping).
 ``STOP``
-    still bad -> the robot folds while it steps: the bridge's targets (the replayed
-    cycle, or the held targets) blended on a smoothstep into the sitting pose over
-    ``stop_time`` at the walking gains, so the trunk is low and the stride short
-    before the feet stop (planting a robot that walks, or that a push drags along at
-    1-2 m/s, tips it over) -> ``WALK`` when the data return (the policy afresh), else
-    ``SIT``.
+    still bad on a stepping robot -> it folds while it steps: the replayed cycle blended
+    on a smoothstep into the sitting pose over ``stop_time`` at the walking gains, so
+    the trunk is low and the stride short before the feet stop (planting a robot that
+    walks, or that a push drags along at 1-2 m/s, tips it over) -> ``WALK`` when the
+    data return (the policy afresh), else ``SIT``.
 ``SIT``
     still bad -> targets moved smoothly from the last ones (the sitting pose after a
     ``STOP``) to the sitting pose at ``sit_kp`` / ``sit_kd``: the trunk lands
@@ -104,8 +104,9 @@ class LadderConfig:
             held targets for about 0.1 s).
         replay_gait: replay the last gait cycle on the bridge; False holds the last
             walking targets (a standing robot's bridge either way).
-        stop_time: duration of the stop's blend into the sitting pose [s]; 0 leaves
-            the stop out (the bridge hands over to the sit-down).
+        stop_time: duration of the stop's blend of the replayed gait into the sitting
+            pose [s]; 0 leaves the stop out (the bridge hands over to the sit-down, as
+            it does for a robot that was not stepping).
         gait_window: walking targets kept to find the gait cycle in [s].
         gait_period: ``(shortest, longest)`` gait period looked for [s].
         gait_correlation: the least normalized autocorrelation of the targets at the
@@ -426,11 +427,12 @@ class DegradationLadder:
                 )
             elif t - self._bad_since >= cfg.bridge_time - 1e-9:
                 self._start(t, self._bridge_targets(t))
-                if cfg.stop_time <= 0:
+                fold = cfg.stop_time > 0 and self._cycle is not None
+                if not fold:  # not stepping: the sit-down from the held targets
                     self._cycle = None
                 self._change(
                     t,
-                    Rung.STOP if cfg.stop_time > 0 else Rung.SIT,
+                    Rung.STOP if fold else Rung.SIT,
                     f"{problem or 'policy inputs unknown'} for {cfg.bridge_time} s",
                 )
         elif r is Rung.STOP:
@@ -466,9 +468,12 @@ class DegradationLadder:
                 self.fresh_start = True
                 self._change(t, Rung.SUBSTITUTE if substitute else Rung.WALK, "stood up")
         # SIT finishes before DAMP can climb: a sit-down is never cut short.
-        if self.fresh_start:  # the gait starts over: its cycle is looked for afresh
-            self._walked.clear()
+        if self.rung is Rung.BRIDGE and self._cycle is not None:
+            self._walked.append(self._bridge_targets(t))  # the replayed gait is the gait
+        if self.fresh_start:
             self._cycle = None
+            if r is not Rung.BRIDGE:  # from the fold or a stand-up the gait starts over
+                self._walked.clear()
         return self.rung
 
     def _start(self, t: float, start: np.ndarray) -> None:

@@ -121,21 +121,21 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
 
 
 def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(robot, stream):
-    """A stream whose timestamp stops: the bridge carries it for 0.6 s (30 steps at
-    50 Hz), the stop folds the legs for 1.0 s (50 steps), then the sit-down; the
-    ladder's log names the cause."""
+    """A stream whose timestamp stops on a robot that stands (no gait to replay): the
+    last targets bridge it for 0.6 s (30 steps at 50 Hz), then the sit-down (1.0 s, 50
+    steps), then damping; the ladder's log names the cause."""
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
     frozen = stream[59]
     outs = [ctrl.step(frozen, np.array([0.5, 0, 0])) for _ in range(85)]
     assert all(o.mode is Mode.SAFE for o in outs)
-    assert [o.rung for o in outs[:81]] == [Rung.BRIDGE] * 30 + [Rung.STOP] * 50 + [Rung.SIT]
+    assert [o.rung for o in outs[:81]] == [Rung.BRIDGE] * 30 + [Rung.SIT] * 50 + [Rung.DAMP]
     # while the ladder drives, no residual is applied; sitting down clears the transfer
     assert all(not o.residual.any() for o in outs)
     assert not ctrl.transfer.offset.any() and ctrl.transfer._mode is None
     causes = [c.cause for c in ctrl.ladder.changes]
-    assert "timestamp did not advance" in causes[0] and "for 0.6 s" in causes[1]
-    assert "for 1.60 s" in causes[2]
+    assert "timestamp did not advance" in causes[0] and "targets held" in causes[0]
+    assert "for 0.6 s" in causes[1] and causes[2] == "sat down"
 
 
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):

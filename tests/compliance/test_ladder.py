@@ -44,11 +44,12 @@ def _drive(ladder, feed, t0=0.0, t1=10.0, joint_pos=None):
 
 
 def test_a_long_fault_bridges_stops_sits_damps_and_stands_up_on_time(robot):
-    """Bad data from 1.0 s to 3.0 s: BRIDGE 1.00-1.58 (0.6 s), STOP from 1.60 for 1.0 s,
-    SIT from 2.60 for 1 s, DAMP at 3.60; the data good since 3.0, so STAND one step
-    later (the 0.5 s dwell over) for 1.2 s and WALK again at 4.82."""
+    """A trotting robot, bad data from 1.0 s to 3.0 s: BRIDGE 1.00-1.58 (0.6 s), STOP
+    from 1.60 for 1.0 s, SIT from 2.60 for 1 s, DAMP at 3.60; the data good since 3.0, so
+    STAND one step later (the 0.5 s dwell over) for 1.2 s and WALK again at 4.82."""
     ladder = DegradationLadder(robot)
-    ladder.last_targets = robot.default_joint_pos + 0.1
+    for q in _trot(np.arange(50)):
+        ladder.walked(q)
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t1=5.0)
     assert rungs[0.98] is Rung.WALK
     assert rungs[1.0] is Rung.BRIDGE and rungs[1.58] is Rung.BRIDGE
@@ -118,30 +119,36 @@ def test_the_bridge_replays_the_last_gait_cycle_then_the_stop_folds_it_into_sitt
     np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose, atol=1e-12)
 
 
-def test_the_stop_folds_held_targets_into_the_sitting_pose_then_sits(robot):
-    """No gait to replay (targets held): STOP from the last walking targets (t = 1.60)
-    to the sitting pose in stop_time = 1.0 s on a smoothstep (halfway at 2.10), at the
-    walking gains; the sit-down then starts at the sitting pose."""
+def test_without_a_gait_the_bridge_holds_and_hands_over_to_the_sit_down(robot):
+    """A robot that was not stepping (targets held): no STOP; from t = 1.60 the
+    sit-down moves the held targets to the sitting pose over sit_time = 1.0 s on a
+    smoothstep (halfway at 2.10) at the sit-down's gains; DAMP at 2.60; with the data
+    good again from 3.0, STAND at 3.50 (the 0.5 s dwell) and WALK at 4.70."""
     ladder = DegradationLadder(robot)
     start = robot.default_joint_pos + 0.2
-    ladder.last_targets = start.copy()
-    _drive(ladder, lambda t: (t < 1.0, False), t1=1.62)
-    assert ladder.rung is Rung.STOP and ladder.cycle is None
+    ladder.walked(start)
+    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t1=1.62)
+    assert ladder.rung is Rung.SIT and ladder.cycle is None
+    assert rungs[1.58] is Rung.BRIDGE and Rung.STOP not in rungs.values()
     assert "targets held" in ladder.changes[0].cause
+    np.testing.assert_allclose(ladder.command(1.58)[0], start)
     q, kp, kd = ladder.command(1.6)
     np.testing.assert_allclose(q, start)
-    assert (kp == robot.kp).all() and (kd == robot.kd).all()
+    cfg = ladder.config
+    assert (kp == cfg.sit_kp).all() and (kd == cfg.sit_kd).all()
     np.testing.assert_allclose(ladder.command(2.1)[0], 0.5 * (start + ladder.sit_pose))
-    np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose)
-    _drive(ladder, lambda t: (False, False), t0=1.62, t1=2.62)
-    assert ladder.rung is Rung.SIT
-    np.testing.assert_allclose(ladder.command(2.6)[0], ladder.sit_pose)
+    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t0=1.62, t1=5.0)
+    assert rungs[2.58] is Rung.SIT and rungs[2.6] is Rung.DAMP
+    assert rungs[3.48] is Rung.DAMP and rungs[3.5] is Rung.STAND
+    assert rungs[4.68] is Rung.STAND and rungs[4.7] is Rung.WALK
 
 
 def test_a_fault_shorter_than_the_stop_walks_on_afresh(robot):
-    """0.8 s of bad data: BRIDGE 1.00-1.58, STOP 1.60-1.78, WALK at 1.80 with a fresh
-    policy start (``fresh_start``); never SIT."""
+    """A trotting robot, 0.8 s of bad data: BRIDGE 1.00-1.58, STOP 1.60-1.78, WALK at
+    1.80 with a fresh policy start (``fresh_start``); never SIT."""
     ladder = DegradationLadder(robot)
+    for q in _trot(np.arange(50)):
+        ladder.walked(q)
     starts = []
     for k in range(100):
         t = round(k * DT, 6)
@@ -193,19 +200,34 @@ def test_a_short_fault_is_bridged_and_the_policy_starts_afresh(robot):
     assert "bridged" in ladder.changes[-1].cause
 
 
-def test_the_gait_is_looked_for_afresh_after_a_fault(robot):
-    """After a return to WALK the targets of before the fault are dropped: a second
-    fault 0.5 s later (too few new targets for a cycle) holds instead of replaying."""
+def test_a_second_fault_soon_after_a_bridge_replays_the_gait_in_phase(robot):
+    """Faults in a burst: the replayed targets count as walked, so a fault 0.4 s after
+    a 0.1 s bridge (too soon for a cycle of new targets alone) finds the trot again and
+    continues it in phase (steps 75..); after a fold (STOP) the gait starts over and a
+    fault soon after holds."""
     ladder = DegradationLadder(robot)
-    for q in _trot(np.arange(50)):
+    trot = _trot(np.arange(200))
+    for q in trot[:50]:
         ladder.walked(q)
-    ladder.step(1.0, False, False, "first")
-    assert ladder.cycle is not None
-    ladder.step(1.02, True)
-    assert ladder.fresh_start
-    for q in _trot(np.arange(51, 76)):
+    for k in range(50, 55):  # bridged: steps 50-54
+        ladder.step(round(k * DT, 6), False, False, "first")
+    ladder.step(1.1, True)
+    assert ladder.fresh_start and ladder.rung is Rung.WALK
+    for q in trot[55:75]:  # the policy walks on in phase
         ladder.walked(q)
-    ladder.step(1.5, False, False, "second")
+    for k in range(75, 85):
+        t = round(k * DT, 6)
+        assert ladder.step(t, False, False, "second") is Rung.BRIDGE
+        np.testing.assert_allclose(ladder.command(t)[0], trot[k], atol=1e-12)
+    # a long fault: the fold, then data back during it -> the gait starts over
+    for k in range(85, 120):
+        ladder.step(round(k * DT, 6), False, False, "second")
+    assert ladder.rung is Rung.STOP
+    ladder.step(2.4, True)
+    assert ladder.fresh_start and ladder.rung is Rung.WALK
+    for q in trot[121:130]:
+        ladder.walked(q)
+    ladder.step(2.6, False, False, "third")
     assert ladder.rung is Rung.BRIDGE and ladder.cycle is None
 
 
@@ -218,7 +240,7 @@ def test_substitute_rates_while_the_gyro_is_bad(robot):
 
 def test_a_relapse_while_standing_up_sits_down_from_where_the_targets_are(robot):
     ladder = DegradationLadder(robot)
-    # bad 1.0-3.0, good 3.0-4.4 (STAND at 3.62 after DAMP at 3.60), bad again at 4.4
+    # bad 1.0-3.0, good 3.0-4.4 (SIT at 1.60, DAMP at 2.60, STAND at 3.50), bad again at 4.4
     _drive(ladder, lambda t: (not (1.0 <= t < 3.0 or t >= 4.4), False), t1=4.4)
     assert ladder.rung is Rung.STAND
     before = ladder.command(4.38)[0]
@@ -230,9 +252,9 @@ def test_a_relapse_while_standing_up_sits_down_from_where_the_targets_are(robot)
 
 def test_data_good_during_the_sit_down_do_not_cut_it_short(robot):
     ladder = DegradationLadder(robot)
-    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 2.8, False), t1=4.0)
-    assert rungs[2.6] is Rung.SIT and rungs[3.58] is Rung.SIT and rungs[3.6] is Rung.DAMP
-    assert rungs[3.62] is Rung.STAND  # good since 2.8 s: the dwell held at once
+    rungs = _drive(ladder, lambda t: (not 1.0 <= t < 2.0, False), t1=4.0)
+    assert rungs[1.6] is Rung.SIT and rungs[2.58] is Rung.SIT and rungs[2.6] is Rung.DAMP
+    assert rungs[2.62] is Rung.STAND  # good since 2.0 s: the dwell held at once
 
 
 def test_ladder_settings_are_checked_naming_the_field():
