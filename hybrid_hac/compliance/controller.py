@@ -300,7 +300,10 @@ class HybridController:
         )
         self.supervisor = Supervisor(cfg.supervisor)
         self.fusion = ForceFusion(cfg.fusion) if cfg.fusion is not None else None
-        self.ladder = DegradationLadder(robot, cfg.ladder, self.dt)
+        clock = self.deploy.clock_frequency
+        self.ladder = DegradationLadder(
+            robot, cfg.ladder, self.dt, clock_period=1.0 / clock if clock else None
+        )
         self.transfer = ResidualTransfer(cfg.transfer_time)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
@@ -409,6 +412,11 @@ class HybridController:
         n = self.robot.num_joints
         self.t = 0.0
         self.steps = 0
+        self.clock_steps = 0
+        """Control steps of the policy's gait clock (its phase input): since the reset
+        or the last fresh start from a standing pose; it runs on through a bridge, whose
+        replayed gait keeps the clock's phase."""
+        self.last_targets = np.asarray(self.robot.default_joint_pos, dtype=np.float64).copy()
         self.history = np.zeros((self.history_length, self.layout.size), np.float32)
         self.q_prev: np.ndarray | None = None
         self.dq_prev = np.zeros(n)
@@ -533,7 +541,8 @@ class HybridController:
         proposal = None
         if sample_ok:
             if self.ladder.fresh_start:  # the gait starts over (after a fault)
-                self._restart_policy()
+                from_rung = self.ladder.changes[-1].from_rung
+                self._restart_policy(keep_clock=from_rung in (Rung.BRIDGE, Rung.STOP))
                 learned_est = None
             s_t = self._proprio_features(sample)
             if self.high is not None and compliance_problem is None:
@@ -617,6 +626,8 @@ class HybridController:
             reason = f"{reason}; {ZERO_TORQUE_NOTE}"
         if gap_note:
             reason = f"{reason}; {gap_note}"
+        self.clock_steps += 1
+        self.last_targets = np.asarray(targets, dtype=np.float64)
         self.t = t + self.dt
         return ControlOutput(
             joint_targets=targets,
@@ -637,12 +648,20 @@ class HybridController:
         )
 
     # ------------------------------------------------------------- internals
-    def _restart_policy(self) -> None:
+    def _restart_policy(self, keep_clock: bool = False) -> None:
         """The low level's state as at a reset (its history refills from the next
-        observation); the estimators and the supervisor keep theirs."""
+        observation), but for what the joints were last given: the previous action
+        is the one of the last targets applied (the ladder's, after a fault), and the
+        gait clock runs on when the ladder kept the gait's phase (``keep_clock``: after a
+        bridge or a fold, whose replayed cycle continued it). The estimators and the
+        supervisor keep theirs."""
         self.steps = 0
+        if not keep_clock:
+            self.clock_steps = 0
         self.q_prev = None
-        self.last_action = np.zeros(self.robot.num_joints)
+        clip = self.deploy.clip_actions
+        a = (self.last_targets - self.robot.default_joint_pos) / self.deploy.action_scale
+        self.last_action = np.clip(a, -clip, clip)
         self.last_residual = np.zeros(3)
         self.latent = np.zeros(self.low.latent_size, np.float32)
         self._force_filter.reset()
@@ -683,7 +702,7 @@ class HybridController:
             s["dq"][None],
             s["q_rel_prev"][None],
             s["dq_prev"][None],
-            np.array([self.steps * self.dt]),
+            np.array([self.clock_steps * self.dt]),
             self.deploy.clock_frequency,
             command[None],
             self.last_action[None],

@@ -231,12 +231,18 @@ class RateLimitedLog:
         self.logger.log(level, "t=%.3f s: " + msg, t, *args)
 
 
+PREFER_MARGIN = 0.02
+"""How far below the largest autocorrelation a preferred period's may be and still
+be taken (a gait locked to its clock: the two agree to rounding)."""
+
+
 def gait_cycle(
     targets: np.ndarray,
     min_lag: int,
     max_lag: int,
     min_correlation: float = 0.5,
     min_amplitude: float = 0.0,
+    prefer_lag: int | None = None,
 ) -> np.ndarray | None:
     """The last gait cycle of a periodic sequence of joint targets, or ``None``.
 
@@ -248,13 +254,16 @@ def gait_cycle(
     the sums over the ``n - p`` pairs in the window. With ``c(p) >= min_correlation``
     and an RMS of ``x`` of at least ``min_amplitude``, the last ``p`` targets are the
     cycle: replayed from its first entry, they continue the gait in phase (entry ``j``
-    is the target of ``p`` steps before step ``n + j``).
+    is the target of ``p`` steps before step ``n + j``). With ``prefer_lag`` (a gait
+    clock's period) in the range and ``c(prefer_lag)`` within :data:`PREFER_MARGIN` of
+    the largest, that lag is the period.
 
     Args:
         targets: (n, 12) joint targets, oldest first, one per control step [rad].
         min_lag, max_lag: the periods looked for [steps]; ``max_lag < n``.
         min_correlation: the least ``c(p)``.
         min_amplitude: the least RMS of ``x`` over the window [rad].
+        prefer_lag: the period to take when it qualifies [steps] (None: the best).
 
     Returns:
         (p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
@@ -266,15 +275,18 @@ def gait_cycle(
     x = q - q.mean(axis=0)
     if np.sqrt(np.mean(np.sum(x * x, axis=1) / q.shape[1])) < max(min_amplitude, 1e-12):
         return None
-    best, period = -np.inf, None
-    for p in range(min_lag, max_lag + 1):
+
+    def corr(p: int) -> float:
         a, b = x[p:], x[:-p]
         den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
-        c = float(np.sum(a * b)) / den if den > 0 else 0.0
-        if c > best:
-            best, period = c, p
-    if period is None or best < min_correlation:
+        return float(np.sum(a * b)) / den if den > 0 else 0.0
+
+    c = {p: corr(p) for p in range(min_lag, max_lag + 1)}
+    period = max(c, key=c.get)
+    if c[period] < min_correlation:
         return None
+    if prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
+        period = prefer_lag
     return q[n - period :].copy()
 
 
@@ -291,6 +303,9 @@ class DegradationLadder:
         config: the :class:`LadderConfig`.
         dt: the control period [s] (one :meth:`walked` target and one :meth:`step`
             per period; the replayed cycle advances one entry per period).
+        clock_period: the period of the policy's gait clock [s], when it has one: the
+            cycle takes that period when the targets correlate at it (the gait is
+            locked to the clock), so the replay keeps the clock's phase.
 
     Per control step the controller calls :meth:`step` with what the sample allows;
     then, on a rung where the policy runs, :meth:`walked` with the policy's targets,
@@ -298,7 +313,11 @@ class DegradationLadder:
     """
 
     def __init__(
-        self, robot: RobotModel, config: LadderConfig | None = None, dt: float = 0.02
+        self,
+        robot: RobotModel,
+        config: LadderConfig | None = None,
+        dt: float = 0.02,
+        clock_period: float | None = None,
     ) -> None:
         self.config = cfg = config or LadderConfig()
         if not 0 < dt < math.inf:
@@ -323,6 +342,14 @@ class DegradationLadder:
             max(1, round(cfg.gait_period[0] / self.dt)),
             max(1, round(cfg.gait_period[1] / self.dt)),
         )
+        self._clock_lag = None
+        if clock_period is not None:
+            if not 0 < clock_period < math.inf:
+                raise ConfigError(
+                    "DegradationLadder.clock_period: expected a period > 0 [s] or None, "
+                    f"got {clock_period!r}"
+                )
+            self._clock_lag = round(clock_period / self.dt)
         self._walked: collections.deque[np.ndarray] = collections.deque(
             maxlen=max(self._lags[1] + 1, round(cfg.gait_window / self.dt))
         )
@@ -366,6 +393,7 @@ class DegradationLadder:
                 *self._lags,
                 min_correlation=cfg.gait_correlation,
                 min_amplitude=cfg.gait_amplitude,
+                prefer_lag=self._clock_lag,
             )
         self._cycle_start = t
 

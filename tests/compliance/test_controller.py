@@ -138,6 +138,40 @@ def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(ro
     assert "for 0.6 s" in causes[1] and causes[2] == "sat down"
 
 
+def test_after_a_bridge_the_policy_restarts_on_the_last_targets_and_its_clock_runs_on(
+    robot, stream
+):
+    """NaN joints for 5 steps (the bridge), then good data: the policy's history is
+    refilled from the first good sample, whose previous action is the one of the
+    bridge's last targets, ``(q* - q_default) / action_scale``, and its gait clock ran
+    on through the bridge (66 steps after 60 + 5 + 1), so its phase matches the
+    replayed gait's; after a sit-down and stand-up the clock starts over."""
+    ctrl = _controller(robot)
+    _run(ctrl, stream[:60])
+    bridged = []
+    for s in stream[60:65]:
+        bad = dataclasses.replace(s, joint_pos=np.full(12, np.nan))
+        bridged.append(ctrl.step(bad, np.array([0.5, 0, 0])))
+    assert {o.rung for o in bridged} == {Rung.BRIDGE}
+    out = ctrl.step(stream[65], np.array([0.5, 0, 0]))
+    assert out.rung is Rung.WALK and ctrl.ladder.fresh_start
+    assert ctrl.clock_steps == 66 and ctrl.steps == 1
+    lay = ctrl.layout
+    expected = (bridged[-1].joint_targets - robot.default_joint_pos) / ctrl.deploy.action_scale
+    np.testing.assert_allclose(ctrl.history[0, lay.slice("last_action")], expected, rtol=1e-6)
+    phase = 2 * np.pi * ctrl.deploy.clock_frequency * 65 * ctrl.dt
+    clock = ctrl.history[-1, lay.slice("clock")]
+    np.testing.assert_allclose(sorted(clock), sorted([np.sin(phase), np.cos(phase)]), atol=1e-5)
+    # a long fault: sit-down, damping, stand-up -> the clock starts over
+    frozen = stream[65]
+    for _ in range(130):  # 0.6 s bridge + 1 s sit + dwell
+        ctrl.step(frozen, np.array([0.5, 0, 0]))
+    outs = _run(ctrl, stream[66:200])
+    stood = [k for k, o in enumerate(outs) if o.rung is Rung.WALK]
+    assert stood, [o.rung for o in outs][-5:]
+    assert ctrl.clock_steps == len(outs) - stood[0]
+
+
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])

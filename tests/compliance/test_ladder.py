@@ -85,6 +85,10 @@ def test_gait_cycle_finds_the_period_and_continues_it_in_phase():
     cyc20 = gait_cycle(q20, 10, 40)
     assert len(cyc20) % 20 == 0
     np.testing.assert_allclose(cyc20[:20], _trot(np.arange(50, 70), period=20), atol=1e-12)
+    # a gait clock's period is taken when it correlates as well as the best lag
+    assert len(gait_cycle(q20, 10, 40, prefer_lag=20)) == 20
+    q21 = _trot(np.arange(50), period=21)
+    assert len(gait_cycle(q21, 10, 40, prefer_lag=20)) == 21  # not locked to the clock
     assert gait_cycle(np.tile(q[0], (50, 1)), 10, 40) is None
     small = q[0] + 0.01 * (q - q[0])  # 1 % of the trot: a robot standing still
     assert gait_cycle(small, 10, 40, min_amplitude=0.03) is None
