@@ -16,8 +16,10 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     the joints or the orientation bad, or the stream stale -> the gait carried on
     blind: the last gait cycle of the walking targets replayed in phase
     (:func:`gait_cycle`; the replayed targets count as walked, so a fault soon after
-    finds the cycle again) at the walking gains; the last targets held when the robot
-    was not stepping -> up to ``bridge_time`` -> ``WALK`` when the data return (the
+    finds the cycle again) at the walking gains; when the robot was not stepping, its
+    mean targets over the last ``hold_window`` held (the part of the window before the
+    walk began counted as the standing pose: a policy's first actions after a start
+    are not a posture to hold) -> up to ``bridge_time`` -> ``WALK`` when the data return (the
     policy afresh), else ``STOP`` (stepping) or ``SIT`` (not stepping).
 ``STOP``
     still bad on a stepping robot -> it folds while it steps: the replayed cycle blended
@@ -102,8 +104,12 @@ class LadderConfig:
         bridge_time: how long the bridge carries the gait on blind before the stop [s]
             (a walking Go1 keeps its balance on a replayed cycle for about 1 s, on
             held targets for about 0.1 s).
-        replay_gait: replay the last gait cycle on the bridge; False holds the last
-            walking targets (a standing robot's bridge either way).
+        replay_gait: replay the last gait cycle on the bridge; False holds the mean
+            walking targets of the last ``hold_window`` (a standing robot's bridge
+            either way).
+        hold_window: the walking targets averaged into the held pose [s] (0: the last
+            targets alone); steps of the window before the walk began count as the
+            standing pose.
         stop_time: duration of the stop's blend of the replayed gait into the sitting
             pose [s]; 0 leaves the stop out (the bridge hands over to the sit-down, as
             it does for a robot that was not stepping).
@@ -134,6 +140,7 @@ class LadderConfig:
 
     bridge_time: float = 0.6
     replay_gait: bool = True
+    hold_window: float = 0.5
     stop_time: float = 1.0
     gait_window: float = 1.0
     gait_period: tuple[float, float] = (0.2, 0.8)
@@ -162,7 +169,7 @@ class LadderConfig:
         lo_hi = self.gait_period
         if isinstance(lo_hi, list):
             object.__setattr__(self, "gait_period", tuple(lo_hi))
-        for name in ("bridge_time", "stop_time", "recovery_dwell", "log_interval"):
+        for name in ("bridge_time", "hold_window", "stop_time", "recovery_dwell", "log_interval"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 <= v < math.inf):
                 raise ConfigError(f"LadderConfig.{name}: expected a duration >= 0 [s], got {v!r}")
@@ -350,8 +357,9 @@ class DegradationLadder:
                     f"got {clock_period!r}"
                 )
             self._clock_lag = round(clock_period / self.dt)
+        self._hold_steps = max(1, round(cfg.hold_window / self.dt))
         self._walked: collections.deque[np.ndarray] = collections.deque(
-            maxlen=max(self._lags[1] + 1, round(cfg.gait_window / self.dt))
+            maxlen=max(self._lags[1] + 1, round(cfg.gait_window / self.dt), self._hold_steps)
         )
         self.reset()
 
@@ -367,6 +375,7 @@ class DegradationLadder:
         self._phase_from = self.stand_pose.copy()
         self._cycle: np.ndarray | None = None
         self._cycle_start = 0.0
+        self._hold_pose = self.stand_pose.copy()
         self.last_targets = self.stand_pose.copy()
         """(12,) the last walking targets [rad] (:meth:`walked`)."""
         self.fresh_start = False
@@ -375,9 +384,20 @@ class DegradationLadder:
 
     def walked(self, targets: np.ndarray) -> None:
         """Record the policy's joint targets of this walking step (12,) [rad]: the
-        bridge holds the last ones or replays their last gait cycle."""
+        bridge holds their mean (:meth:`held_pose`) or replays their last gait cycle."""
         self.last_targets = np.asarray(targets, dtype=np.float64).copy()
         self._walked.append(self.last_targets)
+
+    def held_pose(self) -> np.ndarray:
+        """(12,) the pose a bridge holds when the robot is not stepping [rad]: the mean
+        walking targets of the last ``hold_window``, the steps before the walk began
+        (fewer targets walked than the window holds) counted as the standing pose."""
+        n = self._hold_steps
+        recent = list(self._walked)[-n:]
+        total = self.stand_pose * (n - len(recent))
+        for q in recent:
+            total = total + q
+        return total / n
 
     @property
     def cycle(self) -> np.ndarray | None:
@@ -396,6 +416,8 @@ class DegradationLadder:
                 prefer_lag=self._clock_lag,
             )
         self._cycle_start = t
+        if self._cycle is None:
+            self._hold_pose = self.held_pose()
 
     def _change(self, t: float, new: Rung, cause: str) -> None:
         old = self.rung
@@ -438,7 +460,7 @@ class DegradationLadder:
         if r.policy_runs:
             if not feedable:
                 self._start_bridge(t)
-                how = "the gait cycle replayed" if self._cycle is not None else "targets held"
+                how = "the gait cycle replayed" if self._cycle is not None else "pose held"
                 self._change(t, Rung.BRIDGE, f"{problem or 'policy inputs unknown'} ({how})")
             elif substitute and r is Rung.WALK:
                 self._change(t, Rung.SUBSTITUTE, problem or "gyro bad")
@@ -509,9 +531,9 @@ class DegradationLadder:
         self._phase_from = np.asarray(start, dtype=np.float64).copy()
 
     def _bridge_targets(self, t: float) -> np.ndarray:
-        """The bridge's targets at ``t``: the cycle's entry in phase, or the last ones."""
+        """The bridge's targets at ``t``: the cycle's entry in phase, or the held pose."""
         if self._cycle is None:
-            return self.last_targets.copy()
+            return self._hold_pose.copy()
         j = round((t - self._cycle_start) / self.dt)
         return self._cycle[j % len(self._cycle)].copy()
 

@@ -107,10 +107,13 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
     out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
     assert (out.mode, out.rung) == _LADDER[field]
     assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] == robot.kd
-    if out.rung is Rung.BRIDGE:  # the gait one cycle ago (in phase), or the last targets
+    if out.rung is Rung.BRIDGE:  # the gait one cycle ago (in phase), or the held pose
         cycle = ctrl.ladder.cycle
-        expected = outs[-1 if cycle is None else -len(cycle)].joint_targets
-        np.testing.assert_array_equal(out.joint_targets, expected)
+        if cycle is None:  # the mean targets of the last hold_window = 0.5 s (25 steps)
+            expected = np.mean([o.joint_targets for o in outs[-25:]], axis=0)
+            np.testing.assert_allclose(out.joint_targets, expected, rtol=0, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(out.joint_targets, outs[-len(cycle)].joint_targets)
     # Recovery after the fault clears, only after the recovery dwell (0.5 s = 25 steps).
     modes = [o.mode for o in _run(ctrl, stream[61:100])]
     first = modes.index(Mode.LEARNED)
@@ -122,7 +125,7 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
 
 def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(robot, stream):
     """A stream whose timestamp stops on a robot that stands (no gait to replay): the
-    last targets bridge it for 0.6 s (30 steps at 50 Hz), then the sit-down (1.0 s, 50
+    held pose bridges it for 0.6 s (30 steps at 50 Hz), then the sit-down (1.0 s, 50
     steps), then damping; the ladder's log names the cause."""
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
@@ -134,7 +137,7 @@ def test_frozen_stream_leaves_learned_within_one_step_bridges_stops_then_sits(ro
     assert all(not o.residual.any() for o in outs)
     assert not ctrl.transfer.offset.any() and ctrl.transfer._mode is None
     causes = [c.cause for c in ctrl.ladder.changes]
-    assert "timestamp did not advance" in causes[0] and "targets held" in causes[0]
+    assert "timestamp did not advance" in causes[0] and "pose held" in causes[0]
     assert "for 0.6 s" in causes[1] and causes[2] == "sat down"
 
 

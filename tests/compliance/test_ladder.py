@@ -21,7 +21,7 @@ from hybrid_hac.compliance.ladder import (
 )
 from hybrid_hac.compliance.supervisor import Mode, Supervisor, SupervisorConfig
 from hybrid_hac.errors import ConfigError
-from hybrid_hac.robot import load_robot
+from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
 
 DT = 0.02
@@ -130,21 +130,43 @@ def test_without_a_gait_the_bridge_holds_and_hands_over_to_the_sit_down(robot):
     good again from 3.0, STAND at 3.50 (the 0.5 s dwell) and WALK at 4.70."""
     ladder = DegradationLadder(robot)
     start = robot.default_joint_pos + 0.2
-    ladder.walked(start)
+    for _ in range(25):  # hold_window = 0.5 s of one posture
+        ladder.walked(start)
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t1=1.62)
     assert ladder.rung is Rung.SIT and ladder.cycle is None
     assert rungs[1.58] is Rung.BRIDGE and Rung.STOP not in rungs.values()
-    assert "targets held" in ladder.changes[0].cause
+    assert "pose held" in ladder.changes[0].cause
     np.testing.assert_allclose(ladder.command(1.58)[0], start)
     q, kp, kd = ladder.command(1.6)
     np.testing.assert_allclose(q, start)
     cfg = ladder.config
     assert (kp == cfg.sit_kp).all() and (kd == cfg.sit_kd).all()
-    np.testing.assert_allclose(ladder.command(2.1)[0], 0.5 * (start + ladder.sit_pose))
+    np.testing.assert_allclose(ladder.command(2.1)[0], 0.5 * (start + ladder.sit_pose), atol=1e-12)
     rungs = _drive(ladder, lambda t: (not 1.0 <= t < 3.0, False), t0=1.62, t1=5.0)
     assert rungs[2.58] is Rung.SIT and rungs[2.6] is Rung.DAMP
     assert rungs[3.48] is Rung.DAMP and rungs[3.5] is Rung.STAND
     assert rungs[4.68] is Rung.STAND and rungs[4.7] is Rung.WALK
+
+
+def test_the_held_pose_is_the_mean_of_the_last_targets_with_the_start_as_standing(robot):
+    """hold_window = 0.5 s = 25 steps. 5 targets of stand + 0.2 walked after a start:
+    the held pose is stand + 0.2 * 5 / 25 = stand + 0.04 (the policy's first actions are
+    not a posture); 40 targets alternating stand + 0.1 and stand + 0.3: the last 25
+    (13 of + 0.3, 12 of + 0.1) average to stand + (13 * 0.3 + 12 * 0.1) / 25 = + 0.204."""
+    stand = robot.default_joint_pos
+    ladder = DegradationLadder(robot)
+    np.testing.assert_allclose(ladder.held_pose(), stand)
+    for _ in range(5):
+        ladder.walked(stand + 0.2)
+    np.testing.assert_allclose(ladder.held_pose(), stand + 0.04)
+    ladder.reset()
+    for k in range(40):
+        ladder.walked(stand + (0.3 if k % 2 else 0.1))
+    np.testing.assert_allclose(ladder.held_pose(), stand + 0.204)
+    last = DegradationLadder(robot, LadderConfig(hold_window=0.0))
+    last.walked(stand + 0.1)
+    last.walked(stand + 0.3)
+    np.testing.assert_allclose(last.held_pose(), stand + 0.3)  # 0: the last targets
 
 
 def test_a_fault_shorter_than_the_stop_walks_on_afresh(robot):
@@ -172,7 +194,8 @@ def test_the_sit_down_moves_the_targets_smoothly_to_the_sitting_pose(robot):
     cfg = LadderConfig(stop_time=0.0)  # no stop: the sit-down from the walking targets
     ladder = DegradationLadder(robot, cfg)
     start = robot.default_joint_pos + 0.1
-    ladder.last_targets = start.copy()
+    for _ in range(25):  # a posture held for hold_window = 0.5 s
+        ladder.walked(start)
     _drive(ladder, lambda t: (t < 1.0, False), t1=1.62)  # BRIDGE 1.00, SIT at 1.60
     assert ladder.rung is Rung.SIT
     q, kp, kd = ladder.command(1.6)
@@ -415,6 +438,25 @@ def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
     # the observer skipped the repeated samples: it reads the push right after the return
     assert after[0].observer.force_world[1] == pytest.approx(25.0, abs=5.0)
     assert drv.data.qpos[drv.qpos_free + 1] > 1.0  # moved along the push
+
+
+@pytest.mark.parametrize("angle", [45.0, 90.0])
+def test_a_robot_started_into_a_frozen_stream_under_a_push_sits_down_upright(angle):
+    """A controller started on a standing Go1 under a 20 N horizontal push, the stream
+    frozen after its first period: the ladder holds the standing pose (not the policy's
+    first targets), sits down and damps, the trunk upright. (Holding the first targets,
+    the robot rolled over in the sit-down under 15 N from these directions.)"""
+    a = np.radians(angle)
+    push = 20.0 * np.array([np.cos(a), np.sin(a), 0.0])
+    outs, z, touch, drv = _simulate("frozen", 0.02, 10.0, 3.0, vx=0.0, push=push)
+    assert _rung_changes(outs) == [Rung.BRIDGE, Rung.SIT, Rung.DAMP]
+    up = quat_to_rotmat_wxyz(drv.data.qpos[drv.qpos_free + 3 : drv.qpos_free + 7])[2, 2]
+    assert up > 0.95 and z[-1] < 0.1
+    assert touch is None or touch <= 0.5
+
+
+def _rung_changes(outs):
+    return [b.rung for a, b in itertools.pairwise(outs) if a.rung != b.rung]
 
 
 def test_rates_from_the_orientation_track_the_gyro(robot):
