@@ -18,15 +18,21 @@ standing and while walking at 0.5 m/s, and a 2 m/s lateral velocity kick at 2.0 
 either side. Reported per plant, scenario and model: the horizontal phantom force
 (RMS over 2-6 s, N), the horizontal push error (RMSE of the observer's world-frame
 estimate against the applied force from 0.3 s after the onset to the push's end, N),
-the share of control steps in each supervisor mode (after the first 2 s), survival.
+the share of control steps in each supervisor mode (after the first 2 s), survival;
+and the learned force head's side of the cross-check: its horizontal phantom force and
+push error (the same windows) and the share of steps after 2 s, outside a push's first
+0.3 s, where the learned and the observer's horizontal forces agree within 3 N.
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
-        [--trunk-wrench wrench|force] [--json F]
+        [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10] [--json F]
 
 Prints the table and a last line ``plant_mismatch plants=N worst_phantom_stand=X
 worst_phantom_walk=Y worst_push_stand=Z worst_push_walk=W kick_survival_min=S``
 (after calibration; ``kick_survival_min`` the smallest share of kicks survived over
-the plants).
+the plants) and a second ``plant_mismatch_learned agree_3n_min=A learned_free_min=L
+learned_phantom_walk_max=P`` (after calibration, over the plants: the least share of
+agreeing steps in the scenarios without a push or kick, the least share of LEARNED
+steps in them, the largest learned phantom force walking).
 """
 
 from __future__ import annotations
@@ -72,6 +78,9 @@ PLANTS: dict[str, RobotParams] = {
 
 PUSH_START, PUSH_END, SETTLE = 2.0, 5.5, 0.3
 """Push window [s] and the transient after its onset left out of the push error [s]."""
+
+AGREE = 3.0
+"""[N] horizontal learned-vs-observer difference counted as agreement."""
 
 
 @dataclass(frozen=True)
@@ -142,26 +151,35 @@ def _command(t: float) -> list[float]:
     return [0.3 + 0.4 * np.sin(0.5 * t), 0.2 * np.sin(0.3 * t), 0.3 * np.sin(0.7 * t)]
 
 
-def calibrated(plant: RobotParams, seconds: float = 15.0):
-    """The :class:`Calibration` of ``plant`` from a log of it walking, and the CPU time
-    of the fit [s]."""
+def calibrated(plant: RobotParams, seconds: float = 15.0, low_name: str = "go1_low"):
+    """The :class:`Calibration` of ``plant`` from a log of it walking (the low level
+    ``low_name`` alone), and the CPU time of the fit [s]."""
     from hybrid_hac.estimation.calibration import calibrate
 
     drv = MujocoDriver(load_robot("go1", plant), substeps=4, record=True)
-    low = HybridController.from_pretrained("go1_low", config=_config("wrench"), compliance="none")
+    low = HybridController.from_pretrained(low_name, config=_config("wrench"), compliance="none")
     drv.run(low, _command, duration=seconds)
     t0 = time.process_time()
     cal = calibrate(drv.log, load_robot("go1"))
     return cal, time.process_time() - t0
 
 
-def run(plant: RobotParams, model, scen: Scenario, seconds: float, cfg) -> dict:
-    """One episode on ``plant`` of the hybrid controller whose observer models ``model``
-    (``None``: the URDF; a ``Calibration``: as ``from_pretrained(calibration=...)``
-    loads it; ``RobotParams``: those); the metrics of the module docstring."""
+def run(
+    plant: RobotParams,
+    model,
+    scen: Scenario,
+    seconds: float,
+    cfg,
+    low: str = "go1_low",
+    high: str = "go1_high_b10",
+) -> dict:
+    """One episode on ``plant`` of the hybrid controller (``low`` + ``high``, shipped
+    names or paths) whose observer models ``model`` (``None``: the URDF; a
+    ``Calibration``: as ``from_pretrained(calibration=...)`` loads it; ``RobotParams``:
+    those); the metrics of the module docstring."""
     cal = None if isinstance(model, RobotParams) else model
     ctrl = HybridController.from_pretrained(
-        "go1_low", "go1_high_b10", config=cfg, compliance="hybrid", calibration=cal
+        low, high, config=cfg, compliance="hybrid", calibration=cal
     )
     if isinstance(model, RobotParams):
         ctrl = HybridController(
@@ -172,18 +190,30 @@ def run(plant: RobotParams, model, scen: Scenario, seconds: float, cfg) -> dict:
     outs = drv.run(ctrl, [scen.vx, 0.0, 0.0], duration=seconds, disturb=scen.disturb())
     t = np.array([o.t for o in outs])
     f = np.array([o.observer.force_world for o in outs])
+    # the learned head's estimate (NaN where there is none: the first step, the ladder)
+    fl = np.array([o.learned.force_world if o.learned is not None else [np.nan] * 3
+                   for o in outs])  # fmt: skip
     after = t >= PUSH_START
     out: dict = {
         "survived": bool(drv.data.qpos[drv.qpos_free + 2] > 0.15),
         "modes": {m.value: float(np.mean([o.mode == m for o, a in zip(outs, after) if a]))
                   for m in Mode},
     }  # fmt: skip
+    onset = scen.pushed & (t >= PUSH_START) & (t < PUSH_START + SETTLE)
+    cmp = after & ~onset & np.isfinite(fl[:, 0])
+    gap = np.linalg.norm(fl[cmp, :2] - f[cmp, :2], axis=1)
+    out["agree_3n"] = float(np.mean(gap <= AGREE)) if len(gap) else float("nan")
+    seen = after & np.isfinite(fl[:, 0])
     if scen.free:
         out["phantom_xy_rms"] = float(np.sqrt(np.mean(np.sum(f[after, :2] ** 2, axis=1))))
+        out["learned_phantom_xy_rms"] = float(np.sqrt(np.mean(np.sum(fl[seen, :2] ** 2, axis=1))))
     if scen.pushed:
         win = (t >= PUSH_START + SETTLE) & (t < PUSH_END)
         err = f[win, :2] - np.asarray(scen.force)[:2]
         out["push_err_rmse"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        lw = win & np.isfinite(fl[:, 0])
+        lerr = fl[lw, :2] - np.asarray(scen.force)[:2]
+        out["learned_push_err_rmse"] = float(np.sqrt(np.mean(np.sum(lerr**2, axis=1))))
     return out
 
 
@@ -192,6 +222,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--plants", nargs="+", default=list(PLANTS), choices=list(PLANTS))
     ap.add_argument("--trunk-wrench", default="wrench", choices=["wrench", "force"])
+    ap.add_argument("--low", default="go1_low", help="low level (shipped name or path)")
+    ap.add_argument("--high", default="go1_high_b10", help="high level (shipped name or path)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -200,26 +232,32 @@ def main() -> None:
     rows, cal_info = [], {}
     for name in args.plants:
         plant = PLANTS[name]
-        cal, cpu = calibrated(plant)
+        cal, cpu = calibrated(plant, low_name=args.low)
         cal_info[name] = {"cpu_s": cpu, **cal.to_dict()}
         for scen_name, scen in SCENARIOS.items():
             models = [("before", None), ("after", cal)]
             if scen.free:
                 models.append(("own", plant))
             for model, params in models:
-                r = run(plant, params, scen, args.seconds, cfg)
+                r = run(plant, params, scen, args.seconds, cfg, args.low, args.high)
                 rows.append({"plant": name, "scenario": scen_name, "model": model, **r})
     print(
         "| plant | scenario | observer model | phantom xy RMS (N) | push error (N) | "
+        "learned: phantom / push error (N) | agree <= 3 N (%) | "
         "learned / analytic / none / safe (%) | up |"
     )
-    print("| --- | --- | --- | ---: | ---: | --- | --- |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | --- | --- |")
     for r in rows:
         ph = f"{r['phantom_xy_rms']:.2f}" if "phantom_xy_rms" in r else ""
         pe = f"{r['push_err_rmse']:.2f}" if "push_err_rmse" in r else ""
+        lp = r.get("learned_phantom_xy_rms", r.get("learned_push_err_rmse"))
+        lp = f"{lp:.2f}" if lp is not None else ""
         modes = " / ".join(f"{100 * r['modes'][m.value]:.0f}" for m in Mode)
         up = "yes" if r["survived"] else "no"
-        print(f"| {r['plant']} | {r['scenario']} | {r['model']} | {ph} | {pe} | {modes} | {up} |")
+        print(
+            f"| {r['plant']} | {r['scenario']} | {r['model']} | {ph} | {pe} | {lp} | "
+            f"{100 * r['agree_3n']:.0f} | {modes} | {up} |"
+        )
 
     def worst(key: str, walking: bool) -> float:
         vals = [
@@ -246,6 +284,13 @@ def main() -> None:
         f"worst_push_stand={worst('push_err_rmse', False):.2f} "
         f"worst_push_walk={worst('push_err_rmse', True):.2f} "
         f"kick_survival_min={kick_min:.2f}"
+    )
+    free = [r for r in rows if r["model"] == "after" and SCENARIOS[r["scenario"]].free]
+    print(
+        f"plant_mismatch_learned agree_3n_min={min(r['agree_3n'] for r in free):.2f} "
+        f"learned_free_min={min(r['modes']['learned'] for r in free):.2f} "
+        "learned_phantom_walk_max="
+        f"{max(r['learned_phantom_xy_rms'] for r in free if SCENARIOS[r['scenario']].vx > 0):.2f}"
     )
     if args.json:
         with open(args.json, "w") as f:

@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Train the three shipped stage-two policies on a low-level checkpoint, then card them.
 #
-#   bash benchmarks/stage2.sh [LOW] [OUT]      # LOW default go1_low, OUT default runs/stage2
+#   bash benchmarks/stage2.sh [LOW] [OUT] [ARGS...]  # LOW default go1_low, OUT runs/stage2
+#
+# ARGS go to each `hybrid-hac train high` (e.g. `--set torch_threads=1` to leave a core
+# free, with `taskset -c 0`).
 #
 # The recipe of the shipped go1_high_*.pt (version 1.0.0): the observer's force in o'_t, the
 # admittance law on it as the prior of the policy's mean (--law-prior), the continuous
@@ -15,9 +18,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 LOW="${1:-go1_low}"
 OUT="${2:-runs/stage2}"
+shift $(($# < 2 ? $# : 2))
 mkdir -p "$OUT"
 common=(--low "$LOW" --form continuous --force-input observer --num-envs 512 --no-progress
-  --law-prior --set env.rewards.compliance=50)
+  --law-prior --set env.rewards.compliance=50 "$@")
 hybrid-hac train high "${common[@]}" --alpha 10 --beta 10 --samples 2000000 \
   --out "$OUT/high_b10" >"$OUT/high_b10.log" 2>&1
 hybrid-hac train high "${common[@]}" --alpha 10 --beta 30 --samples 3000000 \

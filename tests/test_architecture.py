@@ -135,6 +135,7 @@ def test_help_answers_in_under_a_second():
 
 SHIPPED_LOW = (
     "go1_low",
+    "go1_low_v2",
     *(f"go1_low_ablation_{v}" for v in ("full", "no-both", "no-force", "no-vel")),
 )
 SHIPPED_HIGH = ("go1_high_b10", "go1_high_b30", "go1_high_conditioned")
@@ -144,8 +145,8 @@ RECORDED = Path(__file__).resolve().parent / "data" / "shipped_policy_outputs.np
 @pytest.mark.parametrize("name", SHIPPED_LOW)
 def test_shipped_low_level_gives_its_recorded_outputs(name):
     """Actions and both estimates of the shipped low levels on recorded inputs, as
-    recorded before the package's restructuring into policy/compliance/rl (float32,
-    same CPU kernels: equal to 1e-5)."""
+    recorded before the package's restructuring into policy/compliance/rl (go1_low_v2:
+    at its release, on go1_low's inputs; float32, same CPU kernels: equal to 1e-5)."""
     import numpy as np
     import torch
 
