@@ -3,7 +3,10 @@
 # scratch (preset hac_low_scratch), the DCC-style baseline (preset dcc) and the three
 # PA-LOCO-style stages (teacher, student, residual), 60 M environment samples each, seed 1.
 #
-#   bash benchmarks/train_baselines.sh [OUT]     # OUT default runs/baselines
+#   bash benchmarks/train_baselines.sh [OUT] [ARGS...]   # OUT default runs/baselines
+#
+# ARGS go to each `hybrid-hac train` (e.g. `--set torch_threads=1 --set env.num_threads=1`
+# under `taskset -c 1`, to leave a core free).
 #
 # Resumable: each run continues from OUT/<run>/checkpoint.pt when it exists, and a finished
 # run is passed over at once, so the script is simply started again after a stop (SIGTERM
@@ -17,6 +20,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-runs/baselines}"
+shift $(($# < 1 ? $# : 1))
+EXTRA=("$@")
 mkdir -p "$OUT"
 
 # A preset run of stage one: resumed when its checkpoint exists.
@@ -24,7 +29,7 @@ low() {
   local name="$1" dir="$OUT/$1" resume=()
   [[ -f "$dir/checkpoint.pt" ]] && resume=(--resume "$dir/checkpoint.pt")
   hybrid-hac train low --config "$name" "${resume[@]}" --out "$dir" --no-progress \
-    >>"$OUT/$name.log" 2>&1
+    "${EXTRA[@]}" >>"$OUT/$name.log" 2>&1
 }
 
 # A PA-LOCO stage: resumed when its checkpoint exists, else begun from the previous stage's.
@@ -36,7 +41,7 @@ paloco() {
     from=(--init-from "$OUT/paloco_$prev/checkpoint.pt")
   fi
   hybrid-hac train paloco --stage "$stage" "${from[@]}" --out "$dir" --no-progress \
-    >>"$OUT/paloco_$stage.log" 2>&1
+    "${EXTRA[@]}" >>"$OUT/paloco_$stage.log" 2>&1
 }
 
 # "done" when a run's checkpoint has reached its budget, else "todo" (the interpreter is
