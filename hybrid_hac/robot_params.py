@@ -29,7 +29,12 @@ NUM_JOINTS = 12
 """Actuated joints of the quadrupeds the project models: 4 legs x (hip, thigh, calf),
 in the canonical order (FR, FL, RR, RL)."""
 
-__all__ = ["RobotParams", "apply_to_urdf"]
+COULOMB_EPS = 0.05
+"""[rad/s] velocity scale of the smooth Coulomb sign in the joint friction model the
+estimators share, ``tau_f = friction tanh(dq / COULOMB_EPS)``: the momentum observer
+subtracts it, and the calibration identifies ``friction`` under it."""
+
+__all__ = ["COULOMB_EPS", "RobotParams", "apply_to_urdf"]
 
 
 def _vec(name: str, value, size: int, nonneg: bool = False) -> tuple[float, ...] | None:

@@ -64,7 +64,7 @@ import proxsuite
 from hybrid_hac.errors import InputError
 from hybrid_hac.estimation.types import ProprioSample
 from hybrid_hac.robot import RobotModel, quat_to_rotmat_wxyz, quat_wxyz_to_xyzw
-from hybrid_hac.robot_params import RobotParams
+from hybrid_hac.robot_params import COULOMB_EPS, RobotParams
 
 __all__ = ["BOUNDS", "Calibration", "calibrate", "load_log", "save_log"]
 
@@ -240,7 +240,7 @@ def calibrate(
     robot: RobotModel,
     min_duration: float = 10.0,
     swing_height: float = 0.02,
-    friction_eps: float = 0.02,
+    friction_eps: float = COULOMB_EPS,
     min_swing_samples: int = 100,
     max_external_force: float = 8.0,
 ) -> Calibration:
@@ -253,7 +253,9 @@ def calibrate(
         robot: the model the parameters complete (its URDF's joints are replaced).
         min_duration: shortest log accepted [s].
         swing_height: a foot this much above the lowest one is in the air [m].
-        friction_eps: velocity scale of the Coulomb term's smooth sign [rad/s].
+        friction_eps: velocity scale of the Coulomb term's smooth sign [rad/s] (the
+            observer's, :data:`~hybrid_hac.robot_params.COULOMB_EPS`, so that the
+            friction found is the one it subtracts).
         min_swing_samples: a joint with fewer swing samples is not identified.
         max_external_force: a mean horizontal force on the trunk above this over any
             second of the log, after the fit, is an external force [N].

@@ -64,6 +64,7 @@ from hybrid_hac.estimation.contact_qp import ContactKinematics, ContactWrenchQP
 from hybrid_hac.estimation.momentum_observer import MomentumObserver
 from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
 from hybrid_hac.robot import RobotModel
+from hybrid_hac.robot_params import COULOMB_EPS
 
 __all__ = [
     "OBSERVER_GAIN",
@@ -237,7 +238,7 @@ class ObserverConfig:
     mu: float = OBSERVER_MU
     strict: bool = True
     friction_model: bool = True
-    friction_eps: float = 0.05
+    friction_eps: float = COULOMB_EPS
     force_filter_tau: float = 0.02
     contact_force_on: float = 6.0
     contact_force_off: float = 2.0

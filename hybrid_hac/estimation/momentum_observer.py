@@ -72,6 +72,7 @@ import pinocchio as pin
 
 from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.robot import RobotModel
+from hybrid_hac.robot_params import COULOMB_EPS
 
 __all__ = ["MomentumObserver", "joint_friction_torque"]
 
@@ -125,7 +126,7 @@ class MomentumObserver:
         gain: float | np.ndarray,
         dt: float,
         friction_model: bool = False,
-        friction_eps: float = 0.05,
+        friction_eps: float = COULOMB_EPS,
         quadrature: str = "left",
     ) -> None:
         model = robot.pin_model
