@@ -106,7 +106,9 @@ def test_property_direction_magnitude_heading(angle, magnitude, alpha, beta, for
     assert out[2] == 0.0  # heading held
     norm = np.hypot(out[0], out[1])
     f_xy = np.hypot(force[0], force[1])  # = magnitude up to rounding
-    if force[0] ** 2 + force[1] ** 2 <= alpha**2:
+    # the law's own comparison of squares, fx fx + fy fy > alpha alpha (x ** 2 may round
+    # otherwise at the threshold, where the paper form jumps)
+    if force[0] * force[0] + force[1] * force[1] <= alpha * alpha:
         assert norm == 0.0
     else:
         expected = (f_xy + alpha) / beta if form == "paper" else max(f_xy - alpha, 0.0) / beta
