@@ -77,10 +77,6 @@ ZERO_TORQUE_NOTE = (
 )
 """Appended to :attr:`ControlOutput.reason` for a sample whose torques are all zero."""
 
-TRACKING_TAU = 0.25
-"""[s] time constant of the joints' mean tracking offset (measured position minus the
-target applied before it) that the joint estimate adds to the targets."""
-
 _TRAINED_LAW = ("form", "threshold_on")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
@@ -440,9 +436,6 @@ class HybridController:
         self._gaps = 0
         self._quat_prev: np.ndarray | None = None  # the last good orientation, its time
         self._quat_prev_t = 0.0
-        self._track_offset = np.zeros(n)  # mean (q - targets applied before it) [rad]
-        self._joints_good_t: float | None = None  # last walking step on measured joints
-        self._q_est: np.ndarray | None = None  # the last joint estimate [rad]
 
     # ------------------------------------------------------------------ step
     def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
@@ -524,13 +517,6 @@ class HybridController:
         feedable = fresh and not bad & {"joint_pos", "joint_vel", "quat_wxyz"}
         substitute = feedable and "gyro" in bad
         why = "; ".join(problems) or (status.reason and f"stream stale: {status.reason}")
-        observed = sample  # what the observer is given (never an estimate of the joints)
-        estimating = self._joints_estimable(t, fresh, bad)
-        if estimating:  # the joints alone bad: walk on an estimate of them, for a while
-            sample = self._estimate_joints(sample)
-            feedable = substitute = True
-        else:
-            self._q_est = None
         if feedable and "gyro" in bad:
             sample = dataclasses.replace(sample, gyro=self._rates_from_orientation(sample, t))
         if "quat_wxyz" not in bad:
@@ -549,7 +535,7 @@ class HybridController:
 
         for s in intermediate:
             self.observer.update(s)
-        observer_est = self.observer.update(observed)
+        observer_est = self.observer.update(sample)
         learned_est = self.learned_estimate  # from l_{t-1}
 
         proposal = None
@@ -620,19 +606,12 @@ class HybridController:
                 self.learned_estimate = est
                 targets = self.robot.default_joint_pos + self.deploy.action_scale * action
                 self.ladder.walked(targets)
-            if not estimating:  # the joints' tracking offset, from measured joints only
-                a = min(1.0, self.dt / TRACKING_TAU)
-                offset = np.asarray(sample.joint_pos, dtype=np.float64) - self.last_targets
-                self._track_offset += a * (offset - self._track_offset)
-                self._joints_good_t = t
-                self.last_good = sample
             self.q_prev = np.asarray(sample.joint_pos, dtype=np.float64)
             self.dq_prev = np.asarray(sample.joint_vel, dtype=np.float64)
             self.last_action = action
+            self.last_good = sample
             self.steps += 1
-            if rung is Rung.SUBSTITUTE and estimating:
-                reason = f"{reason}; walking on joints estimated from the targets"
-            elif rung is Rung.SUBSTITUTE:
+            if rung is Rung.SUBSTITUTE:
                 reason = f"{reason}; walking on body rates from the orientation"
         else:
             targets, kp, kd = self.ladder.command(t)
@@ -686,30 +665,6 @@ class HybridController:
         self.last_residual = np.zeros(3)
         self.latent = np.zeros(self.low.latent_size, np.float32)
         self._force_filter.reset()
-
-    def _joints_estimable(self, t: float, fresh: bool, bad: set) -> bool:
-        """The joint data alone are bad (orientation good, the stream fresh), the policy
-        was walking on measured joints within ``LadderConfig.joint_estimate_time``."""
-        limit = self.config.ladder.joint_estimate_time
-        return bool(
-            limit > 0
-            and fresh
-            and bad & {"joint_pos", "joint_vel"}
-            and not bad & {"quat_wxyz"}
-            and self.ladder.rung.policy_runs
-            and self._joints_good_t is not None
-            and t - self._joints_good_t <= limit + 1e-9
-        )
-
-    def _estimate_joints(self, sample: ProprioSample) -> ProprioSample:
-        """``sample`` with estimated joints: positions the last targets applied plus the
-        mean tracking offset, ``q = q*_(t-1) + mean(q - q*)``; velocities their change per
-        control period (from the last measured positions at the first estimate)."""
-        q = self.last_targets + self._track_offset
-        prev = self._q_est if self._q_est is not None else self.q_prev
-        dq = (q - prev) / self.dt if prev is not None else np.zeros_like(q)
-        self._q_est = q
-        return dataclasses.replace(sample, joint_pos=q, joint_vel=dq)
 
     def _rates_from_orientation(self, sample: ProprioSample, t: float) -> np.ndarray:
         """(3,) trunk-frame body rates [rad/s] from the change of orientation since the

@@ -11,10 +11,7 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
 ``SUBSTITUTE``
     the gyro bad, the orientation and the joints good -> the low level on body rates
     from the orientation's change, no compliance -> while they hold -> ``WALK`` when
-    the gyro is back, ``BRIDGE`` when more fails. With ``joint_estimate_time`` > 0, the
-    joints bad and the orientation good -> the low level on joints estimated from the
-    targets (the controller's) -> up to ``joint_estimate_time`` -> ``WALK`` when they
-    are back, else ``BRIDGE``.
+    the gyro is back, ``BRIDGE`` when more fails.
 ``BRIDGE``
     the joints or the orientation bad, or the stream stale -> the gait carried on
     blind: the last gait cycle of the walking targets replayed in phase
@@ -113,11 +110,6 @@ class LadderConfig:
         hold_window: the walking targets averaged into the held pose [s] (0: the last
             targets alone); steps of the window before the walk began count as the
             standing pose.
-        joint_estimate_time: how long the policy walks on estimated joints when the
-            joint data alone fail (orientation and gyro good, the stream fresh) [s]:
-            positions from the targets applied plus the joints' mean tracking offset,
-            velocities from their change (``HybridController``); 0 bridges at once.
-            After it, the bridge.
         stop_time: duration of the stop's blend of the replayed gait into the sitting
             pose [s]; 0 leaves the stop out (the bridge hands over to the sit-down, as
             it does for a robot that was not stepping).
@@ -149,7 +141,6 @@ class LadderConfig:
     bridge_time: float = 0.6
     replay_gait: bool = True
     hold_window: float = 0.5
-    joint_estimate_time: float = 0.0
     stop_time: float = 1.0
     gait_window: float = 1.0
     gait_period: tuple[float, float] = (0.2, 0.8)
@@ -178,14 +169,7 @@ class LadderConfig:
         lo_hi = self.gait_period
         if isinstance(lo_hi, list):
             object.__setattr__(self, "gait_period", tuple(lo_hi))
-        for name in (
-            "bridge_time",
-            "hold_window",
-            "joint_estimate_time",
-            "stop_time",
-            "recovery_dwell",
-            "log_interval",
-        ):
+        for name in ("bridge_time", "hold_window", "stop_time", "recovery_dwell", "log_interval"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 <= v < math.inf):
                 raise ConfigError(f"LadderConfig.{name}: expected a duration >= 0 [s], got {v!r}")
@@ -481,7 +465,7 @@ class DegradationLadder:
             elif substitute and r is Rung.WALK:
                 self._change(t, Rung.SUBSTITUTE, problem or "gyro bad")
             elif not substitute and r is Rung.SUBSTITUTE:
-                self._change(t, Rung.WALK, "data good again")
+                self._change(t, Rung.WALK, "gyro good again")
         elif r is Rung.BRIDGE:
             if feedable:
                 gap = t - self.changes[-1].t if self.changes else 0.0

@@ -175,54 +175,6 @@ def test_after_a_bridge_the_policy_restarts_on_the_last_targets_and_its_clock_ru
     assert ctrl.clock_steps == len(outs) - stood[0]
 
 
-def test_bad_joints_with_a_good_imu_walk_on_estimated_joints_then_bridge(robot, stream):
-    """``joint_estimate_time`` = 0.2 s: NaN joints from step 60 on a robot walking on
-    measured joints: the policy walks on (SUBSTITUTE) for 0.2 s on joints estimated by
-    hand, ``q = q*_(t-1) + mean offset``, ``dq = (q - q_prev) / dt`` (the last measured
-    positions at the first estimate), the observer never given the estimate; then the
-    bridge. Good joints again before the limit: WALK, no fresh start."""
-    from hybrid_hac.compliance.ladder import LadderConfig
-
-    cfg = ControllerConfig(
-        supervisor=SupervisorConfig(max_identical_samples=None),
-        ladder=LadderConfig(joint_estimate_time=0.2),
-    )
-    base = _controller(robot)
-    ctrl = HybridController(robot, base.low, base.high, cfg)
-    _run(ctrl, stream[:60])
-    nan = np.full(12, np.nan)
-    fed = []
-    original = ctrl._low_level
-
-    def spy(sample):
-        fed.append((sample.joint_pos.copy(), sample.joint_vel.copy()))
-        return original(sample)
-
-    ctrl._low_level = spy
-    outs = []
-    for k, s in enumerate(stream[60:80]):
-        targets, offset, q_prev = ctrl.last_targets.copy(), ctrl._track_offset.copy(), ctrl.q_prev
-        bad = dataclasses.replace(s, joint_pos=nan, joint_vel=nan)
-        outs.append(ctrl.step(bad, np.array([0.5, 0, 0])))
-        if k < 3:
-            q = targets + offset
-            np.testing.assert_allclose(fed[k][0], q)
-            np.testing.assert_allclose(fed[k][1], (q - q_prev) / DT)
-    # the last measured joints at t = 1.18: estimated at 1.20 ... 1.38 (within 0.2 s)
-    assert [o.rung for o in outs[:10]] == [Rung.SUBSTITUTE] * 10
-    assert outs[10].rung is Rung.BRIDGE and len(fed) == 10
-    assert all(not o.observer.healthy for o in outs[:10])  # NaN joints reach the observer
-    assert "estimated from the targets" in outs[0].reason
-    # a short joint fault: walking on the estimate, then on the joints, no fresh start
-    ctrl2 = HybridController(robot, base.low, base.high, cfg)
-    _run(ctrl2, stream[:60])
-    for s in stream[60:65]:
-        o = ctrl2.step(dataclasses.replace(s, joint_pos=nan, joint_vel=nan), np.zeros(3))
-        assert o.rung is Rung.SUBSTITUTE
-    o = ctrl2.step(stream[65], np.zeros(3))
-    assert o.rung is Rung.WALK and not ctrl2.ladder.fresh_start and ctrl2.steps == 66
-
-
 def test_learned_estimate_drifting_20N_away_falls_back_to_analytic(robot, stream):
     ctrl = _controller(robot)
     _run(ctrl, stream[:60])
