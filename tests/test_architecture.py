@@ -138,7 +138,13 @@ SHIPPED_LOW = (
     "go1_low_v2",
     *(f"go1_low_ablation_{v}" for v in ("full", "no-both", "no-force", "no-vel")),
 )
-SHIPPED_HIGH = ("go1_high_b10", "go1_high_b30", "go1_high_conditioned")
+SHIPPED_HIGH = (
+    "go1_high_b10",
+    "go1_high_b30",
+    "go1_high_conditioned",
+    "go1_high_b10_v2",
+    "go1_high_b30_v2",
+)
 RECORDED = Path(__file__).resolve().parent / "data" / "shipped_policy_outputs.npz"
 
 
