@@ -21,7 +21,9 @@ estimate against the applied force from 0.3 s after the onset to the push's end,
 the share of control steps in each supervisor mode (after the first 2 s), survival;
 and the learned force head's side of the cross-check: its horizontal phantom force and
 push error (the same windows) and the share of steps after 2 s, outside a push's first
-0.3 s, where the learned and the observer's horizontal forces agree within 3 N.
+0.3 s, where the learned and the observer's horizontal forces agree within 3 N (of the
+steps with a learned estimate: not while the ladder drives; the learned estimate is the
+previous step's latent's, as the supervisor compares them).
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
         [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10] [--json F]
@@ -40,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -206,14 +209,18 @@ def run(
     seen = after & np.isfinite(fl[:, 0])
     if scen.free:
         out["phantom_xy_rms"] = float(np.sqrt(np.mean(np.sum(f[after, :2] ** 2, axis=1))))
-        out["learned_phantom_xy_rms"] = float(np.sqrt(np.mean(np.sum(fl[seen, :2] ** 2, axis=1))))
+        out["learned_phantom_xy_rms"] = (
+            float(np.sqrt(np.mean(np.sum(fl[seen, :2] ** 2, axis=1)))) if seen.any() else math.nan
+        )
     if scen.pushed:
         win = (t >= PUSH_START + SETTLE) & (t < PUSH_END)
         err = f[win, :2] - np.asarray(scen.force)[:2]
         out["push_err_rmse"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
         lw = win & np.isfinite(fl[:, 0])
         lerr = fl[lw, :2] - np.asarray(scen.force)[:2]
-        out["learned_push_err_rmse"] = float(np.sqrt(np.mean(np.sum(lerr**2, axis=1))))
+        out["learned_push_err_rmse"] = (
+            float(np.sqrt(np.mean(np.sum(lerr**2, axis=1)))) if lw.any() else math.nan
+        )
     return out
 
 
@@ -286,11 +293,12 @@ def main() -> None:
         f"kick_survival_min={kick_min:.2f}"
     )
     free = [r for r in rows if r["model"] == "after" and SCENARIOS[r["scenario"]].free]
+    walk_phantom = [r["learned_phantom_xy_rms"] for r in free if SCENARIOS[r["scenario"]].vx > 0]
     print(
-        f"plant_mismatch_learned agree_3n_min={min(r['agree_3n'] for r in free):.2f} "
+        f"plant_mismatch_learned agree_3n_min={np.nanmin([r['agree_3n'] for r in free]):.2f} "
         f"learned_free_min={min(r['modes']['learned'] for r in free):.2f} "
         "learned_phantom_walk_max="
-        f"{max(r['learned_phantom_xy_rms'] for r in free if SCENARIOS[r['scenario']].vx > 0):.2f}"
+        f"{np.nanmax(walk_phantom):.2f}"
     )
     if args.json:
         with open(args.json, "w") as f:

@@ -4,7 +4,8 @@
 #   bash benchmarks/stage2.sh [LOW] [OUT] [ARGS...]  # LOW default go1_low, OUT runs/stage2
 #
 # ARGS go to each `hybrid-hac train high` (e.g. `--set torch_threads=1` to leave a core
-# free, with `taskset -c 0`).
+# free, with `taskset -c 0`; the script's own --alpha, --beta, --samples and --out come
+# after them and win).
 #
 # The recipe of the shipped go1_high_*.pt (version 1.0.0): the observer's force in o'_t, the
 # admittance law on it as the prior of the policy's mean (--law-prior), the continuous

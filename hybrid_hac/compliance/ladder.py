@@ -358,8 +358,9 @@ class DegradationLadder:
                 )
             self._clock_lag = round(clock_period / self.dt)
         self._hold_steps = max(1, round(cfg.hold_window / self.dt))
+        self._gait_steps = max(self._lags[1] + 1, round(cfg.gait_window / self.dt))
         self._walked: collections.deque[np.ndarray] = collections.deque(
-            maxlen=max(self._lags[1] + 1, round(cfg.gait_window / self.dt), self._hold_steps)
+            maxlen=max(self._gait_steps, self._hold_steps)
         )
         self.reset()
 
@@ -408,8 +409,9 @@ class DegradationLadder:
         cfg = self.config
         self._cycle = None
         if cfg.replay_gait and self._walked:
+            window = list(self._walked)[-self._gait_steps :]
             self._cycle = gait_cycle(
-                np.asarray(self._walked),
+                np.asarray(window),
                 *self._lags,
                 min_correlation=cfg.gait_correlation,
                 min_amplitude=cfg.gait_amplitude,

@@ -82,7 +82,7 @@ def test_nominal_stream_reaches_learned_and_outputs_targets(robot, stream):
 
 
 # What each bad field leaves: the policy's inputs (joints, orientation) -> the bridge
-# (the last gait cycle replayed, or the last targets), the policies not fed (SAFE); the
+# (the last gait cycle replayed, or the held pose), the policies not fed (SAFE); the
 # gyro -> walking on rates from the orientation; the accelerometer or the torques (the
 # observer's alone) -> walking; either way without compliance.
 _LADDER = {

@@ -188,7 +188,7 @@ def test_a_fault_shorter_than_the_stop_walks_on_afresh(robot):
 
 
 def test_the_sit_down_moves_the_targets_smoothly_to_the_sitting_pose(robot):
-    """SIT: from the last walking targets (t = 1.60) to the sitting pose (t = 1.60 +
+    """SIT: from the held pose (t = 1.60) to the sitting pose (t = 1.60 +
     sit_time) on a smoothstep (halfway at half time), at sit_kp / sit_kd; DAMP: no
     stiffness."""
     cfg = LadderConfig(stop_time=0.0)  # no stop: the sit-down from the walking targets
@@ -443,8 +443,8 @@ def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
 @pytest.mark.parametrize("angle", [45.0, 90.0])
 def test_a_robot_started_into_a_frozen_stream_under_a_push_sits_down_upright(angle):
     """A controller started on a standing Go1 under a 20 N horizontal push, the stream
-    frozen after its first period: the ladder holds the standing pose (not the policy's
-    first targets), sits down and damps, the trunk upright. (Holding the first targets,
+    frozen after its first period: the ladder holds about the standing pose (not the
+    policy's first targets), sits down and damps, the trunk upright. (Holding the first targets,
     the robot rolled over in the sit-down under 15 N from these directions.)"""
     a = np.radians(angle)
     push = 20.0 * np.array([np.cos(a), np.sin(a), 0.0])
