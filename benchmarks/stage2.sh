@@ -3,6 +3,9 @@
 #
 #   bash benchmarks/stage2.sh [LOW] [OUT] [ARGS...]  # LOW default go1_low, OUT runs/stage2
 #
+# Resumable: a run continues from OUT/<run>/checkpoint.pt when it exists (a finished one
+# ends at once), so the script is started again after a stop.
+#
 # ARGS go to each `hybrid-hac train high` (e.g. `--set torch_threads=1` to leave a core
 # free, with `taskset -c 0`; the script's own --alpha, --beta, --samples and --out come
 # after them and win).
@@ -23,12 +26,21 @@ shift $(($# < 2 ? $# : 2))
 mkdir -p "$OUT"
 common=(--low "$LOW" --form continuous --force-input observer --num-envs 512 --no-progress
   --law-prior --set env.rewards.compliance=50 "$@")
-hybrid-hac train high "${common[@]}" --alpha 10 --beta 10 --samples 2000000 \
-  --out "$OUT/high_b10" >"$OUT/high_b10.log" 2>&1
-hybrid-hac train high "${common[@]}" --alpha 10 --beta 30 --samples 3000000 \
-  --out "$OUT/high_b30" >"$OUT/high_b30.log" 2>&1
-hybrid-hac train high "${common[@]}" --conditioned --samples 8000000 \
-  --out "$OUT/high_conditioned" >"$OUT/high_conditioned.log" 2>&1
+# One run: resumed from its checkpoint when there is one; a run stopped before its budget
+# (SIGTERM writes its checkpoint) stops the script, so that no card is made of it.
+high() {
+  local name="$1" dir="$OUT/$1" resume=()
+  shift
+  [[ -f "$dir/checkpoint.pt" ]] && resume=(--resume "$dir/checkpoint.pt")
+  hybrid-hac train high "${common[@]}" "$@" "${resume[@]}" --out "$dir" >>"$OUT/$name.log" 2>&1
+  if tail -n 5 "$OUT/$name.log" | grep -q "stopped by signal"; then
+    echo "$name stopped before the end of its budget; start the script again"
+    exit 0
+  fi
+}
+high high_b10 --alpha 10 --beta 10 --samples 2000000
+high high_b30 --alpha 10 --beta 30 --samples 3000000
+high high_conditioned --conditioned --samples 8000000
 low_args=()
 [[ "$LOW" != go1_low ]] && low_args=(--low "$LOW")
 python -m hybrid_hac.experiments.high_level_card --b10 "$OUT/high_b10/checkpoint.pt" \
