@@ -144,6 +144,7 @@ SHIPPED_HIGH = (
     "go1_high_conditioned",
     "go1_high_b10_v2",
     "go1_high_b30_v2",
+    "go1_high_conditioned_v2",
 )
 RECORDED = Path(__file__).resolve().parent / "data" / "shipped_policy_outputs.npz"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_hac.experiments.force_probe import fit_ridge, scores
+from hybrid_hac.experiments.force_probe import fit_ridge, permutation_importance, scores
 
 
 def test_ridge_recovers_an_exact_linear_map():
@@ -29,3 +29,21 @@ def test_scores_split_the_error_by_axis_and_time_since_the_redraw():
     assert s["rmse_axis"] == pytest.approx([np.sqrt(9 / 4), np.sqrt(16 / 4), np.sqrt(12 / 4)])
     assert s["by_since"]["0-0.2 s"] == {"share": 0.25, "rmse": pytest.approx(5.0)}
     assert s["by_since"]["1-4 s"]["rmse"] == pytest.approx(2.0)
+
+
+def test_permutation_importance_charges_only_the_property_the_estimate_reads():
+    # the estimate reads property 0 exactly (f_x = 10 p0) and ignores property 1
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(500, 2))
+    data = {"f": np.stack([10 * p[:, 0], 0 * p[:, 0], 0 * p[:, 0]], 1), "params": p}
+    data["since"] = np.full(500, 2.0)
+    x = np.zeros((500, 1))
+
+    def predict(xp):
+        return np.stack([10 * xp[:, 1], 0 * xp[:, 1], 0 * xp[:, 1]], 1)
+
+    imp = permutation_importance(predict, x, data, ("mass", "friction"))
+    assert imp["friction"] == {"rmse": 0.0, "rmse_horizontal": 0.0, "z": 0.0}
+    # a shuffled column: E[(10 (p - p'))^2] = 100 * 2 var(p), so RMSE about 10 * sqrt(2)
+    assert imp["mass"]["rmse"] == pytest.approx(10 * np.sqrt(2) * p[:, 0].std(), rel=0.15)
+    assert imp["mass"]["z"] == 0.0
