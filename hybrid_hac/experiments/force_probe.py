@@ -63,6 +63,7 @@ class _HistorySpy:
         self.history: list[np.ndarray] = []  # per step [N, H, D] float32
         self.force: list[np.ndarray] = []  # per step [N, 3] trunk frame [N]
         self.torque: list[np.ndarray] = []  # per step [N, 12] motor torque [N m]
+        self.params: list[np.ndarray] = []  # per step [N, P] the robot's d_t (privileged)
 
     def reset(self, env) -> None:
         self.inner.reset(_HistoryView(env, self.inner.history_length))
@@ -76,8 +77,17 @@ class _HistorySpy:
         p = env.proprio() if self.history[1:] else None
         tau = p["motor_torque"][:, -1] if p else np.zeros((h.shape[0], 12))
         self.torque.append(np.asarray(tau, dtype=np.float32).copy())
+        self.params.append(np.asarray(obs["critic"][:, _params_slice(env)], dtype=np.float32))
         own = dict(obs, history=h[:, -self.inner.history_length :])
         return self.inner.act(own, _HistoryView(env, self.inner.history_length))
+
+
+def _params_slice(env) -> slice:
+    """Where the environment properties (``env_params``, then ``actuator_params`` when
+    present) lie in ``env``'s privileged observation."""
+    lay = env.critic_obs_layout
+    parts = [lay.slice(p) for p in ("env_params", "actuator_params") if p in lay.names]
+    return slice(parts[0].start, parts[-1].stop)
 
 
 class _HistoryView:
@@ -93,7 +103,9 @@ class _HistoryView:
 def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndarray]:
     """Scored samples of one run: ``x`` [S, H*D] (H = ``history``), ``tau`` [S, 10*12]
     (the motors' torque over the last 10 policy steps, oldest first), ``f`` [S, 3],
-    ``head`` [S, 3], ``since`` [S] (time since the last re-draw [s])."""
+    ``head`` [S, 3], ``since`` [S] (time since the last re-draw [s]), ``params`` [S, P]
+    (the robot's randomized properties, :data:`~hybrid_hac.policy.layouts.PRIVILEGED_PARAMS`
+    then, with actuator randomization, :data:`~hybrid_hac.policy.layouts.ACTUATOR_PARAMS`)."""
     spy = _HistorySpy(make_controller("hac-low", sc, low=low), history)
     rec = record_controller(sc, spy, num_envs=num_envs)
     rnd = sc.disturbances.random
@@ -109,6 +121,7 @@ def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndar
         "f": np.stack(spy.force[: len(rec.time)])[ok],
         "head": rec.est["force_learned_body"][ok],
         "since": since[ok],
+        "params": np.stack(spy.params[: len(rec.time)])[ok],
     }
 
 
@@ -190,6 +203,28 @@ def fit_mlp(
     return predict
 
 
+def _param_names(data: dict) -> tuple[str, ...]:
+    from hybrid_hac.policy.layouts import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
+
+    names = PRIVILEGED_PARAMS + ACTUATOR_PARAMS
+    return names[: data["params"].shape[1]]
+
+
+def permutation_importance(predict, x: np.ndarray, data: dict, names, seed: int = 0) -> dict:
+    """The error of ``predict`` on ``[x, params]`` with each property's column shuffled
+    across the scored samples (the others kept): how much of what the true properties
+    give rests on each one. ``{name: {"rmse", "rmse_horizontal", "z"}}`` [N]."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for j, name in enumerate(names):
+        p = data["params"].copy()
+        p[:, j] = rng.permutation(p[:, j])
+        s = scores(predict(np.hstack([x, p])), data)
+        out[name] = {"rmse": s["rmse"], "rmse_horizontal": s["rmse_horizontal"]}
+        out[name]["z"] = s["rmse_axis"][2]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--low", default="go1_low")
@@ -223,6 +258,13 @@ def main() -> None:
         default=[16, 16],
         metavar=("EMBED", "CHANNELS"),
         help="the conv_H fit's per-step embedding and channels (kernels 8/5/5, strides 4/1/1)",
+    )
+    ap.add_argument(
+        "--params",
+        action="store_true",
+        help="also fit an MLP that reads the robot's true randomized properties beside the "
+        "10-step history (mlp_params: what knowing the robot would give) and score each "
+        "property by permutation (the error when its column is shuffled across robots)",
     )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -258,6 +300,12 @@ def main() -> None:
         conv = {"history": H, "obs_dim": d, "embed": e, "channels": (c,) * 3}
         conv.update(kernels=(8, 5, 5), strides=(4, 1, 1))
         fits[f"conv_{H}"] = (fit_mlp(train, [128], args.epochs, 0, conv), test["x"])
+    importance = {}
+    if args.params:
+        with_p = {**short, "x": np.hstack([short["x"], train["params"]])}
+        f_p = fit_mlp(with_p, args.hidden, args.epochs, seed=0)
+        fits["mlp_params"] = (f_p, np.hstack([x_short, test["params"]]))
+        importance = permutation_importance(f_p, x_short, test, _param_names(test))
     t_fit = time.perf_counter() - t0
     res = {name: scores(f(x), test) for name, (f, x) in fits.items()}
     res["train_mlp"] = scores(fits["mlp"][0](short["x"]), train)  # its fit on its own data
@@ -277,10 +325,20 @@ def main() -> None:
         cells = [r["rmse"], r["rmse_horizontal"], *r["rmse_axis"]]
         cells += [b["rmse"] for b in r["by_since"].values()]
         print(f"| {name} | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+    if importance:
+        print("\n| property shuffled (mlp_params) | RMSE (N) | horizontal | z |")
+        print("| --- | ---: | ---: | ---: |")
+        for name, r in importance.items():
+            print(f"| {name} | {r['rmse']:.2f} | {r['rmse_horizontal']:.2f} | {r['z']:.2f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(
-                {"args": vars(args), "samples": [len(train["x"]), len(test["x"])], "results": res},
+                {
+                    "args": vars(args),
+                    "samples": [len(train["x"]), len(test["x"])],
+                    "results": res,
+                    "permutation": importance,
+                },
                 f,
                 indent=2,
             )
