@@ -16,7 +16,9 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     the joints or the orientation bad, or the stream stale -> the gait carried on
     blind: the last gait cycle of the walking targets replayed in phase
     (:func:`gait_cycle`; the replayed targets count as walked, so a fault soon after
-    finds the cycle again) at the walking gains; when the robot was not stepping, its
+    finds the cycle again; a policy with a gait clock and a gait bent out of shape, as
+    by a push, replays the clock's last period) at the walking gains; when the robot
+    was not stepping, its
     mean targets over the last ``hold_window`` held (the part of the window before the
     walk began counted as the standing pose: a policy's first actions after a start
     are not a posture to hold) -> up to ``bridge_time`` -> ``WALK`` when the data return (the
@@ -117,6 +119,11 @@ class LadderConfig:
         gait_period: ``(shortest, longest)`` gait period looked for [s].
         gait_correlation: the least normalized autocorrelation of the targets at the
             period for a cycle to count as one (a trot: 0.9-0.99).
+        clock_correlation: with a gait clock, the least autocorrelation at the clock's
+            period for a stepping robot's last clock period to be replayed when no
+            period reaches ``gait_correlation`` (a gait bent by a push: 0.4-0.5 at the
+            clock's period, where holding a pose tips a robot that is being pushed
+            sideways within 0.3 s).
         gait_amplitude: the least RMS deviation of the targets from their mean [rad]
             for the robot to count as stepping (a standing robot's policy jitter:
             ~0.01).
@@ -145,6 +152,7 @@ class LadderConfig:
     gait_window: float = 1.0
     gait_period: tuple[float, float] = (0.2, 0.8)
     gait_correlation: float = 0.5
+    clock_correlation: float = 0.2
     gait_amplitude: float = 0.03
     sit_time: float = 1.0
     sit_kp: float = 30.0
@@ -162,7 +170,7 @@ class LadderConfig:
             raise ConfigError(
                 f"LadderConfig.replay_gait: expected true or false, got {self.replay_gait!r}"
             )
-        for name in ("gait_correlation", "gait_amplitude"):
+        for name in ("gait_correlation", "clock_correlation", "gait_amplitude"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise ConfigError(f"LadderConfig.{name}: expected a number, got {v!r}")
@@ -188,10 +196,11 @@ class LadderConfig:
                 "LadderConfig.gait_period: expected (shortest, longest) [s] with "
                 f"0 < shortest < longest < gait_window ({self.gait_window}), got {lo_hi!r}"
             )
-        if not 0 < self.gait_correlation <= 1:
-            raise ConfigError(
-                f"LadderConfig.gait_correlation: expected in (0, 1], got {self.gait_correlation!r}"
-            )
+        for name in ("gait_correlation", "clock_correlation"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ConfigError(
+                    f"LadderConfig.{name}: expected in (0, 1], got {getattr(self, name)!r}"
+                )
         if not 0 <= self.gait_amplitude < math.inf:
             raise ConfigError(
                 "LadderConfig.gait_amplitude: expected an RMS >= 0 [rad], got "
@@ -250,6 +259,7 @@ def gait_cycle(
     min_correlation: float = 0.5,
     min_amplitude: float = 0.0,
     prefer_lag: int | None = None,
+    prefer_correlation: float | None = None,
 ) -> np.ndarray | None:
     """The last gait cycle of a periodic sequence of joint targets, or ``None``.
 
@@ -263,7 +273,9 @@ def gait_cycle(
     cycle: replayed from its first entry, they continue the gait in phase (entry ``j``
     is the target of ``p`` steps before step ``n + j``). With ``prefer_lag`` (a gait
     clock's period) in the range and ``c(prefer_lag)`` within :data:`PREFER_MARGIN` of
-    the largest, that lag is the period.
+    the largest, that lag is the period; and when no lag reaches ``min_correlation``,
+    ``prefer_lag`` still is with ``c(prefer_lag) >= prefer_correlation`` (a gait locked
+    to its clock but bent, e.g. by a push: its clock still says where the steps are).
 
     Args:
         targets: (n, 12) joint targets, oldest first, one per control step [rad].
@@ -271,6 +283,8 @@ def gait_cycle(
         min_correlation: the least ``c(p)``.
         min_amplitude: the least RMS of ``x`` over the window [rad].
         prefer_lag: the period to take when it qualifies [steps] (None: the best).
+        prefer_correlation: the least ``c(prefer_lag)`` when no lag reaches
+            ``min_correlation`` (None: ``min_correlation``).
 
     Returns:
         (p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
@@ -291,7 +305,10 @@ def gait_cycle(
     c = {p: corr(p) for p in range(min_lag, max_lag + 1)}
     period = max(c, key=c.get)
     if c[period] < min_correlation:
-        return None
+        floor = min_correlation if prefer_correlation is None else prefer_correlation
+        if prefer_lag not in c or c[prefer_lag] < floor:
+            return None
+        return q[n - prefer_lag :].copy()
     if prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
         period = prefer_lag
     return q[n - period :].copy()
@@ -416,6 +433,7 @@ class DegradationLadder:
                 min_correlation=cfg.gait_correlation,
                 min_amplitude=cfg.gait_amplitude,
                 prefer_lag=self._clock_lag,
+                prefer_correlation=cfg.clock_correlation,
             )
         self._cycle_start = t
         if self._cycle is None:

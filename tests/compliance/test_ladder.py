@@ -97,6 +97,22 @@ def test_gait_cycle_finds_the_period_and_continues_it_in_phase():
     assert gait_cycle(q[:40], 10, 40) is None
 
 
+def test_a_gait_bent_off_its_clock_still_replays_the_clocks_period():
+    """A 20-step trot whose last 18 steps drift off the standing pose (0 to 1 rad on the
+    hips and calves, a robot stepping against a push): no lag reaches the 0.5 bound (the
+    best, the clock's 20, correlates at 0.37); with the gait clock and a floor of 0.2
+    its last 20 targets are the cycle, without the clock or above the floor none is."""
+    q = _trot(np.arange(50), period=20)
+    q[32:] += np.tile([1.0, -0.5, 0.5], 4) * np.linspace(0.0, 1.0, 18)[:, None]
+    assert gait_cycle(q, 10, 40, min_correlation=0.5, prefer_lag=20) is None
+    cyc = gait_cycle(q, 10, 40, min_correlation=0.5, prefer_lag=20, prefer_correlation=0.2)
+    np.testing.assert_array_equal(cyc, q[30:])
+    assert gait_cycle(q, 10, 40, min_correlation=0.5, prefer_correlation=0.2) is None
+    assert gait_cycle(q, 10, 40, 0.5, prefer_lag=20, prefer_correlation=0.4) is None
+    noise = np.random.default_rng(0).normal(0.0, 0.2, (50, 12))
+    assert gait_cycle(noise, 10, 40, 0.5, prefer_lag=20, prefer_correlation=0.2) is None
+
+
 def test_the_bridge_replays_the_last_gait_cycle_then_the_stop_folds_it_into_sitting(robot):
     """A robot that walked a 25-step trot for 1 s: from the fault at t = 1.0 (step 50)
     the bridge gives the trot's own targets of steps 50..79 (in phase) at the walking
