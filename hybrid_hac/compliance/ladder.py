@@ -284,7 +284,7 @@ def gait_cycle(
         min_amplitude: the least RMS of ``x`` over the window [rad].
         prefer_lag: the period to take when it qualifies [steps] (None: the best).
         prefer_correlation: the least ``c(prefer_lag)`` when no lag reaches
-            ``min_correlation`` (None: ``min_correlation``).
+            ``min_correlation`` (None: no cycle then).
 
     Returns:
         (p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
@@ -305,8 +305,7 @@ def gait_cycle(
     c = {p: corr(p) for p in range(min_lag, max_lag + 1)}
     period = max(c, key=c.get)
     if c[period] < min_correlation:
-        floor = min_correlation if prefer_correlation is None else prefer_correlation
-        if prefer_lag not in c or c[prefer_lag] < floor:
+        if prefer_correlation is None or prefer_lag not in c or c[prefer_lag] < prefer_correlation:
             return None
         return q[n - prefer_lag :].copy()
     if prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
