@@ -12,8 +12,13 @@ The same trials (same seeds) run for each ladder setting of ``--variants``
 ``ControllerConfig.transfer_time``; ``default`` is the shipped configuration), so the
 falls compare pair by pair.
 
+``--plant`` drives a Go1 other than the controller's model (a plant of
+``bench_plant_mismatch.py``: other joint damping, masses, friction, ...), so that what
+rests on the model (the bridge's state predictor) is tried where the model is wrong.
+
     python benchmarks/bench_fault_trials.py [--trials 24] [--durations 0.3 0.6 3.0]
-        [--fault frozen] [--variants default hold:replay_gait=false] [--json F]
+        [--fault frozen] [--variants default hold:replay_gait=false] [--plant nominal]
+        [--json F]
 
 Last line per variant: ``fault_trials variant=NAME falls=A trials=N sitdown_speed_max=S``.
 """
@@ -34,6 +39,8 @@ from hybrid_hac.config import parse_assignment
 from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
 
+from bench_plant_mismatch import PLANTS  # noqa: E402  (a script beside this one)
+
 
 def _variant(text: str) -> tuple[str, ControllerConfig]:
     """``NAME:KEY=VALUE,...``: keys of :class:`LadderConfig` or of :class:`ControllerConfig`
@@ -53,7 +60,9 @@ def _trunk_contact(drv: MujocoDriver, trunk_geoms: set) -> bool:
     return any({con.geom1[i], con.geom2[i]} & trunk_geoms for i in range(drv.data.ncon))
 
 
-def trial(ctrl: HybridController, seed: int, duration: float, fault: str) -> dict:
+def trial(
+    ctrl: HybridController, seed: int, duration: float, fault: str, plant: str = "nominal"
+) -> dict:
     """One trial (see the module docstring): ``{"fell", "rung", "t", "touch", "rungs"}``."""
     rng = np.random.default_rng(seed)
     command = np.array([rng.uniform(-0.5, 1.0), rng.uniform(-0.3, 0.3), rng.uniform(-0.5, 0.5)])
@@ -62,7 +71,7 @@ def trial(ctrl: HybridController, seed: int, duration: float, fault: str) -> dic
     push *= rng.random() < 0.5
     t0 = 2.0 + rng.uniform(0.0, 0.5)
     t1 = t0 + duration
-    drv = MujocoDriver(load_robot("go1"), substeps=4)
+    drv = MujocoDriver(load_robot("go1", PLANTS[plant]), substeps=4)
     trunk_geoms = set(np.flatnonzero(drv.model.geom_bodyid == drv.trunk))
     ctrl.reset()
     frozen, touch, fell = None, None, None
@@ -117,6 +126,7 @@ def main() -> None:
         nargs="+",
         default=["default", "hold:replay_gait=false", "no-transfer:transfer_time=0"],
     )
+    ap.add_argument("--plant", choices=sorted(PLANTS), default="nominal")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     results = {}
@@ -125,7 +135,7 @@ def main() -> None:
         ctrl = HybridController.from_pretrained("go1_low", "go1_high_b10", cfg)
         wall = time.perf_counter()
         runs = [
-            trial(ctrl, 1000 * i + round(100 * d), d, args.fault)
+            trial(ctrl, 1000 * i + round(100 * d), d, args.fault, args.plant)
             for d in args.durations
             for i in range(args.trials)
         ]
