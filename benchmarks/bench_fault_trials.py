@@ -28,18 +28,21 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plant_mismatch import PLANTS
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
 from hybrid_hac.compliance.ladder import LadderConfig
 from hybrid_hac.config import parse_assignment
 from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
-
-from bench_plant_mismatch import PLANTS  # noqa: E402  (a script beside this one)
 
 
 def _variant(text: str) -> tuple[str, ControllerConfig]:
