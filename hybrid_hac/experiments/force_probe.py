@@ -13,7 +13,11 @@ changed) and scores them, beside the policy's head, on another (the card's seed)
 * ``ridge``: ridge regression on the flattened, standardized history (closed form);
 * ``mlp``: an MLP trained offline with Adam on the same input (``--hidden``), i.e. the
   encoder and head's job with the supervised loss alone and far more passes over the
-  data than PPO gives it.
+  data than PPO gives it;
+* with ``--gru``: ``gru``, a recurrent estimator over the whole episode (a GRU on each
+  step's observation o_t, its state carried from the episode's start: memory of
+  seconds, not of the window), and ``gru_torque``, the same reading the motors' torques
+  as well.
 
 Per estimator: RMSE (norm of the 3D error) on the scored samples, per trunk axis, over
 the horizontal axes alone, and by the time since the last re-draw. If an offline fit
@@ -23,7 +27,7 @@ trunk-mass randomization, the first steps after a re-draw).
 
     python -m hybrid_hac.experiments.force_probe --low go1_low --num-envs 256 \
         [--train-seeds 100 ...]
-        [--nominal] [--epochs 30] [--hidden 512 256 128] [--json FILE]
+        [--nominal] [--epochs 30] [--hidden 512 256 128] [--gru] [--json FILE]
 
 ``--nominal`` runs the protocol on the nominal robot (no domain randomization): what the
 randomized parameters cost the estimate.
@@ -105,7 +109,10 @@ def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndar
     (the motors' torque over the last 10 policy steps, oldest first), ``f`` [S, 3],
     ``head`` [S, 3], ``since`` [S] (time since the last re-draw [s]), ``params`` [S, P]
     (the robot's randomized properties, :data:`~hybrid_hac.policy.layouts.PRIVILEGED_PARAMS`
-    then, with actuator randomization, :data:`~hybrid_hac.policy.layouts.ACTUATOR_PARAMS`)."""
+    then, with actuator randomization, :data:`~hybrid_hac.policy.layouts.ACTUATOR_PARAMS`);
+    ``seq``: the episode per robot (``x`` [T, N, D] each step's o_t, ``tau`` [T, N, 12],
+    ``f`` [T, N, 3], ``ok`` [T, N] the scored steps; the flat arrays are ``[ok]`` of
+    these, in the same order)."""
     spy = _HistorySpy(make_controller("hac-low", sc, low=low), history)
     rec = record_controller(sc, spy, num_envs=num_envs)
     rnd = sc.disturbances.random
@@ -115,7 +122,14 @@ def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndar
     tau = np.stack(spy.torque[: len(rec.time)])  # [T, N, 12]
     tau = np.concatenate([np.repeat(tau[:1], 9, axis=0), tau])  # the first step repeated
     windows = np.lib.stride_tricks.sliding_window_view(tau, 10, axis=0)  # [T, N, 12, 10]
+    seq = {  # per robot over the episode, for the recurrent fits
+        "x": hist[:, :, -1],
+        "tau": tau[9:],
+        "f": np.stack(spy.force[: len(rec.time)]),
+        "ok": ok,
+    }
     return {
+        "seq": seq,
         "x": hist[ok].reshape(int(ok.sum()), -1),
         "tau": windows.transpose(0, 1, 3, 2)[ok].reshape(int(ok.sum()), -1),
         "f": np.stack(spy.force[: len(rec.time)])[ok],
@@ -203,6 +217,71 @@ def fit_mlp(
     return predict
 
 
+class _GRUEstimator(nn.Module):
+    """o_t (standardized) -> 128 (ELU) -> GRU(128) -> 64 (ELU) -> force / 20."""
+
+    def __init__(self, obs_dim: int, hidden: int = 128):
+        super().__init__()
+        self.inp = nn.Sequential(nn.Linear(obs_dim, 128), nn.ELU())
+        self.gru = nn.GRU(128, hidden)
+        self.out = nn.Sequential(nn.Linear(hidden, 64), nn.ELU(), nn.Linear(64, 3))
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor | None = None):
+        y, h = self.gru(self.inp(x), h)
+        return self.out(y), h
+
+
+def fit_gru(
+    train: list[dict], epochs: int, seed: int, torque: bool = False, chunk: int = 100
+) -> callable:
+    """A recurrent estimator fitted on episodes (``collect``'s ``seq``): truncated
+    back-propagation through time over ``chunk`` steps, the state carried across chunks
+    from the episode's start, the loss on the scored steps, 32 robots per batch, Adam
+    with a cosine schedule. Returns ``predict(seq) -> [S, 3]``, the ``[ok]`` steps."""
+    torch.manual_seed(seed)
+
+    def inputs(q: dict) -> np.ndarray:
+        return np.concatenate([q["x"], q["tau"]], -1) if torque else q["x"]
+
+    x = np.concatenate([inputs(q) for q in train], 1).astype(np.float32)  # [T, N, D]
+    f = np.concatenate([q["f"] for q in train], 1).astype(np.float32)
+    ok = np.concatenate([q["ok"] for q in train], 1)
+    flat = x.reshape(-1, x.shape[-1])  # every step (the state is built on all of them)
+    mu, sd = flat.mean(0), flat.std(0) + 1e-6
+    xt = torch.from_numpy((x - mu) / sd)
+    ft = torch.from_numpy(f / 20.0)  # O(1) targets
+    mt = torch.from_numpy(ok.astype(np.float32))
+    net = _GRUEstimator(x.shape[-1])
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    n_t, n = xt.shape[:2]
+    batches = -(-n // 32) * -(-n_t // chunk)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs * batches)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(epochs):
+        perm = torch.randperm(n, generator=g)
+        for b in range(0, n, 32):
+            idx, h = perm[b : b + 32], None
+            for c in range(0, n_t, chunk):
+                m = mt[c : c + chunk, idx]
+                p, h = net(xt[c : c + chunk, idx], h)
+                h = h.detach()
+                loss = (((p - ft[c : c + chunk, idx]) ** 2).sum(-1) * m).sum() / m.sum().clamp(
+                    min=1.0
+                )
+                opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+                opt.step()
+                sched.step()
+
+    def predict(q: dict) -> np.ndarray:
+        with torch.no_grad():
+            p, _ = net(torch.from_numpy(((inputs(q) - mu) / sd).astype(np.float32)))
+        return (p.numpy() * 20.0)[q["ok"]]
+
+    return predict
+
+
 def _param_names(data: dict) -> tuple[str, ...]:
     from hybrid_hac.policy.layouts import ACTUATOR_PARAMS, PRIVILEGED_PARAMS
 
@@ -266,6 +345,11 @@ def main() -> None:
         "10-step history (mlp_params: what knowing the robot would give) and score each "
         "property by permutation (the error when its column is shuffled across robots)",
     )
+    ap.add_argument(
+        "--gru",
+        action="store_true",
+        help="also fit the recurrent estimators over whole episodes (gru, gru_torque)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -279,6 +363,8 @@ def main() -> None:
         collect(dataclasses.replace(sc, seed=s), args.low, args.num_envs, H)
         for s in args.train_seeds
     ]
+    train_seqs = [r.pop("seq") for r in runs]
+    test_seq = test.pop("seq")
     train = {k: np.concatenate([r[k] for r in runs]) for k in runs[0]}
     del runs
     t_collect = time.perf_counter() - t0
@@ -300,6 +386,11 @@ def main() -> None:
         conv = {"history": H, "obs_dim": d, "embed": e, "channels": (c,) * 3}
         conv.update(kernels=(8, 5, 5), strides=(4, 1, 1))
         fits[f"conv_{H}"] = (fit_mlp(train, [128], args.epochs, 0, conv), test["x"])
+    if args.gru:
+        for name, torque in (("gru", False), ("gru_torque", True)):
+            f_g = fit_gru(train_seqs, args.epochs, seed=0, torque=torque)
+            fits[name] = (lambda _x, f_g=f_g: f_g(test_seq), x_short)
+    del train_seqs
     importance = {}
     if args.params:
         with_p = {**short, "x": np.hstack([short["x"], train["params"]])}

@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_hac.experiments.force_probe import fit_ridge, permutation_importance, scores
+from hybrid_hac.experiments.force_probe import (
+    fit_gru,
+    fit_ridge,
+    permutation_importance,
+    scores,
+)
 
 
 def test_ridge_recovers_an_exact_linear_map():
@@ -47,3 +52,32 @@ def test_permutation_importance_charges_only_the_property_the_estimate_reads():
     # a shuffled column: E[(10 (p - p'))^2] = 100 * 2 var(p), so RMSE about 10 * sqrt(2)
     assert imp["mass"]["rmse"] == pytest.approx(10 * np.sqrt(2) * p[:, 0].std(), rel=0.15)
     assert imp["mass"]["z"] == 0.0
+
+
+def test_the_recurrent_fit_reads_what_only_memory_holds(one_torch_thread):
+    """The force is a constant per robot, x-component 10 p, that the input shows only at
+    the episode's first step (a pulse of height p, zero after): no window of the last
+    steps holds it, a recurrent state does. Fitted on 48 robots and scored on 16 others
+    after the pulse (the state carried across the chunks of back-propagation), the GRU's x
+    error is under a quarter of the force's spread (the
+    constant guess's error)."""
+    rng = np.random.default_rng(2)
+
+    def episodes(n):
+        p = rng.uniform(-1.0, 1.0, size=n)
+        x = np.zeros((T, n, 2), np.float32)
+        x[0, :, 0] = p
+        x[:, :, 1] = rng.normal(size=(T, n)) * 0.1  # noise the fit must ignore
+        f = np.zeros((T, n, 3), np.float32)
+        f[:, :, 0] = 10.0 * p
+        ok = np.ones((T, n), dtype=bool)
+        ok[:2] = False  # scored from the third step
+        return {"x": x, "tau": np.zeros((T, n, 12), np.float32), "f": f, "ok": ok}
+
+    T = 20
+    train, test = episodes(32), episodes(16)
+    predict = fit_gru([train], epochs=60, seed=0, chunk=10)
+    pred = predict(test)
+    assert pred.shape == ((T - 2) * 16, 3)
+    err = np.sqrt(np.mean((pred[:, 0] - test["f"][test["ok"]][:, 0]) ** 2))
+    assert err < 0.25 * test["f"][test["ok"]][:, 0].std(), err
