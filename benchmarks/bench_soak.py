@@ -19,8 +19,12 @@ reported: mode and rung shares, the controller's step latency per 60 s window
 (median, 99th percentile), the resident memory's slope [MB per robot-hour] after the
 first minute.
 
+``--plant`` soaks a Go1 other than the controller's model (a plant of
+``bench_plant_mismatch.py``), uncalibrated.
+
     python benchmarks/bench_soak.py [--seconds 600] [--seeds 0 1 2]
-        [--faults gyro frozen joints] [--realtime] [--warmup 120] [--json F]
+        [--faults gyro frozen joints] [--realtime] [--warmup 120] [--plant nominal]
+        [--json F]
 
 Last line: ``soak falls_fault=A falls_fallback=B sitdown_speed_max=C
 rss_slope_mb_per_h=D`` (falls summed over the seeds; ``falls_fallback`` those in
@@ -35,10 +39,15 @@ import json
 import logging
 import math
 import resource
+import sys
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plant_mismatch import PLANTS
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
 from hybrid_hac.compliance.ladder import Rung
@@ -76,12 +85,14 @@ def _schedule(rng: np.random.Generator, seconds: float, faults, long_every: int)
     return segs
 
 
-def soak(seed: int, seconds: float, faults, long_every: int, realtime: bool) -> dict:
+def soak(
+    seed: int, seconds: float, faults, long_every: int, realtime: bool, plant: str = "nominal"
+) -> dict:
     rng = np.random.default_rng(seed)
     ctrl = HybridController.from_pretrained(
         "go1_low", "go1_high_b10", ControllerConfig(observer_substeps=4)
     )
-    drv = MujocoDriver(load_robot("go1"), substeps=4)
+    drv = MujocoDriver(load_robot("go1", PLANTS[plant]), substeps=4)
     trunk_geoms = set(np.flatnonzero(drv.model.geom_bodyid == drv.trunk))
     segs = _schedule(rng, seconds, faults, long_every)
     dt = ctrl.dt
@@ -218,13 +229,15 @@ def main() -> None:
         "long frozen stream) run first and not reported: the process's one-time growth "
         "(numba's kernels, allocator pools, code paths first taken) is not a leak",
     )
+    ap.add_argument("--plant", choices=sorted(PLANTS), default="nominal")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
     if args.warmup > 0:
-        soak(10_000, args.warmup, args.faults, 2, False)
+        soak(10_000, args.warmup, args.faults, 2, False, args.plant)
     results = [
-        soak(s, args.seconds, args.faults, args.long_every, args.realtime) for s in args.seeds
+        soak(s, args.seconds, args.faults, args.long_every, args.realtime, args.plant)
+        for s in args.seeds
     ]
     falls = [f for r in results for f in r["falls"]]
     by = Counter(f["cause"] for f in falls)
