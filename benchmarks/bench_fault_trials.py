@@ -13,8 +13,8 @@ The same trials (same seeds) run for each ladder setting of ``--variants``
 falls compare pair by pair.
 
 ``--plant`` drives a Go1 other than the controller's model (a plant of
-``bench_plant_mismatch.py``: other joint damping, masses, friction, ...), so that what
-rests on the model (the bridge's state predictor) is tried where the model is wrong.
+``bench_plant_mismatch.py``: other joint damping, masses, friction, ...), uncalibrated:
+the ladder on a robot whose joints, masses and IMU are not the model's.
 
     python benchmarks/bench_fault_trials.py [--trials 24] [--durations 0.3 0.6 3.0]
         [--fault frozen] [--variants default hold:replay_gait=false] [--plant nominal]

@@ -122,17 +122,13 @@ def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndar
     tau = np.stack(spy.torque[: len(rec.time)])  # [T, N, 12]
     tau = np.concatenate([np.repeat(tau[:1], 9, axis=0), tau])  # the first step repeated
     windows = np.lib.stride_tricks.sliding_window_view(tau, 10, axis=0)  # [T, N, 12, 10]
-    seq = {  # per robot over the episode, for the recurrent fits
-        "x": hist[:, :, -1],
-        "tau": tau[9:],
-        "f": np.stack(spy.force[: len(rec.time)]),
-        "ok": ok,
-    }
+    force = np.stack(spy.force[: len(rec.time)])  # [T, N, 3]
+    seq = {"x": hist[:, :, -1], "tau": tau[9:], "f": force, "ok": ok}  # the recurrent fits
     return {
         "seq": seq,
         "x": hist[ok].reshape(int(ok.sum()), -1),
         "tau": windows.transpose(0, 1, 3, 2)[ok].reshape(int(ok.sum()), -1),
-        "f": np.stack(spy.force[: len(rec.time)])[ok],
+        "f": force[ok],
         "head": rec.est["force_learned_body"][ok],
         "since": since[ok],
         "params": np.stack(spy.params[: len(rec.time)])[ok],
