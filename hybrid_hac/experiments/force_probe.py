@@ -50,6 +50,7 @@ from hybrid_hac.eval.scenario import load_scenario
 from hybrid_hac.experiments.force_diagnosis import _rmse  # norm-of-the-3D-error RMSE, defined once
 
 SINCE_BINS = ((0.0, 0.2), (0.2, 0.5), (0.5, 1.0), (1.0, 4.0))  # [s] after a re-draw
+FORCE_SCALE = 20.0  # [N]: the fits learn force / FORCE_SCALE, O(1) targets
 
 
 class _HistorySpy:
@@ -176,7 +177,7 @@ def fit_mlp(
     torch.manual_seed(seed)
     mu, sd = train["x"].mean(0), train["x"].std(0) + 1e-6
     x = torch.from_numpy(((train["x"] - mu) / sd).astype(np.float32))
-    y = torch.from_numpy(train["f"].astype(np.float32)) / 20.0  # O(1) targets
+    y = torch.from_numpy(train["f"].astype(np.float32)) / FORCE_SCALE
     if conv is None:
         layers, n_in = [], x.shape[1]
         for h in hidden:
@@ -208,13 +209,13 @@ def fit_mlp(
     def predict(xn: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             z = torch.from_numpy(((xn - mu) / sd).astype(np.float32))
-            return (net(z) * 20.0).numpy()
+            return (net(z) * FORCE_SCALE).numpy()
 
     return predict
 
 
 class _GRUEstimator(nn.Module):
-    """o_t (standardized) -> 128 (ELU) -> GRU(128) -> 64 (ELU) -> force / 20."""
+    """o_t (standardized) -> 128 (ELU) -> GRU(128) -> 64 (ELU) -> force / FORCE_SCALE."""
 
     def __init__(self, obs_dim: int, hidden: int = 128):
         super().__init__()
@@ -245,7 +246,7 @@ def fit_gru(
     flat = x.reshape(-1, x.shape[-1])  # every step (the state is built on all of them)
     mu, sd = flat.mean(0), flat.std(0) + 1e-6
     xt = torch.from_numpy((x - mu) / sd)
-    ft = torch.from_numpy(f / 20.0)  # O(1) targets
+    ft = torch.from_numpy(f / FORCE_SCALE)
     mt = torch.from_numpy(ok.astype(np.float32))
     net = _GRUEstimator(x.shape[-1])
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
@@ -273,7 +274,7 @@ def fit_gru(
     def predict(q: dict) -> np.ndarray:
         with torch.no_grad():
             p, _ = net(torch.from_numpy(((inputs(q) - mu) / sd).astype(np.float32)))
-        return (p.numpy() * 20.0)[q["ok"]]
+        return (p.numpy() * FORCE_SCALE)[q["ok"]]
 
     return predict
 
