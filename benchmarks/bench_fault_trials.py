@@ -8,8 +8,9 @@ direction; then one fault segment of ``--durations`` seconds (``--fault``: a fro
 stream, the last period again, or NaN joints), then 3 s of good data. A fall is the
 trunk tilted past 60 degrees, or below 0.12 m on a rung where the policy walks.
 The same trials (same seeds) run for each ladder setting of ``--variants``
-(``NAME:KEY=VALUE,...`` over :class:`~hybrid_hac.compliance.ladder.LadderConfig` and
-``ControllerConfig.transfer_time``; ``default`` is the shipped configuration), so the
+(``NAME:KEY=VALUE,...`` over :class:`~hybrid_hac.compliance.ladder.LadderConfig`,
+:class:`~hybrid_hac.estimation.ObserverConfig` and ``ControllerConfig.transfer_time``;
+``default`` is the shipped configuration), so the
 falls compare pair by pair.
 
 ``--plant`` drives a Go1 other than the controller's model (a plant of
@@ -41,21 +42,22 @@ from bench_plant_mismatch import PLANTS
 from hybrid_hac.compliance import ControllerConfig, HybridController
 from hybrid_hac.compliance.ladder import LadderConfig
 from hybrid_hac.config import parse_assignment
+from hybrid_hac.estimation import ObserverConfig
 from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
 
 
 def _variant(text: str) -> tuple[str, ControllerConfig]:
-    """``NAME:KEY=VALUE,...``: keys of :class:`LadderConfig` or of :class:`ControllerConfig`
-    (``transfer_time``) over the deploy recipe's configuration."""
+    """``NAME:KEY=VALUE,...``: keys of :class:`LadderConfig`, of :class:`ObserverConfig`
+    (``force_band``) or of :class:`ControllerConfig` (``transfer_time``) over the deploy
+    recipe's configuration."""
     name, _, sets = text.partition(":")
     changes = dict(parse_assignment(a) for a in sets.split(",") if a)
-    ladder_keys = {f.name for f in dataclasses.fields(LadderConfig)}
-    ladder = dataclasses.replace(
-        LadderConfig(), **{k: v for k, v in changes.items() if k in ladder_keys}
-    )
-    rest = {k: v for k, v in changes.items() if k not in ladder_keys}
-    return name, ControllerConfig(observer_substeps=4, ladder=ladder, **rest)
+    parts = {}
+    for part, cls in (("ladder", LadderConfig), ("observer", ObserverConfig)):
+        keys = {f.name for f in dataclasses.fields(cls)}
+        parts[part] = cls(**{k: changes.pop(k) for k in list(changes) if k in keys})
+    return name, ControllerConfig(observer_substeps=4, **parts, **changes)
 
 
 def _trunk_contact(drv: MujocoDriver, trunk_geoms: set) -> bool:

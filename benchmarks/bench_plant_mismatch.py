@@ -26,7 +26,8 @@ steps with a learned estimate: not while the ladder drives; the learned estimate
 previous step's latent's, as the supervisor compares them).
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
-        [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10] [--json F]
+        [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10]
+        [--observer KEY=VALUE ...] [--json F]
 
 Prints the table and a last line ``plant_mismatch plants=N worst_phantom_stand=X
 worst_phantom_walk=Y worst_push_stand=Z worst_push_walk=W kick_survival_min=S``
@@ -51,6 +52,7 @@ import numpy as np
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
 from hybrid_hac.compliance.supervisor import Mode
+from hybrid_hac.config import parse_assignment
 from hybrid_hac.estimation import ObserverConfig
 from hybrid_hac.robot import load_robot
 from hybrid_hac.robot_params import RobotParams
@@ -141,11 +143,11 @@ SCENARIOS: dict[str, Scenario] = {
 """The scenarios by name (see the module docstring)."""
 
 
-def _config(trunk_wrench: str) -> ControllerConfig:
+def _config(trunk_wrench: str, **observer) -> ControllerConfig:
     return ControllerConfig(
         observer_substeps=4,
         inference="eager",
-        observer=ObserverConfig(trunk_wrench=trunk_wrench),
+        observer=ObserverConfig(trunk_wrench=trunk_wrench, **observer),
     )
 
 
@@ -231,11 +233,18 @@ def main() -> None:
     ap.add_argument("--trunk-wrench", default="wrench", choices=["wrench", "force"])
     ap.add_argument("--low", default="go1_low", help="low level (shipped name or path)")
     ap.add_argument("--high", default="go1_high_b10", help="high level (shipped name or path)")
+    ap.add_argument(
+        "--observer",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="ObserverConfig fields over the defaults (e.g. force_band=0)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     t0 = time.perf_counter()
-    cfg = _config(args.trunk_wrench)
+    cfg = _config(args.trunk_wrench, **dict(parse_assignment(a) for a in args.observer))
     rows, cal_info = [], {}
     for name in args.plants:
         plant = PLANTS[name]

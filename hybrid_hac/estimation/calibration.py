@@ -19,8 +19,11 @@ the joint's foot is in the air (its height above the lowest foot > ``swing_heigh
 
 Conventions: ``tau`` is what the motors deliver over the interval after a sample
 (:mod:`hybrid_hac.sim.sensors`), ``a`` the velocity change over it divided by its
-length, and the damping acts at the interval's end velocity (MuJoCo's implicit step;
-a real joint's within the sample period). The trunk's linear velocity is not measured:
+length, and the damping and friction act at the interval's mean velocity
+``(q_{k+1} - q_k) / h`` (exact for the viscous impulse of any motion; MuJoCo's
+implicit step applies the damping at the end velocity, which is the same number), as
+in the observer with ``friction_velocity="interval"``
+(:class:`~hybrid_hac.estimation.MomentumObserver`). The trunk's linear velocity is not measured:
 it is taken as zero in ``ID``, which leaves out its Coriolis coupling with the trunk's
 rate (a few tenths of a N m on a walking Go1).
 
@@ -319,7 +322,8 @@ def calibrate(
         K = _skew(alpha) + _skew(w0) @ _skew(w0)
         g_imu[k] = M[:, 0:3] @ K
         y_trunk[k] = pin.computeJointTorqueRegressor(pm, pd, q, v, a)[0:6, 0:4]
-        dq_end[k] = s1.joint_vel
+        # the interval's mean joint velocity, as the observer's friction model takes it
+        dq_end[k] = (np.asarray(s1.joint_pos) - np.asarray(s0.joint_pos)) / h
         pin.computeJointJacobians(pm, pd, q)
         pin.updateFramePlacements(pm, pd)
         z = np.array([pd.oMf[f].translation[2] for f in feet])

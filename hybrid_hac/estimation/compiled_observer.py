@@ -109,7 +109,11 @@ P_UNTRUSTED_W = 21  # weight of an untrusted residual row
 P_CRBA_FULL = 22  # 1: crba returns the full symmetric matrix
 P_GRAVITY = 23  # gravity acceleration [m/s^2] (world -z)
 P_CONF_FORCE = 24  # confidence_force [N]
-N_PARAM = 25
+P_SLOW_TAU = 25  # force_slow_tau [s]
+P_SLOW_A = 26  # slow filter coefficient at the nominal period
+P_BAND = 27  # force_band [N]
+P_FRICTION_INTERVAL = 28  # 1: the friction model at the interval's mean velocity
+N_PARAM = 29
 
 
 def supports(observer) -> str | None:
@@ -155,6 +159,7 @@ class CompiledObserverState:
         p[P_VMOM_TAU] = observer.momentum_velocity_tau
         p[P_GAIN] = float(mom.gain[0])
         p[P_FRICTION] = 1.0 if mom.friction_model else 0.0
+        p[P_FRICTION_INTERVAL] = 1.0 if mom.friction_velocity == "interval" else 0.0
         p[P_INV_EPS] = mom._inv_eps
         p[P_CONTACT_TAU] = observer.contact_filter_tau
         p[P_F_ON] = observer.contact_force_on
@@ -164,6 +169,9 @@ class CompiledObserverState:
         p[P_SPLIT_A] = observer._split_a
         p[P_FORCE_TAU] = observer.force_filter_tau
         p[P_F_FILTER_A] = observer._f_filter_a
+        p[P_SLOW_TAU] = observer.force_slow_tau
+        p[P_SLOW_A] = observer._slow_filter_a
+        p[P_BAND] = observer.force_band
         p[P_REG] = qp.regularization
         p[P_UNTRUSTED_W] = UNTRUSTED_ROW_WEIGHT
         p[P_CRBA_FULL] = 1.0 if mom._crba_full else 0.0
@@ -197,6 +205,7 @@ class CompiledObserverState:
         self.M_prev = np.zeros((nv, nv))
         self.v_prev = np.zeros(nv)
         self.b_prev = np.zeros(nv)
+        self.qj_prev = np.zeros(NJ)  # joint positions of the previous sample, canonical
         self.ext = np.zeros(nv)
         self.r = np.zeros(nv)
         self.J_prev = np.zeros((4, 3, nv))
@@ -278,7 +287,7 @@ class CompiledObserverState:
         """Momentum step, contacts, split, output filter. Returns ``(solved, fmax)``."""
         return _post(
             M, nle, buf, flags, has_flags, h, nominal, self.s, self.p, self.v, self.M_prev,
-            self.v_prev, self.b_prev, self.ext, self.r, self.idx_v, self.coulomb,
+            self.v_prev, self.b_prev, self.qj_prev, self.ext, self.r, self.idx_v, self.coulomb,
             self.viscous, self.q_low, self.q_high, self.J_int, self.R_int, self.contacts,
             self.confidence, self.fzf, self.split_x, self.fw, self.skew_c, self.work,
             self.H, self.g,
@@ -332,6 +341,40 @@ def attitude_update(w, x, y, z, mw, mx, my, mz, rx, ry, rz, alpha):
     w, x, y, z = quat_mul_exp(w, x, y, z, ex * scale, ey * scale, ez * scale)
     n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
     return w * n, x * n, y * n, z * n
+
+
+@_njit
+def output_filter(fw, x, n_out, a_fast, a_slow, band):
+    """One step of the observer's output filter on ``fw`` (in place; both engines).
+
+    ``fw[:n_out]`` follows ``x[:n_out]`` (the split's trunk force, and torque), world
+    frame. With ``band > 0`` the force ``fw[0:3]`` is a two-speed filter of its
+    error ``e = x - fw`` [N]: the part of ``e`` beyond a ball of radius ``band``
+    around ``fw`` is followed with ``a_fast``, the rest with ``a_slow``::
+
+        fw += a_slow e + (a_fast - a_slow) max(0, 1 - band / |e|) e
+
+    so a step of ``F`` newtons comes within ``band`` at the fast rate, and changes
+    smaller than ``band`` (the stance joints' dry friction turning over: 1-2 N of
+    force at the gait's frequency) pass at the slow rate. The torque ``fw[3:6]``
+    and, with ``band = 0``, the force follow ``a_fast`` (a first-order low-pass).
+    ``a_fast``, ``a_slow``: ``1 - exp(-h / tau)`` of the two time constants.
+    """
+    start = 0
+    if band > 0.0:
+        e0 = x[0] - fw[0]
+        e1 = x[1] - fw[1]
+        e2 = x[2] - fw[2]
+        norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        a = a_slow
+        if norm > band:
+            a += (a_fast - a_slow) * (1.0 - band / norm)
+        fw[0] += a * e0
+        fw[1] += a * e1
+        fw[2] += a * e2
+        start = 3
+    for k in range(start, n_out):
+        fw[k] += a_fast * (x[k] - fw[k])
 
 
 @_njit
@@ -556,8 +599,8 @@ def _cholesky_solve(H, g):
 
 @_njit
 def _post(
-    M, nle, buf, flags, has_flags, h, nominal, s, p, v, M_prev, v_prev, b_prev, ext, r,
-    idx_v, coulomb, viscous, q_low, q_high, J_int, R_int, contacts, confidence, fzf,
+    M, nle, buf, flags, has_flags, h, nominal, s, p, v, M_prev, v_prev, b_prev, qj_prev, ext,
+    r, idx_v, coulomb, viscous, q_low, q_high, J_int, R_int, contacts, confidence, fzf,
     split_x, fw, skew_c, A, H, g,
 ):  # fmt: skip
     """:meth:`MomentumObserver.step`, the limit check, the contact state
@@ -565,7 +608,7 @@ def _post(
     :meth:`ExternalForceObserver._interval_split` with
     :meth:`ContactWrenchQP.solve_least_squares`, and the output low-pass of the trunk
     force ``fw[0:3]`` (and torque ``fw[3:6]`` when the split has the 18 unknowns of
-    ``trunk_wrench="wrench"``). Returns ``(solved, max |force_world|)``."""
+    ``trunk_wrench="wrench"``; :func:`output_filter`). Returns ``(solved, max |force_world|)``."""
     nv = M.shape[0]
     # --- momentum observer
     if p[P_CRBA_FULL] == 0.0:
@@ -575,9 +618,10 @@ def _post(
     b = np.empty(nv)
     for i in range(nv):
         b[i] = nle[i]
+    interval_friction = p[P_FRICTION] != 0.0 and p[P_FRICTION_INTERVAL] != 0.0
     for j in range(NJ):
         tj = buf[B_TAU + j]
-        if p[P_FRICTION] != 0.0:
+        if p[P_FRICTION] != 0.0 and not interval_friction:
             dq = v[idx_v[j]]
             tj = tj - (math.tanh(dq * p[P_INV_EPS]) * coulomb[j] + dq * viscous[j])
         b[idx_v[j]] -= tj
@@ -597,6 +641,11 @@ def _post(
                 for j in range(nv):
                     acc += (M[i, j] + M_prev[i, j]) * dv[j]
                 ext[i] = acc * (0.5 / h) + 0.5 * b[i] + 0.5 * b_prev[i]
+        if interval_friction:
+            # the interval's friction, at its mean velocity (MomentumObserver.step)
+            for j in range(NJ):
+                dq = (buf[B_Q + j] - qj_prev[j]) / h
+                ext[idx_v[j]] += math.tanh(dq * p[P_INV_EPS]) * coulomb[j] + dq * viscous[j]
         a = p[P_SPLIT_A] if nominal else math.exp(-p[P_GAIN] * h)
         for i in range(nv):
             r[i] = ext[i] + a * (r[i] - ext[i])
@@ -605,6 +654,8 @@ def _post(
     M_prev[:] = M
     v_prev[:] = v
     b_prev[:] = b
+    for j in range(NJ):
+        qj_prev[j] = buf[B_Q + j]
     # --- joints at a position limit
     at_limit = np.zeros(NJ, dtype=np.bool_)
     leg_at_limit = np.zeros(4, dtype=np.bool_)
@@ -722,13 +773,15 @@ def _post(
     s[S_TIME] += h
     n_out = split_x.shape[0] - NF
     if s[S_STARTED] != 0.0:
-        tau = p[P_FORCE_TAU]
         if nominal:
             a = p[P_F_FILTER_A]
+            a_slow = p[P_SLOW_A]
         else:
+            tau = p[P_FORCE_TAU]
             a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
-        for k in range(n_out):
-            fw[k] += a * (split_x[NF + k] - fw[k])
+            tau = p[P_SLOW_TAU]
+            a_slow = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+        output_filter(fw, split_x[NF:], n_out, a, a_slow, p[P_BAND])
     else:
         for k in range(n_out):
             fw[k] = split_x[NF + k]

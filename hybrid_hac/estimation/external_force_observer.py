@@ -24,7 +24,10 @@ One :meth:`ExternalForceObserver.update` per proprioception sample:
    interval's UNFILTERED generalized force ``tau_ext_k``
    (:attr:`MomentumObserver.external_force_mean`), every foot a candidate, and the
    split is then low-passed with the observer's own ``exp(-gain h)``;
-8. optionally a first-order low-pass on the trunk force (``force_filter_tau``).
+8. the output filter (:func:`~hybrid_hac.estimation.compiled_observer.output_filter`):
+   the trunk force follows the split at ``force_filter_tau`` where it moves by more
+   than ``force_band`` and at ``force_slow_tau`` within that band; the torque at
+   ``force_filter_tau``.
 
 Steps 2 to 8 run either on the parts' own classes (``engine="numpy"``, the reference)
 or, by default, as the compiled kernels of
@@ -160,8 +163,26 @@ class ObserverConfig:
             unhealthy estimate and leave the state untouched (False).
         friction_model: subtract the joint friction model in the observer.
         friction_eps: velocity scale of the model's smooth Coulomb sign [rad/s].
-        force_filter_tau: time constant of the low-pass on the trunk force [s]
-            (0: none).
+        friction_velocity: ``"sample"`` (default) or ``"interval"``: the friction
+            model at each sample's joint velocity or at the interval's mean
+            ``(q_k - q_{k-1}) / h`` (:class:`MomentumObserver`; exact for viscous
+            damping and MuJoCo's implicit step: on the plant-mismatch benchmark's
+            damped Go1 it removes most of the force read, standing and walking).
+        force_filter_tau: time constant of the low-pass on the trunk force and
+            torque [s] (0: none); with ``force_band``, the force's fast one.
+        force_slow_tau: time constant [s] with which the force follows changes
+            smaller than ``force_band`` (a two-speed filter,
+            :func:`~hybrid_hac.estimation.compiled_observer.output_filter`).
+        force_band: [N] radius of the band (0: one first-order low-pass at
+            ``force_filter_tau``). The stance joints' dry friction is not a function
+            of their velocity (stuck or turning over, it takes any value up to the
+            Coulomb torque; MuJoCo's soft friction constraint builds up over ~20 ms),
+            so no friction model removes it: on a Go1 with 0.5 N m of friction per
+            joint it makes the split's force wobble by 1-2 N at the gait's
+            frequency (1.5 N RMS standing with the plant's own parameters; 0.13 N
+            with its true friction torques). A push or knock moves the force by more
+            than the band and passes at the fast rate; the wobble passes at the slow
+            one.
         contact_force_on: vertical foot force above which a foot enters stance [N].
         contact_force_off: vertical foot force below which it leaves stance [N].
         confidence_force: vertical foot force at which a stance foot's velocity
@@ -239,7 +260,10 @@ class ObserverConfig:
     strict: bool = True
     friction_model: bool = True
     friction_eps: float = COULOMB_EPS
+    friction_velocity: str = "sample"
     force_filter_tau: float = 0.02
+    force_slow_tau: float = 0.15
+    force_band: float = 0.0
     contact_force_on: float = 6.0
     contact_force_off: float = 2.0
     confidence_force: float | None = None
@@ -321,6 +345,10 @@ class ExternalForceObserver:
             )
         if not force_filter_tau >= 0:
             raise ConfigError(f"force_filter_tau: expected >= 0 [s]; got {force_filter_tau!r}")
+        if not cfg.force_slow_tau >= 0:
+            raise ConfigError(f"force_slow_tau: expected >= 0 [s]; got {cfg.force_slow_tau!r}")
+        if not cfg.force_band >= 0:
+            raise ConfigError(f"force_band: expected >= 0 [N]; got {cfg.force_band!r}")
         if split not in ("interval", "residual"):
             raise ConfigError(f"split: expected 'interval' or 'residual'; got {split!r}")
         if not momentum_velocity_tau >= 0:
@@ -346,6 +374,7 @@ class ExternalForceObserver:
             friction_model=friction_model,
             friction_eps=friction_eps,
             quadrature=quadrature,
+            friction_velocity=cfg.friction_velocity,
         )
         self.qp = ContactWrenchQP(robot, mu=mu, trunk_wrench=trunk_wrench)
         self.kf = BaseVelocityKF(robot, dt, **{"quadrature": quadrature, **(kf_options or {})})
@@ -353,6 +382,8 @@ class ExternalForceObserver:
         self.attitude = AttitudeFilter(attitude_tau)
         self.gain = float(np.max(self.observer.gain))
         self.force_filter_tau = float(force_filter_tau)
+        self.force_slow_tau = float(cfg.force_slow_tau)
+        self.force_band = float(cfg.force_band)
         self.contact_force_on = float(contact_force_on)
         if confidence_force is None:
             confidence_force = robot.total_mass * 9.81
@@ -410,6 +441,7 @@ class ExternalForceObserver:
         # dq in Pinocchio's joint order from the sample buffer (its joint_vel part).
         self._dq_pin_from_buf = compiled_observer.B_DQ + np.argsort(self._idx_v)
         self._f_filter_a = self._filter_coefficient(self.dt)
+        self._slow_filter_a = self._filter_coefficient(self.dt, self.force_slow_tau)
         if engine not in ("auto", "compiled", "numpy"):
             raise ConfigError(f"engine: expected 'auto', 'compiled' or 'numpy'; got {engine!r}")
         why = compiled_observer.supports(self) if engine != "numpy" else "engine='numpy'"
@@ -424,11 +456,13 @@ class ExternalForceObserver:
             self._frame_ids = tuple(self.kinematics.frame_ids)
         self.reset()
 
-    def _filter_coefficient(self, h: float) -> float:
-        """Exact discretization of the output low-pass over ``h`` [s]."""
-        if self.force_filter_tau == 0.0:
+    def _filter_coefficient(self, h: float, tau: float | None = None) -> float:
+        """Exact discretization over ``h`` [s] of a first-order low-pass of time
+        constant ``tau`` [s] (default: ``force_filter_tau``)."""
+        tau = self.force_filter_tau if tau is None else tau
+        if tau == 0.0:
             return 1.0
-        return 1.0 - math.exp(-h / self.force_filter_tau)
+        return 1.0 - math.exp(-h / tau)
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
@@ -680,8 +714,14 @@ class ExternalForceObserver:
         self._time += h
         fw = self._force_world[: len(wrench_qp)]
         if self._started:
-            a = self._f_filter_a if step_dt is None else self._filter_coefficient(h)
-            fw += a * (wrench_qp - fw)
+            if step_dt is None:
+                a, a_slow = self._f_filter_a, self._slow_filter_a
+            else:
+                a = self._filter_coefficient(h)
+                a_slow = self._filter_coefficient(h, self.force_slow_tau)
+            compiled_observer.output_filter(
+                fw, wrench_qp, len(wrench_qp), a, a_slow, self.force_band
+            )
         else:
             fw[:] = wrench_qp
             self._started = self.observer.initialized and self._time > 1.5 * self.dt

@@ -20,6 +20,7 @@ from hybrid_hac.errors import ConfigError
 from hybrid_hac.estimation import ExternalForceObserver
 from hybrid_hac.estimation.compiled_observer import HAVE_NUMBA
 from hybrid_hac.robot import load_robot
+from hybrid_hac.robot_params import RobotParams
 from hybrid_hac.sim.sampling import step_and_sample
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
@@ -195,6 +196,16 @@ def test_both_trunk_models(robot, stepping, trunk_wrench):
         assert not est.torque_world.any()
     else:
         assert np.abs(est.torque_world).max() > 0.0
+
+
+@pytest.mark.parametrize("every", [1, 4], ids=["200Hz", "50Hz"])
+def test_two_speed_output_filter(robot, stepping, every):
+    """The two-speed output filter (``force_band``) and the interval friction of a
+    damped, rubbing model, at the nominal period and with 20 ms samples."""
+    damped = load_robot("go1", RobotParams(joint_damping=(1.5,) * 12, joint_friction=(0.4,) * 12))
+    kw = dict(force_band=5.0, force_slow_tau=0.15, friction_velocity="interval")
+    healthy = _compare(damped, stepping, dt=0.005 * every, every=every, **kw)
+    assert healthy[-100:].all()
 
 
 def test_engine_choice_errors_name_the_reason(robot):

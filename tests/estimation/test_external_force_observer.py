@@ -16,6 +16,7 @@ from hybrid_hac.estimation import (
     ExternalForceObserver,
     ForceEstimate,
 )
+from hybrid_hac.estimation.compiled_observer import output_filter
 from hybrid_hac.robot import load_robot
 from hybrid_hac.sim.sampling import env_proprio_samples, sample_from_mujoco, step_and_sample
 
@@ -119,10 +120,11 @@ def test_a_pure_torque_reads_as_torque_and_no_force(robot):
 
 
 def test_zero_force_feet_carry_the_weight(robot):
-    _ts, ests, _, d = _run(robot, lambda t: np.zeros(3), 1.0)
+    _ts, ests, _, d = _run(robot, lambda t: np.zeros(3), 1.5)
     last = ests[-1]
-    # vertical: the settling joints' dry friction (see test_converges_to_applied_force)
-    assert np.abs(last.force_world).max() < 1.5 and np.abs(last.force_world[:2]).max() < 1.0
+    # 1.5 s: the joints have stopped creeping (up to 1.6 N vertical at 1.0 s, the
+    # settling joints' dry friction: see test_converges_to_applied_force)
+    assert np.abs(last.force_world).max() < 1.0
     assert last.contacts.all()
     weight = robot.total_mass * 9.81
     assert last.foot_forces_world[:, 2].sum() == pytest.approx(weight, abs=2.0)
@@ -494,3 +496,48 @@ def test_observer_settings_are_one_config_with_overrides(robot):
     assert tuned.gain == pytest.approx(20.0)
     with pytest.raises(ConfigError, match="unknown settings \\['gian'\\]"):
         ExternalForceObserver(robot, 0.005, gian=20.0)
+
+
+def test_output_filter_two_speeds_by_hand():
+    """The output filter's step, against the formula worked by hand: the error's
+    part beyond the band follows the fast coefficient, the rest the slow one; the
+    torque and, with no band, the force follow the fast one."""
+    a_f, a_s = 0.2, 0.05
+    # a 25 N step from rest, band 5 N: 0.05 * 25 + (0.2 - 0.05) * (1 - 5 / 25) * 25 = 4.25
+    fw, x = np.zeros(6), np.array([25.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    output_filter(fw, x, 6, a_f, a_s, 5.0)
+    np.testing.assert_allclose(fw, [4.25, 0.0, 0.0, 0.2, 0.0, 0.0], atol=1e-12)
+    # inside the band (|e| = 5 * 0.6 = 3 N along (3, 4, 0) / 5): the slow rate alone
+    fw, x = np.array([10.0, 0.0, 0.0]), np.array([11.8, 2.4, 0.0])
+    output_filter(fw, x, 3, a_f, a_s, 5.0)
+    np.testing.assert_allclose(fw, [10.09, 0.12, 0.0], atol=1e-12)
+    # no band: one first-order low-pass of all six
+    fw = np.zeros(6)
+    output_filter(fw, np.full(6, 10.0), 6, a_f, a_s, 0.0)
+    np.testing.assert_allclose(fw, np.full(6, 2.0), atol=1e-12)
+
+
+def test_output_filter_step_comes_within_the_band_at_the_fast_rate():
+    """A 25 N step, 200 Hz, time constants 0.02 / 0.15 s, band 5 N: beyond the band
+    the error decays at least as fast as exp(-t / 0.02 s) (t90 of the excess under
+    50 ms); inside it as exp(-t / 0.15 s) (a 1 N wobble passes a third of itself
+    at 4 Hz)."""
+    h = 0.005
+    a_f, a_s = 1 - np.exp(-h / 0.02), 1 - np.exp(-h / 0.15)
+    fw, x = np.zeros(3), np.array([25.0, 0.0, 0.0])
+    t_in = None
+    for k in range(1, 200):
+        output_filter(fw, x, 3, a_f, a_s, 5.0)
+        if t_in is None and 25.0 - fw[0] <= 5.0 + 0.1 * 20.0:
+            t_in = k * h
+    assert t_in is not None and t_in <= 0.05
+    assert 25.0 - fw[0] < 0.02  # 1 s later: 5 N exp(-0.95 / 0.15) = 0.009 N and the start's
+    # a 1 N, 4 Hz wobble inside the band: the gain of a first-order low-pass at
+    # 0.15 s, |1 / (1 + j w tau)| = 0.256
+    fw = np.zeros(3)
+    out = []
+    for k in range(2000):
+        output_filter(fw, np.array([np.sin(2 * np.pi * 4 * k * h), 0, 0]), 3, a_f, a_s, 5.0)
+        out.append(fw[0])
+    amp = np.abs(np.array(out[1000:])).max()
+    assert amp == pytest.approx(1 / np.hypot(1, 2 * np.pi * 4 * 0.15), rel=0.05)

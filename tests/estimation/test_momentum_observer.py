@@ -9,6 +9,7 @@ import pytest
 from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.estimation import MomentumObserver, joint_friction_torque, trunk_com_jacobian
 from hybrid_hac.robot import load_robot
+from hybrid_hac.robot_params import RobotParams
 
 # One revolute joint about y; a 1 kg point-like mass 0.25 m below the axis.
 PENDULUM_URDF = """
@@ -39,6 +40,7 @@ class _Pendulum:
     def __init__(self):
         self.pin_model = pin.buildModelFromXML(PENDULUM_URDF)
         self.pin_joint_v_index = np.array([0])
+        self.pin_joint_q_index = np.array([0])
         self.joint_friction = np.zeros(1)
         self.joint_damping = np.zeros(1)
 
@@ -247,6 +249,70 @@ def test_friction_model_is_subtracted():
     # with the factor 1 - exp(-0.1).
     i = robot.pin_joint_v_index[0]
     assert rb[i] - ra[i] == pytest.approx((1 - np.exp(-0.1)) * fric, rel=1e-9)
+
+
+def test_interval_friction_is_subtracted():
+    """With friction_velocity="interval", a joint that moved at dq over the interval
+    reads tau - friction(dq) as the drive (dq from the positions: 0.02 rad in 0.01 s)."""
+    robot = load_robot("go1")
+    q0 = pin.neutral(robot.pin_model)
+    q1 = q0.copy()
+    q1[robot.pin_joint_q_index[0]] += 0.02  # FR hip, 2 rad/s over the interval
+    v = np.zeros(18)
+    v[robot.pin_joint_v_index[0]] = 5.0  # the samples' own velocity is not the friction's
+    a = MomentumObserver(robot, gain=10.0, dt=0.01, friction_model=False)
+    b = MomentumObserver(
+        robot, gain=10.0, dt=0.01, friction_model=True, friction_velocity="interval"
+    )
+    tau = np.zeros(12)
+    for obs in (a, b):
+        obs.update(q0, v, tau)
+    ra, rb = a.update(q1, v, tau), b.update(q1, v, tau)
+    fric = 0.2 * np.tanh(2.0 / 0.05) + 0.01 * 2.0
+    # One step: r = (1 - exp(-K dt)) tau_ext_k; friction enters with 1 - exp(-0.1).
+    i = robot.pin_joint_v_index[0]
+    assert rb[i] - ra[i] == pytest.approx((1 - np.exp(-0.1)) * fric, rel=1e-9)
+
+
+def test_left_rule_is_exact_with_damping_at_the_step_end():
+    """Semi-implicit Euler with the joints' viscous damping applied at the step's END
+    velocity (MuJoCo's implicit step): the left rule with the friction model at the
+    interval's mean velocity (``friction_velocity="interval"``) recovers tau_ext to
+    rounding; at the sample's velocity it would be off by b (dq_k - dq_{k-1})."""
+    damping = np.linspace(1.0, 2.0, 12)
+    robot = load_robot("go1", RobotParams(joint_damping=tuple(damping), joint_friction=(0.0,) * 12))
+    model, data = robot.pin_model, robot.pin_model.createData()
+    q = pin.neutral(model)
+    q[robot.pin_joint_q_index] = robot.default_joint_pos
+    v = np.zeros(18)
+    v[6:] = np.linspace(-3.0, 3.0, 12)
+    iv = robot.pin_joint_v_index
+    B = np.zeros((18, 18))
+    B[iv, iv] = damping
+    rng = np.random.default_rng(1)
+    dt = 0.005
+    obs = MomentumObserver(
+        robot, gain=50.0, dt=dt, friction_model=True, friction_velocity="interval"
+    )
+    tau_motor = rng.normal(0.0, 3.0, 12)
+    obs.update(q, v, tau_motor)
+    errs = []
+    for _ in range(40):
+        tau_ext = rng.normal(0.0, 5.0, 18)
+        tau_pin = np.zeros(18)
+        tau_pin[iv] = tau_motor
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        nle = pin.nonLinearEffects(model, data, q, v)
+        # M (v1 - v) / dt + nle = S^T tau - B v1 + tau_ext
+        v1 = np.linalg.solve(M / dt + B, M @ v / dt - nle + tau_pin + tau_ext)
+        step = np.linalg.norm(v1[iv] - v[iv])
+        q, v = pin.integrate(model, q, dt * v1), v1
+        tau_motor = rng.normal(0.0, 3.0, 12)
+        obs.update(q, v, tau_motor)
+        errs.append(obs.external_force_mean - tau_ext)
+    assert step > 0.1  # the velocity changes: the sample's dq would not do
+    assert np.abs(errs).max() < 1e-6
 
 
 def test_config_and_input_errors():
