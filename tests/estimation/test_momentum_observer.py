@@ -232,38 +232,22 @@ def test_friction_model_numbers():
     np.testing.assert_allclose(tau, [0.0, 0.2 * np.tanh(1.0) + 0.0005, -0.2 * np.tanh(20.0) - 0.01])
 
 
-def test_friction_model_is_subtracted():
-    """With friction_model, a joint moving at dq reads tau - friction(dq) as the drive."""
-    robot = load_robot("go1")
-    q = pin.neutral(robot.pin_model)
-    v = np.zeros(18)
-    v[robot.pin_joint_v_index[0]] = 2.0  # FR hip at 2 rad/s
-    a = MomentumObserver(robot, gain=10.0, dt=0.01, friction_model=False)
-    b = MomentumObserver(robot, gain=10.0, dt=0.01, friction_model=True)
-    tau = np.zeros(12)
-    for obs in (a, b):
-        obs.update(q, v, tau)
-    ra, rb = a.update(q, v, tau), b.update(q, v, tau)
-    fric = 0.2 * np.tanh(2.0 / 0.05) + 0.01 * 2.0
-    # One step at constant v: r = (1 - exp(-K dt)) (nle - S^T tau_eff); friction enters
-    # with the factor 1 - exp(-0.1).
-    i = robot.pin_joint_v_index[0]
-    assert rb[i] - ra[i] == pytest.approx((1 - np.exp(-0.1)) * fric, rel=1e-9)
-
-
-def test_interval_friction_is_subtracted():
-    """With friction_velocity="interval", a joint that moved at dq over the interval
-    reads tau - friction(dq) as the drive (dq from the positions: 0.02 rad in 0.01 s)."""
+@pytest.mark.parametrize("velocity", ["sample", "interval"])
+def test_friction_model_is_subtracted(velocity):
+    """With friction_model, a joint moving at 2 rad/s reads tau - friction(2 rad/s) as
+    the drive: the samples' dq (``"sample"``), or the interval's from the positions,
+    0.02 rad in 0.01 s, whatever the samples' dq (``"interval"``)."""
     robot = load_robot("go1")
     q0 = pin.neutral(robot.pin_model)
     q1 = q0.copy()
-    q1[robot.pin_joint_q_index[0]] += 0.02  # FR hip, 2 rad/s over the interval
     v = np.zeros(18)
-    v[robot.pin_joint_v_index[0]] = 5.0  # the samples' own velocity is not the friction's
+    if velocity == "sample":
+        v[robot.pin_joint_v_index[0]] = 2.0  # FR hip at 2 rad/s, the positions held
+    else:
+        q1[robot.pin_joint_q_index[0]] += 0.02  # FR hip, 2 rad/s over the interval
+        v[robot.pin_joint_v_index[0]] = 5.0  # the samples' own velocity is not the friction's
     a = MomentumObserver(robot, gain=10.0, dt=0.01, friction_model=False)
-    b = MomentumObserver(
-        robot, gain=10.0, dt=0.01, friction_model=True, friction_velocity="interval"
-    )
+    b = MomentumObserver(robot, gain=10.0, dt=0.01, friction_model=True, friction_velocity=velocity)
     tau = np.zeros(12)
     for obs in (a, b):
         obs.update(q0, v, tau)
