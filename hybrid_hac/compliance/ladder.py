@@ -116,6 +116,8 @@ class LadderConfig:
             pose [s]; 0 leaves the stop out (the bridge hands over to the sit-down, as
             it does for a robot that was not stepping).
         gait_window: walking targets kept to find the gait cycle in [s].
+        replay_periods: how many of the last gait periods the bridge replays, as many
+            as ``gait_window`` holds (1: the last period, repeated).
         gait_period: ``(shortest, longest)`` gait period looked for [s].
         gait_correlation: the least normalized autocorrelation of the targets at the
             period for a cycle to count as one (a trot: 0.9-0.99).
@@ -150,6 +152,7 @@ class LadderConfig:
     hold_window: float = 0.5
     stop_time: float = 1.0
     gait_window: float = 1.0
+    replay_periods: int = 1
     gait_period: tuple[float, float] = (0.2, 0.8)
     gait_correlation: float = 0.5
     clock_correlation: float = 0.2
@@ -195,6 +198,11 @@ class LadderConfig:
             raise ConfigError(
                 "LadderConfig.gait_period: expected (shortest, longest) [s] with "
                 f"0 < shortest < longest < gait_window ({self.gait_window}), got {lo_hi!r}"
+            )
+        if not (isinstance(self.replay_periods, int) and self.replay_periods >= 1):
+            raise ConfigError(
+                f"LadderConfig.replay_periods: expected an integer >= 1, got "
+                f"{self.replay_periods!r}"
             )
         for name in ("gait_correlation", "clock_correlation"):
             if not 0 < getattr(self, name) <= 1:
@@ -260,6 +268,7 @@ def gait_cycle(
     min_amplitude: float = 0.0,
     prefer_lag: int | None = None,
     prefer_correlation: float | None = None,
+    periods: int = 1,
 ) -> np.ndarray | None:
     """The last gait cycle of a periodic sequence of joint targets, or ``None``.
 
@@ -285,9 +294,12 @@ def gait_cycle(
         prefer_lag: the period to take when it qualifies [steps] (None: the best).
         prefer_correlation: the least ``c(prefer_lag)`` when no lag reaches
             ``min_correlation`` (None: no cycle then).
+        periods: the cycle is the last ``k p`` targets, ``k`` the largest of
+            ``1..periods`` with ``k p <= n`` (replayed, the last ``k`` periods as they
+            were, in phase as well).
 
     Returns:
-        (p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
+        (k p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
     """
     q = np.asarray(targets, dtype=np.float64)
     n = len(q)
@@ -307,10 +319,11 @@ def gait_cycle(
     if c[period] < min_correlation:
         if prefer_correlation is None or prefer_lag not in c or c[prefer_lag] < prefer_correlation:
             return None
-        return q[n - prefer_lag :].copy()
-    if prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
         period = prefer_lag
-    return q[n - period :].copy()
+    elif prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
+        period = prefer_lag
+    k = max(1, min(int(periods), n // period))
+    return q[n - k * period :].copy()
 
 
 def _smoothstep(s: float) -> float:
@@ -433,6 +446,7 @@ class DegradationLadder:
                 min_amplitude=cfg.gait_amplitude,
                 prefer_lag=self._clock_lag,
                 prefer_correlation=cfg.clock_correlation,
+                periods=cfg.replay_periods,
             )
         self._cycle_start = t
         if self._cycle is None:

@@ -89,6 +89,11 @@ def test_gait_cycle_finds_the_period_and_continues_it_in_phase():
     assert len(gait_cycle(q20, 10, 40, prefer_lag=20)) == 20
     q21 = _trot(np.arange(50), period=21)
     assert len(gait_cycle(q21, 10, 40, prefer_lag=20)) == 21  # not locked to the clock
+    # the last two periods as they were (three do not fit in 50 steps: two)
+    for periods in (2, 3):
+        cyc2 = gait_cycle(q20, 10, 40, prefer_lag=20, periods=periods)
+        np.testing.assert_array_equal(cyc2, q20[10:])
+        np.testing.assert_allclose(cyc2, _trot(np.arange(50, 90), period=20), atol=1e-12)
     assert gait_cycle(np.tile(q[0], (50, 1)), 10, 40) is None
     small = q[0] + 0.01 * (q - q[0])  # 1 % of the trot: a robot standing still
     assert gait_cycle(small, 10, 40, min_amplitude=0.03) is None
@@ -315,6 +320,8 @@ def test_ladder_settings_are_checked_naming_the_field():
         LadderConfig(gait_period=(0.2, 2.0))  # longer than the window
     with pytest.raises(ConfigError, match=r"LadderConfig\.gait_correlation"):
         LadderConfig(gait_correlation=1.5)
+    with pytest.raises(ConfigError, match=r"LadderConfig\.replay_periods"):
+        LadderConfig(replay_periods=0)
     with pytest.raises(ConfigError, match=r"DegradationLadder\.dt"):
         DegradationLadder(load_robot("go1"), dt=0.0)
 
