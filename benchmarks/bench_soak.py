@@ -20,11 +20,12 @@ reported: mode and rung shares, the controller's step latency per 60 s window
 first minute.
 
 ``--plant`` soaks a Go1 other than the controller's model (a plant of
-``bench_plant_mismatch.py``), uncalibrated.
+``bench_plant_mismatch.py``), uncalibrated; ``--config KEY=VALUE ...`` changes fields of
+the recipe's configuration (``LadderConfig``, ``ObserverConfig``, ``ControllerConfig``).
 
     python benchmarks/bench_soak.py [--seconds 600] [--seeds 0 1 2]
         [--faults gyro frozen joints] [--realtime] [--warmup 120] [--plant nominal]
-        [--json F]
+        [--config KEY=VALUE ...] [--json F]
 
 Last line: ``soak falls_fault=A falls_fallback=B sitdown_speed_max=C
 rss_slope_mb_per_h=D`` (falls summed over the seeds; ``falls_fallback`` those in
@@ -47,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_fault_trials import _variant
 from bench_plant_mismatch import PLANTS
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
@@ -86,11 +88,17 @@ def _schedule(rng: np.random.Generator, seconds: float, faults, long_every: int)
 
 
 def soak(
-    seed: int, seconds: float, faults, long_every: int, realtime: bool, plant: str = "nominal"
+    seed: int,
+    seconds: float,
+    faults,
+    long_every: int,
+    realtime: bool,
+    plant: str = "nominal",
+    config: ControllerConfig | None = None,
 ) -> dict:
     rng = np.random.default_rng(seed)
     ctrl = HybridController.from_pretrained(
-        "go1_low", "go1_high_b10", ControllerConfig(observer_substeps=4)
+        "go1_low", "go1_high_b10", config or ControllerConfig(observer_substeps=4)
     )
     drv = MujocoDriver(load_robot("go1", PLANTS[plant]), substeps=4)
     trunk_geoms = set(np.flatnonzero(drv.model.geom_bodyid == drv.trunk))
@@ -230,13 +238,22 @@ def main() -> None:
         "(numba's kernels, allocator pools, code paths first taken) is not a leak",
     )
     ap.add_argument("--plant", choices=sorted(PLANTS), default="nominal")
+    ap.add_argument(
+        "--config",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="LadderConfig, ObserverConfig or ControllerConfig fields over the deploy "
+        "recipe's (as bench_fault_trials.py --variants)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
+    cfg = _variant("config:" + ",".join(args.config))[1]
     if args.warmup > 0:
-        soak(10_000, args.warmup, args.faults, 2, False, args.plant)
+        soak(10_000, args.warmup, args.faults, 2, False, args.plant, cfg)
     results = [
-        soak(s, args.seconds, args.faults, args.long_every, args.realtime, args.plant)
+        soak(s, args.seconds, args.faults, args.long_every, args.realtime, args.plant, cfg)
         for s in args.seeds
     ]
     falls = [f for r in results for f in r["falls"]]
