@@ -541,3 +541,14 @@ def test_output_filter_step_comes_within_the_band_at_the_fast_rate():
         out.append(fw[0])
     amp = np.abs(np.array(out[1000:])).max()
     assert amp == pytest.approx(1 / np.hypot(1, 2 * np.pi * 4 * 0.15), rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "setting",
+    [dict(force_band=-1.0), dict(force_slow_tau=-0.1), dict(friction_velocity="end")],
+    ids=["force_band", "force_slow_tau", "friction_velocity"],
+)
+def test_output_filter_and_friction_settings_are_checked(robot, setting):
+    (name,) = setting
+    with pytest.raises(ConfigError, match=name):
+        ExternalForceObserver(robot, dt=0.005, **setting)
