@@ -269,8 +269,7 @@ class MomentumObserver:
             M = np.triu(M) + np.triu(M, 1).T
         b = self._b
         np.negative(pin.nonLinearEffects(model, data, q, v), out=b)  # b = -nle for now
-        sample_friction = self.friction_model and not self._interval_friction
-        if sample_friction:
+        if self.friction_model and not self._interval_friction:
             tmp = self._tmp
             dq = v[self._idx_v]  # canonical order (a copy)
             np.multiply(dq, self._inv_eps, out=tmp)
@@ -283,7 +282,9 @@ class MomentumObserver:
         else:
             b[self._idx_v] += tau  # S^T tau, canonical -> Pinocchio
         np.negative(b, out=b)  # b = nle - S^T tau_eff
-        qj = q[self._idx_q]  # canonical order (a copy)
+        interval_friction = self.friction_model and self._interval_friction
+        if interval_friction:
+            qj = q[self._idx_q]  # canonical order (a copy)
         if self._initialized:
             h = self.dt if dt is None else float(dt)
             ext = self._ext
@@ -298,17 +299,11 @@ class MomentumObserver:
                 ext *= 0.5 / h
                 ext += 0.5 * b
                 ext += 0.5 * self._b_prev
-            if self.friction_model and self._interval_friction:
+            if interval_friction:
                 # the friction of the interval, at its mean velocity (q_k - q_{k-1}) / h
-                tmp = self._tmp
-                dq = qj - self._qj_prev
-                dq *= 1.0 / h
-                np.multiply(dq, self._inv_eps, out=tmp)
-                np.tanh(tmp, out=tmp)
-                tmp *= self._coulomb
-                dq *= self._viscous
-                tmp += dq
-                ext[self._idx_v] += tmp  # + S^T friction, canonical -> Pinocchio
+                dq = (qj - self._qj_prev) / h
+                fric = joint_friction_torque(dq, self._coulomb, self._viscous, self.friction_eps)
+                ext[self._idx_v] += fric  # + S^T friction, canonical -> Pinocchio
             r = self._r
             if dt is None:
                 a = self._a_nom
@@ -324,6 +319,7 @@ class MomentumObserver:
             self._initialized = True
         self._M_prev[:] = M
         self._v_prev[:] = v
-        self._qj_prev[:] = qj
+        if interval_friction:
+            self._qj_prev[:] = qj
         self._b, self._b_prev = self._b_prev, b
         return self._r
