@@ -48,16 +48,21 @@ from hybrid_hac.sim.driver import MujocoDriver
 
 
 def _variant(text: str) -> tuple[str, ControllerConfig]:
-    """``NAME:KEY=VALUE,...``: keys of :class:`LadderConfig`, of :class:`ObserverConfig`
-    (``force_band``) or of :class:`ControllerConfig` (``transfer_time``) over the deploy
-    recipe's configuration."""
+    """``NAME:KEY=VALUE,...``: the name and :func:`recipe_config` of the assignments."""
     name, _, sets = text.partition(":")
-    changes = dict(parse_assignment(a) for a in sets.split(",") if a)
+    return name, recipe_config([a for a in sets.split(",") if a])
+
+
+def recipe_config(assignments: list[str]) -> ControllerConfig:
+    """The deploy recipe's configuration with ``KEY=VALUE`` assignments: keys of
+    :class:`LadderConfig`, of :class:`ObserverConfig` (``force_band``) or of
+    :class:`ControllerConfig` (``transfer_time``)."""
+    changes = dict(parse_assignment(a) for a in assignments)
     parts = {}
     for part, cls in (("ladder", LadderConfig), ("observer", ObserverConfig)):
         keys = {f.name for f in dataclasses.fields(cls)}
         parts[part] = cls(**{k: changes.pop(k) for k in list(changes) if k in keys})
-    return name, ControllerConfig(observer_substeps=4, **parts, **changes)
+    return ControllerConfig(observer_substeps=4, **parts, **changes)
 
 
 def _trunk_contact(drv: MujocoDriver, trunk_geoms: set) -> bool:

@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_fault_trials import _variant
+from bench_fault_trials import recipe_config
 from bench_plant_mismatch import PLANTS
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
@@ -249,7 +249,7 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    cfg = _variant("config:" + ",".join(args.config))[1]
+    cfg = recipe_config(args.config)
     if args.warmup > 0:
         soak(10_000, args.warmup, args.faults, 2, False, args.plant, cfg)
     results = [

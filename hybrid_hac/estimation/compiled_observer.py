@@ -344,6 +344,13 @@ def attitude_update(w, x, y, z, mw, mx, my, mz, rx, ry, rz, alpha):
 
 
 @_njit
+def lowpass_coefficient(h, tau):
+    """``1 - exp(-h / tau)``: the exact step over ``h`` [s] of a first-order low-pass
+    of time constant ``tau`` [s] (1: ``tau = 0`` passes the input through)."""
+    return 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+
+
+@_njit
 def output_filter(fw, x, n_out, a_fast, a_slow, band):
     """One step of the observer's output filter on ``fw`` (in place; both engines).
 
@@ -673,8 +680,7 @@ def _post(
             confidence[i] = 1.0 if c else 0.0
     else:
         if has_interval:
-            tau = p[P_CONTACT_TAU]
-            a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+            a = lowpass_coefficient(h, p[P_CONTACT_TAU])
             for i in range(4):
                 # M_i = J_leg,i^T (3 x 3), f_z by Cramer's rule from M_i f = ext_leg,i.
                 c0, c1, c2 = idx_v[3 * i], idx_v[3 * i + 1], idx_v[3 * i + 2]
@@ -777,10 +783,8 @@ def _post(
             a = p[P_F_FILTER_A]
             a_slow = p[P_SLOW_A]
         else:
-            tau = p[P_FORCE_TAU]
-            a = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
-            tau = p[P_SLOW_TAU]
-            a_slow = 1.0 if tau == 0.0 else 1.0 - math.exp(-h / tau)
+            a = lowpass_coefficient(h, p[P_FORCE_TAU])
+            a_slow = lowpass_coefficient(h, p[P_SLOW_TAU])
         output_filter(fw, split_x[NF:], n_out, a, a_slow, p[P_BAND])
     else:
         for k in range(n_out):

@@ -130,7 +130,7 @@ class AttitudeFilter:
         # Propagate by the mean gyro rate, then correct toward the measurement.
         rx, ry, rz = 0.5 * (gx + pgx) * h, 0.5 * (gy + pgy) * h, 0.5 * (gz + pgz) * h
         if self._alpha_cache[0] != h:
-            self._alpha_cache = (h, 1.0 - math.exp(-h / self.tau))
+            self._alpha_cache = (h, compiled_observer.lowpass_coefficient(h, self.tau))
         self._q = compiled_observer.attitude_update(
             *prev, mw, mx, my, mz, rx, ry, rz, self._alpha_cache[1]
         )
@@ -460,9 +460,7 @@ class ExternalForceObserver:
         """Exact discretization over ``h`` [s] of a first-order low-pass of time
         constant ``tau`` [s] (default: ``force_filter_tau``)."""
         tau = self.force_filter_tau if tau is None else tau
-        if tau == 0.0:
-            return 1.0
-        return 1.0 - math.exp(-h / tau)
+        return compiled_observer.lowpass_coefficient(h, tau)
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
