@@ -173,6 +173,23 @@ class BaseVelocityKF:
         self._have_acc = False
         self._have_lever = False
 
+    def restart(self) -> None:
+        """After a gap in the samples: keep the velocity and its covariance, and forget
+        what belonged to the last sample before the gap (its acceleration and lever-arm
+        velocity, the legs' stance and touch-down clocks).
+
+        The covariance is not inflated for the unseen interval on purpose: the first
+        stance legs after a gap are often touching down (a foot landing from a blind
+        step, its velocity off by up to 1 m/s), and a filter that trusts them over its
+        prior reads a velocity change that did not happen as a force of 50-100 N; the
+        prior of a pushed, walking Go1 after 0.6 s unseen was off by 0.1-0.3 m/s per
+        axis, which the legs then pull in at the filter's usual rate."""
+        self._since_touchdown[:] = np.inf
+        self._was_stance[:] = [False] * 4
+        self.leg_std[:] = np.inf
+        self._have_acc = False
+        self._have_lever = False
+
     # ---------------------------------------------------------------- steps
     def predict(
         self,

@@ -243,6 +243,15 @@ class CompiledObserverState:
             s[k] = 0.0
         self.r[:] = 0.0
         self.ext[:] = 0.0
+        # the contact state unknown, the velocity filter as BaseVelocityKF.restart
+        self.contacts[:] = 0.0
+        self.confidence[:] = 0.0
+        self.fzf[:] = 0.0
+        s[S_KF_HAVE_ACC] = 0.0
+        s[S_KF_HAVE_LEVER] = 0.0
+        self.since_td[:] = np.inf
+        self.was_stance[:] = 0.0
+        self.leg_std[:] = np.inf
 
     def reset_kf(self) -> None:
         """As :meth:`BaseVelocityKF.reset` (zero velocity, the initial covariance)."""

@@ -465,16 +465,16 @@ class ExternalForceObserver:
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget the history (start of an episode)."""
+        self._contacts = np.zeros(4, dtype=bool)
+        self._confidence = [0.0] * 4
+        self._fz_filtered = [0.0] * 4
         self._restart()
         self.qp.reset()
         self.kf.reset()
-        self._contacts = np.zeros(4, dtype=bool)
-        self._confidence = [0.0] * 4
         self._force_world = np.zeros(6)  # filtered trunk force [N], torque [N m]; world
         self._missed = 0
         self._was_at_limit = False
         self._limit_time = 0.0
-        self._fz_filtered = [0.0] * 4
         self._split_x[:] = 0.0
         self._last: ForceEstimate | None = None
         self._last_timestamp: float | None = None
@@ -484,9 +484,17 @@ class ExternalForceObserver:
     def _restart(self) -> None:
         """Restart the filters that integrate over time (after a reset, a long gap in
         the samples, or a diverged estimate): the momentum observer, the attitude
-        filter, the momentum velocity, the interval split, and the settling clock."""
+        filter, the momentum velocity, the interval split, and the settling clock. The
+        contact state starts over as unknown (no leg in stance until the first interval
+        says so: the legs that stood before a gap may swing after it), and the velocity
+        filter keeps its velocity as the prior (:meth:`BaseVelocityKF.restart`)."""
         self.observer.reset()
         self.attitude.reset()
+        self.kf.restart()
+        self._contacts[:] = False
+        for i in range(4):
+            self._confidence[i] = 0.0
+            self._fz_filtered[i] = 0.0
         self._v_mom_started = False
         self._split_started = False
         self._have_prev = False

@@ -463,6 +463,24 @@ def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
     assert drv.data.qpos[drv.qpos_free + 1] > 1.0  # moved along the push
 
 
+@pytest.mark.parametrize("t0", [1.90, 2.10, 2.25])
+def test_the_observer_reads_the_push_as_soon_as_a_frozen_stream_returns(t0):
+    """The case above with the fault started at other points of the gait: the stance
+    legs after the return are not those before it, so the restarted observer starts
+    its contact state over as unknown, and its velocity filter keeps the velocity from
+    before the gap rather than trust a foot touching down. Its first estimate after
+    the return, and every healthy one in the 0.2 s after it, read the 25 N push.
+    (With the stance of before the gap, the first estimates read -210, -118 and
+    -433 N at these fault starts, and the first healthy ones were off by up to 86 N.)"""
+    push = np.array([0.0, 25.0, 0.0])
+    outs, _, _, _ = _simulate("frozen", t0, t0 + 0.6, t0 + 0.9, push=push)
+    after = [o for o in outs if t0 + 0.6 - 1e-9 <= o.t < t0 + 0.8]
+    assert after[0].observer.force_world[1] == pytest.approx(25.0, abs=8.0)
+    healthy = [o.observer.force_world[1] for o in after if o.observer.healthy]
+    assert len(healthy) >= 5
+    assert np.abs(np.array(healthy) - 25.0).max() < 12.0
+
+
 @pytest.mark.parametrize("angle", [45.0, 90.0])
 def test_a_robot_started_into_a_frozen_stream_under_a_push_sits_down_upright(angle):
     """A controller started on a standing Go1 under a 20 N horizontal push, the stream
