@@ -118,6 +118,8 @@ class LadderConfig:
         gait_window: walking targets kept to find the gait cycle in [s].
         replay_periods: how many of the last gait periods the bridge replays, as many
             as ``gait_window`` holds (1: the last period, repeated).
+        close_cycle: replay the cycle with its drift removed, so that it joins itself
+            at the wrap (:func:`gait_cycle`'s ``close``).
         gait_period: ``(shortest, longest)`` gait period looked for [s].
         gait_correlation: the least normalized autocorrelation of the targets at the
             period for a cycle to count as one (a trot: 0.9-0.99).
@@ -153,6 +155,7 @@ class LadderConfig:
     stop_time: float = 1.0
     gait_window: float = 1.0
     replay_periods: int = 1
+    close_cycle: bool = True
     gait_period: tuple[float, float] = (0.2, 0.8)
     gait_correlation: float = 0.5
     clock_correlation: float = 0.2
@@ -269,6 +272,7 @@ def gait_cycle(
     prefer_lag: int | None = None,
     prefer_correlation: float | None = None,
     periods: int = 1,
+    close: bool = False,
 ) -> np.ndarray | None:
     """The last gait cycle of a periodic sequence of joint targets, or ``None``.
 
@@ -297,6 +301,13 @@ def gait_cycle(
         periods: the cycle is the last ``k p`` targets, ``k`` the largest of
             ``1..periods`` with ``k p <= n`` (replayed, the last ``k`` periods as they
             were, in phase as well).
+        close: remove the cycle's drift so that its replay is seamless: with ``d`` the
+            mean change of the targets over one period (``q_k - q_(k-p)``, over the
+            last ``min(p, n - p)`` steps) and ``L = k p``, entry ``j`` becomes
+            ``q_(n-L+j) + k d (1 - j / L)``. The first entry then continues the last
+            target (``q_n ~ q_(n-p) + d``), and the last joins the first again at the
+            wrap, where a gait bent by a push (hips opening, steps widening: ``d`` up
+            to 0.2 rad per period) otherwise jumps back by ``k d``.
 
     Returns:
         (k p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).
@@ -323,7 +334,13 @@ def gait_cycle(
     elif prefer_lag in c and c[prefer_lag] >= c[period] - PREFER_MARGIN:
         period = prefer_lag
     k = max(1, min(int(periods), n // period))
-    return q[n - k * period :].copy()
+    cycle = q[n - k * period :].copy()
+    if close:
+        m = min(period, n - period)
+        d = (q[n - m :] - q[n - m - period : n - period]).mean(axis=0)
+        L = len(cycle)
+        cycle += (k * d) * (1.0 - np.arange(L) / L)[:, None]
+    return cycle
 
 
 def _smoothstep(s: float) -> float:
@@ -447,6 +464,7 @@ class DegradationLadder:
                 prefer_lag=self._clock_lag,
                 prefer_correlation=cfg.clock_correlation,
                 periods=cfg.replay_periods,
+                close=cfg.close_cycle,
             )
         self._cycle_start = t
         if self._cycle is None:

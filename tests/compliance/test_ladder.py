@@ -21,6 +21,7 @@ from hybrid_hac.compliance.ladder import (
 )
 from hybrid_hac.compliance.supervisor import Mode, Supervisor, SupervisorConfig
 from hybrid_hac.errors import ConfigError
+from hybrid_hac.estimation import ObserverConfig
 from hybrid_hac.robot import load_robot, quat_to_rotmat_wxyz
 from hybrid_hac.sim.driver import MujocoDriver
 
@@ -116,6 +117,28 @@ def test_a_gait_bent_off_its_clock_still_replays_the_clocks_period():
     assert gait_cycle(q, 10, 40, 0.5, prefer_lag=20, prefer_correlation=0.4) is None
     noise = np.random.default_rng(0).normal(0.0, 0.2, (50, 12))
     assert gait_cycle(noise, 10, 40, 0.5, prefer_lag=20, prefer_correlation=0.2) is None
+
+
+def test_a_closed_cycle_continues_a_drifting_gait_and_joins_itself_at_the_wrap():
+    """A 20-step trot drifting by d = (0.1, -0.05, 0.05) rad per period on every leg (a
+    gait widening under a push), 50 steps: ``close`` shifts entry j of the last period
+    by d (1 - j / 20), so its first entry is the sequence's next target exactly
+    (q_50 = q_30 + d) and the step at the wrap is the trot's own step from step 49 to
+    50, where the plain cycle jumps back by d."""
+    d = np.tile([0.1, -0.05, 0.05], 4)
+    k = np.arange(70)
+    q = _trot(k, period=20) + (k / 20.0)[:, None] * d
+    plain = gait_cycle(q[:50], 10, 40, prefer_lag=20)
+    closed = gait_cycle(q[:50], 10, 40, prefer_lag=20, close=True)
+    assert len(plain) == len(closed) == 20
+    np.testing.assert_allclose(closed[0], q[50], atol=1e-12)
+    np.testing.assert_allclose(closed - plain, d * (1.0 - np.arange(20) / 20.0)[:, None])
+    trot_step = _trot(np.array([50]), period=20)[0] - _trot(np.array([49]), period=20)[0]
+    np.testing.assert_allclose(closed[0] - closed[-1], trot_step, atol=1e-12)
+    np.testing.assert_allclose(plain[0] - plain[-1], trot_step - d + d / 20.0, atol=1e-12)
+    # a periodic gait is left as it is
+    q20 = _trot(np.arange(50), period=20)
+    np.testing.assert_allclose(gait_cycle(q20, 10, 40, prefer_lag=20, close=True), q20[30:])
 
 
 def test_the_bridge_replays_the_last_gait_cycle_then_the_stop_folds_it_into_sitting(robot):
@@ -461,6 +484,23 @@ def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
     # the observer skipped the repeated samples: it reads the push right after the return
     assert after[0].observer.force_world[1] == pytest.approx(25.0, abs=5.0)
     assert drv.data.qpos[drv.qpos_free + 1] > 1.0  # moved along the push
+
+
+@pytest.mark.parametrize("t0", [1.95, 2.00])
+@pytest.mark.parametrize("close", [True, False], ids=["closed", "plain"])
+def test_a_drifting_gait_replayed_as_a_closed_cycle_carries_the_pushed_robot(t0, close):
+    """The pushed walk above with the observer of the plant-mismatch recipe (interval
+    friction, two-speed filter), which bends this gait differently: at these fault
+    starts the last 20-step cycle ends 0.5-0.6 rad from where it begins. Replayed
+    closed (its drift removed) the robot is carried through; replayed as it was, the
+    jump at each wrap tips it over (the trunk below 0.2 m)."""
+    ladder = LadderConfig(close_cycle=close)
+    observer = ObserverConfig(friction_velocity="interval", force_band=5.0)
+    ctrl = _controller(ladder=ladder, observer=observer)
+    push = np.array([0.0, 25.0, 0.0])
+    _, z, _, _ = _simulate("frozen", t0, t0 + 0.6, t0 + 2.0, push=push, ctrl=ctrl)
+    assert "the gait cycle replayed" in ctrl.ladder.changes[0].cause
+    assert bool(z.min() > 0.2) == close
 
 
 @pytest.mark.parametrize("t0", [1.90, 2.10, 2.25])
