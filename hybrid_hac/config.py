@@ -151,7 +151,8 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     """``"env.disturbances.promote_tracking=0.5"`` -> ``("env.disturbances...", 0.5)``.
 
     The value is read as a TOML value (numbers, booleans, quoted strings, arrays);
-    a bare word that is not TOML is taken as a string.
+    ``True`` and ``False`` are booleans as well (Python's spelling of TOML's
+    ``true``, ``false``); any other bare word that is not TOML is taken as a string.
     """
     import tomllib
 
@@ -159,6 +160,8 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     key = key.strip()
     if not sep or not key:
         raise ConfigError(f"--set: expected KEY=VALUE (dotted key), got {text!r}")
+    if raw.strip() in ("True", "False"):
+        return key, raw.strip() == "True"
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:

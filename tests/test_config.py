@@ -13,6 +13,9 @@ def test_parse_assignment_reads_toml_values():
         0.5,
     )
     assert parse_assignment("ppo.num_learning_epochs = 3") == ("ppo.num_learning_epochs", 3)
+    assert parse_assignment("close_cycle=false") == ("close_cycle", False)
+    assert parse_assignment("close_cycle=False") == ("close_cycle", False)  # Python's spelling
+    assert parse_assignment("replay_gait=True") == ("replay_gait", True)
     assert parse_assignment("env.disturbances.judge_terrain=flat") == (
         "env.disturbances.judge_terrain",
         "flat",

@@ -155,7 +155,7 @@ class LadderConfig:
     stop_time: float = 1.0
     gait_window: float = 1.0
     replay_periods: int = 1
-    close_cycle: bool = True
+    close_cycle: bool = False
     gait_period: tuple[float, float] = (0.2, 0.8)
     gait_correlation: float = 0.5
     clock_correlation: float = 0.2
@@ -217,6 +217,11 @@ class LadderConfig:
                 "LadderConfig.gait_amplitude: expected an RMS >= 0 [rad], got "
                 f"{self.gait_amplitude!r}"
             )
+        for name in ("replay_gait", "close_cycle"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"LadderConfig.{name}: expected true or false, got {getattr(self, name)!r}"
+                )
         if not (isinstance(self.max_changes, int) and self.max_changes >= 1):
             raise ConfigError(
                 f"LadderConfig.max_changes: expected an int >= 1, got {self.max_changes!r}"

@@ -345,6 +345,8 @@ def test_ladder_settings_are_checked_naming_the_field():
         LadderConfig(gait_correlation=1.5)
     with pytest.raises(ConfigError, match=r"LadderConfig\.replay_periods"):
         LadderConfig(replay_periods=0)
+    with pytest.raises(ConfigError, match=r"LadderConfig\.close_cycle: expected true or false"):
+        LadderConfig(close_cycle="False")  # a word, not a boolean
     with pytest.raises(ConfigError, match=r"DegradationLadder\.dt"):
         DegradationLadder(load_robot("go1"), dt=0.0)
 
