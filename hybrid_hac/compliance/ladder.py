@@ -311,8 +311,10 @@ def gait_cycle(
             last ``min(p, n - p)`` steps) and ``L = k p``, entry ``j`` becomes
             ``q_(n-L+j) + k d (1 - j / L)``. The first entry then continues the last
             target (``q_n ~ q_(n-p) + d``), and the last joins the first again at the
-            wrap, where a gait bent by a push (hips opening, steps widening: ``d`` up
-            to 0.2 rad per period) otherwise jumps back by ``k d``.
+            wrap, where a gait bent by a push (hips opening, steps widening) otherwise
+            jumps back by ``k d``. The drift is carried on only as far as the last
+            second's targets say: where they were no steady gait (a push released, a
+            fault just before), ``d`` is not the gait's.
 
     Returns:
         (k p, 12) the cycle, or ``None`` (too short a window, not stepping, not periodic).

@@ -180,8 +180,8 @@ class BaseVelocityKF:
 
         The covariance is not inflated for the unseen interval on purpose: the first
         stance legs after a gap are often touching down (a foot landing from a blind
-        step, its velocity off by up to 1 m/s), and a filter that trusts them over its
-        prior reads a velocity change that did not happen as a force of 50-100 N; the
+        step, its velocity off by up to 1.2 m/s), and a filter that trusts them over its
+        prior reads a velocity change that did not happen as tens of newtons; the
         prior of a pushed, walking Go1 after 0.6 s unseen was off by 0.1-0.3 m/s per
         axis, which the legs then pull in at the filter's usual rate."""
         self._since_touchdown[:] = np.inf
