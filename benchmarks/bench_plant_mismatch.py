@@ -8,8 +8,11 @@ mass, payload, friction, IMU position, motor strength, feet), driven in MuJoCo t
 (``go1_low`` + ``go1_high_b10``, the analytic law as its fallback). Its observer's
 model is, in turn, the URDF's (``before``: a robot it was not told about), calibrated
 (``after``: :func:`hybrid_hac.estimation.calibration.calibrate` on a 15 s log of the
-plant walking with varied commands) and, for the scenarios without a push, the plant's
-own parameters (``own``: the bound a calibration can reach).
+plant walking with varied commands, loaded as ``from_pretrained(calibration=...)``
+loads it: the identified parameters and the observer settings the calibration names,
+or with ``--params-only`` the parameters alone) and, for the scenarios without a push,
+the plant's own parameters (``own``: the bound a calibration can reach, with the
+calibration's observer settings).
 
 Scenarios (6 s each; pushes from 2.0 to 5.5 s, world frame): standing, walking at 0.5
 and 1.0 m/s (no push: every newton read is phantom), a 25 N push at the trunk's centre
@@ -27,7 +30,7 @@ previous step's latent's, as the supervisor compares them).
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
         [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10]
-        [--observer KEY=VALUE ...] [--json F]
+        [--observer KEY=VALUE ...] [--params-only] [--json F]
 
 Prints the table and a last line ``plant_mismatch plants=N worst_phantom_stand=X
 worst_phantom_walk=Y worst_push_stand=Z worst_push_walk=W kick_survival_min=S``
@@ -41,6 +44,7 @@ steps in them, the largest learned phantom force walking).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -51,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_hac.compliance import ControllerConfig, HybridController
+from hybrid_hac.compliance.controller import with_calibrated_observer
 from hybrid_hac.compliance.supervisor import Mode
 from hybrid_hac.config import parse_assignment
 from hybrid_hac.estimation import ObserverConfig
@@ -177,18 +182,21 @@ def run(
     cfg,
     low: str = "go1_low",
     high: str = "go1_high_b10",
+    own_observer: dict | None = None,
 ) -> dict:
     """One episode on ``plant`` of the hybrid controller (``low`` + ``high``, shipped
     names or paths) whose observer models ``model`` (``None``: the URDF; a
-    ``Calibration``: as ``from_pretrained(calibration=...)`` loads it; ``RobotParams``:
-    those); the metrics of the module docstring."""
+    ``Calibration``: as ``from_pretrained(calibration=...)`` loads it, with the
+    observer settings it names; ``RobotParams``: those, with the observer settings
+    ``own_observer``, the calibration's); the metrics of the module docstring."""
     cal = None if isinstance(model, RobotParams) else model
     ctrl = HybridController.from_pretrained(
         low, high, config=cfg, compliance="hybrid", calibration=cal
     )
     if isinstance(model, RobotParams):
+        config = with_calibrated_observer(ctrl.config, own_observer or {})
         ctrl = HybridController(
-            load_robot("go1", model), ctrl.low, ctrl.high, ctrl.config, ctrl.conditioned,
+            load_robot("go1", model), ctrl.low, ctrl.high, config, ctrl.conditioned,
             ctrl.deploy,
         )  # fmt: skip
     drv = MujocoDriver(load_robot("go1", plant), substeps=4)
@@ -240,6 +248,12 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="ObserverConfig fields over the defaults (e.g. force_band=0)",
     )
+    ap.add_argument(
+        "--params-only",
+        action="store_true",
+        help="after calibration, the observer keeps its settings (the calibration's "
+        "parameters alone, not the observer settings it names)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -250,12 +264,14 @@ def main() -> None:
         plant = PLANTS[name]
         cal, cpu = calibrated(plant, low_name=args.low)
         cal_info[name] = {"cpu_s": cpu, **cal.to_dict()}
+        if args.params_only:
+            cal = dataclasses.replace(cal, observer={})
         for scen_name, scen in SCENARIOS.items():
             models = [("before", None), ("after", cal)]
             if scen.free:
                 models.append(("own", plant))
             for model, params in models:
-                r = run(plant, params, scen, args.seconds, cfg, args.low, args.high)
+                r = run(plant, params, scen, args.seconds, cfg, args.low, args.high, cal.observer)
                 rows.append({"plant": name, "scenario": scen_name, "model": model, **r})
     print(
         "| plant | scenario | observer model | phantom xy RMS (N) | push error (N) | "

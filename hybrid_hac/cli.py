@@ -162,6 +162,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             f"residual RMS {cal.trunk_residual_rms_before[2]:.2f} -> "
             f"{cal.trunk_residual_rms_after[2]:.2f} N\n"
         )
+    if cal.force_wobble_p95 is not None:
+        sys.stdout.write(
+            f"observer: {', '.join(f'{k}={v!r}' for k, v in cal.observer.items())} (force "
+            f"wobble on the log {cal.force_wobble_rms:.2f} N RMS, "
+            f"{cal.force_wobble_p95:.2f} N at the 95th percentile)\n"
+        )
     for line in cal.unidentified:
         sys.stdout.write(f"not identified: {line}\n")
     return 0

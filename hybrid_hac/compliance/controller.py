@@ -52,7 +52,7 @@ from hybrid_hac.compliance.supervisor import (
     implausible_values,
 )
 from hybrid_hac.compliance.transfer import ResidualTransfer
-from hybrid_hac.errors import CheckpointError, InputError
+from hybrid_hac.errors import CheckpointError, ConfigError, InputError
 from hybrid_hac.estimation.external_force_observer import ExternalForceObserver, ObserverConfig
 from hybrid_hac.estimation.fusion import ForceFusion, FusionConfig
 from hybrid_hac.estimation.learned import learned_force_estimate
@@ -67,6 +67,7 @@ __all__ = [
     "HybridController",
     "align_with_high_level",
     "limit_residual",
+    "with_calibrated_observer",
 ]
 
 log = logging.getLogger(__name__)
@@ -150,6 +151,47 @@ class ControllerConfig:
     apply_residual: bool = True
     fusion: FusionConfig | None = field(default_factory=FusionConfig)
     transfer_time: float = 1.0
+
+
+def with_calibrated_observer(
+    config: ControllerConfig, settings: dict, warn: bool = True
+) -> ControllerConfig:
+    """``config`` with the observer settings a calibration names
+    (:attr:`~hybrid_hac.estimation.calibration.Calibration.observer`).
+
+    A field of ``config.observer`` at its :class:`ObserverConfig` default takes the
+    calibration's value (logged at info level); one the config set away from its
+    default is the user's choice and is kept (a warning names both values, with
+    ``warn``).
+
+    Raises:
+        ConfigError: a setting :class:`ObserverConfig` does not have (named).
+    """
+    known = {f.name for f in dataclasses.fields(ObserverConfig)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise ConfigError(
+            f"calibration observer settings: unknown {unknown}; expected fields of "
+            f"ObserverConfig ({', '.join(sorted(known))})"
+        )
+    default = ObserverConfig()
+    changes = {}
+    for k, v in settings.items():
+        current = getattr(config.observer, k)
+        if current == getattr(default, k):
+            changes[k] = v
+            log.info("ObserverConfig.%s: %r from the calibration", k, v)
+        elif current != v:
+            log.log(
+                logging.WARNING if warn else logging.INFO,
+                "ObserverConfig.%s: the config's %r kept; the calibration names %r",
+                k,
+                current,
+                v,
+            )
+    if not changes:
+        return config
+    return dataclasses.replace(config, observer=dataclasses.replace(config.observer, **changes))
 
 
 def align_with_high_level(
@@ -336,7 +378,10 @@ class HybridController:
 
         ``calibration``: a :class:`~hybrid_hac.estimation.calibration.Calibration` or
         the path of its JSON file (``hybrid-hac calibrate``): the observer's model is
-        the robot with the identified parameters (the policies are unchanged).
+        the robot with the identified parameters, and its settings those the
+        calibration names (:func:`with_calibrated_observer`: the friction rule the
+        parameters were identified under, the output band measured on the log); the
+        policies are unchanged.
 
         The control period, action scale and clip, clock and command ranges are the
         low-level checkpoint's (:class:`~hybrid_hac.policy.checkpoint.DeployInfo`);
@@ -386,6 +431,7 @@ class HybridController:
             if not isinstance(calibration, Calibration):
                 calibration = Calibration.load(calibration)
             params = calibration.params
+            config = with_calibrated_observer(config, calibration.observer, asked)
         robot_model = load_robot(robot or deploy.robot, params)
         return cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
 

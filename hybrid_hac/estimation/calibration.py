@@ -50,6 +50,20 @@ force (someone held or pulled the robot): it is refused.
 
 Not identified here (reported in :attr:`Calibration.unidentified`): the trunk's
 rotational inertia, the IMU position, the feet and the motor strength.
+
+The observer's settings (:attr:`Calibration.observer`, applied by
+``HybridController.from_pretrained(calibration=...)``): the friction model at the
+interval's velocity (``friction_velocity="interval"``, the rule the parameters were
+identified under) and the radius of its two-speed output filter (``force_band``) from
+the log itself. The observer with the identified parameters runs over the log (no
+external force acts there: every newton it reads is the plant's wobble, chiefly the
+stance joints' dry friction turning over at the gait's frequency, which no friction
+model removes); the band is the :data:`WOBBLE_QUANTILE` percentile of the 3-D
+distance of its trunk force from the force's :data:`WOBBLE_WINDOW` moving mean. On the
+plant-mismatch benchmark's plants (15 s walking logs of ``go1_low``) it came to
+1.6-2.2 N on the URDF's joints, damped ones, a payload or a lighter trunk, 3.1 N on a
+plant with every difference at once, and 4.9 N on one with 0.5 N m of dry friction
+per joint.
 """
 
 from __future__ import annotations
@@ -57,7 +71,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +99,14 @@ IMU_RANGE = 0.1
 TRUNK_STD = {"mass": 0.05, "first_moment": 0.01, "imu": 0.005}
 """Largest standard error [kg], [kg m], [m] at which a parameter counts as identified."""
 _FELL_TILT = math.cos(math.radians(60.0))
+WOBBLE_WINDOW = 1.0
+"""[s] window of the moving mean about which the observer's force wobble is measured."""
+WOBBLE_QUANTILE = 95.0
+"""Percentile of the wobble taken as the observer's ``force_band`` [%]."""
+WOBBLE_SKIP = 2.0
+"""[s] at the log's start left out of the wobble (the observer settling)."""
+INTERVAL_RULE = {"friction_velocity": "interval"}
+"""The observer setting every calibration's joint parameters hold under."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +127,13 @@ class Calibration:
             torque [N m], trunk frame) with the URDF's trunk and the identified joints.
         trunk_residual_rms_after: (6,) the same with the identified trunk.
         trunk_std: (4,) standard errors of the trunk's ``(dm, d(m c))`` [kg, kg m].
+        observer: :class:`~hybrid_hac.estimation.ObserverConfig` fields the parameters
+            are meant to run with (``friction_velocity``, and ``force_band`` [N] when
+            the log was long enough to measure the wobble; see the module docstring).
+        force_wobble_rms: [N] RMS of the calibrated observer's 3-D force deviation
+            from its moving mean over the log (``None``: not measured).
+        force_wobble_p95: [N] its :data:`WOBBLE_QUANTILE` percentile (``None``: not
+            measured).
     """
 
     params: RobotParams
@@ -116,6 +145,9 @@ class Calibration:
     trunk_residual_rms_before: tuple[float, ...] = ()
     trunk_residual_rms_after: tuple[float, ...] = ()
     trunk_std: tuple[float, ...] = ()
+    observer: dict = field(default_factory=lambda: dict(INTERVAL_RULE))
+    force_wobble_rms: float | None = None
+    force_wobble_p95: float | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -128,6 +160,9 @@ class Calibration:
             "trunk_residual_rms_before": list(self.trunk_residual_rms_before),
             "trunk_residual_rms_after": list(self.trunk_residual_rms_after),
             "trunk_std": list(self.trunk_std),
+            "observer": dict(self.observer),
+            "force_wobble_rms": self.force_wobble_rms,
+            "force_wobble_p95": self.force_wobble_p95,
         }
 
     def save(self, path: str | Path) -> Path:
@@ -151,6 +186,10 @@ class Calibration:
             trunk_residual_rms_before=tuple(d.get("trunk_residual_rms_before", ())),
             trunk_residual_rms_after=tuple(d.get("trunk_residual_rms_after", ())),
             trunk_std=tuple(d.get("trunk_std", ())),
+            # files without it were identified under the same rule (no band measured)
+            observer=dict(d.get("observer", INTERVAL_RULE)),
+            force_wobble_rms=d.get("force_wobble_rms"),
+            force_wobble_p95=d.get("force_wobble_p95"),
         )
 
 
@@ -407,6 +446,15 @@ def calibrate(
         joint_friction=tuple(friction),
         armature=tuple(armature),
     )
+    wobble = _observer_wobble(samples, t, robot.name, params)
+    observer = dict(INTERVAL_RULE)
+    if wobble is not None:
+        observer["force_band"] = round(wobble[1], 3)
+    else:
+        unidentified.append(
+            f"force_band: the log holds under {WOBBLE_SKIP + 2 * WOBBLE_WINDOW:g} s to "
+            "measure the observer's wobble (no band)"
+        )
     return Calibration(
         params=params,
         residual_rms_before=tuple(before),
@@ -417,7 +465,44 @@ def calibrate(
         trunk_residual_rms_before=tuple(float(x) for x in trunk_before),
         trunk_residual_rms_after=tuple(float(x) for x in trunk_rms),
         trunk_std=tuple(float(x) for x in std),
+        observer=observer,
+        force_wobble_rms=None if wobble is None else wobble[0],
+        force_wobble_p95=None if wobble is None else wobble[1],
     )
+
+
+def _observer_wobble(
+    samples: Sequence[ProprioSample], t: np.ndarray, robot_name: str, params: RobotParams
+) -> tuple[float, float] | None:
+    """The observer with the identified ``params`` (its default settings, the interval
+    friction rule, no band) over the log: ``(RMS, WOBBLE_QUANTILE percentile)`` of its
+    world-frame 3-D trunk force's distance from the force's :data:`WOBBLE_WINDOW`
+    moving mean [N], from :data:`WOBBLE_SKIP` on, over the healthy estimates; ``None``
+    when fewer than two windows remain."""
+    from hybrid_hac.estimation.external_force_observer import ExternalForceObserver
+    from hybrid_hac.robot import load_robot
+
+    h = float(np.median(np.diff(t)))
+    win = max(round(WOBBLE_WINDOW / h), 1)
+    keep = t - t[0] >= WOBBLE_SKIP
+    if keep.sum() < 2 * win:
+        return None
+    obs = ExternalForceObserver(
+        load_robot(robot_name, params), h, strict=False, **INTERVAL_RULE, force_band=0.0
+    )
+    f = np.full((len(samples), 3), np.nan)
+    for k, s in enumerate(samples):
+        e = obs.update(s)
+        if e.healthy:
+            f[k] = e.force_world
+    f = f[keep]
+    f = f[np.isfinite(f).all(axis=1)]
+    if len(f) < 2 * win:
+        return None
+    c = np.cumsum(np.vstack([np.zeros((1, 3)), f]), axis=0)
+    mean = (c[win:] - c[:-win]) / win  # mean of f[i : i + win]
+    dev = np.linalg.norm(f[win // 2 : win // 2 + len(mean)] - mean, axis=1)
+    return float(np.sqrt(np.mean(dev**2))), float(np.percentile(dev, WOBBLE_QUANTILE))
 
 
 def _skew(w: np.ndarray) -> np.ndarray:

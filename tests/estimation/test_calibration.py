@@ -108,6 +108,90 @@ def test_the_calibrated_observer_reads_no_phantom_force(walk):
     assert phantom["urdf"] > 10.0 and phantom["calibrated"] < 3.0, phantom
 
 
+def test_the_calibration_names_the_observer_settings_its_parameters_hold_under(walk):
+    """The interval friction rule, and a band that holds the calibrated observer's
+    force wobble on the log: the share of its force within the band of the 1 s moving
+    mean, counted here from its own run of the observer, is 95 %. With them the same
+    plant's walk at 1 m/s reads less phantom force than with the parameters alone,
+    and a 25 N push is read within 2.5 N from 0.3 s after its onset."""
+    from hybrid_hac.estimation import ExternalForceObserver
+
+    ctrl, drv = walk
+    cal = calibrate(drv.log, load_robot("go1"))
+    band = cal.observer["force_band"]
+    assert cal.observer["friction_velocity"] == "interval"
+    assert band == pytest.approx(cal.force_wobble_p95, abs=1e-3)
+    assert 0.5 < band < 10.0 and cal.force_wobble_rms < band
+    obs = ExternalForceObserver(
+        load_robot("go1", cal.params), 0.005, friction_velocity="interval", strict=False
+    )
+    f = np.array([obs.update(s).force_world for s in drv.log])[400:]
+    mean = np.array([f[i : i + 200].mean(axis=0) for i in range(len(f) - 199)])
+    inside = np.linalg.norm(f[100 : 100 + len(mean)] - mean, axis=1) <= band
+    assert inside.mean() == pytest.approx(0.95, abs=0.005)
+    read = {}
+    for name, calib in (("params", dataclasses.replace(cal, observer={})), ("named", cal)):
+        c = HybridController.from_pretrained(
+            "go1_low", config=ctrl.config, compliance="none", calibration=calib
+        )
+        outs = MujocoDriver(load_robot("go1", TRUTH), substeps=4).run(c, [1.0, 0, 0], 4.0)
+        f = np.array([o.observer.force_world[:2] for o in outs[100:]])
+        read[name] = float(np.sqrt(np.mean(np.sum(f**2, axis=1))))
+    assert read["named"] < read["params"], read
+
+    def push(t, d):
+        d.data.xfrc_applied[d.trunk, 1] = 25.0 if t >= 1.5 else 0.0
+
+    c = HybridController.from_pretrained(
+        "go1_low", config=ctrl.config, compliance="none", calibration=cal
+    )
+    outs = MujocoDriver(load_robot("go1", TRUTH), substeps=4).run(c, [0.5, 0, 0], 3.5, push)
+    err = [o.observer.force_world[:2] - [0.0, 25.0] for o in outs if o.t >= 1.8]
+    assert float(np.sqrt(np.mean(np.sum(np.square(err), axis=1)))) < 2.5
+
+
+def test_a_log_too_short_for_the_wobble_gets_no_band(walk):
+    _, drv = walk
+    cal = calibrate(drv.log[:700], load_robot("go1"), min_duration=3.0)
+    assert cal.observer == {"friction_velocity": "interval"}
+    assert cal.force_wobble_p95 is None
+    assert any(u.startswith("force_band: the log holds under 4 s") for u in cal.unidentified)
+
+
+def test_from_pretrained_takes_the_calibrations_observer_settings_over_defaults_only(
+    caplog, tmp_path
+):
+    """Fields at their default take the calibration's value; a field the config set
+    is kept, with a warning naming both; an unknown setting is refused by name; a
+    file written before the settings were stored loads with the interval rule."""
+    from hybrid_hac.compliance.controller import with_calibrated_observer
+    from hybrid_hac.errors import ConfigError
+    from hybrid_hac.estimation import ObserverConfig
+
+    cal = Calibration(
+        params=RobotParams(), residual_rms_before=(), residual_rms_after=(),
+        swing_samples=(), unidentified=(), duration=15.0,
+        observer={"friction_velocity": "interval", "force_band": 3.5},
+    )  # fmt: skip
+    c = HybridController.from_pretrained("go1_low", compliance="none", calibration=cal)
+    assert (c.config.observer.friction_velocity, c.config.observer.force_band) == (
+        "interval", 3.5,
+    )  # fmt: skip
+    mine = ControllerConfig(observer=ObserverConfig(force_band=2.0))
+    with caplog.at_level("WARNING"):
+        kept = with_calibrated_observer(mine, cal.observer)
+    assert kept.observer.force_band == 2.0 and kept.observer.friction_velocity == "interval"
+    assert "force_band: the config's 2.0 kept; the calibration names 3.5" in caplog.text
+    with pytest.raises(ConfigError, match=r"unknown \['force_bnad'\]"):
+        with_calibrated_observer(mine, {"force_bnad": 1.0})
+    import json
+
+    d = cal.to_dict()
+    del d["observer"], d["force_wobble_rms"], d["force_wobble_p95"]
+    (tmp_path / "old.json").write_text(json.dumps(d))
+    assert Calibration.load(tmp_path / "old.json").observer == {"friction_velocity": "interval"}
+
+
 def _tmp_json():
     import tempfile
     from pathlib import Path
