@@ -17,10 +17,14 @@ calibration's observer settings).
 Scenarios (6 s each; pushes from 2.0 to 5.5 s, world frame): standing, walking at 0.5
 and 1.0 m/s (no push: every newton read is phantom), a 25 N push at the trunk's centre
 of mass and a 20 N push 0.15 m ahead of it (a force and a 3 N m yaw torque) while
-standing and while walking at 0.5 m/s, and a 2 m/s lateral velocity kick at 2.0 s to
-either side. Reported per plant, scenario and model: the horizontal phantom force
-(RMS over 2-6 s, N), the horizontal push error (RMSE of the observer's world-frame
-estimate against the applied force from 0.3 s after the onset to the push's end, N),
+standing and while walking at 0.5 m/s, and a 2 m/s lateral velocity kick to either
+side of a standing robot at :data:`KICK_TIMES` (2.00-2.18 s: four phases of the
+half gait period, 0.2 s at the policies' 2.5 Hz clock; whether a kick throws the robot
+depends on which feet it finds on the ground, so one kick per side measures the phase
+it hits as much as the controller). Reported per plant, scenario and model: the
+horizontal phantom force (RMS over 2-6 s, N), the horizontal push error (RMSE of the
+observer's world-frame estimate against the applied force from 0.3 s after the onset
+to the push's end, N),
 the share of control steps in each supervisor mode (after the first 2 s), survival;
 and the learned force head's side of the cross-check: its horizontal phantom force and
 push error (the same windows) and the share of steps after 2 s, outside a push's first
@@ -89,6 +93,10 @@ PLANTS: dict[str, RobotParams] = {
 PUSH_START, PUSH_END, SETTLE = 2.0, 5.5, 0.3
 """Push window [s] and the transient after its onset left out of the push error [s]."""
 
+KICK_TIMES = (2.0, 2.06, 2.12, 2.18)
+"""When the kicks come [s]: four phases of the gait's half period, on the 50 Hz control
+steps at which the disturbance is applied."""
+
 AGREE = 3.0
 """[N] horizontal learned-vs-observer difference counted as agreement."""
 
@@ -101,13 +109,15 @@ class Scenario:
         vx: forward command [m/s].
         force: (3,) push on the trunk, world frame [N] (zeros: none).
         lever: (3,) where the push acts, trunk frame, from the centre of mass [m].
-        kick: lateral velocity added to the trunk at :data:`PUSH_START` [m/s].
+        kick: lateral velocity added to the trunk at ``kick_time`` [m/s].
+        kick_time: when [s].
     """
 
     vx: float
     force: tuple[float, float, float] = (0.0, 0.0, 0.0)
     lever: tuple[float, float, float] = (0.0, 0.0, 0.0)
     kick: float = 0.0
+    kick_time: float = 2.0
 
     @property
     def pushed(self) -> bool:
@@ -128,7 +138,7 @@ class Scenario:
                 R = d.xmat[b].reshape(3, 3)
                 d.xfrc_applied[b, 0:3] = force if on else 0.0
                 d.xfrc_applied[b, 3:6] = np.cross(R @ lever, force) if on else 0.0
-            if self.kick and abs(t - PUSH_START) < 1e-9:
+            if self.kick and abs(t - self.kick_time) < 1e-9:
                 d.qvel[drv.qvel_free + 1] += self.kick
 
         return apply
@@ -142,8 +152,11 @@ SCENARIOS: dict[str, Scenario] = {
     "push 20 N off-centre, stand": Scenario(0.0, force=(0.0, 20.0, 0.0), lever=(0.15, 0, 0)),
     "push 25 N, walk 0.5": Scenario(0.5, force=(0.0, 25.0, 0.0)),
     "push 20 N off-centre, walk 0.5": Scenario(0.5, force=(0.0, 20.0, 0.0), lever=(0.15, 0.0, 0.0)),
-    "kick +2 m/s": Scenario(0.0, kick=2.0),
-    "kick -2 m/s": Scenario(0.0, kick=-2.0),
+    **{
+        f"kick {k:+.0f} m/s at {t:.2f} s": Scenario(0.0, kick=k, kick_time=t)
+        for t in KICK_TIMES
+        for k in (2.0, -2.0)
+    },
 }
 """The scenarios by name (see the module docstring)."""
 
@@ -304,6 +317,10 @@ def main() -> None:
         if r["model"] == "after" and SCENARIOS[r["scenario"]].kick:
             kicks.setdefault(r["plant"], []).append(r["survived"])
     kick_min = min(float(np.mean(v)) for v in kicks.values())
+    print(
+        "kicks survived after calibration: "
+        + ", ".join(f"{p} {sum(v)} of {len(v)}" for p, v in kicks.items())
+    )
     print(
         f"({time.perf_counter() - t0:.0f} s; calibration "
         f"{max(c['cpu_s'] for c in cal_info.values()):.2f} s CPU at most; "

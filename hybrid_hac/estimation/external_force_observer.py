@@ -55,6 +55,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -343,12 +344,13 @@ class ExternalForceObserver:
                 "contact_force_on > contact_force_off >= 0 required; got "
                 f"{contact_force_on!r}, {contact_force_off!r}"
             )
-        if not force_filter_tau >= 0:
-            raise ConfigError(f"force_filter_tau: expected >= 0 [s]; got {force_filter_tau!r}")
-        if not cfg.force_slow_tau >= 0:
-            raise ConfigError(f"force_slow_tau: expected >= 0 [s]; got {cfg.force_slow_tau!r}")
-        if not cfg.force_band >= 0:
-            raise ConfigError(f"force_band: expected >= 0 [N]; got {cfg.force_band!r}")
+        for name, value, unit in (
+            ("force_filter_tau", force_filter_tau, "s"),
+            ("force_slow_tau", cfg.force_slow_tau, "s"),
+            ("force_band", cfg.force_band, "N"),
+        ):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value >= 0:
+                raise ConfigError(f"{name}: expected a number >= 0 [{unit}]; got {value!r}")
         if split not in ("interval", "residual"):
             raise ConfigError(f"split: expected 'interval' or 'residual'; got {split!r}")
         if not momentum_velocity_tau >= 0:

@@ -545,8 +545,20 @@ def test_output_filter_step_comes_within_the_band_at_the_fast_rate():
 
 @pytest.mark.parametrize(
     "setting",
-    [dict(force_band=-1.0), dict(force_slow_tau=-0.1), dict(friction_velocity="end")],
-    ids=["force_band", "force_slow_tau", "friction_velocity"],
+    [
+        dict(force_band=-1.0),
+        dict(force_band="5"),
+        dict(force_slow_tau=-0.1),
+        dict(force_filter_tau=True),
+        dict(friction_velocity="end"),
+    ],
+    ids=[
+        "force_band",
+        "force_band_text",
+        "force_slow_tau",
+        "force_filter_tau",
+        "friction_velocity",
+    ],
 )
 def test_output_filter_and_friction_settings_are_checked(robot, setting):
     (name,) = setting
