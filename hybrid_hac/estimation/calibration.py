@@ -15,7 +15,10 @@ accelerometer and the gyro's change, the joints' from the log), and ``d_j, c_j, 
 the joint's viscous damping [N m s/rad], Coulomb friction [N m] and armature [kg m^2].
 The three are found per joint as a bounded linear least-squares problem (ProxSuite,
 box constraints: each one >= 0 and below a physical bound), on the samples in which
-the joint's foot is in the air (its height above the lowest foot > ``swing_height``).
+the joint's foot is in the air (its height above the lowest foot > ``swing_height``)
+and the joint turns at ``min_speed`` or faster (below it dry friction is still building
+up to the Coulomb torque, and the model's sharp sign would take the difference as
+damping).
 
 Conventions: ``tau`` is what the motors deliver over the interval after a sample
 (:mod:`hybrid_hac.sim.sensors`), ``a`` the velocity change over it divided by its
@@ -61,8 +64,8 @@ stance joints' dry friction turning over at the gait's frequency, which no frict
 model removes); the band is the :data:`WOBBLE_QUANTILE` percentile of the 3-D
 distance of its trunk force from the force's :data:`WOBBLE_WINDOW` moving mean. On the
 plant-mismatch benchmark's plants (15 s walking logs of ``go1_low``) it came to
-1.6-2.2 N on the URDF's joints, damped ones, a payload or a lighter trunk, 3.1 N on a
-plant with every difference at once, and 4.9 N on one with 0.5 N m of dry friction
+1.9-2.2 N on the URDF's joints, damped ones, a payload or a lighter trunk, 3.7 N on a
+plant with every difference at once, and 5.1 N on one with 0.5 N m of dry friction
 per joint.
 """
 
@@ -285,6 +288,7 @@ def calibrate(
     friction_eps: float = COULOMB_EPS,
     min_swing_samples: int = 100,
     max_external_force: float = 8.0,
+    min_speed: float = 1.0,
 ) -> Calibration:
     """Identify each joint's damping, Coulomb friction and armature, and the trunk's
     mass and centre of mass, from a log.
@@ -301,6 +305,15 @@ def calibrate(
         min_swing_samples: a joint with fewer swing samples is not identified.
         max_external_force: a mean horizontal force on the trunk above this over any
             second of the log, after the fit, is an external force [N].
+        min_speed: a joint's swing samples slower than this are left out of its fit
+            [rad/s]. Below it dry friction is not yet the Coulomb torque (MuJoCo's
+            friction loss is a soft constraint that builds up over 0.05-3 rad/s; a
+            real joint has its Stribeck region), and the sharp sign of the model
+            would take the difference as damping. On the plant-mismatch benchmark's
+            six plants (15 s logs of ``go1_low``) the friction found on every joint
+            was 30-92 % of the true value with all swing samples and 50-110 % with
+            1 rad/s, and the damped plants' largest damping error 4.7 and 9.0 %
+            against 0.1 and 3.4 %.
 
     Returns:
         the :class:`Calibration`.
@@ -311,6 +324,8 @@ def calibrate(
             with an external force on the robot (the message names when); nothing is
             identified then.
     """
+    if isinstance(min_speed, bool) or not isinstance(min_speed, int | float) or not min_speed >= 0:
+        raise InputError(f"min_speed: expected a speed >= 0 [rad/s], got {min_speed!r}")
     t, Rs_all = _check_log(samples, min_duration)
     pm = robot.pin_model.copy()
     pm.armature = np.zeros(pm.nv)  # the URDF's rigid bodies alone
@@ -379,7 +394,7 @@ def calibrate(
     before, after, used, unidentified = [], [], [], []
     upper = np.array([BOUNDS["joint_damping"], BOUNDS["joint_friction"], BOUNDS["armature"]])
     for j in range(robot.num_joints):
-        rows = swing[:, j // 3]
+        rows = swing[:, j // 3] & (np.abs(dq_end[:, j]) >= min_speed)
         used.append(int(rows.sum()))
         A = np.stack(
             [dq_end[rows, j], np.tanh(dq_end[rows, j] / friction_eps), ddq[rows, j]], axis=1
@@ -389,8 +404,9 @@ def calibrate(
         before.append(float(np.sqrt(np.mean((b - urdf_model) ** 2))) if len(b) else math.nan)
         if rows.sum() < min_swing_samples:
             unidentified.append(
-                f"{robot.joint_names[j]}: {int(rows.sum())} swing samples (expected >= "
-                f"{min_swing_samples}): the log must step or walk"
+                f"{robot.joint_names[j]}: {int(rows.sum())} swing samples faster than "
+                f"{min_speed:g} rad/s (expected >= {min_swing_samples}): the log must step "
+                "or walk"
             )
             after.append(before[-1])
             continue

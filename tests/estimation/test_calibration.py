@@ -50,10 +50,11 @@ def walk():
 
 def test_calibration_recovers_the_plants_joints_within_tolerance(walk):
     """Damping within 10 % and armature within 25 % of the truth on every joint;
-    Coulomb friction within 0.25 N m (MuJoCo's friction loss is a constraint, not the
-    fit's smooth sign, so it is the least precise); each joint's residual falls tenfold;
-    under
-    5 s of CPU."""
+    Coulomb friction within 0.1 N m (MuJoCo's friction loss is a soft constraint, not
+    the fit's smooth sign: it builds up over 0.05-3 rad/s, so the fit leaves out the
+    samples slower than ``min_speed``; with all of them the friction found is up to
+    0.16 N m short and the difference is taken as damping); each joint's residual
+    falls tenfold; under 5 s of CPU."""
     _, drv = walk
     t0 = time.process_time()
     cal = calibrate(drv.log, load_robot("go1"))
@@ -61,7 +62,13 @@ def test_calibration_recovers_the_plants_joints_within_tolerance(walk):
     p = cal.params
     np.testing.assert_allclose(p.joint_damping, TRUTH.joint_damping, rtol=0.10)
     np.testing.assert_allclose(p.armature, TRUTH.armature, rtol=0.25)
-    np.testing.assert_allclose(p.joint_friction, TRUTH.joint_friction, atol=0.25)
+    np.testing.assert_allclose(p.joint_friction, TRUTH.joint_friction, atol=0.1)
+    slow = calibrate(drv.log, load_robot("go1"), min_speed=0.0).params
+    short = np.asarray(TRUTH.joint_friction) - np.asarray(slow.joint_friction)
+    assert (
+        short.max() > 0.12
+        and short.max() > 1.5 * np.abs(np.asarray(p.joint_friction) - TRUTH.joint_friction).max()
+    )
     assert (np.array(cal.residual_rms_after) < 0.1 * np.array(cal.residual_rms_before)).all()
     assert min(cal.swing_samples) >= 100 and cal.duration == pytest.approx(15.0, abs=0.01)
     assert any("rotational inertia" in u for u in cal.unidentified)
@@ -217,6 +224,8 @@ def test_bad_logs_are_refused_naming_the_problem(walk):
     fallen[900] = dataclasses.replace(fallen[900], quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]))
     with pytest.raises(InputError, match="it fell"):
         calibrate(fallen, robot)
+    with pytest.raises(InputError, match=r"min_speed: expected a speed >= 0 \[rad/s\], got -1"):
+        calibrate(log, robot, min_speed=-1.0)
 
 
 def test_a_log_with_a_push_is_refused(walk):
