@@ -120,8 +120,9 @@ class Calibration:
         params: the identified :class:`~hybrid_hac.robot_params.RobotParams` (the
             joints' damping, friction and armature; a joint the log could not
             identify keeps the URDF's damping and friction and no armature).
-        residual_rms_before: (12,) RMS of ``tau - ID`` over each joint's swing
-            samples with the URDF's joints [N m].
+        residual_rms_before: (12,) RMS of ``tau - ID`` over the samples of each
+            joint's fit (swing, at ``min_speed`` or faster) with the URDF's joints
+            [N m].
         residual_rms_after: (12,) the same with the identified parameters [N m].
         swing_samples: (12,) swing samples each joint's fit used.
         unidentified: the parameters the log could not identify, with the reason.
