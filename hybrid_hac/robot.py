@@ -184,6 +184,15 @@ def quat_multiply_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def quat_to_rotmat_wxyz(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``R_world_body`` ``[..., 3, 3]`` from unit quaternions (w,x,y,z)."""
     q = np.asarray(q, dtype=np.float64)
+    if q.shape == (4,):  # one orientation (the controller's): the same formulas on floats
+        w, x, y, z = q.tolist()
+        return np.array(
+            (
+                (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+                (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+                (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+            )
+        )
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)

@@ -95,6 +95,8 @@ def _is_torch(x: Any) -> bool:
 
 
 def _where(cond: Any, a: Any, b: Any) -> Any:
+    if type(cond) in (bool, np.bool_):  # one force (the controller's): no array round trip
+        return a if cond else b
     if _is_torch(cond):
         import torch
 
@@ -110,6 +112,8 @@ def _all(cond: Any) -> bool:
 
 def _as_float(x: Any, name: str) -> Any:
     """A floating NumPy array or torch tensor from ``x`` (lists become NumPy)."""
+    if type(x) is np.ndarray and x.dtype.kind == "f":
+        return x
     if _is_torch(x):
         if not x.is_floating_point():
             import torch

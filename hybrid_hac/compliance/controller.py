@@ -580,7 +580,7 @@ class HybridController:
             compliance_problem = f"the policy started afresh ({self.ladder.changes[-1].cause})"
 
         for s in intermediate:
-            self.observer.update(s)
+            self.observer.consume(s)
         observer_est = self.observer.update(sample)
         learned_est = self.learned_estimate  # from l_{t-1}
 

@@ -100,6 +100,7 @@ class Mode(enum.StrEnum):
 
 
 _RANK = {Mode.SAFE: 0, Mode.NO_COMPLIANCE: 1, Mode.ANALYTIC: 2, Mode.LEARNED: 3}
+_BEST_FIRST = tuple(sorted(Mode, key=_RANK.__getitem__, reverse=True))
 
 
 class Flag(enum.StrEnum):
@@ -308,7 +309,8 @@ def implausible_values(
         ("gyro", sample.gyro, config.max_body_rate, "rad/s"),
         ("accel", sample.accel, config.max_accel, "m/s^2"),
     ):
-        norm = float(np.linalg.norm(value))
+        v = np.asarray(value, dtype=np.float64).ravel()
+        norm = math.sqrt(float(v @ v))
         if norm > bound:
             out.append(f"{name}: |{name}| = {norm:.4g} {unit}, beyond {bound:g} {unit}")
     return out
@@ -348,9 +350,10 @@ def _estimate_problem(est: ForceEstimate | None, max_force: float) -> str | None
         arr = np.asarray(getattr(est, name), dtype=float)
         if arr.shape != (3,):
             return f"{name}: expected shape (3,), got {arr.shape}"
-        if not np.isfinite(arr).all():
+        x, y, z = arr.tolist()
+        if not math.isfinite(x + y + z) and not np.isfinite(arr).all():
             return f"{name}: holds NaN or inf"
-        norm = float(np.linalg.norm(arr))
+        norm = math.hypot(x, y, z)
         if norm > max_force:
             return f"{name}: |f| = {norm:.1f} N exceeds the bound {max_force:.1f} N"
     return None
@@ -360,15 +363,19 @@ def _policy_problem(a_prime: np.ndarray, cfg: SupervisorConfig) -> str | None:
     arr = np.asarray(a_prime, dtype=float)
     if arr.shape != (3,):
         return f"expected shape (3,), got {arr.shape}"
-    if not np.isfinite(arr).all():
+    values = arr.tolist()
+    if not math.isfinite(sum(values)) and not np.isfinite(arr).all():
         return "holds NaN or inf"
     for i, axis in enumerate("xy"):
-        if abs(arr[i]) > cfg.max_residual_xy:
+        if abs(values[i]) > cfg.max_residual_xy:
             return (
-                f"|a'_{axis}| = {abs(arr[i]):.3f} m/s exceeds the bound {cfg.max_residual_xy} m/s"
+                f"|a'_{axis}| = {abs(values[i]):.3f} m/s exceeds the bound "
+                f"{cfg.max_residual_xy} m/s"
             )
-    if abs(arr[2]) > cfg.max_residual_yaw:
-        return f"|a'_wz| = {abs(arr[2]):.3f} rad/s exceeds the bound {cfg.max_residual_yaw} rad/s"
+    if abs(values[2]) > cfg.max_residual_yaw:
+        return (
+            f"|a'_wz| = {abs(values[2]):.3f} rad/s exceeds the bound {cfg.max_residual_yaw} rad/s"
+        )
     return None
 
 
@@ -494,7 +501,7 @@ class Supervisor:
             diff = np.asarray(learned.force_body, float) - np.asarray(observer.force_body, float)
             if cfg.disagreement_axes == "xy":
                 diff = diff[:2]
-            disagreement = float(np.linalg.norm(diff))
+            disagreement = math.hypot(*diff.tolist())
             if not self._disagreeing and disagreement > cfg.disagreement_tolerance:
                 self._disagreeing = True
                 self._disagree_since = t
@@ -541,10 +548,11 @@ class Supervisor:
             )
         elif not observer_ok and cfg.require_cross_check:
             why[Mode.LEARNED] = f"no cross-check: observer estimate {observer_problem}"
-        for m in Mode:
-            if m.rank > cfg.max_mode.rank:
+        max_rank = _RANK[cfg.max_mode]
+        for m in _BEST_FIRST:
+            if _RANK[m] > max_rank:
                 why[m] = f"{m.value} not enabled (max_mode {cfg.max_mode.value})"
-        allowed = {m: m not in why for m in Mode}
+        allowed = {m: m not in why for m in _BEST_FIRST}
 
         clean = {
             Mode.SAFE: True,
@@ -553,8 +561,8 @@ class Supervisor:
         }
         clean[Mode.LEARNED] = clean[Mode.ANALYTIC] and allowed[Mode.LEARNED]
         clean[Mode.LEARNED] &= not self._disagreeing
-        for m in Mode:
-            clean[m] = clean[m] and m.rank <= cfg.max_mode.rank
+        for m in _BEST_FIRST:
+            clean[m] = clean[m] and _RANK[m] <= max_rank
             if not clean[m]:
                 self._clean_since[m] = None
             elif self._clean_since[m] is None:
@@ -562,15 +570,15 @@ class Supervisor:
 
         # --- choose (rule 7)
         previous = self.mode
-        best_allowed = max((m for m in Mode if allowed[m]), key=lambda m: m.rank)
+        best_allowed = next(m for m in _BEST_FIRST if allowed[m])
         if not allowed[previous]:
             new = best_allowed
             cause = why[previous]
         else:
             new = previous
             cause = ""
-            for m in sorted(Mode, key=lambda m: -m.rank):
-                if m.rank <= previous.rank:
+            for m in _BEST_FIRST:
+                if _RANK[m] <= _RANK[previous]:
                     break
                 if self._held_for(self._clean_since[m], t, cfg.recovery_dwell):
                     new = m

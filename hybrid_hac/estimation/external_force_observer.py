@@ -467,6 +467,8 @@ class ExternalForceObserver:
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget the history (start of an episode)."""
+        self._last: ForceEstimate | None = None
+        self._pending: tuple[float, bool, float] | None = None  # (fmax, solved, time)
         self._contacts = np.zeros(4, dtype=bool)
         self._confidence = [0.0] * 4
         self._fz_filtered = [0.0] * 4
@@ -478,7 +480,6 @@ class ExternalForceObserver:
         self._was_at_limit = False
         self._limit_time = 0.0
         self._split_x[:] = 0.0
-        self._last: ForceEstimate | None = None
         self._last_timestamp: float | None = None
         if self._core is not None:
             self._core.reset()
@@ -490,6 +491,8 @@ class ExternalForceObserver:
         contact state starts over as unknown (no leg in stance until the first interval
         says so: the legs that stood before a gap may swing after it), and the velocity
         filter keeps its velocity as the prior (:meth:`BaseVelocityKF.restart`)."""
+        if self._pending is not None:
+            self._last_estimate()  # from the state the restart is about to clear
         self.observer.reset()
         self.attitude.reset()
         self.kf.restart()
@@ -541,8 +544,20 @@ class ExternalForceObserver:
             bad = [f"sample: cannot be read ({exc})"]
         return bad or ["sample: unreadable field"]
 
+    def _last_estimate(self) -> ForceEstimate | None:
+        """The estimate of the last good sample (built now if its update left it)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            core = self._core
+            fmax, solved, time = pending
+            self._estimate(
+                core.fw, core.R, fmax, solved, time, core.split_x, core.contacts != 0.0,
+                core.kf_x.copy(), core.r,
+            )  # fmt: skip
+        return self._last
+
     def _unhealthy(self, problems: list[str]) -> ForceEstimate:
-        last = self._last
+        last = self._last_estimate()
         if last is None:
             return ForceEstimate(
                 force_world=np.zeros(3),
@@ -574,6 +589,17 @@ class ExternalForceObserver:
             raise InputError(f"count: expected >= 0 missing samples, got {count}")
         self._missed += int(count)
 
+    def consume(self, sample: ProprioSample) -> None:
+        """:meth:`update` for a sample whose estimate nobody reads (the samples between
+        two control steps): the same filtering, without building the
+        :class:`ForceEstimate` (about a fifth of an update). The next :meth:`update`
+        returns what it would have returned after :meth:`update` of this sample.
+
+        Raises:
+            InputError: as :meth:`update`.
+        """
+        self._update(sample, False)
+
     def update(self, sample: ProprioSample) -> ForceEstimate:
         """Consume one sample and return the current estimate.
 
@@ -595,6 +621,11 @@ class ExternalForceObserver:
         Raises:
             InputError: a bad sample with ``strict=True`` (the message names the field).
         """
+        return self._update(sample, True)
+
+    def _update(self, sample: ProprioSample, build: bool) -> ForceEstimate | None:
+        """:meth:`update`; with ``build=False`` the estimate is left to be built when
+        it is read (:meth:`_last_estimate`), unless this sample diverged it."""
         problems = self._problems(sample)
         stamp = sample.timestamp if not problems else None
         if stamp is not None and self._last_timestamp is not None:
@@ -614,7 +645,7 @@ class ExternalForceObserver:
                 raise InputError("bad proprioception sample: " + "; ".join(problems))
             logger.debug("skipping a bad sample: %s", problems)
             self._missed += 1
-            return self._unhealthy(problems)
+            return self._unhealthy(problems) if build else None
         if stamp is not None:
             self._last_timestamp = float(stamp)
         buf = self._buf
@@ -628,7 +659,7 @@ class ExternalForceObserver:
         step_dt = None if self._missed == 0 else h
         self._missed = 0
         if self._core is not None:
-            return self._update_compiled(sample, h, step_dt is None)
+            return self._update_compiled(sample, h, step_dt is None, build)
 
         # --- orientation (filtered) and configuration (Pinocchio's convention)
         w, x, y, z = self.attitude.step(buf[_QUAT].tolist(), buf[_GYRO].tolist(), h)
@@ -777,9 +808,13 @@ class ExternalForceObserver:
         self._last = est
         return est
 
-    def _update_compiled(self, sample: ProprioSample, h: float, nominal: bool) -> ForceEstimate:
+    def _update_compiled(
+        self, sample: ProprioSample, h: float, nominal: bool, build: bool = True
+    ) -> ForceEstimate | None:
         """The rest of :meth:`update` on the compiled engine (a checked sample in
-        ``_buf``; ``h`` the time since the previous good sample)."""
+        ``_buf``; ``h`` the time since the previous good sample). With ``build=False``
+        and a finite, bounded force the estimate is left pending (its inputs stay in
+        the engine's state until the next sample or restart)."""
         core, buf = self._core, self._buf
         core.pre(buf, h)
         q = core.q
@@ -804,6 +839,10 @@ class ExternalForceObserver:
         else:
             fl = np.asarray(flags, dtype=np.float64)
             solved, fmax = core.post(M, nle, buf, fl, True, h, nominal)
+        if not build and fmax <= self.max_force:
+            self._pending = (fmax, solved, float(core.s[compiled_observer.S_TIME]))
+            return None
+        self._pending = None
         return self._estimate(
             core.fw,
             core.R,

@@ -145,7 +145,10 @@ class ForceFusion:
         for name, est in (("learned", learned), ("observer", observer)):
             if est is None or not est.healthy:
                 continue
-            z = [float(c) for c in est.force_body]
+            fb = est.force_body
+            z = fb.tolist() if type(fb) is np.ndarray and fb.dtype.kind == "f" else [
+                float(c) for c in fb
+            ]  # fmt: skip
             if len(z) != 3 or not all(math.isfinite(c) for c in z):
                 continue
             r = self._r[name]

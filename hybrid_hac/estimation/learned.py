@@ -8,6 +8,8 @@ supervisor can compare them field by field.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -34,10 +36,15 @@ def learned_force_estimate(
         max_force: [N] a larger estimate is unhealthy.
     """
     problems = []
-    if not np.isfinite(f_body).all() or not np.isfinite(v_body).all():
+    f_body = np.asarray(f_body, dtype=np.float64)
+    v_body = np.asarray(v_body, dtype=np.float64)
+    fx, fy, fz = f_body.tolist()
+    if not math.isfinite(fx + fy + fz + sum(v_body.tolist())) and not (
+        np.isfinite(f_body).all() and np.isfinite(v_body).all()
+    ):
         problems.append("learned estimate holds NaN or inf")
-    elif np.linalg.norm(f_body) > max_force:
-        problems.append(f"learned force {np.linalg.norm(f_body):.0f} N above {max_force:.0f} N")
+    elif math.hypot(fx, fy, fz) > max_force:
+        problems.append(f"learned force {math.hypot(fx, fy, fz):.0f} N above {max_force:.0f} N")
     if not has_force_head:
         problems.append("policy trained without a force head")
     return ForceEstimate(

@@ -8,6 +8,7 @@ supervisor can compare them field by field.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -92,6 +93,8 @@ class ProprioSample:
 
         Checks every field's shape, finiteness, and the quaternion's unit norm.
         """
+        if self._plainly_usable(quat_tol):
+            return []
         out: list[str] = []
         for name, shape in SAMPLE_SHAPES.items():
             arr = np.asarray(getattr(self, name))
@@ -114,6 +117,26 @@ class ProprioSample:
         if self.contacts is not None and np.asarray(self.contacts).shape != (4,):
             out.append(f"contacts: expected shape (4,), got {np.asarray(self.contacts).shape}")
         return out
+
+    def _plainly_usable(self, quat_tol: float) -> bool:
+        """A quick sufficient test for :meth:`problems` being empty (the common case):
+        one concatenation and one finiteness test instead of a check per field. False
+        sends the sample to the field-by-field check, which names what is wrong (or
+        finds nothing: a norm at the tolerance's edge)."""
+        try:
+            arrays = [getattr(self, name) for name in SAMPLE_SHAPES]
+            if any(a.shape != shape for a, shape in zip(arrays, SAMPLE_SHAPES.values())):
+                return False
+            if not np.isfinite(np.concatenate(arrays)).all():
+                return False
+            w, x, y, z = self.quat_wxyz.tolist()
+            if not abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) < quat_tol * (1 - 1e-9):
+                return False
+            if self.timestamp is not None and not math.isfinite(self.timestamp):
+                return False
+        except (AttributeError, TypeError, ValueError):
+            return False
+        return self.contacts is None or np.shape(self.contacts) == (4,)
 
     def check(self) -> ProprioSample:
         """Raise :class:`InputError` naming every bad field; return ``self`` otherwise."""

@@ -208,6 +208,43 @@ def test_two_speed_output_filter(robot, stepping, every):
     assert healthy[-100:].all()
 
 
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_consume_leaves_the_estimate_update_would_give(robot, stepping, engine):
+    """``consume`` (the samples between two control steps) then ``update`` returns,
+    bit for bit, what ``update`` of every sample returns, through bad samples (their
+    unhealthy estimate repeats the last good one's values), a gap that restarts, a
+    diverged estimate and a reset."""
+
+    def edit(k, s):
+        if k % 97 in (5, 6, 7):  # a bad sample right after a consumed one
+            return dataclasses.replace(s, joint_torque=np.full(12, np.nan))
+        if 300 <= k < 330:  # past max_gap: a restart with a consumed estimate pending
+            return dataclasses.replace(s, quat_wxyz=np.array([2.0, 0.0, 0.0, 0.0]))
+        if k == 401:  # diverges on a consumed sample
+            return dataclasses.replace(s, joint_torque=np.full(12, 1e7))
+        return s
+
+    every = ExternalForceObserver(robot, dt=0.005, engine=engine, strict=False)
+    some = ExternalForceObserver(robot, dt=0.005, engine=engine, strict=False)
+    compared = 0
+    for k, s in enumerate(stepping):
+        s = edit(k, s)
+        if k == 450:
+            every.reset()
+            some.reset()
+        a = every.update(s)
+        if k % 4 != 3 and k % 97 not in (5, 6, 7):
+            assert some.consume(s) is None
+            continue
+        b = some.update(s)
+        assert (a.healthy, a.problems) == (b.healthy, b.problems), k
+        np.testing.assert_array_equal(a.contacts, b.contacts)
+        for f in FIELDS:
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f"{k} {f}")
+        compared += 1
+    assert compared > len(stepping) // 4
+
+
 def test_engine_choice_errors_name_the_reason(robot):
     with pytest.raises(ConfigError, match="engine"):
         ExternalForceObserver(robot, dt=0.005, engine="fortran")
