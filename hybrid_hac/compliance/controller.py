@@ -82,6 +82,10 @@ _TRAINED_LAW = ("form", "threshold_on")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
 
+INFERENCE_MODES: tuple[str, ...] = ("auto", "onnx", "jit", "eager")
+"""The values of :attr:`ControllerConfig.inference`."""
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Settings of the deployed controller.
@@ -803,6 +807,8 @@ def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, 
     [N], v_body (3,) [m/s], latent (L,))`` and ``high(obs (D',)) -> a' (3,)``."""
     from hybrid_hac.policy.export import LowLevelExport
 
+    if mode not in INFERENCE_MODES:
+        raise ConfigError(f"inference: expected one of {INFERENCE_MODES}, got {mode!r}")
     low_mod = LowLevelExport(low).eval()
     high_mod = high
     if mode == "auto":

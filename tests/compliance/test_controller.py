@@ -14,7 +14,7 @@ from hybrid_hac.compliance.controller import ControllerConfig, HybridController
 from hybrid_hac.compliance.ladder import Rung
 from hybrid_hac.compliance.residual_policy import HighLevelActorCritic, HighLevelConfig
 from hybrid_hac.compliance.supervisor import Mode, SupervisorConfig
-from hybrid_hac.errors import CheckpointError, InputError
+from hybrid_hac.errors import CheckpointError, ConfigError, InputError
 from hybrid_hac.policy.checkpoint import resolve_checkpoint
 from hybrid_hac.policy.layouts import high_level_layout
 from hybrid_hac.rl.train import LowLevelConfig, build_actor_critic
@@ -215,6 +215,12 @@ def test_analytic_mode_applies_the_law_to_the_observer_force(robot, stream):
     np.testing.assert_allclose(o.residual, ctrl.law.correction(o.observer.force_body))
     ctrl.set_impedance(alpha=10.0, beta=30.0)
     assert ctrl.law.slope == pytest.approx(1 / 30)
+
+
+def test_an_unknown_inference_mode_is_named(robot):
+    ctrl = _controller(robot, with_high=False)
+    with pytest.raises(ConfigError, match=r"inference: expected one of .*'onnx'.*got 'tensorrt'"):
+        HybridController(robot, ctrl.low, None, ControllerConfig(inference="tensorrt"))
 
 
 def test_jit_and_eager_inference_agree(robot, stream):
