@@ -43,6 +43,7 @@ import torch
 
 from hybrid_hac.compliance.admittance import AdmittanceLaw, limit_residual, residual_command
 from hybrid_hac.compliance.ladder import DegradationLadder, LadderConfig, Rung
+from hybrid_hac.compliance.predictor import StatePredictor
 from hybrid_hac.compliance.supervisor import (
     Decision,
     Mode,
@@ -143,6 +144,11 @@ class ControllerConfig:
             (:class:`~hybrid_hac.compliance.transfer.ResidualTransfer`); 0 switches at
             once. Not applied with ``apply_residual`` False (the correction is
             reported as the mode computed it).
+        model_bridge: on the ladder's ``BRIDGE`` and ``STOP`` the low-level policy
+            walks on at zero command on the robot's model carried on from the last
+            good sample (:class:`~hybrid_hac.compliance.predictor.StatePredictor`:
+            the observer's velocity and force, the IMU's orientation while it reads)
+            instead of the replayed gait cycle; False (the default) replays.
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -155,6 +161,7 @@ class ControllerConfig:
     apply_residual: bool = True
     fusion: FusionConfig | None = field(default_factory=FusionConfig)
     transfer_time: float = 1.0
+    model_bridge: bool = False
 
 
 def with_calibrated_observer(
@@ -352,6 +359,9 @@ class HybridController:
         )
         self.transfer = ResidualTransfer(cfg.transfer_time)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
+        if not isinstance(cfg.model_bridge, bool):
+            raise ConfigError(f"model_bridge: expected true or false, got {cfg.model_bridge!r}")
+        self.predictor = StatePredictor(robot, self.dt) if cfg.model_bridge else None
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
         tau = float(getattr(self.high.config, "force_filter_tau", 0.0)) if self.high else 0.0
@@ -486,6 +496,9 @@ class HybridController:
         self._gaps = 0
         self._quat_prev: np.ndarray | None = None  # the last good orientation, its time
         self._quat_prev_t = 0.0
+        self._observer_good: ForceEstimate | None = None  # the last healthy one
+        if self.predictor is not None:
+            self.predictor.running = False
 
     # ------------------------------------------------------------------ step
     def _check_shapes(self, sample: ProprioSample, command: np.ndarray) -> None:
@@ -586,6 +599,8 @@ class HybridController:
         for s in intermediate:
             self.observer.consume(s)
         observer_est = self.observer.update(sample)
+        if observer_est.healthy:
+            self._observer_good = observer_est
         learned_est = self.learned_estimate  # from l_{t-1}
 
         proposal = None
@@ -664,9 +679,16 @@ class HybridController:
             if rung is Rung.SUBSTITUTE:
                 reason = f"{reason}; walking on body rates from the orientation"
         else:
+            carried = None
+            if self.predictor is not None:
+                carried = self._model_bridge(sample, bad, fresh, rung, t)
+            if carried is not None:
+                self.ladder.carry(carried)
             targets, kp, kd = self.ladder.command(t)
             self.learned_estimate = None
             reason = f"{rung.value}: {why}" if why else f"{rung.value}: {decision.reason}"
+            if carried is not None:
+                reason = f"{reason}; the policy on the model's prediction"
         # o'_t carries the policy's own a'_{t-1} (as in stage-two training) when it acted.
         learned = mode is Mode.LEARNED and proposal is not None
         self.last_residual = proposal if learned else residual
@@ -715,6 +737,57 @@ class HybridController:
         self.last_residual = np.zeros(3)
         self.latent = np.zeros(self.low.latent_size, np.float32)
         self._force_filter.reset()
+
+    def _model_bridge(self, sample: ProprioSample, bad: set, fresh: bool, rung: Rung, t: float):
+        """The policy's targets (12,) [rad] on the predictor's state in a ``BRIDGE`` or
+        ``STOP`` step (:mod:`~hybrid_hac.compliance.predictor`), at zero command, or
+        None (another rung, no state to start from, or a prediction that ended).
+
+        The bridge's first step starts the predictor from the last sample the policy
+        walked on, with the last healthy observer estimate's trunk velocity and force;
+        every step drives it one period with the targets last applied and, while the
+        orientation and gyro still read (a joints-only fault on a fresh stream), sets
+        its trunk's to theirs. The policy's history goes on from the walk's."""
+        pred = self.predictor
+        if rung not in (Rung.BRIDGE, Rung.STOP):
+            pred.running = False
+            return None
+        last = self.ladder.changes[-1] if self.ladder.changes else None
+        if last is not None and last.t == t and last.to_rung is Rung.BRIDGE:
+            if self.last_good is None or self.q_prev is None:
+                pred.running = False
+                return None
+            est = self._observer_good
+            pred.start(
+                self.last_good,
+                None if est is None else est.base_velocity_world,
+                None if est is None else est.force_world,
+            )
+        if not pred.running:
+            return None
+        imu = fresh and not bad & {"quat_wxyz", "gyro"}
+        pred.step(
+            self.last_targets,
+            sample.quat_wxyz if imu else None,
+            sample.gyro if imu else None,
+        )
+        if not pred.running:
+            log.warning("t=%.3f s: the model bridge's prediction ended (not upright)", t)
+            return None
+        predicted = pred.sample(sample)
+        s_t = self._proprio_features(predicted)
+        obs = self._observation(s_t, np.zeros(3))
+        self.history[:-1] = self.history[1:].copy()
+        self.history[-1] = obs
+        action, latent, _ = self._low_level(predicted)
+        if not np.isfinite(action).all():
+            pred.running = False
+            return None
+        self.latent = latent
+        self.q_prev = predicted.joint_pos
+        self.dq_prev = predicted.joint_vel
+        self.last_action = action
+        return self.robot.default_joint_pos + self.deploy.action_scale * action
 
     def _rates_from_orientation(self, sample: ProprioSample, t: float) -> np.ndarray:
         """(3,) trunk-frame body rates [rad/s] from the change of orientation since the

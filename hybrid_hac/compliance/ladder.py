@@ -23,6 +23,10 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     walk began counted as the standing pose: a policy's first actions after a start
     are not a posture to hold) -> up to ``bridge_time`` -> ``WALK`` when the data return (the
     policy afresh), else ``STOP`` (stepping) or ``SIT`` (not stepping).
+    With ``ControllerConfig(model_bridge=True)`` the gait is carried on by the
+    policy itself, at zero command, on the robot's model run on from the last good
+    sample (:mod:`~hybrid_hac.compliance.predictor`; :meth:`DegradationLadder.carry`),
+    in place of the replayed cycle, here and in ``STOP``.
 ``STOP``
     still bad on a stepping robot -> it folds while it steps: the replayed cycle blended
     on a smoothstep into the sitting pose over ``stop_time`` at the walking gains, so
@@ -369,7 +373,9 @@ class DegradationLadder:
 
     Per control step the controller calls :meth:`step` with what the sample allows;
     then, on a rung where the policy runs, :meth:`walked` with the policy's targets,
-    and on one where it does not, :meth:`command` for the joints.
+    and on one where it does not, :meth:`command` for the joints (after
+    :meth:`carry`, on ``BRIDGE`` and ``STOP``, when something else than the replayed
+    cycle carries the gait: the controller's model bridge).
     """
 
     def __init__(
@@ -430,6 +436,8 @@ class DegradationLadder:
         self._cycle: np.ndarray | None = None
         self._cycle_start = 0.0
         self._hold_pose = self.stand_pose.copy()
+        self._carried: np.ndarray | None = None
+        self._appended = False
         self.last_targets = self.stand_pose.copy()
         """(12,) the last walking targets [rad] (:meth:`walked`)."""
         self.fresh_start = False
@@ -505,6 +513,8 @@ class DegradationLadder:
         """
         cfg = self.config
         self.fresh_start = False
+        self._carried = None
+        self._appended = False
         if feedable:
             self._bad_since = None
             if self._good_since is None:
@@ -578,18 +588,38 @@ class DegradationLadder:
         # SIT finishes before DAMP can climb: a sit-down is never cut short.
         if self.rung is Rung.BRIDGE and self._cycle is not None:
             self._walked.append(self._bridge_targets(t))  # the replayed gait is the gait
+            self._appended = True
         if self.fresh_start:
             self._cycle = None
             if r is not Rung.BRIDGE:  # from the fold or a stand-up the gait starts over
                 self._walked.clear()
         return self.rung
 
+    def carry(self, targets: np.ndarray) -> None:
+        """This step's targets (12,) [rad] of the gait carried on by something else
+        than the replayed cycle (the policy on a model's prediction): ``BRIDGE`` gives
+        them to the joints, and ``STOP`` blends them into the sitting pose, in place of
+        the cycle's entry; on ``BRIDGE`` they count as walked. Call it after
+        :meth:`step`, before :meth:`command`; a step without it replays the cycle."""
+        if self.rung not in (Rung.BRIDGE, Rung.STOP):
+            return
+        self._carried = np.asarray(targets, dtype=np.float64).copy()
+        if self.rung is Rung.BRIDGE:
+            if self._appended:
+                self._walked[-1] = self._carried
+            else:
+                self._walked.append(self._carried)
+                self._appended = True
+
     def _start(self, t: float, start: np.ndarray) -> None:
         self._phase_start = t
         self._phase_from = np.asarray(start, dtype=np.float64).copy()
 
     def _bridge_targets(self, t: float) -> np.ndarray:
-        """The bridge's targets at ``t``: the cycle's entry in phase, or the held pose."""
+        """The bridge's targets at ``t``: the carried ones (:meth:`carry`), the
+        cycle's entry in phase, or the held pose."""
+        if self._carried is not None:
+            return self._carried.copy()
         if self._cycle is None:
             return self._hold_pose.copy()
         j = round((t - self._cycle_start) / self.dt)

@@ -557,3 +557,40 @@ def test_rates_from_the_orientation_track_the_gyro(robot):
         drv.apply(out)
     rms = float(np.sqrt(np.mean(np.sum(np.square(err), axis=1))))
     assert rms < 0.3, rms
+
+
+def test_the_model_bridge_walks_the_policy_on_the_prediction_through_lost_joints():
+    """Joints NaN for 0.6 s on a Go1 walking at 1 m/s under a 25 N push from the side
+    (``model_bridge=True``): the bridge's targets are the policy's, at zero command, on
+    the robot's model carried on from the last good sample (the orientation from the
+    IMU, which still reads); the trunk stays up and walking resumes with the data."""
+    ctrl = _controller(model_bridge=True)
+    drv = MujocoDriver(load_robot("go1"), substeps=4)
+    push = np.array([0.0, 25.0, 0.0])
+    errors, outs, z, vx = [], [], [], []
+    for k in range(round(4.0 / ctrl.dt)):
+        t = k * ctrl.dt
+        drv.data.xfrc_applied[drv.trunk, 0:3] = push
+        *inter, s = drv.period()
+        truth = s.joint_pos
+        if 2.0 <= t < 2.6:
+            nan = np.full(12, np.nan)
+            s = dataclasses.replace(s, joint_pos=nan, joint_vel=nan)
+            inter = [dataclasses.replace(x, joint_pos=nan, joint_vel=nan) for x in inter]
+        out = ctrl.step(s, np.array([1.0, 0.0, 0.0]), inter)
+        drv.apply(out)
+        if 2.0 <= t < 2.6:
+            assert out.rung is Rung.BRIDGE and "the policy on the model's prediction" in out.reason
+            errors.append(np.abs(ctrl.q_prev - truth).max())  # the joints the policy read
+        outs.append(out)
+        z.append(drv.data.qpos[drv.qpos_free + 2])
+        vx.append(drv.data.qvel[drv.qvel_free])
+    # The prediction holds the joints to 0.05-0.1 rad for about 0.2 s (a step of the
+    # trot), then drifts by up to 0.4 rad as its feet touch down at other times.
+    errors = np.array(errors)
+    assert np.max(errors[:9]) < 0.1 and np.max(errors) < 0.45, np.round(errors, 3)
+    # At zero command the robot, at 1 m/s when the joints were lost, stops (its
+    # forward speed below 0.3 m/s at the end of the bridge) and stays up.
+    assert vx[round(2.0 / ctrl.dt)] > 0.8 and vx[round(2.58 / ctrl.dt)] < 0.3
+    assert min(z) > 0.22
+    assert _rungs_between(outs, 2.6, 4.0) == {Rung.WALK}
