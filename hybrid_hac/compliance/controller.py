@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -82,6 +83,9 @@ ZERO_TORQUE_NOTE = (
 _TRAINED_LAW = ("form", "threshold_on")
 _TRAINED_IMPEDANCE = ("alpha", "beta")
 
+
+BRIDGE_ESTIMATE_AGE = 0.1
+"""The oldest healthy observer estimate the model bridge starts from [s]."""
 
 INFERENCE_MODES: tuple[str, ...] = ("auto", "onnx", "jit", "eager")
 """The values of :attr:`ControllerConfig.inference`."""
@@ -496,7 +500,8 @@ class HybridController:
         self._gaps = 0
         self._quat_prev: np.ndarray | None = None  # the last good orientation, its time
         self._quat_prev_t = 0.0
-        self._observer_good: ForceEstimate | None = None  # the last healthy one
+        self._observer_good: ForceEstimate | None = None  # the last healthy one, its time
+        self._observer_good_t = -math.inf
         if self.predictor is not None:
             self.predictor.running = False
 
@@ -600,7 +605,7 @@ class HybridController:
             self.observer.consume(s)
         observer_est = self.observer.update(sample)
         if observer_est.healthy:
-            self._observer_good = observer_est
+            self._observer_good, self._observer_good_t = observer_est, t
         learned_est = self.learned_estimate  # from l_{t-1}
 
         proposal = None
@@ -744,7 +749,9 @@ class HybridController:
         None (another rung, no state to start from, or a prediction that ended).
 
         The bridge's first step starts the predictor from the last sample the policy
-        walked on, with the last healthy observer estimate's trunk velocity and force;
+        walked on, with the observer's trunk velocity and force (a healthy estimate
+        at most :data:`BRIDGE_ESTIMATE_AGE` old, else the ladder replays: after a
+        restart the observer is still settling, and the push is not known);
         every step drives it one period with the targets last applied and, while the
         orientation and gyro still read (a joints-only fault on a fresh stream), sets
         its trunk's to theirs. The policy's history goes on from the walk's."""
@@ -754,15 +761,18 @@ class HybridController:
             return None
         last = self.ladder.changes[-1] if self.ladder.changes else None
         if last is not None and last.t == t and last.to_rung is Rung.BRIDGE:
-            if self.last_good is None or self.q_prev is None:
+            est = self._observer_good
+            if (
+                self.last_good is None
+                or self.q_prev is None
+                or est is None
+                or t - self._observer_good_t > BRIDGE_ESTIMATE_AGE
+            ):
+                # Without the observer's velocity and push of just before, the model
+                # would walk the robot in a world that is not the robot's: replay.
                 pred.running = False
                 return None
-            est = self._observer_good
-            pred.start(
-                self.last_good,
-                None if est is None else est.base_velocity_world,
-                None if est is None else est.force_world,
-            )
+            pred.start(self.last_good, est.base_velocity_world, est.force_world)
         if not pred.running:
             return None
         imu = fresh and not bad & {"quat_wxyz", "gyro"}
