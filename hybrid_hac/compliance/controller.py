@@ -151,8 +151,9 @@ class ControllerConfig:
         model_bridge: on the ladder's ``BRIDGE`` and ``STOP`` the low-level policy
             walks on at zero command on the robot's model carried on from the last
             good sample (:class:`~hybrid_hac.compliance.predictor.StatePredictor`:
-            the observer's velocity and force, the IMU's orientation while it reads)
-            instead of the replayed gait cycle; False (the default) replays.
+            the observer's velocity and force, the IMU's orientation while it reads),
+            the replayed gait cycle its fallback; when the data return the observer
+            restarts from the prediction's velocity. False: the replay alone.
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -165,7 +166,7 @@ class ControllerConfig:
     apply_residual: bool = True
     fusion: FusionConfig | None = field(default_factory=FusionConfig)
     transfer_time: float = 1.0
-    model_bridge: bool = False
+    model_bridge: bool = True
 
 
 def with_calibrated_observer(
@@ -366,6 +367,8 @@ class HybridController:
         if not isinstance(cfg.model_bridge, bool):
             raise ConfigError(f"model_bridge: expected true or false, got {cfg.model_bridge!r}")
         self.predictor = StatePredictor(robot, self.dt) if cfg.model_bridge else None
+        if self.predictor is not None:
+            self.ladder.carrier = "the policy on the robot's model"
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
 
         tau = float(getattr(self.high.config, "force_filter_tau", 0.0)) if self.high else 0.0
@@ -601,6 +604,11 @@ class HybridController:
         elif sample_ok and self.ladder.fresh_start:
             compliance_problem = f"the policy started afresh ({self.ladder.changes[-1].cause})"
 
+        if self.predictor is not None and self.predictor.running and feedable:
+            # The data are back after the model bridge: the observer restarts from the
+            # prediction's velocity, not the velocity of before the gap.
+            self.observer.set_velocity(self.predictor.velocity_world)
+            self.predictor.running = False
         for s in intermediate:
             self.observer.consume(s)
         observer_est = self.observer.update(sample)

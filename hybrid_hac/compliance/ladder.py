@@ -402,6 +402,9 @@ class DegradationLadder:
         """(12,) the standing pose [rad] (the robot's default joints)."""
         self.sit_pose = sit
         """(12,) the sitting pose [rad]: hips as standing, thighs forward, calves folded."""
+        self.carrier: str | None = None
+        """What carries the gait through ``BRIDGE`` and ``STOP`` when :meth:`carry` is
+        called (for the log), or None (the replayed cycle alone)."""
         self.changes: collections.deque[RungChange] = collections.deque(maxlen=cfg.max_changes)
         self._log = RateLimitedLog(log, cfg.log_interval)
         self._lags = (
@@ -529,6 +532,8 @@ class DegradationLadder:
             if not feedable:
                 self._start_bridge(t)
                 how = "the gait cycle replayed" if self._cycle is not None else "pose held"
+                if self.carrier:
+                    how = f"{self.carrier}; without it {how}"
                 self._change(t, Rung.BRIDGE, f"{problem or 'policy inputs unknown'} ({how})")
             elif substitute and r is Rung.WALK:
                 self._change(t, Rung.SUBSTITUTE, problem or "gyro bad")

@@ -133,6 +133,11 @@ class StatePredictor:
             np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and upright > 0.5
         )
 
+    @property
+    def velocity_world(self) -> np.ndarray:
+        """(3,) the predicted trunk velocity, world frame [m/s]."""
+        return self.data.qvel[0:3].copy()
+
     def sample(self, like: ProprioSample) -> ProprioSample:
         """``like`` (the sensors' sample) with the predicted joints, orientation and
         body rates in place of its own (its torques, accelerometer and time kept)."""

@@ -581,6 +581,24 @@ class ExternalForceObserver:
         )
 
     # -------------------------------------------------------------- update
+    def set_velocity(self, velocity_world) -> None:
+        """Take ``velocity_world`` (3,) [m/s] (the trunk's, world frame) as the velocity
+        filter's estimate, its covariance kept: a prior from elsewhere for the samples
+        after a gap (the model bridge's prediction; otherwise the velocity of before
+        the gap is the prior, :meth:`BaseVelocityKF.restart`). NaN or inf: ignored.
+
+        Raises:
+            InputError: not three numbers.
+        """
+        v = np.asarray(velocity_world, dtype=np.float64)
+        if v.shape != (3,):
+            raise InputError(f"velocity_world: expected shape (3,) [m/s], got {v.shape}")
+        if not np.isfinite(v).all():
+            return
+        self.kf.kf.x[:, 0] = v
+        if self._core is not None:
+            self._core.kf_x[:] = v
+
     def skip(self, count: int = 1) -> None:
         """Note ``count`` samples that never arrived: the next good sample's interval
         spans them (and a gap longer than ``max_gap`` restarts the observer), as after

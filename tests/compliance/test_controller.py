@@ -48,7 +48,7 @@ def stream(robot):
     return out
 
 
-def _controller(robot, with_high=True):
+def _controller(robot, with_high=True, **changes):
     torch.manual_seed(0)
     low = build_actor_critic(LowLevelConfig(), (71, 192, 10, 12))
     # The random force head reads zero, as the observer does for the standing robot.
@@ -60,7 +60,7 @@ def _controller(robot, with_high=True):
     if with_high:
         lay = high_level_layout(low.latent_size)
         high = HighLevelActorCritic(HighLevelConfig(obs_dim=lay.size, critic_obs_dim=10))
-    cfg = ControllerConfig(supervisor=SupervisorConfig(max_identical_samples=None))
+    cfg = ControllerConfig(supervisor=SupervisorConfig(max_identical_samples=None), **changes)
     return HybridController(robot, low, high, cfg)
 
 
@@ -95,10 +95,13 @@ _LADDER = {
 }
 
 
+@pytest.mark.parametrize("model_bridge", [True, False], ids=["model", "replay"])
 @pytest.mark.parametrize("field", list(_LADDER))
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, stream, field, bad):
-    ctrl = _controller(robot)
+def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(
+    robot, stream, field, bad, model_bridge
+):
+    ctrl = _controller(robot, model_bridge=model_bridge)
     outs = _run(ctrl, stream[:60])
     assert ctrl.supervisor.mode is Mode.LEARNED
     s = stream[60]
@@ -107,7 +110,10 @@ def test_nan_or_inf_in_each_field_leaves_learned_at_once_and_recovers(robot, str
     out = ctrl.step(dataclasses.replace(s, **{field: arr}), np.array([0.5, 0, 0]))
     assert (out.mode, out.rung) == _LADDER[field]
     assert np.all(np.isfinite(out.joint_targets)) and out.kd[0] == robot.kd
-    if out.rung is Rung.BRIDGE:  # the gait one cycle ago (in phase), or the held pose
+    if out.rung is Rung.BRIDGE and model_bridge:  # the policy on the prediction
+        assert out.reason.endswith("the policy on the model's prediction")
+        assert "the policy on the robot's model" in ctrl.ladder.changes[-1].cause
+    elif out.rung is Rung.BRIDGE:  # the gait one cycle ago (in phase), or the held pose
         cycle = ctrl.ladder.cycle
         if cycle is None:  # the mean targets of the last hold_window = 0.5 s (25 steps)
             expected = np.mean([o.joint_targets for o in outs[-25:]], axis=0)

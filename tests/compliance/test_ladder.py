@@ -492,13 +492,14 @@ def test_a_pushed_walking_robot_is_carried_through_a_frozen_stream():
 @pytest.mark.parametrize("close", [True, False], ids=["closed", "plain"])
 def test_a_drifting_gait_replayed_as_a_closed_cycle_carries_the_pushed_robot(t0, close):
     """The pushed walk above with the observer of the plant-mismatch recipe (interval
-    friction, two-speed filter), which bends this gait differently: at these fault
+    friction, two-speed filter) and the replay alone (``model_bridge=False``), which
+    bends this gait differently: at these fault
     starts the last 20-step cycle ends 0.5-0.6 rad from where it begins. Replayed
     closed (its drift removed) the robot is carried through; replayed as it was, the
     jump at each wrap tips it over (the trunk below 0.2 m)."""
     ladder = LadderConfig(close_cycle=close)
     observer = ObserverConfig(friction_velocity="interval", force_band=5.0)
-    ctrl = _controller(ladder=ladder, observer=observer)
+    ctrl = _controller(ladder=ladder, observer=observer, model_bridge=False)
     push = np.array([0.0, 25.0, 0.0])
     _, z, _, _ = _simulate("frozen", t0, t0 + 0.6, t0 + 2.0, push=push, ctrl=ctrl)
     assert "the gait cycle replayed" in ctrl.ladder.changes[0].cause
