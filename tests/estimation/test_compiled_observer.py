@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_hac.errors import ConfigError
+from hybrid_hac.errors import ConfigError, InputError
 from hybrid_hac.estimation import ExternalForceObserver
 from hybrid_hac.estimation.compiled_observer import HAVE_NUMBA
 from hybrid_hac.robot import load_robot
@@ -206,6 +206,34 @@ def test_two_speed_output_filter(robot, stepping, every):
     kw = dict(force_band=5.0, force_slow_tau=0.15, friction_velocity="interval")
     healthy = _compare(damped, stepping, dt=0.005 * every, every=every, **kw)
     assert healthy[-100:].all()
+
+
+def test_a_velocity_prior_set_after_a_gap(robot, stepping):
+    """``set_velocity`` at the end of a 0.15 s gap (a restart): both engines take it as
+    the velocity filter's estimate alike, and the first estimate after the gap starts
+    from it (the legs then pull it in at the filter's rate)."""
+    prior = np.array([0.6, -0.3, 0.0])
+
+    def edit(k, s, observers):
+        if 300 <= k < 330:
+            return dataclasses.replace(s, joint_vel=np.full(12, np.nan))
+        if k == 330:
+            for o in observers:
+                o.set_velocity(prior)
+        return s
+
+    _compare(robot, stepping, edit=edit, strict=False)
+    obs = ExternalForceObserver(robot, dt=0.005, strict=False)
+    plain = ExternalForceObserver(robot, dt=0.005, strict=False)
+    for k, s in enumerate(stepping[:331]):
+        s = edit(k, s, (obs,))
+        a, b = obs.update(s), plain.update(s)
+    assert np.abs(a.base_velocity_world[:2] - prior[:2]).max() < 0.15
+    # without it: the velocity of before the gap, about 0.35 m/s from the prior
+    assert np.abs(b.base_velocity_world[:2] - prior[:2]).max() > 0.3
+    obs.set_velocity([np.nan, 0.0, 0.0])  # ignored
+    with pytest.raises(InputError, match=r"velocity_world: expected shape \(3,\)"):
+        obs.set_velocity(np.zeros(2))
 
 
 @pytest.mark.parametrize("engine", ["compiled", "numpy"])
