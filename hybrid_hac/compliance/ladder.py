@@ -23,10 +23,11 @@ It chooses by what is still known (fault -> action -> how long -> next rung):
     walk began counted as the standing pose: a policy's first actions after a start
     are not a posture to hold) -> up to ``bridge_time`` -> ``WALK`` when the data return (the
     policy afresh), else ``STOP`` (stepping) or ``SIT`` (not stepping).
-    With ``ControllerConfig(model_bridge=True)`` the gait is carried on by the
-    policy itself, at zero command, on the robot's model run on from the last good
-    sample (:mod:`~hybrid_hac.compliance.predictor`; :meth:`DegradationLadder.carry`),
-    in place of the replayed cycle, here and in ``STOP``.
+    The controller's model bridge (``ControllerConfig.model_bridge``, its default)
+    carries the gait on by the policy itself, at zero command, on the robot's model
+    run on from the last good sample (:mod:`~hybrid_hac.compliance.predictor`;
+    :meth:`DegradationLadder.carry`), here and in ``STOP``; the replayed cycle (or
+    the held pose) is its fallback.
 ``STOP``
     still bad on a stepping robot -> it folds while it steps: the replayed cycle blended
     on a smoothstep into the sitting pose over ``stop_time`` at the walking gains, so
