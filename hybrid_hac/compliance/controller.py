@@ -154,6 +154,14 @@ class ControllerConfig:
             the observer's velocity and force, the IMU's orientation while it reads),
             the replayed gait cycle its fallback; when the data return the observer
             restarts from the prediction's velocity. False: the replay alone.
+        blind_bridge: the model bridge also runs blind (a frozen stream, a bad IMU:
+            the prediction alone, no orientation to hold it to the robot); False
+            hands such faults to the replay, the model bridge keeping the faults of
+            the joints alone. Blind, the prediction is as good as the model: on the
+            plant-mismatch benchmark's uncalibrated ``all`` plant the fault trials
+            of a frozen stream fell 12 times in 120 with it and 6 with the replay,
+            on the exact model 1 and 2 (``docs/benchmarks.md``); set False for a
+            robot whose model is not calibrated.
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -167,6 +175,7 @@ class ControllerConfig:
     fusion: FusionConfig | None = field(default_factory=FusionConfig)
     transfer_time: float = 1.0
     model_bridge: bool = True
+    blind_bridge: bool = True
 
 
 def with_calibrated_observer(
@@ -364,8 +373,9 @@ class HybridController:
         )
         self.transfer = ResidualTransfer(cfg.transfer_time)
         self.monitor = StreamMonitor.from_config(cfg.supervisor)
-        if not isinstance(cfg.model_bridge, bool):
-            raise ConfigError(f"model_bridge: expected true or false, got {cfg.model_bridge!r}")
+        for name in ("model_bridge", "blind_bridge"):
+            if not isinstance(getattr(cfg, name), bool):
+                raise ConfigError(f"{name}: expected true or false, got {getattr(cfg, name)!r}")
         self.predictor = StatePredictor(robot, self.dt) if cfg.model_bridge else None
         if self.predictor is not None:
             self.ladder.carrier = "the policy on the robot's model"
@@ -784,6 +794,9 @@ class HybridController:
         if not pred.running:
             return None
         imu = fresh and not bad & {"quat_wxyz", "gyro"}
+        if not imu and not self.config.blind_bridge:
+            pred.running = False  # the ladder replays from here on
+            return None
         pred.step(
             self.last_targets,
             sample.quat_wxyz if imu else None,

@@ -229,10 +229,11 @@ def test_an_unknown_inference_mode_is_named(robot):
         HybridController(robot, ctrl.low, None, ControllerConfig(inference="tensorrt"))
 
 
-def test_a_model_bridge_setting_that_is_not_a_boolean_is_named(robot):
+@pytest.mark.parametrize("name", ["model_bridge", "blind_bridge"])
+def test_a_bridge_setting_that_is_not_a_boolean_is_named(robot, name):
     ctrl = _controller(robot, with_high=False)
-    with pytest.raises(ConfigError, match="model_bridge: expected true or false, got 'yes'"):
-        HybridController(robot, ctrl.low, None, ControllerConfig(model_bridge="yes"))
+    with pytest.raises(ConfigError, match=f"{name}: expected true or false, got 'yes'"):
+        HybridController(robot, ctrl.low, None, ControllerConfig(**{name: "yes"}))
 
 
 def test_jit_and_eager_inference_agree(robot, stream):

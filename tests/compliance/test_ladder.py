@@ -595,3 +595,17 @@ def test_the_model_bridge_walks_the_policy_on_the_prediction_through_lost_joints
     assert vx[round(2.0 / ctrl.dt)] > 0.8 and vx[round(2.58 / ctrl.dt)] < 0.3
     assert min(z) > 0.22
     assert _rungs_between(outs, 2.6, 4.0) == {Rung.WALK}
+
+
+@pytest.mark.parametrize("blind", [True, False])
+def test_a_frozen_stream_is_bridged_blind_on_the_model_or_handed_to_the_replay(blind):
+    """A 0.6 s frozen stream on a Go1 walking at 0.5 m/s: with ``blind_bridge`` (the
+    default) the policy walks the bridge on the prediction alone; without it the
+    ladder replays the gait cycle (the prediction keeps the joints-only faults)."""
+    ctrl = _controller(blind_bridge=blind)
+    outs, z, _, _ = _simulate("frozen", 2.0, 2.6, 3.5, ctrl=ctrl)
+    bridge = [o for o in outs if o.rung is Rung.BRIDGE]
+    assert len(bridge) >= 25 and z.min() > 0.22
+    on_model = ["the policy on the model's prediction" in o.reason for o in bridge]
+    assert all(on_model) if blind else not any(on_model)
+    assert _rungs_between(outs, 2.62, 3.5) == {Rung.WALK}
