@@ -15,11 +15,13 @@ falls compare pair by pair.
 
 ``--plant`` drives a Go1 other than the controller's model (a plant of
 ``bench_plant_mismatch.py``: other joint damping, masses, friction, ...), uncalibrated:
-the ladder on a robot whose joints, masses and IMU are not the model's.
+the ladder on a robot whose joints, masses and IMU are not the model's; with
+``--calibrate`` the controller loads a calibration of that plant first (its model,
+hence the model bridge's, the identified one).
 
     python benchmarks/bench_fault_trials.py [--trials 24] [--durations 0.3 0.6 3.0]
         [--fault frozen] [--variants default hold:replay_gait=false] [--plant nominal]
-        [--json F]
+        [--calibrate] [--json F]
 
 Last line per variant: ``fault_trials variant=NAME falls=A trials=N sitdown_speed_max=S``.
 """
@@ -137,12 +139,23 @@ def main() -> None:
         default=["default", "hold:replay_gait=false", "no-transfer:transfer_time=0"],
     )
     ap.add_argument("--plant", choices=sorted(PLANTS), default="nominal")
+    ap.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="calibrate on the plant first (bench_plant_mismatch.calibrated: a 15 s log, "
+        "loaded as from_pretrained(calibration=...))",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    cal = None
+    if args.calibrate:
+        from bench_plant_mismatch import calibrated
+
+        cal, _ = calibrated(PLANTS[args.plant])
     results = {}
     for text in args.variants:
         name, cfg = _variant(text)
-        ctrl = HybridController.from_pretrained("go1_low", "go1_high_b10", cfg)
+        ctrl = HybridController.from_pretrained("go1_low", "go1_high_b10", cfg, calibration=cal)
         wall = time.perf_counter()
         runs = [
             trial(ctrl, 1000 * i + round(100 * d), d, args.fault, args.plant)

@@ -158,10 +158,10 @@ class ControllerConfig:
             the prediction alone, no orientation to hold it to the robot); False
             hands such faults to the replay, the model bridge keeping the faults of
             the joints alone. Blind, the prediction is as good as the model: on the
-            plant-mismatch benchmark's uncalibrated ``all`` plant the fault trials
-            of a frozen stream fell 12 times in 120 with it and 6 with the replay,
-            on the exact model 1 and 2 (``docs/benchmarks.md``); set False for a
-            robot whose model is not calibrated.
+            plant-mismatch benchmark's ``all`` plant the fault trials of a frozen
+            stream fell 12 times in 120 with it and 6 with the replay uncalibrated,
+            1 and 6 calibrated, on the exact model 1 and 2 (``docs/benchmarks.md``);
+            set False for a robot whose model is not calibrated.
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
