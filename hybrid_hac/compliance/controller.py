@@ -675,11 +675,7 @@ class HybridController:
         action = np.zeros(nj)
         reason = decision.reason
         if sample_ok:
-            obs = self._observation(s_t, final_command)
-            self.history[:-1] = self.history[1:].copy()
-            if self.steps == 0:
-                self.history[:] = obs
-            self.history[-1] = obs
+            self._push_history(self._observation(s_t, final_command))
             action, latent, est = self._low_level(sample)
             if not np.isfinite(action).all():
                 # The low-level policy is the only gait generator: the ladder takes over.
@@ -761,6 +757,13 @@ class HybridController:
         self.latent = np.zeros(self.low.latent_size, np.float32)
         self._force_filter.reset()
 
+    def _push_history(self, obs: np.ndarray) -> None:
+        """Append o_t (D,) to the policy's history (a fresh start fills it with o_t)."""
+        self.history[:-1] = self.history[1:].copy()
+        if self.steps == 0:
+            self.history[:] = obs
+        self.history[-1] = obs
+
     def _model_bridge(self, sample: ProprioSample, bad: set, fresh: bool, rung: Rung, t: float):
         """The policy's targets (12,) [rad] on the predictor's state in a ``BRIDGE`` or
         ``STOP`` step (:mod:`~hybrid_hac.compliance.predictor`), at zero command, or
@@ -806,10 +809,7 @@ class HybridController:
             log.warning("t=%.3f s: the model bridge's prediction ended (not upright)", t)
             return None
         predicted = pred.sample(sample)
-        s_t = self._proprio_features(predicted)
-        obs = self._observation(s_t, np.zeros(3))
-        self.history[:-1] = self.history[1:].copy()
-        self.history[-1] = obs
+        self._push_history(self._observation(self._proprio_features(predicted), np.zeros(3)))
         action, latent, _ = self._low_level(predicted)
         if not np.isfinite(action).all():
             pred.running = False
