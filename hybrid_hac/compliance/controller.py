@@ -37,7 +37,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 import torch
@@ -87,7 +87,8 @@ _TRAINED_IMPEDANCE = ("alpha", "beta")
 BRIDGE_ESTIMATE_AGE = 0.1
 """The oldest healthy observer estimate the model bridge starts from [s]."""
 
-INFERENCE_MODES: tuple[str, ...] = ("auto", "onnx", "jit", "eager")
+InferenceMode = Literal["auto", "onnx", "jit", "eager"]
+INFERENCE_MODES: tuple[str, ...] = get_args(InferenceMode)
 """The values of :attr:`ControllerConfig.inference`."""
 
 
@@ -168,7 +169,7 @@ class ControllerConfig:
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     observer_substeps: int = 1
     ladder: LadderConfig = field(default_factory=LadderConfig)
-    inference: Literal["auto", "onnx", "jit", "eager"] = "auto"
+    inference: InferenceMode = "auto"
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     command_limits: tuple[tuple[float, float], ...] | Literal["trained"] | None = "trained"
     apply_residual: bool = True
