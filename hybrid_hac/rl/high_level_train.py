@@ -362,7 +362,7 @@ class HighLevelPPO(PPOSteps):
             perm = torch.randperm(total, generator=self.generator)
             for i in range(cfg.num_mini_batches):
                 idx = perm[i * size : (i + 1) * size]
-                yield {k: v[idx] for k, v in flat.items()}
+                yield {k: v.index_select(0, idx) for k, v in flat.items()}
 
     def minibatch_losses(self, mb: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """``surrogate, value, entropy, kl`` and ``total`` of one mini-batch."""

@@ -166,7 +166,7 @@ class PaLocoPPO(PPOSteps):
             extra = [net.residual_std]
         self.parameters = [p for m in (*modules, net.critic) for p in m.parameters()] + extra
         self.optimizer = torch.optim.Adam(self.parameters, lr=self.learning_rate)
-        # as the HAC low level's update: bfloat16 networks where the CPU has AMX
+        # as the HAC low level's update: bfloat16 networks where the CPU has AMX or AVX512-BF16
         self.precision = resolve_precision(config.update_precision, "cpu")
 
     def std(self) -> torch.Tensor:

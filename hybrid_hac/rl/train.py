@@ -28,7 +28,7 @@ drove that rate to its 1e-5 floor, and the policy stopped improving; on the 23 M
 checkpoint one update at a policy rate of 1e-4 gave KL 0.059 with the separate rate
 and 0.007 with the shared one.) ``torch_threads`` is 2 (the two cores alternate
 between MuJoCo's rollout threads and torch). The update's networks run in bfloat16
-where the CPU has AMX (``PPOConfig.update_precision = "auto"``, from
+where the CPU has AMX or AVX512-BF16 (``PPOConfig.update_precision = "auto"``, from
 measured: the update 1.5x faster, the gradient's cosine to float32 0.9999 on a real
 rollout; ``docs/benchmarks.md``). The shipped run was resumed at 65.7 M samples with
 ``--set ppo.entropy_coef=0.003`` (the default stays the usual 0.01): at 0.01 its action

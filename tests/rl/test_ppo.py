@@ -18,6 +18,7 @@ from hybrid_hac.rl.ppo import (
     adapt_learning_rate,
     bootstrap_time_outs,
     compute_gae,
+    cpu_has_fast_bf16,
     gaussian_kl,
     resolve_precision,
     squared_error,
@@ -352,6 +353,25 @@ def test_resolve_precision():
         resolve_precision("fp16", "cpu")
     with pytest.raises(ConfigError, match="update_precision"):
         PPOConfig(update_precision="half")
+
+
+@pytest.mark.parametrize(
+    ("avx512_bf16", "amx_tile", "amx_granted", "expected"),
+    [
+        (True, False, False, True),  # AVX512-BF16 (e.g. AMD Zen 4): hardware bf16 products
+        (False, True, True, True),  # AMX with the kernel's permission
+        (False, True, False, False),  # AMX flag, tiles refused by the OS
+        (False, False, False, False),  # AVX2 or plain AVX-512: emulated, slower than fp32
+    ],
+)
+def test_cpu_has_fast_bf16_reads_avx512_bf16_and_amx(
+    monkeypatch, avx512_bf16, amx_tile, amx_granted, expected
+):
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx_tile)
+    monkeypatch.setattr(torch.cpu, "_init_amx", lambda: amx_granted)
+    assert cpu_has_fast_bf16() is expected
+    assert resolve_precision("auto", "cpu") == ("bf16" if expected else "fp32")
 
 
 def _loss_and_grad(ac, ppo, mb):
