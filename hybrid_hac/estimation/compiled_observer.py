@@ -23,9 +23,11 @@ configuration runs the reference. The two agree to rounding on every path (dropp
 samples, restarts, joints at a limit, contact flags, both quadratures):
 ``tests/estimation/test_compiled_observer.py`` compares them sample by sample.
 
-State lives in plain float64 arrays (:class:`CompiledObserverState`); the scalar
-state and the constants are packed in two vectors indexed by the ``S_*`` and ``P_*``
-names below. The kernels are cached on disk by numba (``cache=True``): the first
+State lives in plain float64 arrays (:class:`CompiledObserverState`), all of them
+views of one vector, the arena (:data:`ARENA`, offsets ``L`` indexed by the ``K_*``
+names), so that each kernel takes the arena instead of its arrays one by one; the
+scalar state and the constants are two of its fields, indexed by the ``S_*`` and
+``P_*`` names below. The kernels are cached on disk by numba (``cache=True``): the first
 process compiles them (about 10 s), later ones load them.
 """
 
@@ -113,7 +115,112 @@ P_SLOW_TAU = 25  # force_slow_tau [s]
 P_SLOW_A = 26  # slow filter coefficient at the nominal period
 P_BAND = 27  # force_band [N]
 P_FRICTION_INTERVAL = 28  # 1: the friction model at the interval's mean velocity
-N_PARAM = 29
+P_N = 29  # the split's unknowns (15 or 18)
+N_PARAM = 30
+
+# The arena: every float64 array of the state and its constants, one after another in
+# one vector, each a view of it (``CompiledObserverState``'s attributes), so that a
+# kernel call passes that vector and the offsets instead of some 70 arrays (numba's
+# dispatch checks and unboxes each argument: about 0.25 us apiece). A field's shape
+# names the sizes ``nq``, ``nv`` (Pinocchio's) and ``n`` (the split's unknowns).
+ARENA = (
+    ("s", (N_STATE,)),
+    ("p", (N_PARAM,)),
+    ("q_low", (NJ,)),
+    ("q_high", (NJ,)),
+    ("coulomb", (NJ,)),
+    ("viscous", (NJ,)),
+    ("imu", (3,)),
+    ("skew_c", (3, 3)),
+    ("att_q", (4,)),
+    ("att_g", (3,)),
+    ("kf_x", (3,)),
+    ("acc_prev", (3,)),
+    ("lever", (3,)),
+    ("since_td", (4,)),
+    ("was_stance", (4,)),
+    ("leg_std", (4,)),
+    ("contacts", (4,)),
+    ("confidence", (4,)),
+    ("fzf", (4,)),
+    ("v_mom", (3,)),
+    ("M_prev", ("nv", "nv")),
+    ("v_prev", ("nv",)),
+    ("b_prev", ("nv",)),
+    ("qj_prev", (NJ,)),
+    ("ext", ("nv",)),
+    ("r", ("nv",)),
+    ("J_prev", (4, 3, "nv")),
+    ("R_prev", (3, 3)),
+    ("split_x", ("n",)),
+    ("fw", (6,)),  # the filtered trunk force [N] and torque [N m], world frame
+    ("q", ("nq",)),
+    ("R", (3, 3)),
+    ("dq_pin", (NJ,)),
+    ("v", ("nv",)),
+    ("J", (4, 3, "nv")),
+    ("J_int", (4, 3, "nv")),
+    ("R_int", (3, 3)),
+    ("last_inc", (3,)),
+    ("w", (4,)),
+    ("no_flags", (4,)),
+    ("work", ("nv", "n")),  # the split's A
+    ("H", ("n", "n")),
+    ("g", ("n",)),
+)
+# A field's row in the offsets vector ``L`` (its start in the arena), in ARENA's order
+# (K_RESIDUAL is ``r``; ``tests/estimation/test_compiled_observer.py`` checks the order).
+K_S = 0
+K_P = 1
+K_Q_LOW = 2
+K_Q_HIGH = 3
+K_COULOMB = 4
+K_VISCOUS = 5
+K_IMU = 6
+K_SKEW_C = 7
+K_ATT_Q = 8
+K_ATT_G = 9
+K_KF_X = 10
+K_ACC_PREV = 11
+K_LEVER = 12
+K_SINCE_TD = 13
+K_WAS_STANCE = 14
+K_LEG_STD = 15
+K_CONTACTS = 16
+K_CONFIDENCE = 17
+K_FZF = 18
+K_V_MOM = 19
+K_M_PREV = 20
+K_V_PREV = 21
+K_B_PREV = 22
+K_QJ_PREV = 23
+K_EXT = 24
+K_RESIDUAL = 25
+K_J_PREV = 26
+K_R_PREV = 27
+K_SPLIT_X = 28
+K_FW = 29
+K_Q = 30
+K_R = 31
+K_DQ_PIN = 32
+K_V = 33
+K_J = 34
+K_J_INT = 35
+K_R_INT = 36
+K_LAST_INC = 37
+K_W = 38
+K_NO_FLAGS = 39
+K_WORK = 40
+K_H = 41
+K_G = 42
+# The integer index vectors, rows of one (3, NJ) array ``I``.
+I_Q, I_V, I_DQ_SRC = 0, 1, 2
+
+
+def arena_shapes(nq: int, nv: int, n: int) -> list[tuple[int, ...]]:
+    """Every :data:`ARENA` field's shape for these sizes, in order."""
+    sizes = {"nq": nq, "nv": nv, "n": n}
+    return [tuple(sizes.get(d, d) for d in shape) for _, shape in ARENA]
 
 
 def supports(observer) -> str | None:
@@ -146,7 +253,13 @@ class CompiledObserverState:
         robot = observer.robot
         kf, mom, qp = observer.kf, observer.observer, observer.qp
         nq, nv = robot.pin_model.nq, robot.pin_model.nv
-        p = np.zeros(N_PARAM)
+        shapes = arena_shapes(nq, nv, qp.n)
+        sizes = [math.prod(shape) for shape in shapes]
+        self.L = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self.arena = np.zeros(sum(sizes))
+        for (name, _), shape, start, size in zip(ARENA, shapes, self.L, sizes, strict=True):
+            setattr(self, name, self.arena[start : start + size].reshape(shape))
+        p = self.p
         p[P_DT] = observer.dt
         p[P_ATT_TAU] = observer.attitude.tau
         p[P_RADIUS] = observer.kinematics.radius
@@ -176,56 +289,26 @@ class CompiledObserverState:
         p[P_UNTRUSTED_W] = UNTRUSTED_ROW_WEIGHT
         p[P_CRBA_FULL] = 1.0 if mom._crba_full else 0.0
         p[P_GRAVITY] = -float(GRAVITY_WORLD[2])
-        self.p = p
+        p[P_N] = qp.n
         self.kf_p0 = kf.initial_velocity_std**2
-        # Index and constant arrays.
-        self.idx_q = np.ascontiguousarray(observer._idx_q, dtype=np.int64)
-        self.idx_v = np.ascontiguousarray(observer._idx_v, dtype=np.int64)
-        self.dq_src = np.ascontiguousarray(observer._dq_pin_from_buf, dtype=np.int64)
-        self.q_low = np.ascontiguousarray(observer._q_low, dtype=np.float64)
-        self.q_high = np.ascontiguousarray(observer._q_high, dtype=np.float64)
-        self.coulomb = np.ascontiguousarray(mom._coulomb, dtype=np.float64)
-        self.viscous = np.ascontiguousarray(mom._viscous, dtype=np.float64)
-        self.imu = np.ascontiguousarray(kf.imu_position, dtype=np.float64)
-        self.skew_c = np.ascontiguousarray(qp._skew_c, dtype=np.float64)
-        # State.
-        self.s = np.zeros(N_STATE)
-        self.att_q = np.zeros(4)
-        self.att_g = np.zeros(3)
-        self.kf_x = np.zeros(3)
-        self.acc_prev = np.zeros(3)
-        self.lever = np.zeros(3)
-        self.since_td = np.full(4, np.inf)
-        self.was_stance = np.zeros(4)
-        self.leg_std = np.full(4, np.inf)
-        self.contacts = np.zeros(4)
-        self.confidence = np.zeros(4)
-        self.fzf = np.zeros(4)
-        self.v_mom = np.zeros(3)
-        self.M_prev = np.zeros((nv, nv))
-        self.v_prev = np.zeros(nv)
-        self.b_prev = np.zeros(nv)
-        self.qj_prev = np.zeros(NJ)  # joint positions of the previous sample, canonical
-        self.ext = np.zeros(nv)
-        self.r = np.zeros(nv)
-        self.J_prev = np.zeros((4, 3, nv))
-        self.R_prev = np.eye(3)
-        self.split_x = np.zeros(qp.n)
-        self.fw = np.zeros(6)  # the filtered trunk force [N] and torque [N m], world frame
-        # Scratch and per-sample outputs.
-        self.q = np.zeros(nq)
-        self.R = np.eye(3)
-        self.dq_pin = np.zeros(NJ)
-        self.v = np.zeros(nv)
-        self.J = np.zeros((4, 3, nv))
-        self.J_int = np.zeros((4, 3, nv))
-        self.R_int = np.eye(3)
-        self.last_inc = np.zeros(3)
-        self.w = np.zeros(4)
-        self.no_flags = np.zeros(4)
-        self.work = np.zeros((nv, qp.n))  # A
-        self.H = np.zeros((qp.n, qp.n))
-        self.g = np.zeros(qp.n)
+        # Index vectors (joints in Pinocchio's q and v; dq's source in the sample buffer).
+        self.I = np.ascontiguousarray(
+            np.stack([observer._idx_q, observer._idx_v, observer._dq_pin_from_buf]),
+            dtype=np.int64,
+        )
+        # Constants.
+        self.q_low[:] = observer._q_low
+        self.q_high[:] = observer._q_high
+        self.coulomb[:] = mom._coulomb
+        self.viscous[:] = mom._viscous
+        self.imu[:] = kf.imu_position
+        self.skew_c[:] = qp._skew_c
+        # State that does not start at zero.
+        self.since_td[:] = np.inf
+        self.leg_std[:] = np.inf
+        self.R[:] = np.eye(3)
+        self.R_prev[:] = np.eye(3)
+        self.R_int[:] = np.eye(3)
         self.reset()
 
     def restart(self) -> None:
@@ -275,37 +358,44 @@ class CompiledObserverState:
         self.s[S_WAS_AT_LIMIT] = 0.0
         self.s[S_LIMIT_TIME] = 0.0
 
-    # The three kernels, with this state's arrays.
+    # The three kernels, on this state's arena.
     def pre(self, buf: np.ndarray, h: float) -> None:
         """Attitude filter and configuration: fills :attr:`q`, :attr:`R`, :attr:`dq_pin`."""
-        _pre(
-            buf, h, self.s, self.p, self.att_q, self.att_g, self.q, self.R,
-            self.dq_pin, self.idx_q, self.dq_src,
-        )  # fmt: skip
+        _pre(buf, h, self.arena, self.L, self.I)
 
     def mid(self, J6_0, J6_1, J6_2, J6_3, buf: np.ndarray, h: float) -> None:
         """Kinematics and velocity: fills :attr:`J`, :attr:`J_int`, :attr:`kf_x`, :attr:`v`."""
-        _mid(
-            J6_0, J6_1, J6_2, J6_3, buf, h, self.s, self.p, self.R, self.dq_pin, self.J,
-            self.J_prev, self.R_prev, self.J_int, self.R_int, self.kf_x, self.acc_prev,
-            self.lever, self.since_td, self.was_stance, self.leg_std, self.w,
-            self.confidence, self.imu, self.v_mom, self.v, self.last_inc,
-        )  # fmt: skip
+        _mid(J6_0, J6_1, J6_2, J6_3, buf, h, self.arena, self.L)
 
     def post(self, M, nle, buf, flags, has_flags: bool, h: float, nominal: bool):
         """Momentum step, contacts, split, output filter. Returns ``(solved, fmax)``."""
-        return _post(
-            M, nle, buf, flags, has_flags, h, nominal, self.s, self.p, self.v, self.M_prev,
-            self.v_prev, self.b_prev, self.qj_prev, self.ext, self.r, self.idx_v, self.coulomb,
-            self.viscous, self.q_low, self.q_high, self.J_int, self.R_int, self.contacts,
-            self.confidence, self.fzf, self.split_x, self.fw, self.skew_c, self.work,
-            self.H, self.g,
-        )  # fmt: skip
+        return _post(M, nle, buf, flags, has_flags, h, nominal, self.arena, self.L, self.I)
 
 
 # --------------------------------------------------------------------------------------
 # Kernels (each mirrors the reference method named in its docstring)
 # --------------------------------------------------------------------------------------
+
+
+@_njit
+def _v1(F, L, k, n0):
+    """Field ``k`` of the arena ``F`` as a vector of ``n0``."""
+    o = L[k]
+    return F[o : o + n0]
+
+
+@_njit
+def _v2(F, L, k, n0, n1):
+    """Field ``k`` of the arena ``F`` as an ``(n0, n1)`` matrix."""
+    o = L[k]
+    return F[o : o + n0 * n1].reshape((n0, n1))
+
+
+@_njit
+def _v3(F, L, k, n0, n1, n2):
+    """Field ``k`` of the arena ``F`` as an ``(n0, n1, n2)`` array."""
+    o = L[k]
+    return F[o : o + n0 * n1 * n2].reshape((n0, n1, n2))
 
 
 @_njit
@@ -394,8 +484,13 @@ def output_filter(fw, x, n_out, a_fast, a_slow, band):
 
 
 @_njit
-def _pre(buf, h, s, p, att_q, att_g, q, R, dq_pin, idx_q, dq_src):
+def _pre(buf, h, F, L, I):
     """:meth:`AttitudeFilter.step`, then ``q``, ``R`` and ``dq`` in Pinocchio's order."""
+    s, p = _v1(F, L, K_S, N_STATE), _v1(F, L, K_P, N_PARAM)
+    att_q, att_g = _v1(F, L, K_ATT_Q, 4), _v1(F, L, K_ATT_G, 3)
+    q = _v1(F, L, K_Q, L[K_Q + 1] - L[K_Q])  # nq: q is not the arena's last field
+    R, dq_pin = _v2(F, L, K_R, 3, 3), _v1(F, L, K_DQ_PIN, NJ)
+    idx_q, dq_src = I[I_Q], I[I_DQ_SRC]
     mw, mx, my, mz = buf[B_QUAT], buf[B_QUAT + 1], buf[B_QUAT + 2], buf[B_QUAT + 3]
     gx, gy, gz = buf[B_GYRO], buf[B_GYRO + 1], buf[B_GYRO + 2]
     tau = p[P_ATT_TAU]
@@ -438,14 +533,21 @@ def _contact_jacobian(J6, radius, J, i):
 
 
 @_njit
-def _mid(
-    J6_0, J6_1, J6_2, J6_3, buf, h, s, p, R, dq_pin, J, J_prev, R_prev, J_int, R_int,
-    kf_x, acc_prev, lever, since_td, was_stance, leg_std, w, confidence, imu, v_mom, v,
-    last_inc,
-):  # fmt: skip
+def _mid(J6_0, J6_1, J6_2, J6_3, buf, h, F, L):
     """Contact Jacobians, :meth:`ExternalForceObserver._interval_geometry`,
     :meth:`BaseVelocityKF.predict` / ``leg_measurements`` / ``correct`` (closed form),
     :meth:`ExternalForceObserver._momentum_velocity` and the observer's ``v``."""
+    nv = J6_0.shape[1]
+    s, p = _v1(F, L, K_S, N_STATE), _v1(F, L, K_P, N_PARAM)
+    R, dq_pin = _v2(F, L, K_R, 3, 3), _v1(F, L, K_DQ_PIN, NJ)
+    J, J_prev = _v3(F, L, K_J, 4, 3, nv), _v3(F, L, K_J_PREV, 4, 3, nv)
+    J_int = _v3(F, L, K_J_INT, 4, 3, nv)
+    R_prev, R_int = _v2(F, L, K_R_PREV, 3, 3), _v2(F, L, K_R_INT, 3, 3)
+    kf_x, acc_prev, lever = _v1(F, L, K_KF_X, 3), _v1(F, L, K_ACC_PREV, 3), _v1(F, L, K_LEVER, 3)
+    since_td, was_stance = _v1(F, L, K_SINCE_TD, 4), _v1(F, L, K_WAS_STANCE, 4)
+    leg_std, w, confidence = _v1(F, L, K_LEG_STD, 4), _v1(F, L, K_W, 4), _v1(F, L, K_CONFIDENCE, 4)
+    imu, v_mom = _v1(F, L, K_IMU, 3), _v1(F, L, K_V_MOM, 3)
+    v, last_inc = _v1(F, L, K_V, nv), _v1(F, L, K_LAST_INC, 3)
     radius = p[P_RADIUS]
     _contact_jacobian(J6_0, radius, J, 0)
     _contact_jacobian(J6_1, radius, J, 1)
@@ -614,11 +716,7 @@ def _cholesky_solve(H, g):
 
 
 @_njit
-def _post(
-    M, nle, buf, flags, has_flags, h, nominal, s, p, v, M_prev, v_prev, b_prev, qj_prev, ext,
-    r, idx_v, coulomb, viscous, q_low, q_high, J_int, R_int, contacts, confidence, fzf,
-    split_x, fw, skew_c, A, H, g,
-):  # fmt: skip
+def _post(M, nle, buf, flags, has_flags, h, nominal, F, L, I):
     """:meth:`MomentumObserver.step`, the limit check, the contact state
     (:meth:`ExternalForceObserver._contact_forces` and the hysteresis),
     :meth:`ExternalForceObserver._interval_split` with
@@ -626,6 +724,19 @@ def _post(
     force ``fw[0:3]`` (and torque ``fw[3:6]`` when the split has the 18 unknowns of
     ``trunk_wrench="wrench"``; :func:`output_filter`). Returns ``(solved, max |force_world|)``."""
     nv = M.shape[0]
+    s, p = _v1(F, L, K_S, N_STATE), _v1(F, L, K_P, N_PARAM)
+    n = int(p[P_N])
+    v, v_prev, b_prev = _v1(F, L, K_V, nv), _v1(F, L, K_V_PREV, nv), _v1(F, L, K_B_PREV, nv)
+    M_prev, qj_prev = _v2(F, L, K_M_PREV, nv, nv), _v1(F, L, K_QJ_PREV, NJ)
+    ext, r = _v1(F, L, K_EXT, nv), _v1(F, L, K_RESIDUAL, nv)
+    idx_v = I[I_V]
+    coulomb, viscous = _v1(F, L, K_COULOMB, NJ), _v1(F, L, K_VISCOUS, NJ)
+    q_low, q_high = _v1(F, L, K_Q_LOW, NJ), _v1(F, L, K_Q_HIGH, NJ)
+    J_int, R_int = _v3(F, L, K_J_INT, 4, 3, nv), _v2(F, L, K_R_INT, 3, 3)
+    contacts, confidence = _v1(F, L, K_CONTACTS, 4), _v1(F, L, K_CONFIDENCE, 4)
+    fzf, split_x, fw = _v1(F, L, K_FZF, 4), _v1(F, L, K_SPLIT_X, n), _v1(F, L, K_FW, 6)
+    skew_c = _v2(F, L, K_SKEW_C, 3, 3)
+    A, H, g = _v2(F, L, K_WORK, nv, n), _v2(F, L, K_H, n, n), _v1(F, L, K_G, n)
     # --- momentum observer
     if p[P_CRBA_FULL] == 0.0:
         for i in range(nv):

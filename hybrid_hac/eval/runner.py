@@ -38,6 +38,7 @@ from hybrid_hac.eval import metrics as M
 from hybrid_hac.eval.controllers import Controller, build_controllers
 from hybrid_hac.eval.disturbance import build_script
 from hybrid_hac.eval.scenario import Scenario, scenario_env_config
+from hybrid_hac.sim.config import EnvConfig
 
 __all__ = ["Recording", "paired_survival_table", "record_controller", "run_scenario", "score"]
 
@@ -152,10 +153,13 @@ def record_controller(
     controller: Controller,
     num_envs: int | None = None,
     save_robots: int = 8,
+    env_config: EnvConfig | None = None,
 ) -> Recording:
     """Run one controller through the scenario and record it (see :class:`Recording`).
 
     ``save_robots``: robots whose trunk position and joint angles are kept (for videos).
+    ``env_config``: the environment in place of the scenario's
+    (:func:`~.scenario.scenario_env_config`; e.g. one randomization range changed).
     A controller with a ``history_length`` attribute gets an environment with that
     history (its low-level policy's H); otherwise the scenario's. One with a
     ``force_history_length`` (a policy that reads the privileged observation) gets
@@ -163,7 +167,7 @@ def record_controller(
     """
     from hybrid_hac.sim.env import LocomotionEnv
 
-    cfg = scenario_env_config(scenario, num_envs)
+    cfg = scenario_env_config(scenario, num_envs) if env_config is None else env_config
     history = getattr(controller, "history_length", None)
     if history is not None:  # the history its low-level policy reads
         cfg = replace(cfg, history_length=int(history))

@@ -17,7 +17,10 @@ changed) and scores them, beside the policy's head, on another (the card's seed)
 * with ``--gru``: ``gru``, a recurrent estimator over the whole episode (a GRU on each
   step's observation o_t, its state carried from the episode's start: memory of
   seconds, not of the window), and ``gru_torque``, the same reading the motors' torques
-  as well.
+  as well;
+* with ``--imu``: ``mlp_torque_accel`` (and with ``--gru`` ``gru_torque_accel``), the
+  torque estimators also reading the accelerometer (the trunk's specific force, each
+  policy step's mean): the momentum-balance terms a model-based observer uses.
 
 Per estimator: RMSE (norm of the 3D error) on the scored samples, per trunk axis, over
 the horizontal axes alone, and by the time since the last re-draw. If an offline fit
@@ -68,6 +71,7 @@ class _HistorySpy:
         self.history: list[np.ndarray] = []  # per step [N, H, D] float32
         self.force: list[np.ndarray] = []  # per step [N, 3] trunk frame [N]
         self.torque: list[np.ndarray] = []  # per step [N, 12] motor torque [N m]
+        self.accel: list[np.ndarray] = []  # per step [N, 3] IMU specific force [m/s^2]
         self.params: list[np.ndarray] = []  # per step [N, P] the robot's d_t (privileged)
 
     def reset(self, env) -> None:
@@ -82,6 +86,9 @@ class _HistorySpy:
         p = env.proprio() if self.history[1:] else None
         tau = p["motor_torque"][:, -1] if p else np.zeros((h.shape[0], 12))
         self.torque.append(np.asarray(tau, dtype=np.float32).copy())
+        # the accelerometer averaged over the policy step (trunk frame; standing: +g up)
+        acc = p["accel"].mean(axis=1) if p else np.tile([0.0, 0.0, 9.81], (h.shape[0], 1))
+        self.accel.append(np.asarray(acc, dtype=np.float32).copy())
         self.params.append(np.asarray(obs["critic"][:, _params_slice(env)], dtype=np.float32))
         own = dict(obs, history=h[:, -self.inner.history_length :])
         return self.inner.act(own, _HistoryView(env, self.inner.history_length))
@@ -107,11 +114,13 @@ class _HistoryView:
 
 def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndarray]:
     """Scored samples of one run: ``x`` [S, H*D] (H = ``history``), ``tau`` [S, 10*12]
-    (the motors' torque over the last 10 policy steps, oldest first), ``f`` [S, 3],
+    (the motors' torque over the last 10 policy steps, oldest first), ``acc`` [S, 10*3]
+    (the IMU's specific force, trunk frame, each policy step's mean), ``f`` [S, 3],
     ``head`` [S, 3], ``since`` [S] (time since the last re-draw [s]), ``params`` [S, P]
     (the robot's randomized properties, :data:`~hybrid_hac.policy.layouts.PRIVILEGED_PARAMS`
     then, with actuator randomization, :data:`~hybrid_hac.policy.layouts.ACTUATOR_PARAMS`);
     ``seq``: the episode per robot (``x`` [T, N, D] each step's o_t, ``tau`` [T, N, 12],
+    ``acc`` [T, N, 3],
     ``f`` [T, N, 3], ``ok`` [T, N] the scored steps; the flat arrays are ``[ok]`` of
     these, in the same order)."""
     spy = _HistorySpy(make_controller("hac-low", sc, low=low), history)
@@ -123,12 +132,16 @@ def collect(sc, low: str, num_envs: int, history: int = 10) -> dict[str, np.ndar
     tau = np.stack(spy.torque[: len(rec.time)])  # [T, N, 12]
     tau = np.concatenate([np.repeat(tau[:1], 9, axis=0), tau])  # the first step repeated
     windows = np.lib.stride_tricks.sliding_window_view(tau, 10, axis=0)  # [T, N, 12, 10]
+    acc = np.stack(spy.accel[: len(rec.time)])  # [T, N, 3]
+    acc = np.concatenate([np.repeat(acc[:1], 9, axis=0), acc])
+    acc_windows = np.lib.stride_tricks.sliding_window_view(acc, 10, axis=0)  # [T, N, 3, 10]
     force = np.stack(spy.force[: len(rec.time)])  # [T, N, 3]
-    seq = {"x": hist[:, :, -1], "tau": tau[9:], "f": force, "ok": ok}  # the recurrent fits
+    seq = {"x": hist[:, :, -1], "tau": tau[9:], "acc": acc[9:], "f": force, "ok": ok}
     return {
         "seq": seq,
         "x": hist[ok].reshape(int(ok.sum()), -1),
         "tau": windows.transpose(0, 1, 3, 2)[ok].reshape(int(ok.sum()), -1),
+        "acc": acc_windows.transpose(0, 1, 3, 2)[ok].reshape(int(ok.sum()), -1),
         "f": force[ok],
         "head": rec.est["force_learned_body"][ok],
         "since": since[ok],
@@ -229,16 +242,23 @@ class _GRUEstimator(nn.Module):
 
 
 def fit_gru(
-    train: list[dict], epochs: int, seed: int, torque: bool = False, chunk: int = 100
+    train: list[dict],
+    epochs: int,
+    seed: int,
+    torque: bool = False,
+    chunk: int = 100,
+    accel: bool = False,
 ) -> callable:
     """A recurrent estimator fitted on episodes (``collect``'s ``seq``): truncated
     back-propagation through time over ``chunk`` steps, the state carried across chunks
     from the episode's start, the loss on the scored steps, 32 robots per batch, Adam
-    with a cosine schedule. Returns ``predict(seq) -> [S, 3]``, the ``[ok]`` steps."""
+    with a cosine schedule. ``torque`` / ``accel``: each step's input also has the motors'
+    torques / the accelerometer. Returns ``predict(seq) -> [S, 3]``, the ``[ok]`` steps."""
     torch.manual_seed(seed)
 
     def inputs(q: dict) -> np.ndarray:
-        return np.concatenate([q["x"], q["tau"]], -1) if torque else q["x"]
+        parts = [q["x"]] + ([q["tau"]] if torque else []) + ([q["acc"]] if accel else [])
+        return np.concatenate(parts, -1)
 
     x = np.concatenate([inputs(q) for q in train], 1).astype(np.float32)  # [T, N, D]
     f = np.concatenate([q["f"] for q in train], 1).astype(np.float32)
@@ -347,6 +367,12 @@ def main() -> None:
         action="store_true",
         help="also fit the recurrent estimators over whole episodes (gru, gru_torque)",
     )
+    ap.add_argument(
+        "--imu",
+        action="store_true",
+        help="also fit estimators that read the accelerometer beside the motors' torques "
+        "(mlp_torque_accel over 10 steps; with --gru, gru_torque_accel)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -377,6 +403,11 @@ def main() -> None:
     with_tau = {**short, "x": np.hstack([short["x"], train["tau"]])}
     x_tau = np.hstack([x_short, test["tau"]])
     fits["mlp_torque"] = (fit_mlp(with_tau, args.hidden, args.epochs, seed=0), x_tau)
+    if args.imu:
+        with_acc = {**short, "x": np.hstack([short["x"], train["tau"], train["acc"]])}
+        x_acc = np.hstack([x_short, test["tau"], test["acc"]])
+        f_a = fit_mlp(with_acc, args.hidden, args.epochs, seed=0)
+        fits["mlp_torque_accel"] = (f_a, x_acc)
     if H > 10:
         fits[f"mlp_{H}"] = (fit_mlp(train, args.hidden, args.epochs, seed=0), test["x"])
         e, c = args.conv
@@ -384,8 +415,10 @@ def main() -> None:
         conv.update(kernels=(8, 5, 5), strides=(4, 1, 1))
         fits[f"conv_{H}"] = (fit_mlp(train, [128], args.epochs, 0, conv), test["x"])
     if args.gru:
-        for name, torque in (("gru", False), ("gru_torque", True)):
-            f_g = fit_gru(train_seqs, args.epochs, seed=0, torque=torque)
+        grus = [("gru", False, False), ("gru_torque", True, False)]
+        grus += [("gru_torque_accel", True, True)] if args.imu else []
+        for name, torque, accel in grus:
+            f_g = fit_gru(train_seqs, args.epochs, seed=0, torque=torque, accel=accel)
             fits[name] = (lambda _x, f_g=f_g: f_g(test_seq), x_short)
     del train_seqs
     importance = {}

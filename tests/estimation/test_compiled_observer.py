@@ -289,3 +289,23 @@ def test_without_numba_the_reference_runs(robot, monkeypatch):
     assert ExternalForceObserver(robot, dt=0.005).engine == "numpy"
     with pytest.raises(ConfigError, match="numba is not installed"):
         ExternalForceObserver(robot, dt=0.005, engine="compiled")
+
+
+def test_the_state_is_one_arena_of_views_in_the_kernels_order(robot):
+    """Every state array is a view of the one arena the kernels receive, at the offset
+    its K_* constant names, and writing through the attribute is what a kernel reads."""
+    from hybrid_hac.estimation import compiled_observer as co
+
+    obs = ExternalForceObserver(robot, dt=0.005)
+    core = obs._core
+    for k, (name, _shape) in enumerate(co.ARENA):
+        const = "K_RESIDUAL" if name == "r" else f"K_{name.upper()}"
+        assert getattr(co, const) == k, const
+        view = getattr(core, name)
+        assert np.shares_memory(view, core.arena), name
+        assert view.ctypes.data == core.arena.ctypes.data + 8 * int(core.L[k]), name
+    nq, nv = robot.pin_model.nq, robot.pin_model.nv
+    assert core.arena.size == sum(int(np.prod(s)) for s in co.arena_shapes(nq, nv, obs.qp.n))
+    assert core.p[co.P_N] == obs.qp.n
+    np.testing.assert_array_equal(core.R_prev, np.eye(3))
+    assert np.isinf(core.leg_std).all() and (core.I[co.I_Q] == obs._idx_q).all()

@@ -81,3 +81,33 @@ def test_the_recurrent_fit_reads_what_only_memory_holds(one_torch_thread):
     assert pred.shape == ((T - 2) * 16, 3)
     err = np.sqrt(np.mean((pred[:, 0] - test["f"][test["ok"]][:, 0]) ** 2))
     assert err < 0.25 * test["f"][test["ok"]][:, 0].std(), err
+
+
+def test_the_recurrent_fit_reads_the_accelerometer_only_when_told(one_torch_thread):
+    """The force's x-component is 5 times the step's accelerometer x reading, which the
+    observation does not hold: the fit with ``accel=True`` finds it (error under a
+    quarter of the force's spread), the one without it cannot (over three quarters)."""
+    rng = np.random.default_rng(3)
+    T = 12
+
+    def episodes(n):
+        acc = rng.normal(size=(T, n, 3)).astype(np.float32)
+        f = np.zeros((T, n, 3), np.float32)
+        f[:, :, 0] = 5.0 * acc[:, :, 0]
+        return {
+            "x": (rng.normal(size=(T, n, 2)) * 0.1).astype(np.float32),
+            "tau": np.zeros((T, n, 12), np.float32),
+            "acc": acc,
+            "f": f,
+            "ok": np.ones((T, n), dtype=bool),
+        }
+
+    train, test = episodes(64), episodes(16)
+    spread = test["f"][..., 0].std()
+    for accel, bound in ((True, 0.25), (False, None)):
+        pred = fit_gru([train], epochs=40, seed=0, chunk=6, accel=accel)(test)
+        err = np.sqrt(np.mean((pred[:, 0] - test["f"][test["ok"]][:, 0]) ** 2))
+        if bound is not None:
+            assert err < bound * spread, err
+        else:
+            assert err > 0.75 * spread, err
