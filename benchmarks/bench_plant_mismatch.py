@@ -267,11 +267,18 @@ def main() -> None:
         help="after calibration, the observer keeps its settings (the calibration's "
         "parameters alone, not the observer settings it names)",
     )
+    ap.add_argument(
+        "--learned-force",
+        default=None,
+        help="ControllerConfig.learned_force: a proprioceptive force estimator (shipped "
+        "name, e.g. go1_force_net, or path) in place of the policy head's force",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     t0 = time.perf_counter()
     cfg = _config(args.trunk_wrench, **dict(parse_assignment(a) for a in args.observer))
+    cfg = dataclasses.replace(cfg, learned_force=args.learned_force)
     rows, cal_info = [], {}
     for name in args.plants:
         plant = PLANTS[name]

@@ -163,6 +163,16 @@ class ControllerConfig:
             stream fell 12 times in 120 with it and 6 with the replay uncalibrated,
             1 and 6 calibrated, on the exact model 1 and 2 (``docs/benchmarks.md``);
             set False for a robot whose model is not calibrated.
+        learned_force: a proprioceptive force estimator (shipped name, e.g.
+            ``"go1_force_net"``, or the path of its file;
+            :class:`~hybrid_hac.estimation.proprio_force.ProprioForceEstimator`) whose
+            force replaces the policy's force head in the learned estimate: the one
+            the supervisor compares with the observer's, the fusion fuses and the
+            analytic fallback may act on. It reads the joints' torques and the
+            accelerometer besides what the policy reads, over this step's samples
+            (the intermediate ones included), never the observer; the velocity stays
+            the policy head's, and the high-level policy reads the policy's own latent
+            as it was trained to. ``None`` (the default): the force head's (the paper's).
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -177,6 +187,7 @@ class ControllerConfig:
     transfer_time: float = 1.0
     model_bridge: bool = True
     blind_bridge: bool = True
+    learned_force: str | None = None
 
 
 def with_calibrated_observer(
@@ -378,6 +389,20 @@ class HybridController:
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"{name}: expected true or false, got {getattr(cfg, name)!r}")
         self.predictor = StatePredictor(robot, self.dt) if cfg.model_bridge else None
+        self.proprio_force = None
+        """The proprioceptive force estimator of ``config.learned_force``, or None."""
+        if cfg.learned_force is not None:
+            from hybrid_hac.estimation.proprio_force import ProprioForceEstimator
+
+            self.proprio_force = ProprioForceEstimator.from_pretrained(
+                cfg.learned_force, max_force=cfg.supervisor.max_force
+            )
+            trained_dt = self.proprio_force.config.policy_dt
+            if abs(trained_dt - self.dt) > 1e-9:
+                raise ConfigError(
+                    f"learned_force {cfg.learned_force!r}: trained at a {trained_dt} s policy "
+                    f"period; this controller runs at {self.dt} s"
+                )
         if self.predictor is not None:
             self.ladder.carrier = "the policy on the robot's model"
         from hybrid_hac.compliance.residual_policy import ForceInputFilter
@@ -504,6 +529,8 @@ class HybridController:
         self.learned_estimate: ForceEstimate | None = None
         self.last_good: ProprioSample | None = None
         self.observer.reset()
+        if self.proprio_force is not None:
+            self.proprio_force.reset()
         if self.fusion is not None:
             self.fusion.reset()
         self._force_filter.reset()
@@ -626,6 +653,8 @@ class HybridController:
         if observer_est.healthy:
             self._observer_good, self._observer_good_t = observer_est, t
         learned_est = self.learned_estimate  # from l_{t-1}
+        if self.proprio_force is not None:
+            learned_est = self._proprio_learned(learned_est, intermediate, sample, bad)
 
         proposal = None
         if sample_ok:
@@ -877,6 +906,24 @@ class HybridController:
             f_body, v_body, self._R, cfg.use_force_head, self.config.supervisor.max_force
         )
         return action, latent, est
+
+    def _proprio_learned(self, head, intermediate, sample, bad) -> ForceEstimate | None:
+        """The learned estimate with the proprioceptive estimator's force (this step's
+        samples) and the head's velocity; its history restarts on a bad sample."""
+        if bad - {"timestamp", "contacts"}:
+            self.proprio_force.reset()
+            return head
+        est = self.proprio_force.update([*intermediate, sample])
+        if head is None:
+            return None
+        problems = tuple(est.problems) + (() if head.healthy else tuple(head.problems))
+        return dataclasses.replace(
+            head,
+            force_world=est.force_world,
+            force_body=est.force_body,
+            healthy=est.healthy and head.healthy,
+            problems=problems,
+        )
 
     def _high_level(self, s: dict, command: np.ndarray, observer_est) -> np.ndarray:
         from hybrid_hac.policy.layouts import high_level_observation

@@ -662,3 +662,49 @@ def test_the_fused_estimate_is_reported_and_changes_no_decision(robot, stream):
     hi = np.maximum(last.learned.force_body, last.observer.force_body) + 1e-6
     assert np.all(np.isfinite(last.fused.force_world))
     assert np.all(np.abs(last.fused.force_body) <= np.maximum(np.abs(lo), np.abs(hi)) + 1.0)
+
+
+def test_a_proprio_force_estimator_replaces_the_head_s_force_only(robot, tmp_path):
+    """``learned_force``: the learned estimate's force is the proprioceptive estimator's
+    on this step's samples (an estimator of its own, fed the same samples, gives the
+    same force), unhealthy while its history fills; the velocity stays the head's; an
+    estimator made for another control period is refused, naming both."""
+    from hybrid_hac.estimation.proprio_force import (
+        FEATURE_DIM,
+        ForceNet,
+        ForceNetConfig,
+        ProprioForceEstimator,
+    )
+    from hybrid_hac.sim.sampling import step_and_sample
+
+    torch.manual_seed(1)
+    net = ForceNet(ForceNetConfig(history=3, hidden=(8,)))
+    net.set_normalization(np.random.default_rng(0).normal(size=(20, 3, FEATURE_DIM)))
+    net.save(tmp_path / "fn.pt")
+    ctrl = _controller(robot, learned_force=str(tmp_path / "fn.pt"), observer_substeps=4)
+    head = _controller(robot, observer_substeps=4)
+    ref = ProprioForceEstimator.from_pretrained(tmp_path / "fn.pt")
+    m = robot.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.default_mujoco_qpos()
+    d.ctrl[:] = robot.default_joint_pos
+    for k in range(8):
+        batch = [step_and_sample(robot, m, d, timestamp=d.time) for _ in range(4)]
+        out = ctrl.step(batch[-1], np.zeros(3), batch[:-1])
+        out_head = head.step(batch[-1], np.zeros(3), batch[:-1])
+        expected = ref.update(batch)
+        if k == 0:
+            assert out.learned is None  # no head estimate before the first step
+            continue
+        np.testing.assert_allclose(out.learned.force_body, expected.force_body, atol=1e-9)
+        np.testing.assert_allclose(
+            out.learned.base_velocity_world, out_head.learned.base_velocity_world, atol=1e-9
+        )
+        if k < 2:
+            assert not out.learned.healthy and "warming up" in out.learned.problems[0]
+        else:
+            assert out.learned.healthy == out_head.learned.healthy
+    bad = ForceNet(ForceNetConfig(history=3, hidden=(8,), policy_dt=0.01))
+    bad.save(tmp_path / "fast.pt")
+    with pytest.raises(ConfigError, match=r"0\.01 s policy period"):
+        _controller(robot, learned_force=str(tmp_path / "fast.pt"))

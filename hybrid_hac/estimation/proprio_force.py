@@ -1,0 +1,321 @@
+"""A learned force estimator that reads the motors and the accelerometer.
+
+The policy's force head reads only what the policy reads (joint angles and speeds,
+gyro, gravity direction, commands and actions over 10 steps); from that input no
+estimator fitted offline gets below about 10 N horizontally on the model card's
+protocol (``docs/model_card_go1_low_v2.md``). The momentum balance that a model-based
+observer uses needs two more signals every Go1 reports: the joints' torques and the
+IMU's specific force. With them, an MLP over 10 steps of per-step features reads the
+horizontal force about 2.5x better (``python -m hybrid_hac.experiments.force_probe
+--imu``). This module is that estimator: proprioceptive only (it never reads the
+model-based observer, so that the two cross-check independently), trained by
+supervision on a low-level policy's walks (:mod:`hybrid_hac.rl.force_net_train`).
+
+Per policy step the estimator takes that step's proprioceptive samples (one to a few,
+e.g. the four 200 Hz samples of a 50 Hz step) and reduces them to one feature vector
+(:data:`FEATURES`, :func:`step_features`): the mean accelerometer, gyro and joint
+torque over the samples, the last sample's joint angles and speeds, and the gravity
+direction in the trunk frame from the last orientation. ``history`` such vectors,
+oldest first, are standardized and fed to an MLP that outputs the external force on
+the trunk, trunk frame [N].
+
+    from hybrid_hac.estimation.proprio_force import ProprioForceEstimator
+    est = ProprioForceEstimator.from_pretrained("go1_force_net")
+    estimate = est.update(samples)   # ForceEstimate (source "proprio"), or warming up
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.estimation.types import ForceEstimate, ProprioSample
+from hybrid_hac.robot import quat_to_rotmat_wxyz
+from hybrid_hac.robot_params import NUM_JOINTS
+
+__all__ = [
+    "FEATURES",
+    "FEATURE_DIM",
+    "ForceNet",
+    "ForceNetConfig",
+    "ProprioForceEstimator",
+    "feature_slices",
+    "resolve_force_net",
+    "step_features",
+]
+
+# One policy step's features, in order: (name, size, unit, reduction over the samples).
+FEATURES: tuple[tuple[str, int, str, str], ...] = (
+    ("gravity", 3, "unit vector, trunk frame", "last"),
+    ("gyro", 3, "rad/s, trunk frame", "mean"),
+    ("accel", 3, "m/s^2 specific force, trunk frame", "mean"),
+    ("joint_pos", NUM_JOINTS, "rad", "last"),
+    ("joint_vel", NUM_JOINTS, "rad/s", "last"),
+    ("joint_torque", NUM_JOINTS, "N m", "mean"),
+)
+FEATURE_DIM = sum(f[1] for f in FEATURES)
+
+
+def feature_slices() -> dict[str, slice]:
+    """Where each of :data:`FEATURES` lies in a feature vector."""
+    out, start = {}, 0
+    for name, size, _, _ in FEATURES:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def step_features(
+    joint_pos: np.ndarray,
+    joint_vel: np.ndarray,
+    joint_torque: np.ndarray,
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    quat_wxyz: np.ndarray,
+) -> np.ndarray:
+    """One policy step's feature vector from its samples (axis -2 is the samples).
+
+    Args:
+        joint_pos, joint_vel, joint_torque: ``[..., S, 12]`` canonical joint order
+            [rad, rad/s, N m].
+        gyro, accel: ``[..., S, 3]`` trunk frame [rad/s, m/s^2].
+        quat_wxyz: ``[..., S, 4]`` trunk orientation, world <- trunk.
+
+    Returns:
+        ``[..., FEATURE_DIM]`` float32 (:data:`FEATURES`' order).
+    """
+    q = np.asarray(quat_wxyz, dtype=np.float64)[..., -1, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # R^T (0, 0, -1): the third row of R, negated
+    gravity = -np.stack(
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1
+    )
+    parts = {
+        "gravity": gravity,
+        "gyro": np.asarray(gyro).mean(axis=-2),
+        "accel": np.asarray(accel).mean(axis=-2),
+        "joint_pos": np.asarray(joint_pos)[..., -1, :],
+        "joint_vel": np.asarray(joint_vel)[..., -1, :],
+        "joint_torque": np.asarray(joint_torque).mean(axis=-2),
+    }
+    return np.concatenate([parts[name] for name, *_ in FEATURES], axis=-1).astype(np.float32)
+
+
+_SL = feature_slices()
+
+
+@dataclass(frozen=True)
+class ForceNetConfig:
+    """The estimator network.
+
+    Attributes:
+        history: policy steps of features the MLP reads (oldest first).
+        hidden: hidden layer widths (ELU).
+        force_scale: [N] the network outputs force / force_scale (O(1) targets).
+        policy_dt: [s] the policy period the features were made at.
+    """
+
+    history: int = 10
+    hidden: tuple[int, ...] = (512, 256, 128)
+    force_scale: float = 20.0
+    policy_dt: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.history, int) and self.history >= 1):
+            raise ConfigError(f"ForceNetConfig.history: expected an int >= 1, got {self.history!r}")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"ForceNetConfig.hidden: expected widths >= 1, got {self.hidden!r}")
+        if not (self.force_scale > 0 and self.policy_dt > 0):
+            raise ConfigError("ForceNetConfig.force_scale and policy_dt: expected > 0")
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+
+
+class ForceNet(nn.Module):
+    """Standardized feature history ``[B, history, FEATURE_DIM]`` -> force ``[B, 3]`` [N]."""
+
+    def __init__(self, config: ForceNetConfig | None = None):
+        super().__init__()
+        self.config = config or ForceNetConfig()
+        n_in = self.config.history * FEATURE_DIM
+        self.register_buffer("mean", torch.zeros(n_in))
+        self.register_buffer("std", torch.ones(n_in))
+        layers: list[nn.Module] = []
+        for h in self.config.hidden:
+            layers += [nn.Linear(n_in, h), nn.ELU()]
+            n_in = h
+        layers.append(nn.Linear(n_in, 3))
+        self.mlp = nn.Sequential(*layers)
+
+    def set_normalization(self, features: np.ndarray) -> None:
+        """Mean and std per input from ``[S, history, FEATURE_DIM]`` training windows."""
+        flat = torch.as_tensor(np.asarray(features, np.float32).reshape(len(features), -1))
+        self.mean.copy_(flat.mean(0))
+        self.std.copy_(flat.std(0).clamp(min=1e-4))
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        x = (history.reshape(history.shape[0], -1) - self.mean) / self.std
+        return self.mlp(x) * self.config.force_scale
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path, metadata: dict | None = None) -> None:
+        """Weights, config and ``metadata`` (training record) in one torch file."""
+        torch.save(
+            {
+                "kind": "force_net",
+                "config": asdict(self.config),
+                "state_dict": self.state_dict(),
+                "metadata": dict(metadata or {}),
+            },
+            Path(path),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> tuple[ForceNet, dict]:
+        """``(net in eval mode, metadata)`` from :meth:`save`'s file."""
+        blob = torch.load(Path(path), map_location="cpu", weights_only=True)
+        if not isinstance(blob, dict) or blob.get("kind") != "force_net":
+            raise ConfigError(f"{path}: not a force_net file (kind {blob.get('kind')!r})")
+        cfg = dict(blob["config"])
+        cfg["hidden"] = tuple(cfg["hidden"])
+        net = cls(ForceNetConfig(**cfg))
+        net.load_state_dict(blob["state_dict"])
+        return net.eval(), dict(blob.get("metadata", {}))
+
+
+def resolve_force_net(name_or_path: str | Path) -> Path:
+    """The file of a shipped estimator name (``hybrid_hac/assets/<name>.pt``) or a path."""
+    p = Path(name_or_path)
+    if p.suffix == ".pt" and p.exists():
+        return p
+    asset = Path(__file__).resolve().parent.parent / "assets" / f"{name_or_path}.pt"
+    if asset.exists():
+        return asset
+    raise ConfigError(f"force estimator {str(name_or_path)!r}: no such file or shipped asset")
+
+
+class ProprioForceEstimator:
+    """One robot's learned force estimate from its proprioceptive samples.
+
+    Call :meth:`update` once per policy step with that step's samples (oldest first).
+    Until ``history`` steps have been seen, and after a step with unusable samples
+    (its history restarts), the estimate is unhealthy with the reason named.
+
+    Args:
+        net: a trained :class:`ForceNet`.
+        max_force: [N] a larger estimate is unhealthy.
+    """
+
+    def __init__(self, net: ForceNet, max_force: float = 300.0, metadata: dict | None = None):
+        self.net = net.eval()
+        self.config = net.config
+        self.max_force = float(max_force)
+        self.metadata = dict(metadata or {})
+        # The forward pass in NumPy, float32 as trained: a few small matrix products
+        # per step (the first layer's weights stay in cache at half the float64 size);
+        # the standardization folded into the first layer.
+        lin = [m for m in net.mlp if isinstance(m, nn.Linear)]
+        w = [m.weight.detach().double().numpy().T for m in lin]
+        b = [m.bias.detach().double().numpy() for m in lin]
+        mean = net.mean.detach().double().numpy()
+        inv_std = 1.0 / net.std.detach().double().numpy()
+        b[0] = b[0] - (mean * inv_std) @ w[0]
+        w[0] = inv_std[:, None] * w[0]
+        self._w = [np.ascontiguousarray(x, dtype=np.float32) for x in w]
+        self._b = [np.ascontiguousarray(x, dtype=np.float32) for x in b]
+        self._buf = np.zeros((self.config.history, FEATURE_DIM), np.float32)
+        self._raw = np.zeros((8, 4 + 3 + 3 + 3 * NUM_JOINTS))  # one row per sample
+        self._seen = 0
+
+    @classmethod
+    def from_pretrained(cls, name_or_path: str | Path = "go1_force_net", **kwargs):
+        """A shipped estimator by name (``hybrid_hac/assets/<name>.pt``) or a file."""
+        net, meta = ForceNet.load(resolve_force_net(name_or_path))
+        return cls(net, metadata=meta, **kwargs)
+
+    def reset(self) -> None:
+        """Forget the history (a new episode, or data that stopped)."""
+        self._seen = 0
+
+    def forward(self, window: np.ndarray) -> np.ndarray:
+        """Force [N] (3,) float64, trunk frame, of one ``[history, FEATURE_DIM]`` window."""
+        x = np.asarray(window, dtype=np.float32).reshape(-1)
+        n = len(self._w)
+        for i, (w, b) in enumerate(zip(self._w, self._b, strict=True)):
+            x = x @ w + b
+            if i < n - 1:
+                x = np.where(x > 0.0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
+        return x.astype(np.float64) * self.config.force_scale
+
+    def update(self, samples: Sequence[ProprioSample]) -> ForceEstimate:
+        """The estimate after this policy step's samples (oldest first).
+
+        Raises:
+            InputError: no samples.
+        """
+        if not samples:
+            raise InputError("samples: expected the policy step's samples, got none")
+        n = len(samples)
+        if n > len(self._raw):
+            self._raw = np.zeros((n, self._raw.shape[1]))
+        raw = self._raw[:n]  # quat (4), gyro, accel, q, dq, tau: one row per sample
+        for row, s in zip(raw, samples, strict=True):
+            row[:4] = s.quat_wxyz
+            row[4:7] = s.gyro
+            row[7:10] = s.accel
+            row[10:22] = s.joint_pos
+            row[22:34] = s.joint_vel
+            row[34:46] = s.joint_torque
+        # step_features' reduction, written out for one robot (tests compare the two)
+        quat = raw[-1, :4]
+        norm = math.sqrt(float(quat @ quat))
+        if not norm > 0.0 or not np.isfinite(raw).all():
+            self._seen = 0
+            return self._unhealthy("proprio estimator: a sample holds NaN or inf")
+        w, x, y, z = (quat / norm).tolist()
+        feat = np.empty(FEATURE_DIM, np.float32)
+        feat[_SL["gravity"]] = (2 * (w * y - x * z), -2 * (y * z + w * x), 2 * (x * x + y * y) - 1)
+        mean = raw.sum(axis=0) * (1.0 / n)
+        feat[_SL["gyro"]] = mean[4:7]
+        feat[_SL["accel"]] = mean[7:10]
+        feat[_SL["joint_pos"]] = raw[-1, 10:22]
+        feat[_SL["joint_vel"]] = raw[-1, 22:34]
+        feat[_SL["joint_torque"]] = mean[34:46]
+        R = quat_to_rotmat_wxyz(quat / norm)
+        self._buf[:-1] = self._buf[1:]
+        self._buf[-1] = feat
+        self._seen += 1
+        if self._seen < self.config.history:
+            return self._unhealthy(
+                f"proprio estimator: warming up ({self._seen} of {self.config.history} steps)"
+            )
+        f_body = self.forward(self._buf)
+        problems = []
+        mag = math.sqrt(float(f_body @ f_body))
+        if not math.isfinite(mag):
+            problems.append("proprio estimate holds NaN or inf")
+        elif mag > self.max_force:
+            problems.append(f"proprio force {mag:.0f} N above {self.max_force:.0f} N")
+        return ForceEstimate(
+            force_world=R @ f_body,
+            force_body=f_body,
+            healthy=not problems,
+            source="proprio",
+            problems=tuple(problems),
+        )
+
+    def _unhealthy(self, why: str) -> ForceEstimate:
+        return ForceEstimate(
+            force_world=np.zeros(3),
+            force_body=np.zeros(3),
+            healthy=False,
+            source="proprio",
+            problems=(why,),
+        )

@@ -1,0 +1,392 @@
+"""Train the proprioceptive force estimator (:mod:`hybrid_hac.estimation.proprio_force`).
+
+Supervised, on walks of frozen low-level policies: each run is the model card's force
+protocol (``model-card-force``: flat ground, random commands, persistent forces up to
+50 N with a vertical share up to 0.3, re-drawn every 4 s, Table III randomization) with
+its own seed, optionally with the real-actuator randomization (joint damping, Coulomb
+friction, armature, IMU offset and tilt) as well. Every physics sample the robots'
+sensors give (``LocomotionEnv.proprio()``) gets sensor noise and per-robot errors
+(:class:`SensorNoise`) before it is reduced to the step's features, so that the
+estimator does not learn from readings a robot would never give. The label is the
+true external force on the trunk, trunk frame, during the step the features end with.
+
+    python -m hybrid_hac.rl.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
+        --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5]
+
+Scores on the card's own seed (8, never trained on), per low level, the same figures
+as the model card (outside the 0.3 s after each change of the force: ``settled``), and
+writes ``OUT/force_net.pt`` (weights, normalization, config and the training record)
+and ``OUT/force_net.json``. ``--evaluate NAME`` scores a trained estimator only:
+
+    python -m hybrid_hac.rl.force_net_train --evaluate go1_force_net --low go1_low_v2
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hybrid_hac.estimation.proprio_force import (
+    FEATURE_DIM,
+    ForceNet,
+    ForceNetConfig,
+    feature_slices,
+    resolve_force_net,
+    step_features,
+)
+
+logger = logging.getLogger(__name__)
+
+CARD_SEED = 8  # the model card's scenario seed: scored, never trained on
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Errors of a robot's proprioceptive readings, per physics sample unless noted.
+
+    Uniform in +- the amplitude. The policy's own channels take Table III's levels.
+
+    Attributes:
+        joint_pos: [rad]. joint_vel: [rad/s]. gyro: [rad/s]. gravity: the projected
+        gravity's components (on the step's feature). accel: [m/s^2].
+        accel_bias: [m/s^2] per robot and axis, constant over the run.
+        torque: [N m]. torque_scale: per robot and joint, the reading is the torque
+        times ``1 + U(-torque_scale, torque_scale)`` (a motor constant off).
+    """
+
+    joint_pos: float = 0.01
+    joint_vel: float = 0.075
+    gyro: float = 0.05
+    gravity: float = 0.05
+    accel: float = 0.3
+    accel_bias: float = 0.1
+    torque: float = 0.3
+    torque_scale: float = 0.05
+
+
+def noisy_features(proprio: dict, noise: SensorNoise, errors: dict, rng) -> np.ndarray:
+    """``[N, FEATURE_DIM]`` features of one policy step's samples, with sensor errors.
+
+    ``proprio``: ``LocomotionEnv.proprio()`` (``[N, dec, *]`` arrays). ``errors``: the
+    robots' constant errors (``accel_bias`` [N, 3], ``torque_scale`` [N, 12];
+    :func:`draw_errors`)."""
+
+    def u(shape, a):
+        return rng.uniform(-a, a, size=shape) if a > 0 else 0.0
+
+    q, dq, tau = proprio["joint_pos"], proprio["joint_vel"], proprio["joint_torque"]
+    gyro, acc = proprio["gyro"], proprio["accel"]
+    feat = step_features(
+        joint_pos=q + u(q.shape, noise.joint_pos),
+        joint_vel=dq + u(dq.shape, noise.joint_vel),
+        joint_torque=tau * errors["torque_scale"][:, None] + u(tau.shape, noise.torque),
+        gyro=gyro + u(gyro.shape, noise.gyro),
+        accel=acc + errors["accel_bias"][:, None] + u(acc.shape, noise.accel),
+        quat_wxyz=proprio["quat_wxyz"],
+    )
+    g = feature_slices()["gravity"]
+    feat[:, g] += u(feat[:, g].shape, noise.gravity)
+    return feat
+
+
+def draw_errors(n: int, noise: SensorNoise, rng) -> dict[str, np.ndarray]:
+    """Each robot's constant sensor errors for one run."""
+    return {
+        "accel_bias": rng.uniform(-noise.accel_bias, noise.accel_bias, (n, 3)),
+        "torque_scale": 1.0 + rng.uniform(-noise.torque_scale, noise.torque_scale, (n, 12)),
+    }
+
+
+class _FeatureSpy:
+    """A controller wrapper that keeps each step's noisy features and true force."""
+
+    def __init__(self, inner, noise: SensorNoise, seed: int):
+        self.inner = inner
+        self.modes = getattr(inner, "modes", ())
+        self.history_length = inner.history_length
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        self.features: list[np.ndarray] = []
+        self.force: list[np.ndarray] = []
+        self.errors: dict | None = None
+
+    def reset(self, env) -> None:
+        self.inner.reset(env)
+        self.errors = draw_errors(env.num_envs, self.noise, self.rng)
+
+    def act(self, obs, env):
+        if self.features:  # the samples of the step just taken
+            feat = noisy_features(env.proprio(), self.noise, self.errors, self.rng)
+        else:
+            feat = np.zeros((env.num_envs, FEATURE_DIM), np.float32)
+        self.features.append(feat)
+        self.force.append(np.asarray(obs["force_body"], dtype=np.float32).copy())
+        return self.inner.act(obs, env)
+
+
+def collect(
+    low: str,
+    seed: int,
+    num_envs: int,
+    actuator: bool = False,
+    noise: SensorNoise | None = None,
+    episode_length: float | None = None,
+) -> dict[str, np.ndarray]:
+    """One run of the force protocol with ``low`` walking.
+
+    Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
+    step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
+    ``ok`` [T, N] (robot alive, disturbances started), ``dt`` (policy period [s]).
+    """
+    from hybrid_hac.eval.controllers import make_controller
+    from hybrid_hac.eval.runner import record_controller
+    from hybrid_hac.eval.scenario import load_scenario, scenario_env_config
+
+    sc = load_scenario("model-card-force")
+    sc = dataclasses.replace(sc, seed=int(seed))
+    if episode_length is not None:
+        sc = dataclasses.replace(sc, episode_length=float(episode_length))
+    cfg = scenario_env_config(sc, num_envs)
+    if actuator:
+        dr = cfg.domain_rand
+        act = dataclasses.replace(dr.actuator, enabled=True)
+        cfg = dataclasses.replace(cfg, domain_rand=dataclasses.replace(dr, actuator=act))
+    spy = _FeatureSpy(make_controller("hac-low", sc, low=low), noise or SensorNoise(), seed)
+    rec = record_controller(sc, spy, num_envs, env_config=cfg)
+    T = len(rec.time)
+    start = sc.disturbances.random.start
+    ok = rec.valid & ~rec.failures & (rec.time >= start)[:, None]
+    return {
+        "features": np.stack(spy.features[:T]),
+        "force": np.stack(spy.force[:T]),
+        "force_world": np.asarray(rec.force_world, np.float32),
+        "ok": ok,
+        "dt": float(rec.time[0]),
+    }
+
+
+def window_index(ok: np.ndarray, history: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, n)`` of the samples whose whole window lies in the scored part of the run."""
+    good = ok.copy()
+    good[: history - 1] = False
+    t, n = np.nonzero(good)
+    return t, n
+
+
+def windows(features: np.ndarray, t: np.ndarray, n: np.ndarray, history: int) -> np.ndarray:
+    """``[len(t), history, FEATURE_DIM]`` feature windows ending at step ``t`` of robot ``n``."""
+    steps = t[:, None] + np.arange(-history + 1, 1)[None]
+    return features[steps, n[:, None]]
+
+
+def fit(
+    runs: list[dict],
+    config: ForceNetConfig,
+    epochs: int = 30,
+    seed: int = 0,
+    batch: int = 4096,
+    lr: float = 1e-3,
+) -> ForceNet:
+    """A :class:`ForceNet` fitted on ``runs`` (:func:`collect`'s): Adam, cosine schedule,
+    squared error of force / force_scale. The layers run in bfloat16 where the CPU
+    multiplies it in hardware (:func:`~hybrid_hac.rl.ppo.cpu_has_fast_bf16`; weights,
+    Adam and the loss stay float32), as the policies' update does."""
+    from hybrid_hac.rl.ppo import cpu_has_fast_bf16
+
+    bf16 = cpu_has_fast_bf16()
+    torch.manual_seed(seed)
+    H = config.history
+    idx = [window_index(r["ok"], H) for r in runs]
+    net = ForceNet(config)
+    sample = np.concatenate(
+        [windows(r["features"], t[::7], n[::7], H) for r, (t, n) in zip(runs, idx, strict=True)]
+    )
+    net.set_normalization(sample)
+    sizes = np.array([len(t) for t, _ in idx])
+    total = int(sizes.sum())
+    run_of = np.repeat(np.arange(len(runs)), sizes)
+    row_of = np.concatenate([np.arange(s) for s in sizes])
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    steps = epochs * -(-total // batch)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    rng = np.random.default_rng(seed)
+    net.train()
+    for epoch in range(epochs):
+        perm = rng.permutation(total)
+        loss_sum = 0.0
+        for b in range(0, total, batch):
+            sel = perm[b : b + batch]
+            xs, ys = [], []
+            for k in np.unique(run_of[sel]):
+                rows = row_of[sel[run_of[sel] == k]]
+                t, n = idx[k][0][rows], idx[k][1][rows]
+                xs.append(windows(runs[k]["features"], t, n, H))
+                ys.append(runs[k]["force"][t, n])
+            x = torch.from_numpy(np.concatenate(xs))
+            y = torch.from_numpy(np.concatenate(ys)) / config.force_scale
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                pred = net(x).float() / config.force_scale
+            loss = ((pred - y) ** 2).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            loss_sum += loss.item() * len(sel)
+        logger.info("epoch %d: loss %.4f", epoch + 1, loss_sum / total)
+    return net.eval()
+
+
+@torch.no_grad()
+def predict(net: ForceNet, run: dict) -> np.ndarray:
+    """``[T, N, 3]`` estimates [N] (NaN where the window is not scored)."""
+    H = net.config.history
+    t, n = window_index(run["ok"], H)
+    out = np.full(run["force"].shape, np.nan, np.float32)
+    for b in range(0, len(t), 16384):
+        x = torch.from_numpy(windows(run["features"], t[b : b + 16384], n[b : b + 16384], H))
+        out[t[b : b + 16384], n[b : b + 16384]] = net(x).numpy()
+    return out
+
+
+def score(net: ForceNet, run: dict) -> dict[str, dict[str, float]]:
+    """The model card's force figures of ``net`` on ``run``: ``all`` steps and
+    ``settled`` (outside the 0.3 s after each change of the true force)."""
+    from hybrid_hac.eval import metrics as M
+
+    est = predict(net, run)
+    ok = run["ok"] & np.isfinite(est).all(-1)
+    settled = ok & M.settled_mask(run["force_world"], run["dt"])
+    return {
+        "all": M.estimation_rmse(est, run["force"], ok),
+        "settled": M.estimation_rmse(est, run["force"], settled),
+    }
+
+
+def evaluate(
+    net: ForceNet, lows: list[str], num_envs: int, episode_length: float | None = None
+) -> dict[str, dict]:
+    """``net``'s figures (:func:`score`) on the card's seed for each low level, on the
+    card's robots and with the real-actuator randomization as well."""
+    scores = {}
+    for low in lows:
+        for actuator in (False, True):
+            run = collect(low, CARD_SEED, num_envs, actuator, None, episode_length)
+            key = f"{low}{' +actuator' if actuator else ''}"
+            scores[key] = score(net, run)
+            s = scores[key]["settled"]
+            logger.info(
+                "%s settled: horizontal %.2f, 3-D %.2f, MAE x/y/z %.2f/%.2f/%.2f N",
+                key, s["rmse_xy"], s["rmse"], s["mae_x"], s["mae_y"], s["mae_z"],
+            )  # fmt: skip
+    return scores
+
+
+def report(scores: dict[str, dict]) -> None:
+    """A markdown table of :func:`evaluate`'s figures, then the last line
+    ``force_net force_hrmse=X force_rmse=Y mae_x= mae_y= mae_z=`` (settled, the first
+    low level on the card's robots)."""
+    print("| walk (card seed) | steps | horizontal RMSE | 3-D RMSE | MAE x | MAE y | MAE z |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    for key, sc in scores.items():
+        for part in ("settled", "all"):
+            r = sc[part]
+            print(
+                f"| {key} | {part} | {r['rmse_xy']:.2f} | {r['rmse']:.2f} | {r['mae_x']:.2f} "
+                f"| {r['mae_y']:.2f} | {r['mae_z']:.2f} |"
+            )
+    first = next(iter(scores.values()))["settled"]
+    print(
+        f"force_net force_hrmse={first['rmse_xy']:.2f} force_rmse={first['rmse']:.2f} "
+        f"mae_x={first['mae_x']:.2f} mae_y={first['mae_y']:.2f} mae_z={first['mae_z']:.2f}"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--low", nargs="+", default=["go1_low_v2", "go1_low"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
+    ap.add_argument("--num-envs", type=int, default=128)
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--history", type=int, default=ForceNetConfig.history)
+    ap.add_argument("--hidden", type=int, nargs="+", default=list(ForceNetConfig.hidden))
+    ap.add_argument(
+        "--actuator-share",
+        type=float,
+        default=0.5,
+        help="share of the training runs with the real-actuator randomization as well",
+    )
+    ap.add_argument("--episode-length", type=float, default=None, help="[s] (default 20)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the fit")
+    ap.add_argument("--out", default="runs/force_net")
+    ap.add_argument("--name", default="go1_force_net")
+    ap.add_argument("--version", default="1.0.0")
+    ap.add_argument(
+        "--evaluate",
+        metavar="NAME_OR_PATH",
+        help="only score this estimator (shipped name or file) on the card's seed",
+    )
+    args = ap.parse_args(argv)
+    if args.seeds and CARD_SEED in args.seeds:
+        ap.error(f"--seeds: {CARD_SEED} is the scored seed; train on others")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    torch.set_num_threads(args.threads)
+    if args.evaluate:
+        net, _ = ForceNet.load(resolve_force_net(args.evaluate))
+        report(evaluate(net, args.low, args.num_envs, args.episode_length))
+        return
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    runs, plan = [], []
+    k = 0
+    for low in args.low:
+        for seed in args.seeds:
+            actuator = (
+                (k % 2 == 1)
+                if args.actuator_share == 0.5
+                else (np.random.default_rng(seed).uniform() < args.actuator_share)
+            )
+            k += 1
+            runs.append(collect(low, seed, args.num_envs, actuator, None, args.episode_length))
+            plan.append({"low": low, "seed": seed, "actuator": bool(actuator)})
+            logger.info("collected %s", plan[-1])
+    t_collect = time.perf_counter() - t0
+    cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden))
+    samples = int(sum(window_index(r["ok"], cfg.history)[0].size for r in runs))
+    t0 = time.perf_counter()
+    net = fit(runs, cfg, epochs=args.epochs)
+    t_fit = time.perf_counter() - t0
+    del runs
+    scores = evaluate(net, args.low, args.num_envs, args.episode_length)
+    meta = {
+        "name": args.name,
+        "version": args.version,
+        "runs": plan,
+        "num_envs": args.num_envs,
+        "training_samples": samples,
+        "epochs": args.epochs,
+        "collect_s": t_collect,
+        "fit_s": t_fit,
+        "noise": dataclasses.asdict(SensorNoise()),
+        "scores": scores,
+    }
+    try:
+        from hybrid_hac import __version__ as code_version
+    except ImportError:  # pragma: no cover
+        code_version = "unknown"
+    meta["code_version"] = code_version
+    net.save(out / "force_net.pt", meta)
+    (out / "force_net.json").write_text(json.dumps(meta, indent=2))
+    report(scores)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,190 @@
+"""The proprioceptive force estimator: its features worked out by hand, its NumPy
+forward pass against the torch network, its warm-up and fault handling, and its fit
+on a synthetic momentum balance (hybrid_hac/estimation/proprio_force.py,
+hybrid_hac/rl/force_net_train.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_hac.errors import ConfigError, InputError
+from hybrid_hac.estimation.proprio_force import (
+    FEATURE_DIM,
+    ForceNet,
+    ForceNetConfig,
+    ProprioForceEstimator,
+    feature_slices,
+    step_features,
+)
+from hybrid_hac.estimation.types import ProprioSample
+from hybrid_hac.rl.force_net_train import (
+    SensorNoise,
+    fit,
+    noisy_features,
+    predict,
+    window_index,
+    windows,
+)
+
+SL = feature_slices()
+
+
+def _samples(n: int = 4, seed: int = 0, quat=(1.0, 0.0, 0.0, 0.0)) -> list[ProprioSample]:
+    rng = np.random.default_rng(seed)
+    return [
+        ProprioSample(
+            joint_pos=rng.normal(size=12),
+            joint_vel=rng.normal(size=12),
+            joint_torque=rng.normal(size=12),
+            gyro=rng.normal(size=3),
+            accel=rng.normal(size=3) + [0.0, 0.0, 9.81],
+            quat_wxyz=np.asarray(quat),
+        )
+        for _ in range(n)
+    ]
+
+
+def _stack(samples):
+    keys = ("joint_pos", "joint_vel", "joint_torque", "gyro", "accel", "quat_wxyz")
+    return {k: np.stack([getattr(s, k) for s in samples]) for k in keys}
+
+
+def test_features_reduce_the_samples_as_documented():
+    s = _samples()
+    st = _stack(s)
+    f = step_features(**st)
+    assert f.shape == (FEATURE_DIM,) and FEATURE_DIM == 45
+    np.testing.assert_allclose(f[SL["accel"]], st["accel"].mean(0), rtol=1e-6)
+    np.testing.assert_allclose(f[SL["gyro"]], st["gyro"].mean(0), rtol=1e-6)
+    np.testing.assert_allclose(f[SL["joint_torque"]], st["joint_torque"].mean(0), rtol=1e-6)
+    np.testing.assert_allclose(f[SL["joint_pos"]], s[-1].joint_pos, rtol=1e-6)
+    np.testing.assert_allclose(f[SL["joint_vel"]], s[-1].joint_vel, rtol=1e-6)
+    np.testing.assert_allclose(f[SL["gravity"]], [0.0, 0.0, -1.0], atol=1e-7)
+    # rolled +90 deg about x: the world's down (0, 0, -1) is the trunk's -y... R^T g
+    c = math.sqrt(0.5)
+    g = step_features(**_stack(_samples(quat=(c, c, 0.0, 0.0))))[SL["gravity"]]
+    np.testing.assert_allclose(g, [0.0, -1.0, 0.0], atol=1e-6)
+    # batched: [N, S, *] gives [N, 45], row by row the same
+    both = {k: np.stack([v, v]) for k, v in st.items()}
+    np.testing.assert_allclose(step_features(**both), np.stack([f, f]))
+
+
+def _net(seed: int = 0, history: int = 3) -> ForceNet:
+    torch.manual_seed(seed)
+    net = ForceNet(ForceNetConfig(history=history, hidden=(16, 8)))
+    net.set_normalization(np.random.default_rng(seed).normal(size=(50, history, FEATURE_DIM)))
+    return net.eval()
+
+
+def test_numpy_forward_equals_the_torch_network_and_survives_a_file(tmp_path):
+    net = _net()
+    est = ProprioForceEstimator(net)
+    w = np.random.default_rng(1).normal(size=(3, FEATURE_DIM))
+    with torch.no_grad():
+        ref = net(torch.from_numpy(w[None].astype(np.float32)))[0].numpy()
+    np.testing.assert_allclose(est.forward(w), ref, rtol=1e-4, atol=1e-4)
+    net.save(tmp_path / "f.pt", {"version": "0.0.1"})
+    again = ProprioForceEstimator.from_pretrained(tmp_path / "f.pt")
+    np.testing.assert_allclose(again.forward(w), est.forward(w), rtol=1e-12)
+    assert again.metadata == {"version": "0.0.1"}
+    torch.save({"kind": "policy"}, tmp_path / "other.pt")
+    with pytest.raises(ConfigError, match="not a force_net"):
+        ForceNet.load(tmp_path / "other.pt")
+    with pytest.raises(ConfigError, match="no such file"):
+        ProprioForceEstimator.from_pretrained("no_such_estimator")
+
+
+def test_warm_up_faults_and_the_estimate_in_both_frames():
+    est = ProprioForceEstimator(_net(history=3))
+    for k in range(2):
+        e = est.update(_samples(seed=k))
+        assert not e.healthy and f"{k + 1} of 3" in e.problems[0] and e.source == "proprio"
+    e = est.update(_samples(seed=2))
+    assert e.healthy
+    bad = _samples(seed=3)
+    bad[1] = dataclasses.replace(bad[1], accel=np.array([np.nan, 0.0, 9.81]))
+    e = est.update(bad)
+    assert not e.healthy and "NaN" in e.problems[0]
+    assert not est.update(_samples(seed=4)).healthy  # the history restarted
+    with pytest.raises(InputError, match="samples"):
+        est.update([])
+    # yawed 90 deg: the world force is the trunk force turned by +90 deg about z
+    c = math.sqrt(0.5)
+    est.reset()
+    for k in range(3):
+        e = est.update(_samples(seed=k, quat=(c, 0.0, 0.0, c)))
+    fb, fw = e.force_body, e.force_world
+    np.testing.assert_allclose(fw, [-fb[1], fb[0], fb[2]], atol=1e-9)
+
+
+def test_config_names_the_bad_field():
+    with pytest.raises(ConfigError, match="history"):
+        ForceNetConfig(history=0)
+    with pytest.raises(ConfigError, match="hidden"):
+        ForceNetConfig(hidden=())
+
+
+def test_windows_end_at_their_step_and_skip_the_unscored():
+    T, N, H = 6, 2, 3
+    feats = np.arange(T * N * FEATURE_DIM, dtype=np.float32).reshape(T, N, FEATURE_DIM)
+    ok = np.ones((T, N), bool)
+    ok[:2, 0] = False  # robot 0 scored from step 2
+    ok[4:, 1] = False  # robot 1 fell at step 4
+    t, n = window_index(ok, H)
+    assert sorted(zip(t.tolist(), n.tolist(), strict=True)) == [
+        (2, 0), (2, 1), (3, 0), (3, 1), (4, 0), (5, 0)
+    ]  # fmt: skip
+    w = windows(feats, np.array([4]), np.array([0]), H)
+    np.testing.assert_array_equal(w[0], feats[2:5, 0])
+
+
+def test_noise_free_features_are_the_plain_ones_and_a_bias_shifts_the_accel():
+    rng = np.random.default_rng(0)
+    st = {k: v[None] for k, v in _stack(_samples()).items()}  # N = 1
+    zero = SensorNoise(0, 0, 0, 0, 0, 0, 0, 0)
+    errors = {"accel_bias": np.zeros((1, 3)), "torque_scale": np.ones((1, 12))}
+    np.testing.assert_allclose(noisy_features(st, zero, errors, rng), step_features(**st))
+    errors = {"accel_bias": np.array([[0.5, -0.2, 0.1]]), "torque_scale": np.full((1, 12), 1.1)}
+    f = noisy_features(st, zero, errors, rng)[0]
+    plain = step_features(**st)[0]
+    np.testing.assert_allclose(f[SL["accel"]] - plain[SL["accel"]], [0.5, -0.2, 0.1], atol=1e-5)
+    np.testing.assert_allclose(f[SL["joint_torque"]], 1.1 * plain[SL["joint_torque"]], rtol=1e-5)
+
+
+def test_the_fit_learns_a_momentum_balance_it_was_not_told(one_torch_thread):
+    """The force is m a - sum(tau) k (a linear balance of the features the observer
+    would use, over the window's mean), noise elsewhere: the fit must find it from
+    4,000 windows within a few seconds to an error under 10 % of the force's spread."""
+    rng = np.random.default_rng(0)
+
+    def run(n_robots):
+        T = 60
+        feats = rng.normal(size=(T, n_robots, FEATURE_DIM)).astype(np.float32)
+        a = feats[..., SL["accel"]]
+        tau = feats[..., SL["joint_torque"]]
+        force = 12.0 * a - 2.0 * tau[..., :3]
+        force = np.stack([force[max(0, t - 1) : t + 1].mean(0) for t in range(T)])
+        ok = np.ones((T, n_robots), bool)
+        return {"features": feats, "force": force.astype(np.float32), "ok": ok}
+
+    train, test = run(80), run(20)
+    net = fit([train], ForceNetConfig(history=2, hidden=(64,)), epochs=40, batch=256)
+    est = predict(net, test)
+    good = np.isfinite(est).all(-1)
+    err = np.sqrt(np.mean((est[good] - test["force"][good]) ** 2))
+    assert err < 0.1 * test["force"].std(), err
+
+
+def test_the_runtime_features_are_step_features():
+    """The estimator's one-robot reduction (written out for speed) gives the same
+    feature vector as the batched :func:`step_features` the training used."""
+    est = ProprioForceEstimator(_net(history=3))
+    for n_samples, quat in ((4, (0.9, 0.1, -0.3, 0.2)), (1, (1.0, 0.0, 0.0, 0.0))):
+        s = _samples(n_samples, seed=n_samples, quat=np.asarray(quat) / np.linalg.norm(quat))
+        est.update(s)
+        np.testing.assert_allclose(est._buf[-1], step_features(**_stack(s)), atol=1e-5)
