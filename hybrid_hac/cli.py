@@ -207,13 +207,6 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_train_force(args: argparse.Namespace) -> int:
-    from hybrid_hac.rl.force_net_train import main
-
-    main(args.args)
-    return 0
-
-
 def _cmd_train_high(args: argparse.Namespace) -> int:
     from hybrid_hac.config import from_dict, replace
     from hybrid_hac.rl.high_level_train import HighLevelTrainConfig, train_high
@@ -379,15 +372,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_nproc_option(p)
     p.set_defaults(func=_cmd_train_high)
 
-    p = tsub.add_parser(
-        "force",
-        help="the proprioceptive force estimator, supervised on frozen low levels' walks "
-        "(python -m hybrid_hac.rl.force_net_train --help)",
-        add_help=False,
-    )
-    p.add_argument("args", nargs=argparse.REMAINDER, help="hybrid_hac.rl.force_net_train's")
-    p.set_defaults(func=_cmd_train_force)
-
     p = sub.add_parser(
         "calibrate",
         help="identify joint damping, friction and armature from a sample log (.npz)",
@@ -422,11 +406,7 @@ _EXTRA_COMMANDS: list = [_register_eval]
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hybrid-hac`` console script."""
     parser = build_parser()
-    given = list(sys.argv[1:] if argv is None else argv)
-    if given[:2] == ["train", "force"]:  # its own parser reads the rest (--help included)
-        args = argparse.Namespace(verbose=False, func=_cmd_train_force, args=given[2:])
-    else:
-        args = parser.parse_args(argv)
+    args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

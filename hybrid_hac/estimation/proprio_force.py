@@ -9,7 +9,7 @@ IMU's specific force. With them, an MLP over 10 steps of per-step features reads
 horizontal force about 2.5x better (``python -m hybrid_hac.experiments.force_probe
 --imu``). This module is that estimator: proprioceptive only (it never reads the
 model-based observer, so that the two cross-check independently), trained by
-supervision on a low-level policy's walks (:mod:`hybrid_hac.rl.force_net_train`).
+supervision on a low-level policy's walks (:mod:`hybrid_hac.experiments.force_net_train`).
 
 Per policy step the estimator takes that step's proprioceptive samples (one to a few,
 e.g. the four 200 Hz samples of a 50 Hz step) and reduces them to one feature vector

@@ -1,7 +1,7 @@
 """The proprioceptive force estimator: its features worked out by hand, its NumPy
 forward pass against the torch network, its warm-up and fault handling, and its fit
 on a synthetic momentum balance (hybrid_hac/estimation/proprio_force.py,
-hybrid_hac/rl/force_net_train.py)."""
+hybrid_hac/experiments/force_net_train.py)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from hybrid_hac.estimation.proprio_force import (
     step_features,
 )
 from hybrid_hac.estimation.types import ProprioSample
-from hybrid_hac.rl.force_net_train import (
+from hybrid_hac.experiments.force_net_train import (
     SensorNoise,
     fit,
     noisy_features,

@@ -10,7 +10,7 @@ sensors give (``LocomotionEnv.proprio()``) gets sensor noise and per-robot error
 estimator does not learn from readings a robot would never give. The label is the
 true external force on the trunk, trunk frame, during the step the features end with.
 
-    python -m hybrid_hac.rl.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
+    python -m hybrid_hac.experiments.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
         --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5]
 
 Scores on the card's own seed (8, never trained on), per low level, the same figures
@@ -18,7 +18,7 @@ as the model card (outside the 0.3 s after each change of the force: ``settled``
 writes ``OUT/force_net.pt`` (weights, normalization, config and the training record)
 and ``OUT/force_net.json``. ``--evaluate NAME`` scores a trained estimator only:
 
-    python -m hybrid_hac.rl.force_net_train --evaluate go1_force_net --low go1_low_v2
+    python -m hybrid_hac.experiments.force_net_train --evaluate go1_force_net --low go1_low_v2
 """
 
 from __future__ import annotations
@@ -289,23 +289,51 @@ def evaluate(
     return scores
 
 
-def report(scores: dict[str, dict]) -> None:
-    """A markdown table of :func:`evaluate`'s figures, then the last line
-    ``force_net force_hrmse=X force_rmse=Y mae_x= mae_y= mae_z=`` (settled, the first
-    low level on the card's robots)."""
-    print("| walk (card seed) | steps | horizontal RMSE | 3-D RMSE | MAE x | MAE y | MAE z |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+def report_table(scores: dict[str, dict]) -> str:
+    """A markdown table of :func:`evaluate`'s figures [N]."""
+    lines = [
+        "| low level walking (card seed) | steps | horizontal RMSE | 3-D RMSE | MAE x | MAE y "
+        "| MAE z |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for key, sc in scores.items():
         for part in ("settled", "all"):
             r = sc[part]
-            print(
+            lines.append(
                 f"| {key} | {part} | {r['rmse_xy']:.2f} | {r['rmse']:.2f} | {r['mae_x']:.2f} "
                 f"| {r['mae_y']:.2f} | {r['mae_z']:.2f} |"
             )
+    return "\n".join(lines)
+
+
+def report(scores: dict[str, dict]) -> None:
+    """:func:`report_table`, then the last line ``force_net force_hrmse=X
+    force_rmse=Y mae_x= mae_y= mae_z=`` (settled, the first low level, card robots)."""
+    print(report_table(scores))
     first = next(iter(scores.values()))["settled"]
     print(
         f"force_net force_hrmse={first['rmse_xy']:.2f} force_rmse={first['rmse']:.2f} "
         f"mae_x={first['mae_x']:.2f} mae_y={first['mae_y']:.2f} mae_z={first['mae_z']:.2f}"
+    )
+
+
+def card_body(name: str, meta: dict, scores: dict[str, dict], command: str) -> str:
+    """The model card's generated block: the training record and the figures."""
+    keys = ("version", "training_samples", "epochs", "runs", "collect_s", "fit_s", "code_version")
+    rec = [
+        f"- {k}: {meta[k]:.0f}" if isinstance(meta[k], float) else f"- {k}: {meta[k]}"
+        for k in keys
+        if k in meta
+    ]
+    if meta.get("config"):
+        rec.append(f"- config: {meta['config']}")
+    return (
+        f"## Training record\n\n- checkpoint: {name}\n" + "\n".join(rec) + "\n\n"
+        f"## Evaluation\n\n`{command}` (the model card's force protocol on its seed "
+        f"{CARD_SEED}, never trained on; settled: outside the 0.3 s after each change of the "
+        "true force; the published estimator's MAE: 3.00 / 2.57 / 6.24 N)\n\n"
+        + report_table(scores)
+        + "\n"
     )
 
 
@@ -325,6 +353,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--episode-length", type=float, default=None, help="[s] (default 20)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the fit")
+    ap.add_argument("--card", help="with --evaluate: write the figures into this model card")
     ap.add_argument("--out", default="runs/force_net")
     ap.add_argument("--name", default="go1_force_net")
     ap.add_argument("--version", default="1.0.0")
@@ -339,8 +368,19 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(args.threads)
     if args.evaluate:
-        net, _ = ForceNet.load(resolve_force_net(args.evaluate))
-        report(evaluate(net, args.low, args.num_envs, args.episode_length))
+        net, meta = ForceNet.load(resolve_force_net(args.evaluate))
+        scores = evaluate(net, args.low, args.num_envs, args.episode_length)
+        report(scores)
+        if args.card:
+            from hybrid_hac.experiments.model_card import write_card
+
+            meta["config"] = dataclasses.asdict(net.config)
+            command = (
+                f"python -m hybrid_hac.experiments.force_net_train --evaluate {args.evaluate} "
+                f"--low {' '.join(args.low)} --num-envs {args.num_envs} --card {args.card}"
+            )
+            body = card_body(str(args.evaluate), meta, scores, command)
+            write_card(Path(args.card), f"# Model card: `{args.evaluate}`", body)
         return
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -376,6 +416,7 @@ def main(argv: list[str] | None = None) -> None:
         "collect_s": t_collect,
         "fit_s": t_fit,
         "noise": dataclasses.asdict(SensorNoise()),
+        "config": dataclasses.asdict(cfg),
         "scores": scores,
     }
     try:
