@@ -30,6 +30,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--substeps", type=int, default=4, help="sensor samples per control step")
     ap.add_argument("--profile", type=int, default=0, help="print the N costliest functions")
+    ap.add_argument(
+        "--learned-force",
+        help="ControllerConfig.learned_force (e.g. go1_force_net): the proprioceptive "
+        "force estimator in the step",
+    )
     ap.add_argument("--json")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -58,7 +63,9 @@ def main() -> None:
     robot = load_robot("go1")
     low, _, meta = load_low_level_policy(_resolve(args.low))
     cfg = ControllerConfig(
-        supervisor=SupervisorConfig(max_identical_samples=None), observer_substeps=args.substeps
+        supervisor=SupervisorConfig(max_identical_samples=None),
+        observer_substeps=args.substeps,
+        learned_force=args.learned_force,
     )
     conditioned = False
     if args.high:

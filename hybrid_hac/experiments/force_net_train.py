@@ -139,8 +139,10 @@ def collect(
     actuator: bool = False,
     noise: SensorNoise | None = None,
     episode_length: float | None = None,
+    scenario: str = "model-card-force",
 ) -> dict[str, np.ndarray]:
-    """One run of the force protocol with ``low`` walking.
+    """One run of the force protocol (or another scenario with random forces) with
+    ``low`` walking.
 
     Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
     step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
@@ -150,7 +152,9 @@ def collect(
     from hybrid_hac.eval.runner import record_controller
     from hybrid_hac.eval.scenario import load_scenario, scenario_env_config
 
-    sc = load_scenario("model-card-force")
+    sc = load_scenario(scenario)
+    if sc.disturbances.random is None:
+        raise ValueError(f"scenario {scenario!r}: expected random disturbances (forces)")
     sc = dataclasses.replace(sc, seed=int(seed))
     if episode_length is not None:
         sc = dataclasses.replace(sc, episode_length=float(episode_length))
@@ -271,14 +275,25 @@ def score(net: ForceNet, run: dict) -> dict[str, dict[str, float]]:
 
 
 def evaluate(
-    net: ForceNet, lows: list[str], num_envs: int, episode_length: float | None = None
+    net: ForceNet,
+    lows: list[str],
+    num_envs: int,
+    episode_length: float | None = None,
+    scenario: str | None = None,
 ) -> dict[str, dict]:
     """``net``'s figures (:func:`score`) on the card's seed for each low level, on the
-    card's robots and with the real-actuator randomization as well."""
+    card's robots and with the real-actuator randomization as well; with
+    ``scenario``, on that scenario (its own seed) instead."""
     scores = {}
     for low in lows:
         for actuator in (False, True):
-            run = collect(low, CARD_SEED, num_envs, actuator, None, episode_length)
+            if scenario is None:
+                run = collect(low, CARD_SEED, num_envs, actuator, None, episode_length)
+            else:
+                from hybrid_hac.eval.scenario import load_scenario
+
+                seed = load_scenario(scenario).seed
+                run = collect(low, seed, num_envs, actuator, None, episode_length, scenario)
             key = f"{low}{' +actuator' if actuator else ''}"
             scores[key] = score(net, run)
             s = scores[key]["settled"]
@@ -354,6 +369,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episode-length", type=float, default=None, help="[s] (default 20)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the fit")
     ap.add_argument("--card", help="with --evaluate: write the figures into this model card")
+    ap.add_argument(
+        "--scenario",
+        help="with --evaluate: score on this scenario (random forces; its own seed) instead "
+        "of the card's protocol, e.g. table2-constant-terrain",
+    )
     ap.add_argument("--out", default="runs/force_net")
     ap.add_argument("--name", default="go1_force_net")
     ap.add_argument("--version", default="1.0.0")
@@ -363,13 +383,15 @@ def main(argv: list[str] | None = None) -> None:
         help="only score this estimator (shipped name or file) on the card's seed",
     )
     args = ap.parse_args(argv)
+    if args.card and args.scenario:
+        ap.error("--card: the card's figures are the card's protocol; drop --scenario")
     if args.seeds and CARD_SEED in args.seeds:
         ap.error(f"--seeds: {CARD_SEED} is the scored seed; train on others")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(args.threads)
     if args.evaluate:
         net, meta = ForceNet.load(resolve_force_net(args.evaluate))
-        scores = evaluate(net, args.low, args.num_envs, args.episode_length)
+        scores = evaluate(net, args.low, args.num_envs, args.episode_length, args.scenario)
         report(scores)
         if args.card:
             from hybrid_hac.experiments.model_card import write_card
