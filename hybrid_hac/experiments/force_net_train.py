@@ -46,6 +46,12 @@ from hybrid_hac.estimation.proprio_force import (
 logger = logging.getLogger(__name__)
 
 CARD_SEED = 8  # the model card's scenario seed: scored, never trained on
+TERRAIN_TYPES = ("flat", "smooth_slope", "rough_slope", "stairs_up", "stairs_down", "discrete")
+"""The training's six terrain types (``--terrain-seeds`` runs walk them)."""
+CARD_TERRAIN = "table2-constant-terrain"
+"""The card's second protocol: another force profile on the terrains."""
+TERRAIN_MAX_LEVEL = 6
+"""Terrain runs draw each robot's level in [0, TERRAIN_MAX_LEVEL] of 0-9."""
 
 
 @dataclass(frozen=True)
@@ -140,9 +146,11 @@ def collect(
     noise: SensorNoise | None = None,
     episode_length: float | None = None,
     scenario: str = "model-card-force",
+    terrain: bool = False,
 ) -> dict[str, np.ndarray]:
     """One run of the force protocol (or another scenario with random forces) with
-    ``low`` walking.
+    ``low`` walking; with ``terrain``, on the training terrain mix instead of its ground
+    (:data:`TERRAIN_TYPES`, a level in 0-:data:`TERRAIN_MAX_LEVEL` drawn per robot).
 
     Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
     step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
@@ -156,6 +164,11 @@ def collect(
     if sc.disturbances.random is None:
         raise ValueError(f"scenario {scenario!r}: expected random disturbances (forces)")
     sc = dataclasses.replace(sc, seed=int(seed))
+    if terrain:
+        ground = dataclasses.replace(
+            sc.terrain, types=TERRAIN_TYPES, level=None, max_level=TERRAIN_MAX_LEVEL, size=10.0
+        )
+        sc = dataclasses.replace(sc, terrain=ground)
     if episode_length is not None:
         sc = dataclasses.replace(sc, episode_length=float(episode_length))
     cfg = scenario_env_config(sc, num_envs)
@@ -307,8 +320,7 @@ def evaluate(
 def report_table(scores: dict[str, dict]) -> str:
     """A markdown table of :func:`evaluate`'s figures [N]."""
     lines = [
-        "| low level walking (card seed) | steps | horizontal RMSE | 3-D RMSE | MAE x | MAE y "
-        "| MAE z |",
+        "| low level walking | steps | horizontal RMSE | 3-D RMSE | MAE x | MAE y | MAE z |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for key, sc in scores.items():
@@ -332,8 +344,11 @@ def report(scores: dict[str, dict]) -> None:
     )
 
 
-def card_body(name: str, meta: dict, scores: dict[str, dict], command: str) -> str:
-    """The model card's generated block: the training record and the figures."""
+def card_body(
+    name: str, meta: dict, scores: dict[str, dict], command: str, terrain: dict | None = None
+) -> str:
+    """The model card's generated block: the training record and the figures (on the
+    card's protocol; with ``terrain``, those on :data:`CARD_TERRAIN` too)."""
     keys = ("version", "training_samples", "epochs", "runs", "collect_s", "fit_s", "code_version")
     rec = [
         f"- {k}: {meta[k]:.0f}" if isinstance(meta[k], float) else f"- {k}: {meta[k]}"
@@ -349,6 +364,14 @@ def card_body(name: str, meta: dict, scores: dict[str, dict], command: str) -> s
         "true force; the published estimator's MAE: 3.00 / 2.57 / 6.24 N)\n\n"
         + report_table(scores)
         + "\n"
+        + (
+            ""
+            if terrain is None
+            else f"\nOn `{CARD_TERRAIN}` (Table II's constant forces, re-drawn every 3 s, on the "
+            "six training terrains at level 4; its own seed, never trained on):\n\n"
+            + report_table(terrain)
+            + "\n"
+        )
     )
 
 
@@ -356,6 +379,13 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--low", nargs="+", default=["go1_low_v2", "go1_low"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
+    ap.add_argument(
+        "--terrain-seeds",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also, per low level, a run on the terrain mix for each of these seeds",
+    )
     ap.add_argument("--num-envs", type=int, default=128)
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--history", type=int, default=ForceNetConfig.history)
@@ -401,7 +431,8 @@ def main(argv: list[str] | None = None) -> None:
                 f"python -m hybrid_hac.experiments.force_net_train --evaluate {args.evaluate} "
                 f"--low {' '.join(args.low)} --num-envs {args.num_envs} --card {args.card}"
             )
-            body = card_body(str(args.evaluate), meta, scores, command)
+            terrain = evaluate(net, args.low, args.num_envs, args.episode_length, CARD_TERRAIN)
+            body = card_body(str(args.evaluate), meta, scores, command, terrain)
             write_card(Path(args.card), f"# Model card: `{args.evaluate}`", body)
         return
     out = Path(args.out)
@@ -419,6 +450,14 @@ def main(argv: list[str] | None = None) -> None:
             k += 1
             runs.append(collect(low, seed, args.num_envs, actuator, None, args.episode_length))
             plan.append({"low": low, "seed": seed, "actuator": bool(actuator)})
+            logger.info("collected %s", plan[-1])
+        for seed in args.terrain_seeds:
+            actuator = k % 2 == 1
+            k += 1
+            runs.append(
+                collect(low, seed, args.num_envs, actuator, None, args.episode_length, terrain=True)
+            )
+            plan.append({"low": low, "seed": seed, "actuator": bool(actuator), "terrain": True})
             logger.info("collected %s", plan[-1])
     t_collect = time.perf_counter() - t0
     cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden))
