@@ -188,3 +188,22 @@ def test_the_runtime_features_are_step_features():
         s = _samples(n_samples, seed=n_samples, quat=np.asarray(quat) / np.linalg.norm(quat))
         est.update(s)
         np.testing.assert_allclose(est._buf[-1], step_features(**_stack(s)), atol=1e-5)
+
+
+def test_a_collected_walk_has_the_physics_the_features_name(one_torch_thread):
+    """Two robots walking the force protocol for 1.5 s: the features are finite where
+    scored, the accelerometer's mean along the trunk's z is about g and the gravity
+    direction about (0, 0, -1) while it walks upright, and the labels are within the
+    protocol's bound."""
+    from hybrid_hac.experiments.force_net_train import collect
+
+    run = collect("go1_low", seed=5, num_envs=2, episode_length=1.5)
+    T = run["features"].shape[0]
+    assert run["features"].shape == (T, 2, FEATURE_DIM) and run["force"].shape == (T, 2, 3)
+    # scored from the forces' start at 0.5 s (step k ends at (k + 1) dt)
+    assert run["ok"][: round(0.5 / run["dt"]) - 1].sum() == 0 and run["ok"][-1].all()
+    f = run["features"][run["ok"]]
+    assert np.isfinite(f).all() and len(f) > 20
+    assert abs(np.median(f[:, SL["accel"]][:, 2]) - 9.81) < 1.0
+    np.testing.assert_allclose(np.median(f[:, SL["gravity"]], axis=0), [0, 0, -1], atol=0.1)
+    assert np.abs(run["force"][run["ok"]]).max() <= 50.0 + 1e-3  # the protocol's bound
