@@ -490,7 +490,19 @@ class HybridController:
             params = calibration.params
             config = with_calibrated_observer(config, calibration.observer, asked)
         robot_model = load_robot(robot or deploy.robot, params)
-        return cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
+        ctrl = cls(robot_model, low_policy, high_policy, config, conditioned, deploy)
+        if ctrl.proprio_force is not None:
+            trained = {r.get("low") for r in ctrl.proprio_force.metadata.get("runs", [])}
+            name = Path(str(low)).stem
+            if trained and name not in trained:
+                log.warning(
+                    "learned_force %r was trained on the walks of %s; this low level is %r "
+                    "(another gait: its estimate may be off; train one on its walks)",
+                    config.learned_force,
+                    ", ".join(sorted(str(t) for t in trained)),
+                    name,
+                )
+        return ctrl
 
     def set_impedance(self, alpha: float, beta: float, form: str | None = None) -> None:
         """Change (alpha, beta) live: the analytic law and an impedance-conditioned

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import mujoco
 import numpy as np
@@ -708,3 +709,20 @@ def test_a_proprio_force_estimator_replaces_the_head_s_force_only(robot, tmp_pat
     bad.save(tmp_path / "fast.pt")
     with pytest.raises(ConfigError, match=r"0\.01 s policy period"):
         _controller(robot, learned_force=str(tmp_path / "fast.pt"))
+
+
+def test_from_pretrained_warns_when_the_estimator_never_saw_this_low_level(tmp_path, caplog):
+    """go1_force_net was trained on go1_low's and go1_low_v2's walks: no warning for
+    those; a low level by another name gets one that names both."""
+    import shutil
+
+    cfg = ControllerConfig(learned_force="go1_force_net")
+    with caplog.at_level(logging.WARNING, logger="hybrid_hac.compliance.controller"):
+        HybridController.from_pretrained("go1_low_v2", config=cfg, compliance="none")
+    assert "trained on the walks" not in caplog.text
+    other = tmp_path / "my_low.pt"
+    shutil.copy(resolve_checkpoint("go1_low", what="low-level"), other)
+    with caplog.at_level(logging.WARNING, logger="hybrid_hac.compliance.controller"):
+        HybridController.from_pretrained(other, config=cfg, compliance="none")
+    assert "trained on the walks of go1_low, go1_low_v2" in caplog.text
+    assert "'my_low'" in caplog.text
