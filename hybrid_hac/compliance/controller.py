@@ -172,7 +172,9 @@ class ControllerConfig:
             accelerometer besides what the policy reads, over this step's samples
             (the intermediate ones included), never the observer; the velocity stays
             the policy head's, and the high-level policy reads the policy's own latent
-            as it was trained to. ``None`` (the default): the force head's (the paper's).
+            as it was trained to. The fusion then weighs it by the error its training
+            record measured, unless ``fusion.sigma_learned`` was set.
+            ``None`` (the default): the force head's (the paper's).
     """
 
     law: AdmittanceLaw = field(default_factory=lambda: AdmittanceLaw(max_correction=1.5))
@@ -378,7 +380,6 @@ class HybridController:
             robot, self.dt / cfg.observer_substeps, cfg.observer, strict=False
         )
         self.supervisor = Supervisor(cfg.supervisor)
-        self.fusion = ForceFusion(cfg.fusion) if cfg.fusion is not None else None
         clock = self.deploy.clock_frequency
         self.ladder = DegradationLadder(
             robot, cfg.ladder, self.dt, clock_period=1.0 / clock if clock else None
@@ -403,6 +404,19 @@ class HybridController:
                     f"learned_force {cfg.learned_force!r}: trained at a {trained_dt} s policy "
                     f"period; this controller runs at {self.dt} s"
                 )
+        fusion_cfg = cfg.fusion
+        if (
+            self.proprio_force is not None
+            and fusion_cfg is not None
+            and fusion_cfg.sigma_learned == FusionConfig().sigma_learned
+            and self.proprio_force.measured_error() is not None
+        ):
+            # the fusion weighs the learned force by its own measured error (the default
+            # is the policy head's)
+            fusion_cfg = dataclasses.replace(
+                fusion_cfg, sigma_learned=self.proprio_force.measured_error()
+            )
+        self.fusion = ForceFusion(fusion_cfg) if fusion_cfg is not None else None
         if self.predictor is not None:
             self.ladder.carrier = "the policy on the robot's model"
         from hybrid_hac.compliance.residual_policy import ForceInputFilter

@@ -240,6 +240,17 @@ class ProprioForceEstimator:
         net, meta = ForceNet.load(resolve_force_net(name_or_path))
         return cls(net, metadata=meta, **kwargs)
 
+    def measured_error(self) -> tuple[float, float, float] | None:
+        """The per-axis RMSE [N] (trunk frame) its training record measured on held-out
+        walks (the first low level, outside the 0.3 s after each force change), or
+        None when the file has no such record."""
+        try:
+            first = next(iter(self.metadata["scores"].values()))["settled"]
+            err = tuple(float(first[f"rmse_{a}"]) for a in "xyz")
+        except (KeyError, StopIteration, TypeError, ValueError):
+            return None
+        return err if all(math.isfinite(e) and e > 0 for e in err) else None
+
     def reset(self) -> None:
         """Forget the history (a new episode, or data that stopped)."""
         self._seen = 0

@@ -726,3 +726,23 @@ def test_from_pretrained_warns_when_the_estimator_never_saw_this_low_level(tmp_p
         HybridController.from_pretrained(other, config=cfg, compliance="none")
     assert "trained on the walks of go1_low, go1_low_v2" in caplog.text
     assert "'my_low'" in caplog.text
+
+
+def test_the_fusion_weighs_a_proprio_estimate_by_its_measured_error(robot, tmp_path):
+    """With learned_force, the fusion's learned-side errors are the estimator's own
+    held-out RMSE per axis (its file's record); a user's setting is kept; a file
+    without a record leaves the default."""
+    from hybrid_hac.estimation.fusion import FusionConfig
+    from hybrid_hac.estimation.proprio_force import ForceNet, ForceNetConfig
+
+    net = ForceNet(ForceNetConfig(history=3, hidden=(8,)))
+    scores = {"go1_low_v2": {"settled": {"rmse_x": 1.5, "rmse_y": 2.0, "rmse_z": 4.0}}}
+    net.save(tmp_path / "rec.pt", {"scores": scores})
+    net.save(tmp_path / "bare.pt")
+    ctrl = _controller(robot, learned_force=str(tmp_path / "rec.pt"))
+    assert ctrl.fusion.config.sigma_learned == (1.5, 2.0, 4.0)
+    mine = FusionConfig(sigma_learned=(3.0, 3.0, 3.0))
+    ctrl = _controller(robot, learned_force=str(tmp_path / "rec.pt"), fusion=mine)
+    assert ctrl.fusion.config.sigma_learned == (3.0, 3.0, 3.0)
+    ctrl = _controller(robot, learned_force=str(tmp_path / "bare.pt"))
+    assert ctrl.fusion.config.sigma_learned == FusionConfig().sigma_learned
