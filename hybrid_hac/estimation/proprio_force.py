@@ -117,13 +117,14 @@ class ForceNetConfig:
     """The estimator network.
 
     Attributes:
-        history: policy steps of features the MLP reads (oldest first).
+        history: policy steps of features the MLP reads (oldest first); 20 (0.4 s, about
+            a gait cycle) measured better than 10 (``docs/model_card_go1_force_net.md``).
         hidden: hidden layer widths (ELU).
         force_scale: [N] the network outputs force / force_scale (O(1) targets).
         policy_dt: [s] the policy period the features were made at.
     """
 
-    history: int = 10
+    history: int = 20
     hidden: tuple[int, ...] = (512, 256, 128)
     force_scale: float = 20.0
     policy_dt: float = 0.02
@@ -181,8 +182,9 @@ class ForceNet(nn.Module):
     def load(cls, path: str | Path) -> tuple[ForceNet, dict]:
         """``(net in eval mode, metadata)`` from :meth:`save`'s file."""
         blob = torch.load(Path(path), map_location="cpu", weights_only=True)
-        if not isinstance(blob, dict) or blob.get("kind") != "force_net":
-            raise ConfigError(f"{path}: not a force_net file (kind {blob.get('kind')!r})")
+        kind = blob.get("kind") if isinstance(blob, dict) else type(blob).__name__
+        if kind != "force_net":
+            raise ConfigError(f"{path}: not a force_net file (kind {kind!r})")
         cfg = dict(blob["config"])
         cfg["hidden"] = tuple(cfg["hidden"])
         net = cls(ForceNetConfig(**cfg))
