@@ -114,8 +114,9 @@ def draw_errors(n: int, noise: SensorNoise, rng) -> dict[str, np.ndarray]:
 class _FeatureSpy:
     """A controller wrapper that keeps each step's noisy features and true force."""
 
-    def __init__(self, inner, noise: SensorNoise, seed: int):
+    def __init__(self, inner, noise: SensorNoise, seed: int, samples: int | None = None):
         self.inner = inner
+        self.samples = samples  # the newest this many physics samples per step (None: all)
         self.modes = getattr(inner, "modes", ())
         self.history_length = inner.history_length
         self.noise = noise
@@ -130,7 +131,10 @@ class _FeatureSpy:
 
     def act(self, obs, env):
         if self.features:  # the samples of the step just taken
-            feat = noisy_features(env.proprio(), self.noise, self.errors, self.rng)
+            p = env.proprio()
+            if self.samples is not None:
+                p = {k: v[:, -self.samples :] for k, v in p.items()}
+            feat = noisy_features(p, self.noise, self.errors, self.rng)
         else:
             feat = np.zeros((env.num_envs, FEATURE_DIM), np.float32)
         self.features.append(feat)
@@ -147,10 +151,13 @@ def collect(
     episode_length: float | None = None,
     scenario: str = "model-card-force",
     terrain: bool = False,
+    samples_per_step: int | None = None,
 ) -> dict[str, np.ndarray]:
     """One run of the force protocol (or another scenario with random forces) with
     ``low`` walking; with ``terrain``, on the training terrain mix instead of its ground
-    (:data:`TERRAIN_TYPES`, a level in 0-:data:`TERRAIN_MAX_LEVEL` drawn per robot).
+    (:data:`TERRAIN_TYPES`, a level in 0-:data:`TERRAIN_MAX_LEVEL` drawn per robot);
+    ``samples_per_step``: the features of only the newest so many physics samples of
+    each step (1: a driver at the policy rate), default all of them.
 
     Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
     step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
@@ -176,7 +183,9 @@ def collect(
         dr = cfg.domain_rand
         act = dataclasses.replace(dr.actuator, enabled=True)
         cfg = dataclasses.replace(cfg, domain_rand=dataclasses.replace(dr, actuator=act))
-    spy = _FeatureSpy(make_controller("hac-low", sc, low=low), noise or SensorNoise(), seed)
+    spy = _FeatureSpy(
+        make_controller("hac-low", sc, low=low), noise or SensorNoise(), seed, samples_per_step
+    )
     rec = record_controller(sc, spy, num_envs, env_config=cfg)
     T = len(rec.time)
     start = sc.disturbances.random.start
