@@ -220,11 +220,14 @@ def fit(
     seed: int = 0,
     batch: int = 4096,
     lr: float = 1e-3,
+    writer=None,
 ) -> ForceNet:
     """A :class:`ForceNet` fitted on ``runs`` (:func:`collect`'s): Adam, cosine schedule,
     squared error of force / force_scale. The layers run in bfloat16 where the CPU
     multiplies it in hardware (:func:`~hybrid_hac.rl.ppo.cpu_has_fast_bf16`; weights,
-    Adam and the loss stay float32), as the policies' update does."""
+    Adam and the loss stay float32), as the policies' update does. ``writer``: a
+    TensorBoard ``SummaryWriter`` that gets each epoch's training RMSE [N]
+    (``force_net/train_rmse``)."""
     from hybrid_hac.rl.ppo import cpu_has_fast_bf16
 
     bf16 = cpu_has_fast_bf16()
@@ -267,6 +270,9 @@ def fit(
             sched.step()
             loss_sum += loss.item() * len(sel)
         logger.info("epoch %d: loss %.4f", epoch + 1, loss_sum / total)
+        if writer is not None:  # the 3-D RMSE of the epoch's batches [N]
+            rmse = config.force_scale * (loss_sum / total) ** 0.5
+            writer.add_scalar("force_net/train_rmse", rmse, epoch + 1)
     return net.eval()
 
 
@@ -472,10 +478,17 @@ def main(argv: list[str] | None = None) -> None:
     cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden))
     samples = int(sum(window_index(r["ok"], cfg.history)[0].size for r in runs))
     t0 = time.perf_counter()
-    net = fit(runs, cfg, epochs=args.epochs)
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(out / "tb"))
+    net = fit(runs, cfg, epochs=args.epochs, writer=writer)
     t_fit = time.perf_counter() - t0
     del runs
     scores = evaluate(net, args.low, args.num_envs, args.episode_length)
+    for key, sc in scores.items():  # the held-out figures, settled [N]
+        for fig in ("rmse_xy", "rmse", "mae_x", "mae_y", "mae_z"):
+            writer.add_scalar(f"force_net_heldout/{key}/{fig}", sc["settled"][fig], args.epochs)
+    writer.close()
     meta = {
         "name": args.name,
         "version": args.version,
