@@ -114,9 +114,18 @@ def draw_errors(n: int, noise: SensorNoise, rng) -> dict[str, np.ndarray]:
 class _FeatureSpy:
     """A controller wrapper that keeps each step's noisy features and true force."""
 
-    def __init__(self, inner, noise: SensorNoise, seed: int, samples: int | None = None):
+    def __init__(
+        self,
+        inner,
+        noise: SensorNoise,
+        seed: int,
+        samples: int | None = None,
+        one_sample_share: float = 0.0,
+    ):
         self.inner = inner
         self.samples = samples  # the newest this many physics samples per step (None: all)
+        self.one_sample_share = one_sample_share
+        self.one: np.ndarray | None = None  # [N] robots whose features read one sample
         self.modes = getattr(inner, "modes", ())
         self.history_length = inner.history_length
         self.noise = noise
@@ -128,6 +137,7 @@ class _FeatureSpy:
     def reset(self, env) -> None:
         self.inner.reset(env)
         self.errors = draw_errors(env.num_envs, self.noise, self.rng)
+        self.one = self.rng.uniform(size=env.num_envs) < self.one_sample_share
 
     def act(self, obs, env):
         if self.features:  # the samples of the step just taken
@@ -135,6 +145,10 @@ class _FeatureSpy:
             if self.samples is not None:
                 p = {k: v[:, -self.samples :] for k, v in p.items()}
             feat = noisy_features(p, self.noise, self.errors, self.rng)
+            if self.one.any():  # these robots' driver gives the last sample alone
+                last = {k: v[:, -1:] for k, v in p.items()}
+                one = noisy_features(last, self.noise, self.errors, self.rng)
+                feat[self.one] = one[self.one]
         else:
             feat = np.zeros((env.num_envs, FEATURE_DIM), np.float32)
         self.features.append(feat)
@@ -152,12 +166,15 @@ def collect(
     scenario: str = "model-card-force",
     terrain: bool = False,
     samples_per_step: int | None = None,
+    one_sample_share: float = 0.0,
 ) -> dict[str, np.ndarray]:
     """One run of the force protocol (or another scenario with random forces) with
     ``low`` walking; with ``terrain``, on the training terrain mix instead of its ground
     (:data:`TERRAIN_TYPES`, a level in 0-:data:`TERRAIN_MAX_LEVEL` drawn per robot);
     ``samples_per_step``: the features of only the newest so many physics samples of
-    each step (1: a driver at the policy rate), default all of them.
+    each step (1: a driver at the policy rate), default all of them;
+    ``one_sample_share``: the share of the robots whose features read the last sample
+    alone (the rest all of them), so that one estimator serves both kinds of driver.
 
     Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
     step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
@@ -184,7 +201,11 @@ def collect(
         act = dataclasses.replace(dr.actuator, enabled=True)
         cfg = dataclasses.replace(cfg, domain_rand=dataclasses.replace(dr, actuator=act))
     spy = _FeatureSpy(
-        make_controller("hac-low", sc, low=low), noise or SensorNoise(), seed, samples_per_step
+        make_controller("hac-low", sc, low=low),
+        noise or SensorNoise(),
+        seed,
+        samples_per_step,
+        one_sample_share,
     )
     rec = record_controller(sc, spy, num_envs, env_config=cfg)
     T = len(rec.time)
@@ -402,6 +423,12 @@ def main(argv: list[str] | None = None) -> None:
         help="also, per low level, a run on the terrain mix for each of these seeds",
     )
     ap.add_argument("--num-envs", type=int, default=128)
+    ap.add_argument(
+        "--one-sample-share",
+        type=float,
+        default=0.0,
+        help="share of the training robots whose features read one sample per step",
+    )
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--history", type=int, default=ForceNetConfig.history)
     ap.add_argument("--hidden", type=int, nargs="+", default=list(ForceNetConfig.hidden))
@@ -463,14 +490,33 @@ def main(argv: list[str] | None = None) -> None:
                 else (np.random.default_rng(seed).uniform() < args.actuator_share)
             )
             k += 1
-            runs.append(collect(low, seed, args.num_envs, actuator, None, args.episode_length))
+            runs.append(
+                collect(
+                    low,
+                    seed,
+                    args.num_envs,
+                    actuator,
+                    None,
+                    args.episode_length,
+                    one_sample_share=args.one_sample_share,
+                )
+            )
             plan.append({"low": low, "seed": seed, "actuator": bool(actuator)})
             logger.info("collected %s", plan[-1])
         for seed in args.terrain_seeds:
             actuator = k % 2 == 1
             k += 1
             runs.append(
-                collect(low, seed, args.num_envs, actuator, None, args.episode_length, terrain=True)
+                collect(
+                    low,
+                    seed,
+                    args.num_envs,
+                    actuator,
+                    None,
+                    args.episode_length,
+                    terrain=True,
+                    one_sample_share=args.one_sample_share,
+                )
             )
             plan.append({"low": low, "seed": seed, "actuator": bool(actuator), "terrain": True})
             logger.info("collected %s", plan[-1])
@@ -500,6 +546,7 @@ def main(argv: list[str] | None = None) -> None:
         "fit_s": t_fit,
         "noise": dataclasses.asdict(SensorNoise()),
         "config": dataclasses.asdict(cfg),
+        "one_sample_share": args.one_sample_share,
         "scores": scores,
     }
     try:

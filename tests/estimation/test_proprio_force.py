@@ -207,3 +207,18 @@ def test_a_collected_walk_has_the_physics_the_features_name(one_torch_thread):
     assert abs(np.median(f[:, SL["accel"]][:, 2]) - 9.81) < 1.0
     np.testing.assert_allclose(np.median(f[:, SL["gravity"]], axis=0), [0, 0, -1], atol=0.1)
     assert np.abs(run["force"][run["ok"]]).max() <= 50.0 + 1e-3  # the protocol's bound
+
+
+def test_robots_of_a_one_sample_driver_get_the_last_sample_s_features(one_torch_thread):
+    """``one_sample_share=1``: every robot's features are those of the last sample of
+    each step, as ``samples_per_step=1`` gives them (no sensor errors, the same walk)."""
+    from hybrid_hac.experiments.force_net_train import collect
+
+    zero = SensorNoise(0, 0, 0, 0, 0, 0, 0, 0)
+    a = collect("go1_low", seed=5, num_envs=2, noise=zero, episode_length=1.0,
+                one_sample_share=1.0)  # fmt: skip
+    b = collect("go1_low", seed=5, num_envs=2, noise=zero, episode_length=1.0,
+                samples_per_step=1)  # fmt: skip
+    c = collect("go1_low", seed=5, num_envs=2, noise=zero, episode_length=1.0)
+    np.testing.assert_allclose(a["features"], b["features"], atol=1e-6)
+    assert not np.allclose(a["features"][5:, :, SL["accel"]], c["features"][5:, :, SL["accel"]])
