@@ -482,8 +482,9 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.perf_counter()
     runs, plan = [], []
     k = 0
+    walks = [(seed, False) for seed in args.seeds] + [(s, True) for s in args.terrain_seeds]
     for low in args.low:
-        for seed in args.seeds:
+        for seed, terrain in walks:
             actuator = (
                 (k % 2 == 1)
                 if args.actuator_share == 0.5
@@ -498,27 +499,13 @@ def main(argv: list[str] | None = None) -> None:
                     actuator,
                     None,
                     args.episode_length,
+                    terrain=terrain,
                     one_sample_share=args.one_sample_share,
                 )
             )
             plan.append({"low": low, "seed": seed, "actuator": bool(actuator)})
-            logger.info("collected %s", plan[-1])
-        for seed in args.terrain_seeds:
-            actuator = k % 2 == 1
-            k += 1
-            runs.append(
-                collect(
-                    low,
-                    seed,
-                    args.num_envs,
-                    actuator,
-                    None,
-                    args.episode_length,
-                    terrain=True,
-                    one_sample_share=args.one_sample_share,
-                )
-            )
-            plan.append({"low": low, "seed": seed, "actuator": bool(actuator), "terrain": True})
+            if terrain:
+                plan[-1]["terrain"] = True
             logger.info("collected %s", plan[-1])
     t_collect = time.perf_counter() - t0
     cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden))
