@@ -405,17 +405,15 @@ class HybridController:
                     f"period; this controller runs at {self.dt} s"
                 )
         fusion_cfg = cfg.fusion
+        measured = self.proprio_force.measured_error() if self.proprio_force else None
         if (
-            self.proprio_force is not None
+            measured is not None
             and fusion_cfg is not None
             and fusion_cfg.sigma_learned == FusionConfig().sigma_learned
-            and self.proprio_force.measured_error() is not None
         ):
             # the fusion weighs the learned force by its own measured error (the default
             # is the policy head's)
-            fusion_cfg = dataclasses.replace(
-                fusion_cfg, sigma_learned=self.proprio_force.measured_error()
-            )
+            fusion_cfg = dataclasses.replace(fusion_cfg, sigma_learned=measured)
         self.fusion = ForceFusion(fusion_cfg) if fusion_cfg is not None else None
         if self.predictor is not None:
             self.ladder.carrier = "the policy on the robot's model"
