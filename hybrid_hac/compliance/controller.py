@@ -933,9 +933,9 @@ class HybridController:
 
     def _proprio_learned(self, head, intermediate, sample, bad) -> ForceEstimate | None:
         """The learned estimate with the proprioceptive estimator's force (this step's
-        samples) and the head's velocity; its history restarts on a bad sample."""
+        samples) and the head's velocity; its window restarts on a bad sample."""
         if bad - {"timestamp", "contacts"}:
-            self.proprio_force.reset()
+            self.proprio_force.restart()
             return head
         est = self.proprio_force.update([*intermediate, sample])
         if head is None:

@@ -17,7 +17,10 @@ e.g. the four 200 Hz samples of a 50 Hz step) and reduces them to one feature ve
 torque over the samples, the last sample's joint angles and speeds, and the gravity
 direction in the trunk frame from the last orientation. ``history`` such vectors,
 oldest first, are standardized and fed to an MLP that outputs the external force on
-the trunk, trunk frame [N].
+the trunk, trunk frame [N]. With ``ForceNetConfig.memory_s > 0`` the MLP also reads
+the features' running mean since the estimator's reset (:func:`running_mean`): the
+episode's memory, from which it tells a payload (there all along) from a vertical
+push (there since its onset), which a window of a gait cycle cannot.
 
     from hybrid_hac.estimation.proprio_force import ProprioForceEstimator
     est = ProprioForceEstimator.from_pretrained("go1_force_net")
@@ -47,7 +50,9 @@ __all__ = [
     "ForceNetConfig",
     "ProprioForceEstimator",
     "feature_slices",
+    "memory_rate",
     "resolve_force_net",
+    "running_mean",
     "step_features",
 ]
 
@@ -112,6 +117,35 @@ def step_features(
 _SL = feature_slices()
 
 
+def memory_rate(k: int, memory_steps: float) -> float:
+    """The weight of the ``k``-th step's features (0 first) in the running mean: ``1/(k+1)``
+    (the plain mean) until that falls below ``1/memory_steps``, then ``1/memory_steps`` (an
+    exponential average over about ``memory_steps`` steps)."""
+    return max(1.0 / (k + 1), 1.0 / memory_steps)
+
+
+def running_mean(features: np.ndarray, memory_steps: float) -> np.ndarray:
+    """The memory input of every step: ``m_0 = f_0``, ``m_k = m_(k-1) + a_k (f_k - m_(k-1))``
+    with ``a_k = memory_rate(k, memory_steps)``.
+
+    Args:
+        features: ``[T, ..., FEATURE_DIM]`` one robot's (or a batch's) step features from
+            its reset on, time first.
+        memory_steps: the average's horizon in policy steps (``memory_s / policy_dt``).
+
+    Returns:
+        ``[T, ..., FEATURE_DIM]`` float32, row ``k`` the mean including step ``k``.
+    """
+    f = np.asarray(features, np.float64)
+    out = np.empty(f.shape, np.float32)
+    m = f[0].copy()
+    out[0] = m
+    for k in range(1, len(f)):
+        m += memory_rate(k, memory_steps) * (f[k] - m)
+        out[k] = m
+    return out
+
+
 @dataclass(frozen=True)
 class ForceNetConfig:
     """The estimator network.
@@ -122,12 +156,29 @@ class ForceNetConfig:
         hidden: hidden layer widths (ELU).
         force_scale: [N] the network outputs force / force_scale (O(1) targets).
         policy_dt: [s] the policy period the features were made at.
+        memory_s: [s] horizon of the running mean of the features that the MLP reads
+            besides the window (:func:`running_mean`); 0: no memory (the files before
+            1.2.0). 10 s: the plain mean over a 20 s training walk's first half, then an
+            exponential average, so a deployed estimator's steady state is in the
+            training data; it measured as 20 s did, and 1 N better vertically than none
+            (``docs/model_card_go1_force_net.md``).
     """
 
     history: int = 20
     hidden: tuple[int, ...] = (512, 256, 128)
     force_scale: float = 20.0
     policy_dt: float = 0.02
+    memory_s: float = 10.0
+
+    @property
+    def memory_steps(self) -> float:
+        """The memory's horizon in policy steps (0: no memory)."""
+        return self.memory_s / self.policy_dt
+
+    @property
+    def input_dim(self) -> int:
+        """The MLP's input: the window, and the memory when there is one."""
+        return (self.history + (1 if self.memory_s > 0 else 0)) * FEATURE_DIM
 
     def __post_init__(self) -> None:
         if not (isinstance(self.history, int) and self.history >= 1):
@@ -136,16 +187,19 @@ class ForceNetConfig:
             raise ConfigError(f"ForceNetConfig.hidden: expected widths >= 1, got {self.hidden!r}")
         if not (self.force_scale > 0 and self.policy_dt > 0):
             raise ConfigError("ForceNetConfig.force_scale and policy_dt: expected > 0")
+        if not (math.isfinite(self.memory_s) and self.memory_s >= 0):
+            raise ConfigError(f"ForceNetConfig.memory_s: expected >= 0 s, got {self.memory_s!r}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
 
 class ForceNet(nn.Module):
-    """Standardized feature history ``[B, history, FEATURE_DIM]`` -> force ``[B, 3]`` [N]."""
+    """Standardized feature history ``[B, history, FEATURE_DIM]`` (and, with a memory, the
+    running mean ``[B, FEATURE_DIM]``) -> force ``[B, 3]`` [N]."""
 
     def __init__(self, config: ForceNetConfig | None = None):
         super().__init__()
         self.config = config or ForceNetConfig()
-        n_in = self.config.history * FEATURE_DIM
+        n_in = self.config.input_dim
         self.register_buffer("mean", torch.zeros(n_in))
         self.register_buffer("std", torch.ones(n_in))
         layers: list[nn.Module] = []
@@ -155,15 +209,27 @@ class ForceNet(nn.Module):
         layers.append(nn.Linear(n_in, 3))
         self.mlp = nn.Sequential(*layers)
 
-    def set_normalization(self, features: np.ndarray) -> None:
-        """Mean and std per input from ``[S, history, FEATURE_DIM]`` training windows."""
-        flat = torch.as_tensor(np.asarray(features, np.float32).reshape(len(features), -1))
-        self.mean.copy_(flat.mean(0))
-        self.std.copy_(flat.std(0).clamp(min=1e-4))
+    def set_normalization(self, features: np.ndarray, memory: np.ndarray | None = None) -> None:
+        """Mean and std per input from ``[S, history, FEATURE_DIM]`` training windows (and
+        their ``[S, FEATURE_DIM]`` memory rows when the net has a memory)."""
+        flat = np.asarray(features, np.float32).reshape(len(features), -1)
+        if self.config.memory_s > 0:
+            flat = np.concatenate([flat, self._memory_rows(memory, len(flat))], axis=1)
+        t = torch.as_tensor(flat)
+        self.mean.copy_(t.mean(0))
+        self.std.copy_(t.std(0).clamp(min=1e-4))
 
-    def forward(self, history: torch.Tensor) -> torch.Tensor:
-        x = (history.reshape(history.shape[0], -1) - self.mean) / self.std
-        return self.mlp(x) * self.config.force_scale
+    def _memory_rows(self, memory, n: int):
+        if memory is None or tuple(memory.shape) != (n, FEATURE_DIM):
+            got = None if memory is None else tuple(memory.shape)
+            raise InputError(f"memory: expected [{n}, {FEATURE_DIM}] running means, got {got}")
+        return memory
+
+    def forward(self, history: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+        x = history.reshape(history.shape[0], -1)
+        if self.config.memory_s > 0:
+            x = torch.cat([x, self._memory_rows(memory, x.shape[0]).to(x.dtype)], dim=1)
+        return self.mlp((x - self.mean) / self.std) * self.config.force_scale
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path, metadata: dict | None = None) -> None:
@@ -187,6 +253,7 @@ class ForceNet(nn.Module):
             raise ConfigError(f"{path}: not a force_net file (kind {kind!r})")
         cfg = dict(blob["config"])
         cfg["hidden"] = tuple(cfg["hidden"])
+        cfg.setdefault("memory_s", 0.0)  # files before 1.2.0 had no memory
         net = cls(ForceNetConfig(**cfg))
         net.load_state_dict(blob["state_dict"])
         return net.eval(), dict(blob.get("metadata", {}))
@@ -232,9 +299,13 @@ class ProprioForceEstimator:
         w[0] = inv_std[:, None] * w[0]
         self._w = [np.ascontiguousarray(x, dtype=np.float32) for x in w]
         self._b = [np.ascontiguousarray(x, dtype=np.float32) for x in b]
-        self._buf = np.zeros((self.config.history, FEATURE_DIM), np.float32)
+        # the window's rows, oldest first, then the memory's when the net has one
+        rows = self.config.history + (1 if self.config.memory_s > 0 else 0)
+        self._buf = np.zeros((rows, FEATURE_DIM), np.float32)
         self._raw = np.zeros((8, 4 + 3 + 3 + 3 * NUM_JOINTS))  # one row per sample
         self._seen = 0
+        self._mem = np.zeros(FEATURE_DIM)  # running mean of the features since reset()
+        self._mem_k = 0
 
     @classmethod
     def from_pretrained(cls, name_or_path: str | Path = "go1_force_net", **kwargs):
@@ -254,12 +325,28 @@ class ProprioForceEstimator:
         return err if all(math.isfinite(e) and e > 0 for e in err) else None
 
     def reset(self) -> None:
-        """Forget the history (a new episode, or data that stopped)."""
+        """Forget the history and the memory (a new episode, another robot)."""
+        self._seen = 0
+        self._mem_k = 0
+
+    def restart(self) -> None:
+        """Forget the window alone (data that stopped or went bad: the estimate warms up
+        again); the memory is the robot's and is kept, as for a step with NaN."""
         self._seen = 0
 
-    def forward(self, window: np.ndarray) -> np.ndarray:
-        """Force [N] (3,) float64, trunk frame, of one ``[history, FEATURE_DIM]`` window."""
+    def forward(self, window: np.ndarray, memory: np.ndarray | None = None) -> np.ndarray:
+        """Force [N] (3,) float64, trunk frame, of one ``[history, FEATURE_DIM]`` window
+        (and its ``[FEATURE_DIM]`` running mean when the net has a memory)."""
         x = np.asarray(window, dtype=np.float32).reshape(-1)
+        if self.config.memory_s > 0:
+            if memory is None or np.shape(memory) != (FEATURE_DIM,):
+                got = None if memory is None else np.shape(memory)
+                raise InputError(f"memory: expected [{FEATURE_DIM}] running means, got {got}")
+            x = np.concatenate([x, np.asarray(memory, np.float32)])
+        return self._forward_flat(x)
+
+    def _forward_flat(self, x: np.ndarray) -> np.ndarray:
+        x = x.reshape(-1)
         n = len(self._w)
         for i, (w, b) in enumerate(zip(self._w, self._b, strict=True)):
             x = x @ w + b
@@ -302,14 +389,20 @@ class ProprioForceEstimator:
         feat[_SL["joint_vel"]] = raw[-1, 22:34]
         feat[_SL["joint_torque"]] = mean[34:46]
         R = quat_to_rotmat_wxyz(quat / norm)
-        self._buf[:-1] = self._buf[1:]
-        self._buf[-1] = feat
+        H = self.config.history
+        self._buf[: H - 1] = self._buf[1:H]
+        self._buf[H - 1] = feat
         self._seen += 1
-        if self._seen < self.config.history:
-            return self._unhealthy(
-                f"proprio estimator: warming up ({self._seen} of {self.config.history} steps)"
-            )
-        f_body = self.forward(self._buf)
+        if self.config.memory_s > 0:  # running_mean's rule, one step
+            if self._mem_k == 0:
+                self._mem[:] = feat
+            else:
+                self._mem += memory_rate(self._mem_k, self.config.memory_steps) * (feat - self._mem)
+            self._mem_k += 1
+            self._buf[H] = self._mem
+        if self._seen < H:
+            return self._unhealthy(f"proprio estimator: warming up ({self._seen} of {H} steps)")
+        f_body = self._forward_flat(self._buf)
         problems = []
         mag = math.sqrt(float(f_body @ f_body))
         if not math.isfinite(mag):

@@ -11,7 +11,8 @@ estimator does not learn from readings a robot would never give. The label is th
 true external force on the trunk, trunk frame, during the step the features end with.
 
     python -m hybrid_hac.experiments.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
-        --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5]
+        --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5] \
+        [--history 20] [--memory-s 10] [--one-sample-share 0.3]
 
 Scores on the card's own seed (8, never trained on), per low level, the same figures
 as the model card (outside the 0.3 s after each change of the force: ``settled``), and
@@ -40,6 +41,7 @@ from hybrid_hac.estimation.proprio_force import (
     ForceNetConfig,
     feature_slices,
     resolve_force_net,
+    running_mean,
     step_features,
 )
 
@@ -234,6 +236,15 @@ def windows(features: np.ndarray, t: np.ndarray, n: np.ndarray, history: int) ->
     return features[steps, n[:, None]]
 
 
+def memory_of(run: dict, config: ForceNetConfig) -> np.ndarray | None:
+    """``[T, N, FEATURE_DIM]`` the memory input of every step of ``run`` (each robot's
+    running mean from the run's first step, as the estimator keeps it from its reset), or
+    None for a net without a memory."""
+    if config.memory_s <= 0:
+        return None
+    return running_mean(run["features"], config.memory_steps)
+
+
 def fit(
     runs: list[dict],
     config: ForceNetConfig,
@@ -256,10 +267,13 @@ def fit(
     H = config.history
     idx = [window_index(r["ok"], H) for r in runs]
     net = ForceNet(config)
-    sample = np.concatenate(
-        [windows(r["features"], t[::7], n[::7], H) for r, (t, n) in zip(runs, idx, strict=True)]
-    )
-    net.set_normalization(sample)
+    mems = [memory_of(r, config) for r in runs]
+    pairs = list(zip(runs, idx, mems, strict=True))
+    sample = np.concatenate([windows(r["features"], t[::7], n[::7], H) for r, (t, n), _ in pairs])
+    sample_mem = None
+    if config.memory_s > 0:
+        sample_mem = np.concatenate([m[t[::7], n[::7]] for _, (t, n), m in pairs])
+    net.set_normalization(sample, sample_mem)
     sizes = np.array([len(t) for t, _ in idx])
     total = int(sizes.sum())
     run_of = np.repeat(np.arange(len(runs)), sizes)
@@ -274,16 +288,19 @@ def fit(
         loss_sum = 0.0
         for b in range(0, total, batch):
             sel = perm[b : b + batch]
-            xs, ys = [], []
+            xs, ms, ys = [], [], []
             for k in np.unique(run_of[sel]):
                 rows = row_of[sel[run_of[sel] == k]]
                 t, n = idx[k][0][rows], idx[k][1][rows]
                 xs.append(windows(runs[k]["features"], t, n, H))
+                if mems[k] is not None:
+                    ms.append(mems[k][t, n])
                 ys.append(runs[k]["force"][t, n])
             x = torch.from_numpy(np.concatenate(xs))
+            m = torch.from_numpy(np.concatenate(ms)) if ms else None
             y = torch.from_numpy(np.concatenate(ys)) / config.force_scale
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                pred = net(x).float() / config.force_scale
+                pred = net(x, m).float() / config.force_scale
             loss = ((pred - y) ** 2).sum(-1).mean()
             opt.zero_grad()
             loss.backward()
@@ -302,10 +319,13 @@ def predict(net: ForceNet, run: dict) -> np.ndarray:
     """``[T, N, 3]`` estimates [N] (NaN where the window is not scored)."""
     H = net.config.history
     t, n = window_index(run["ok"], H)
+    mem = memory_of(run, net.config)
     out = np.full(run["force"].shape, np.nan, np.float32)
     for b in range(0, len(t), 16384):
-        x = torch.from_numpy(windows(run["features"], t[b : b + 16384], n[b : b + 16384], H))
-        out[t[b : b + 16384], n[b : b + 16384]] = net(x).numpy()
+        tb, nb = t[b : b + 16384], n[b : b + 16384]
+        x = torch.from_numpy(windows(run["features"], tb, nb, H))
+        m = None if mem is None else torch.from_numpy(mem[tb, nb])
+        out[tb, nb] = net(x, m).numpy()
     return out
 
 
@@ -431,6 +451,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--history", type=int, default=ForceNetConfig.history)
+    ap.add_argument(
+        "--memory-s",
+        type=float,
+        default=ForceNetConfig.memory_s,
+        help="[s] horizon of the features' running mean the net reads (0: none)",
+    )
     ap.add_argument("--hidden", type=int, nargs="+", default=list(ForceNetConfig.hidden))
     ap.add_argument(
         "--actuator-share",
@@ -508,7 +534,7 @@ def main(argv: list[str] | None = None) -> None:
                 plan[-1]["terrain"] = True
             logger.info("collected %s", plan[-1])
     t_collect = time.perf_counter() - t0
-    cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden))
+    cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden), memory_s=args.memory_s)
     samples = int(sum(window_index(r["ok"], cfg.history)[0].size for r in runs))
     t0 = time.perf_counter()
     from torch.utils.tensorboard import SummaryWriter

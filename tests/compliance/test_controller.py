@@ -679,8 +679,9 @@ def test_a_proprio_force_estimator_replaces_the_head_s_force_only(robot, tmp_pat
     from hybrid_hac.sim.sampling import step_and_sample
 
     torch.manual_seed(1)
-    net = ForceNet(ForceNetConfig(history=3, hidden=(8,)))
-    net.set_normalization(np.random.default_rng(0).normal(size=(20, 3, FEATURE_DIM)))
+    net = ForceNet(ForceNetConfig(history=3, hidden=(8,), memory_s=0.06))  # with a memory
+    rng = np.random.default_rng(0)
+    net.set_normalization(rng.normal(size=(20, 3, FEATURE_DIM)), rng.normal(size=(20, FEATURE_DIM)))
     net.save(tmp_path / "fn.pt")
     ctrl = _controller(robot, learned_force=str(tmp_path / "fn.pt"), observer_substeps=4)
     head = _controller(robot, observer_substeps=4)

@@ -19,6 +19,7 @@ from hybrid_hac.estimation.proprio_force import (
     ForceNetConfig,
     ProprioForceEstimator,
     feature_slices,
+    running_mean,
     step_features,
 )
 from hybrid_hac.estimation.types import ProprioSample
@@ -74,10 +75,12 @@ def test_features_reduce_the_samples_as_documented():
     np.testing.assert_allclose(step_features(**both), np.stack([f, f]))
 
 
-def _net(seed: int = 0, history: int = 3) -> ForceNet:
+def _net(seed: int = 0, history: int = 3, memory_s: float = 0.0) -> ForceNet:
     torch.manual_seed(seed)
-    net = ForceNet(ForceNetConfig(history=history, hidden=(16, 8)))
-    net.set_normalization(np.random.default_rng(seed).normal(size=(50, history, FEATURE_DIM)))
+    net = ForceNet(ForceNetConfig(history=history, hidden=(16, 8), memory_s=memory_s))
+    rng = np.random.default_rng(seed)
+    mem = rng.normal(size=(50, FEATURE_DIM)) if memory_s > 0 else None
+    net.set_normalization(rng.normal(size=(50, history, FEATURE_DIM)), mem)
     return net.eval()
 
 
@@ -97,6 +100,99 @@ def test_numpy_forward_equals_the_torch_network_and_survives_a_file(tmp_path):
         ForceNet.load(tmp_path / "other.pt")
     with pytest.raises(ConfigError, match="no such file"):
         ProprioForceEstimator.from_pretrained("no_such_estimator")
+
+
+def test_running_mean_by_hand():
+    """m_0 = f_0, then weights 1/(k+1) until they fall below 1/memory_steps: with 2
+    steps, f = 1, 3, 5, 7 gives 1, 2 (1/2), 3.5 (1/2, not 1/3), 5.25."""
+    f = np.broadcast_to(np.array([1.0, 3.0, 5.0, 7.0])[:, None, None], (4, 2, FEATURE_DIM))
+    m = running_mean(f, memory_steps=2.0)
+    np.testing.assert_allclose(m[:, 1, 0], [1.0, 2.0, 3.5, 5.25])
+    # a long horizon is the plain mean of the steps so far
+    np.testing.assert_allclose(running_mean(f, 1e9)[:, 0, 7], [1.0, 2.0, 3.0, 4.0], rtol=1e-6)
+    assert ForceNetConfig(memory_s=10.0).memory_steps == pytest.approx(500.0)
+
+
+def test_the_estimator_keeps_the_memory_the_training_computes():
+    """Online, one step at a time, the memory is :func:`running_mean` of the step
+    features since the reset; a step with NaN restarts the window but not the memory
+    (it skips that step), nor does :meth:`restart`; :meth:`reset` forgets it."""
+    net = _net(history=2, memory_s=0.06)  # 3 policy steps
+    est = ProprioForceEstimator(net)
+    steps = [_samples(4, seed=k) for k in range(6)]
+    feats = np.stack([step_features(**_stack(s)) for s in steps])
+    for s in steps[:3]:
+        est.update(s)
+    np.testing.assert_allclose(est._buf[2], running_mean(feats[:3], 3.0)[-1], rtol=1e-5)
+    bad = [dataclasses.replace(x, gyro=np.array([np.nan, 0.0, 0.0])) for x in steps[3]]
+    assert not est.update(bad).healthy
+    for s in steps[4:]:
+        e = est.update(s)
+    keep = feats[[0, 1, 2, 4, 5]]
+    np.testing.assert_allclose(est._buf[2], running_mean(keep, 3.0)[-1], rtol=1e-5)
+    window = np.stack([feats[4], feats[5]])
+    np.testing.assert_allclose(e.force_body, est.forward(window, est._buf[2]), rtol=1e-6)
+    est.restart()  # the window alone
+    assert not est.update(steps[0]).healthy
+    after = running_mean(np.vstack([keep, feats[:1]]), 3.0)[-1]
+    np.testing.assert_allclose(est._buf[2], after, rtol=1e-5)
+    est.reset()
+    est.update(steps[5])
+    np.testing.assert_allclose(est._buf[2], feats[5], rtol=1e-6)
+    with pytest.raises(InputError, match="memory"):
+        est.forward(window)
+
+
+def test_a_net_with_memory_forward_and_files(tmp_path):
+    net = _net(history=3, memory_s=10.0)
+    rng = np.random.default_rng(2)
+    w, m = rng.normal(size=(3, FEATURE_DIM)), rng.normal(size=FEATURE_DIM)
+    with torch.no_grad():
+        w32, m32 = (torch.from_numpy(x[None].astype(np.float32)) for x in (w, m))
+        ref = net(w32, m32)[0].numpy()
+        with pytest.raises(InputError, match="memory"):
+            net(w32)
+    est = ProprioForceEstimator(net)
+    np.testing.assert_allclose(est.forward(w, m), ref, rtol=1e-4, atol=1e-4)
+    # a file from before the memory (its config has no memory_s) loads without one
+    old = _net(history=3)
+    old.save(tmp_path / "old.pt")
+    blob = torch.load(tmp_path / "old.pt", weights_only=True)
+    del blob["config"]["memory_s"]
+    torch.save(blob, tmp_path / "old.pt")
+    again, _ = ForceNet.load(tmp_path / "old.pt")
+    assert again.config.memory_s == 0.0
+    with pytest.raises(ConfigError, match="memory_s"):
+        ForceNetConfig(memory_s=-1.0)
+
+
+def test_the_memory_tells_a_payload_from_a_push(one_torch_thread):
+    """Each robot carries a constant offset c (a payload's weight) in its accelerometer
+    and the label is the rest of the reading (the push): a window alone cannot tell c
+    from the push, the running mean of the episode can (to about 1/sqrt(t) of the push's
+    spread after t steps; the memoryless optimum shrinks the reading, about 0.95 of the
+    spread). The net with a memory must err by less than 0.6 of the memoryless one's
+    (0.37 against 0.74 when written)."""
+    rng = np.random.default_rng(0)
+
+    def run(n_robots):
+        T = 80
+        feats = rng.normal(size=(T, n_robots, FEATURE_DIM)).astype(np.float32)
+        push = feats[..., SL["accel"]].copy()
+        payload = rng.normal(scale=3.0, size=(1, n_robots, 3)).astype(np.float32)
+        feats[..., SL["accel"]] += payload
+        ok = np.ones((T, n_robots), bool)
+        ok[:20] = False  # scored once the mean has seen 20 steps
+        return {"features": feats, "force": push, "ok": ok}
+
+    train, test = run(100), run(30)
+    errs = {}
+    for memory_s in (0.0, 100.0):
+        cfg = ForceNetConfig(history=2, hidden=(64,), memory_s=memory_s)
+        est = predict(fit([train], cfg, epochs=60, batch=256), test)
+        good = np.isfinite(est).all(-1)
+        errs[memory_s] = float(np.sqrt(np.mean((est[good] - test["force"][good]) ** 2)))
+    assert errs[100.0] < 0.6 * errs[0.0], errs
 
 
 def test_warm_up_faults_and_the_estimate_in_both_frames():
@@ -173,7 +269,7 @@ def test_the_fit_learns_a_momentum_balance_it_was_not_told(one_torch_thread):
         return {"features": feats, "force": force.astype(np.float32), "ok": ok}
 
     train, test = run(80), run(20)
-    net = fit([train], ForceNetConfig(history=2, hidden=(64,)), epochs=40, batch=256)
+    net = fit([train], ForceNetConfig(history=2, hidden=(64,), memory_s=0.0), epochs=40, batch=256)
     est = predict(net, test)
     good = np.isfinite(est).all(-1)
     err = np.sqrt(np.mean((est[good] - test["force"][good]) ** 2))
