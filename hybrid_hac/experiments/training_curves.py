@@ -1,4 +1,5 @@
-"""Training curves of several controllers on one sample axis, from their TensorBoard files.
+"""Training curves of several controllers on one sample axis, from their TensorBoard
+files and their checkpoints' metric logs.
 
 A controller is one run folder (``--run dcc=runs/dcc``) or the folders of its stages
 in order (``--run pa-loco=runs/paloco_teacher,runs/paloco_student,runs/paloco_residual``):
@@ -13,7 +14,10 @@ controller's samples, wall time and last values::
         --out docs/img/baseline_training.png
 
 A metric a stage does not log (the student's distillation stage has no PPO losses)
-is a gap in that controller's line, not a zero.
+is a gap in that controller's line, not a zero. A stage's curve is the union of its
+TensorBoard events (where the folder has them: they stay on the machine that wrote them)
+and its checkpoint's ``metric_log`` (:class:`~hybrid_hac.rl.driver.MetricLog`, every
+iteration since the log was added to the checkpoints, wherever the run was resumed).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DEFAULT_TAGS", "Curve", "controller_curves", "main", "read_scalars"]
+__all__ = ["DEFAULT_TAGS", "Curve", "controller_curves", "main", "read_scalars", "stage_scalars"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +70,33 @@ def read_scalars(run_dir: str | Path, tags: tuple[str, ...]) -> dict[str, np.nda
     return out
 
 
+def stage_scalars(run_dir: str | Path, ckpt: dict, tags: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """:func:`read_scalars` of ``run_dir`` merged with ``ckpt``'s ``metric_log``: ``{tag:
+    [K, 2] (samples, value)}`` over the union of their iterations, sorted.
+
+    Raises:
+        FileNotFoundError: neither event files nor a metric log.
+    """
+    from hybrid_hac.rl.driver import MetricLog
+
+    try:
+        events = read_scalars(run_dir, tags)
+    except FileNotFoundError:
+        if "metric_log" not in ckpt:
+            raise
+        events = {}
+    history = MetricLog(ckpt.get("metric_log"))
+    out: dict[str, np.ndarray] = {}
+    for tag in tags:
+        by_step = {s: v for s, v in history.series(tag)}
+        if tag in events:
+            by_step.update((int(s), float(v)) for s, v in events[tag])
+        if by_step:
+            steps = sorted(by_step)
+            out[tag] = np.array([[s, by_step[s]] for s in steps], dtype=np.float64)
+    return out
+
+
 @dataclass(frozen=True)
 class Curve:
     """One controller's training record.
@@ -94,7 +125,8 @@ class Curve:
 
 
 def controller_curves(label: str, stage_dirs: list[str | Path], tags: tuple[str, ...]) -> Curve:
-    """Read a controller's stages (``checkpoint.pt`` and ``tb/`` in each folder)."""
+    """Read a controller's stages (``checkpoint.pt`` and, where kept, ``tb/`` in each
+    folder: :func:`stage_scalars`)."""
     from hybrid_hac.policy.checkpoint import load_checkpoint
 
     offset = 0
@@ -103,7 +135,7 @@ def controller_curves(label: str, stage_dirs: list[str | Path], tags: tuple[str,
     wall = 0.0
     for d in stage_dirs:
         ckpt = load_checkpoint(Path(d) / "checkpoint.pt")
-        for tag, arr in read_scalars(d, tags).items():
+        for tag, arr in stage_scalars(d, ckpt, tags).items():
             shifted = arr.copy()
             shifted[:, 0] += offset
             merged.setdefault(tag, []).append(shifted)

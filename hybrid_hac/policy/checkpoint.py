@@ -416,6 +416,7 @@ def load_low_level(path: str | os.PathLike):
     return policy, deploy, meta
 
 
-TRAINING_STATE = ("ppo", "optim", "storage", "env", "obs", "torch_rng")
+TRAINING_STATE = ("ppo", "optim", "storage", "env", "obs", "torch_rng", "metric_log")
 """Checkpoint keys that only a training run needs (optimizer, rollout, simulator and
-random-generator state): what a deployable checkpoint leaves out."""
+random-generator state, the per-iteration metrics): what a deployable checkpoint
+leaves out."""

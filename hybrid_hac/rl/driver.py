@@ -1,5 +1,6 @@
 """The training loop both stages run: progress bar, TensorBoard, a clean stop on a
-signal, checkpoints on a cadence and at the end.
+signal, checkpoints on a cadence and at the end, and every iteration's metrics kept in
+the checkpoint (:class:`MetricLog`).
 
 A stage supplies a :class:`TrainingRun`: its state, one iteration (rollout and update)
 and the checkpoint that holds all of it; :func:`drive` runs it to a sample budget::
@@ -12,6 +13,14 @@ data-parallel run (:mod:`hybrid_hac.rl.distributed`) the ranks stop together and
 0 alone writes the checkpoint and TensorBoard files. The checkpoint is written
 atomically (:func:`hybrid_hac.policy.checkpoint.save_checkpoint`), so an interruption
 at any moment leaves the previous one intact.
+
+The TensorBoard files stay on the machine that wrote them; a run resumed elsewhere
+from its checkpoint alone would lose the curves of its earlier part. So the checkpoint
+also carries every iteration's metrics (``metric_log``: float32 per tag, NaN where an
+iteration did not log it, about 0.4 MB for 2,500 iterations of 40 tags), and
+:mod:`hybrid_hac.experiments.training_curves` reads them where the event files miss
+part of a run. A checkpoint from before the log, resumed in the folder whose ``tb/``
+holds its events, begins its log from them.
 """
 
 from __future__ import annotations
@@ -21,12 +30,13 @@ import time
 from pathlib import Path
 from typing import Protocol
 
+import torch
 from tqdm import tqdm
 
 from hybrid_hac.policy.checkpoint import save_checkpoint
 from hybrid_hac.rl import distributed
 
-__all__ = ["Budget", "StopFlag", "TrainingRun", "drive", "episode_metrics"]
+__all__ = ["Budget", "MetricLog", "StopFlag", "TrainingRun", "drive", "episode_metrics"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +58,73 @@ class TrainingRun(Protocol):
     def close(self) -> None:
         """Release the simulator."""
         ...
+
+
+class MetricLog:
+    """Every iteration's scalar metrics on the samples axis, for the checkpoint.
+
+    Args:
+        state: a :meth:`state_dict` to continue (a resumed run's ``metric_log``).
+    """
+
+    def __init__(self, state: dict | None = None):
+        self.samples: list[int] = []
+        self.values: dict[str, list[float]] = {}
+        if state:
+            self.samples = [int(x) for x in torch.as_tensor(state["samples"]).tolist()]
+            n = len(self.samples)
+            for tag, col in state["values"].items():
+                vals = torch.as_tensor(col, dtype=torch.float32).tolist()
+                if len(vals) != n:
+                    raise ValueError(
+                        f"metric_log[{tag!r}]: expected {n} values (one per iteration), "
+                        f"got {len(vals)}"
+                    )
+                self.values[str(tag)] = vals
+
+    @classmethod
+    def from_events(cls, tb_dir: str | Path, upto: int) -> MetricLog:
+        """A log begun from the TensorBoard files in ``tb_dir`` (steps <= ``upto``): for a
+        checkpoint written before the log existed, resumed where its events are."""
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        out = cls()
+        tb_dir = Path(tb_dir)
+        if not tb_dir.is_dir() or not any(tb_dir.glob("events.out.tfevents.*")):
+            return out
+        acc = EventAccumulator(str(tb_dir), size_guidance={"scalars": 0})
+        acc.Reload()
+        rows: dict[int, dict[str, float]] = {}
+        for tag in acc.Tags().get("scalars", []):
+            for ev in acc.Scalars(tag):  # file order: a re-logged step keeps the last value
+                if ev.step <= upto:
+                    rows.setdefault(int(ev.step), {})[tag] = float(ev.value)
+        for step in sorted(rows):
+            out.append(step, rows[step])
+        return out
+
+    def append(self, samples: int, metrics: dict[str, float]) -> None:
+        """One iteration's metrics at ``samples``; a tag new to the log gets NaN before."""
+        n = len(self.samples)
+        for tag in metrics:
+            if tag not in self.values:
+                self.values[tag] = [float("nan")] * n
+        for tag, col in self.values.items():
+            col.append(float(metrics.get(tag, float("nan"))))
+        self.samples.append(int(samples))
+
+    def series(self, tag: str) -> list[tuple[int, float]]:
+        """``[(samples, value)]`` of the iterations that logged ``tag``."""
+        if tag not in self.values:
+            return []
+        return [(s, v) for s, v in zip(self.samples, self.values[tag], strict=True) if v == v]
+
+    def state_dict(self) -> dict:
+        """Tensors only (``torch.load(weights_only=True)`` reads them)."""
+        return {
+            "samples": torch.tensor(self.samples, dtype=torch.int64),
+            "values": {k: torch.tensor(v, dtype=torch.float32) for k, v in self.values.items()},
+        }
 
 
 class StopFlag:
@@ -119,6 +196,7 @@ def drive(
     *,
     progress: bool = True,
     postfix: dict[str, str] | None = None,
+    metric_log: dict | None = None,
 ) -> Path:
     """Run ``run`` until the budget's samples, a stop signal or its wall-time limit.
 
@@ -130,6 +208,7 @@ def drive(
         postfix: the bar's fields beyond throughput (``sps``) and reward per second
             (``rew``): ``{label: metric name}``, each shown with 3 decimals (2 for
             names holding "level").
+        metric_log: the resumed checkpoint's ``metric_log`` (the log goes on from it).
 
     Returns:
         ``out_dir / "checkpoint.pt"`` (written on every way out, exceptions included).
@@ -151,19 +230,27 @@ def drive(
         disable=not (progress and main),
         dynamic_ncols=True,
     )
+    history = MetricLog(metric_log)
+    if metric_log is None and run.samples > 0 and main:  # a checkpoint from before the log
+        history = MetricLog.from_events(out_dir / "tb", upto=run.samples)
+
+    def state() -> dict:
+        return {**run.checkpoint(), "metric_log": history.state_dict()}
+
     last_ckpt = start = time.monotonic()
     stop = StopFlag()
     try:
         while run.samples < total_samples:
             before = run.samples
             metrics = run.iterate()
+            history.append(run.samples, metrics)
             if writer is not None:
                 for k, v in metrics.items():
                     writer.add_scalar(k, v, run.samples)
             bar.update(run.samples - before)
             bar.set_postfix(**_postfix(metrics, postfix or {}))
             if main and time.monotonic() - last_ckpt > checkpoint_interval_s:
-                save_checkpoint(run.checkpoint(), path)
+                save_checkpoint(state(), path)
                 last_ckpt = time.monotonic()
             late = max_wall_time_s is not None and time.monotonic() - start > max_wall_time_s
             if distributed.any_true(late or stop.requested):  # all ranks stop together
@@ -172,7 +259,7 @@ def drive(
                 break
     finally:
         if main:
-            save_checkpoint(run.checkpoint(), path)
+            save_checkpoint(state(), path)
         stop.restore()
         bar.close()
         if writer is not None:

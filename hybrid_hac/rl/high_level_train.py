@@ -612,6 +612,7 @@ def train_high(
         out_dir,
         progress=progress,
         postfix={"comp": "train/compliance_reward"},
+        metric_log=ckpt.get("metric_log") if ckpt is not None else None,
     )
 
 

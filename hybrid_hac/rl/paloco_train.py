@@ -552,4 +552,5 @@ def train_paloco(
         if cfg.stage == "student"
         else {"terrain": "episode/terrain_level"}
     )
-    return drive(run, cfg, out_dir, progress=progress, postfix=postfix)
+    log_state = ckpt.get("metric_log") if ckpt is not None else None
+    return drive(run, cfg, out_dir, progress=progress, postfix=postfix, metric_log=log_state)

@@ -437,6 +437,7 @@ def train_low(
         out_dir,
         progress=progress,
         postfix={"terrain": "episode/terrain_level", "vx": "episode/max_command_vx"},
+        metric_log=ckpt.get("metric_log") if ckpt is not None else None,
     )
 
 

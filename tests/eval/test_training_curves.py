@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hybrid_hac.experiments.training_curves import controller_curves, main, markdown
 from hybrid_hac.rl.paloco_train import train_paloco
@@ -32,3 +33,56 @@ def test_stages_are_shifted_by_the_samples_before_them(tmp_path, capsys, tiny_pa
     assert main(["--run", "pa-loco=" + ",".join(map(str, dirs)), "--out", str(out)]) == 0
     assert out.stat().st_size > 1000
     assert "plot:" in capsys.readouterr().out
+
+
+def test_a_run_resumed_elsewhere_keeps_its_curves_in_the_checkpoint(tmp_path, tiny_paloco):
+    """A stage trained to 64 samples, its TensorBoard files lost (another machine), then
+    resumed from the checkpoint alone to 128: the curve still has all four iterations,
+    the first two from the checkpoint's metric log equal to what TensorBoard had; a
+    deployable export leaves the log out."""
+    import shutil
+
+    from hybrid_hac.experiments.training_curves import read_scalars, stage_scalars
+    from hybrid_hac.policy.checkpoint import TRAINING_STATE, load_checkpoint
+
+    tag = ("train/mean_reward_per_s",)
+    first = train_paloco(tiny_paloco("teacher", budget=160), tmp_path / "a", progress=False)
+    before = read_scalars(tmp_path / "a", tag)[tag[0]]
+    assert before[:, 0].tolist() == [32, 64]
+    moved = tmp_path / "b"
+    moved.mkdir()
+    shutil.copy(first, moved / "checkpoint.pt")  # the checkpoint alone travels
+    with pytest.raises(FileNotFoundError):
+        read_scalars(moved, tag)
+    ckpt = load_checkpoint(moved / "checkpoint.pt")
+    from_log = stage_scalars(moved, ckpt, tag)[tag[0]]
+    np.testing.assert_array_equal(from_log, before.astype(np.float32))
+    train_paloco(
+        tiny_paloco("teacher", budget=320), moved, resume=moved / "checkpoint.pt", progress=False
+    )
+    c = controller_curves("teacher", [moved], tag)
+    reward = c.scalars[tag[0]]
+    assert reward[:, 0].tolist() == [32, 64, 96, 128]
+    np.testing.assert_allclose(reward[:2, 1], before[:, 1], rtol=1e-6)
+    assert "metric_log" in TRAINING_STATE
+
+
+def test_a_checkpoint_from_before_the_log_begins_it_from_its_events(tmp_path, tiny_paloco):
+    """Resumed in its own folder, a checkpoint without ``metric_log`` (written before the
+    log existed) takes the iterations its TensorBoard files hold into the log."""
+    import torch
+
+    from hybrid_hac.experiments.training_curves import read_scalars
+    from hybrid_hac.policy.checkpoint import load_checkpoint, save_checkpoint
+
+    tag = "train/mean_reward_per_s"
+    path = train_paloco(tiny_paloco("teacher", budget=160), tmp_path / "a", progress=False)
+    before = read_scalars(tmp_path / "a", (tag,))[tag]
+    ckpt = load_checkpoint(path)
+    del ckpt["metric_log"]
+    ckpt.pop("format_version")
+    save_checkpoint(ckpt, path)
+    train_paloco(tiny_paloco("teacher", budget=320), tmp_path / "a", resume=path, progress=False)
+    log = torch.load(path, weights_only=True)["metric_log"]
+    assert log["samples"].tolist() == [32, 64, 96, 128]
+    np.testing.assert_allclose(log["values"][tag][:2].numpy(), before[:, 1], rtol=1e-6)
