@@ -17,7 +17,9 @@ true external force on the trunk, trunk frame, during the step the features end 
 Scores on the card's own seed (8, never trained on), per low level, the same figures
 as the model card (outside the 0.3 s after each change of the force: ``settled``), and
 writes ``OUT/force_net.pt`` (weights, normalization, config and the training record)
-and ``OUT/force_net.json``. ``--evaluate NAME`` scores a trained estimator only:
+and ``OUT/force_net.json``. ``--evaluate NAME`` scores a trained estimator only (on
+another scenario with random forces with ``--scenario``, e.g. ``held-force``; fed one
+sample per step with ``--samples-per-step 1``):
 
     python -m hybrid_hac.experiments.force_net_train --evaluate go1_force_net --low go1_low_v2
 """
@@ -349,20 +351,28 @@ def evaluate(
     num_envs: int,
     episode_length: float | None = None,
     scenario: str | None = None,
+    samples_per_step: int | None = None,
 ) -> dict[str, dict]:
     """``net``'s figures (:func:`score`) on the card's seed for each low level, on the
     card's robots and with the real-actuator randomization as well; with
-    ``scenario``, on that scenario (its own seed) instead."""
+    ``scenario``, on that scenario (its own seed) instead; ``samples_per_step``: as
+    :func:`collect`'s (1: a driver at the policy rate)."""
     scores = {}
     for low in lows:
         for actuator in (False, True):
             if scenario is None:
-                run = collect(low, CARD_SEED, num_envs, actuator, None, episode_length)
+                run = collect(
+                    low, CARD_SEED, num_envs, actuator, None, episode_length,
+                    samples_per_step=samples_per_step,
+                )  # fmt: skip
             else:
                 from hybrid_hac.eval.scenario import load_scenario
 
                 seed = load_scenario(scenario).seed
-                run = collect(low, seed, num_envs, actuator, None, episode_length, scenario)
+                run = collect(
+                    low, seed, num_envs, actuator, None, episode_length, scenario,
+                    samples_per_step=samples_per_step,
+                )  # fmt: skip
             key = f"{low}{' +actuator' if actuator else ''}"
             scores[key] = score(net, run)
             s = scores[key]["settled"]
@@ -472,6 +482,13 @@ def main(argv: list[str] | None = None) -> None:
         help="with --evaluate: score on this scenario (random forces; its own seed) instead "
         "of the card's protocol, e.g. table2-constant-terrain",
     )
+    ap.add_argument(
+        "--samples-per-step",
+        type=int,
+        default=None,
+        help="with --evaluate: the features of only the newest so many samples of each step "
+        "(1: a driver at the policy rate; default all four)",
+    )
     ap.add_argument("--out", default="runs/force_net")
     ap.add_argument("--name", default="go1_force_net")
     ap.add_argument("--version", default="1.0.0")
@@ -481,15 +498,21 @@ def main(argv: list[str] | None = None) -> None:
         help="only score this estimator (shipped name or file) on the card's seed",
     )
     args = ap.parse_args(argv)
-    if args.card and args.scenario:
-        ap.error("--card: the card's figures are the card's protocol; drop --scenario")
+    if args.card and (args.scenario or args.samples_per_step):
+        ap.error(
+            "--card: the card's figures are the card's protocol; "
+            "drop --scenario and --samples-per-step"
+        )
     if args.seeds and CARD_SEED in args.seeds:
         ap.error(f"--seeds: {CARD_SEED} is the scored seed; train on others")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(args.threads)
     if args.evaluate:
         net, meta = ForceNet.load(resolve_force_net(args.evaluate))
-        scores = evaluate(net, args.low, args.num_envs, args.episode_length, args.scenario)
+        scores = evaluate(
+            net, args.low, args.num_envs, args.episode_length, args.scenario,
+            args.samples_per_step,
+        )  # fmt: skip
         report(scores)
         if args.card:
             from hybrid_hac.experiments.model_card import write_card

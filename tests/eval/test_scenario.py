@@ -27,6 +27,7 @@ SHIPPED = (
     "guided-walk",
     "guided-walk-fast",
     "guided-walk-stop",
+    "held-force",
 )
 
 
@@ -43,6 +44,15 @@ def test_every_shipped_scenario_parses_and_builds_an_env_config(name):
     assert cfg.episode_length == s.episode_length
     assert cfg.terrain.curriculum is False
     assert s.phase_bounds()[0][0] == 0.0 and s.phase_bounds()[-1][1] == s.episode_length
+
+
+def test_held_force_is_one_draw_for_the_whole_episode():
+    """held-force: the force protocol's draw (<= 50 N, vertical share <= 0.3) once, at
+    0.5 s, and no re-draw before the 20 s end."""
+    s = load_scenario("held-force")
+    r = s.disturbances.random
+    assert (r.start, r.force_max, r.force_vertical_ratio) == (0.5, 50.0, 0.3)
+    assert r.start + r.period > s.episode_length == 20.0
 
 
 def test_paper_numbers_in_the_shipped_scenarios():
