@@ -19,8 +19,9 @@ direction in the trunk frame from the last orientation. ``history`` such vectors
 oldest first, are standardized and fed to an MLP that outputs the external force on
 the trunk, trunk frame [N]. With ``ForceNetConfig.memory_s > 0`` the MLP also reads
 the features' running mean since the estimator's reset (:func:`running_mean`): the
-episode's memory, from which it tells a payload (there all along) from a vertical
-push (there since its onset), which a window of a gait cycle cannot.
+episode's memory, from which it can tell a payload (there all along) from a vertical
+push (there since its onset), which a window of a gait cycle cannot (measured, not
+in the shipped estimator: ``docs/model_card_go1_force_net.md``).
 
     from hybrid_hac.estimation.proprio_force import ProprioForceEstimator
     est = ProprioForceEstimator.from_pretrained("go1_force_net")
@@ -157,18 +158,18 @@ class ForceNetConfig:
         force_scale: [N] the network outputs force / force_scale (O(1) targets).
         policy_dt: [s] the policy period the features were made at.
         memory_s: [s] horizon of the running mean of the features that the MLP reads
-            besides the window (:func:`running_mean`); 0: no memory (the files before
-            1.2.0). 10 s: the plain mean over a 20 s training walk's first half, then an
-            exponential average, so a deployed estimator's steady state is in the
-            training data; it measured as 20 s did, and 1 N better vertically than none
-            (``docs/model_card_go1_force_net.md``).
+            besides the window (:func:`running_mean`); 0 (the default and the shipped
+            estimator): no memory. 10 s, the plain mean over a 20 s training walk's
+            first half and then an exponential average, took the model card's 3-D error
+            from 5.3 to 4.6 N but biased the estimate by 2-3 N on heavily damped Go1s
+            walking fast (``docs/model_card_go1_force_net.md``).
     """
 
     history: int = 20
     hidden: tuple[int, ...] = (512, 256, 128)
     force_scale: float = 20.0
     policy_dt: float = 0.02
-    memory_s: float = 10.0
+    memory_s: float = 0.0
 
     @property
     def memory_steps(self) -> float:
@@ -253,7 +254,7 @@ class ForceNet(nn.Module):
             raise ConfigError(f"{path}: not a force_net file (kind {kind!r})")
         cfg = dict(blob["config"])
         cfg["hidden"] = tuple(cfg["hidden"])
-        cfg.setdefault("memory_s", 0.0)  # files before 1.2.0 had no memory
+        cfg.setdefault("memory_s", 0.0)  # files from before the memory have none
         net = cls(ForceNetConfig(**cfg))
         net.load_state_dict(blob["state_dict"])
         return net.eval(), dict(blob.get("metadata", {}))

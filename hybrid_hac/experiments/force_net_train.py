@@ -12,7 +12,7 @@ true external force on the trunk, trunk frame, during the step the features end 
 
     python -m hybrid_hac.experiments.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
         --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5] \
-        [--history 20] [--memory-s 10] [--one-sample-share 0.3]
+        [--history 20] [--memory-s S] [--one-sample-share F]
 
 Scores on the card's own seed (8, never trained on), per low level, the same figures
 as the model card (outside the 0.3 s after each change of the force: ``settled``), and
