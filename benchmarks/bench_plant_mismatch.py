@@ -34,7 +34,8 @@ previous step's latent's, as the supervisor compares them).
 
     python benchmarks/bench_plant_mismatch.py [--seconds 6] [--plants nominal damped ...]
         [--trunk-wrench wrench|force] [--low go1_low] [--high go1_high_b10]
-        [--observer KEY=VALUE ...] [--params-only] [--json F]
+        [--observer KEY=VALUE ...] [--params-only] [--compliance hybrid|analytic|none]
+        [--json F]
 
 Prints the table and a last line ``plant_mismatch plants=N worst_phantom_stand=X
 worst_phantom_walk=Y worst_push_stand=Z worst_push_walk=W kick_survival_min=S``
@@ -196,16 +197,19 @@ def run(
     low: str = "go1_low",
     high: str = "go1_high_b10",
     own_observer: dict | None = None,
+    compliance: str = "hybrid",
 ) -> dict:
     """One episode on ``plant`` of the hybrid controller (``low`` + ``high``, shipped
     names or paths) whose observer models ``model`` (``None``: the URDF; a
     ``Calibration``: as ``from_pretrained(calibration=...)`` loads it, with the
     observer settings it names; ``RobotParams``: those, with the observer settings
-    ``own_observer``, the calibration's); the metrics of the module docstring."""
+    ``own_observer``, the calibration's), with ``compliance`` (``from_pretrained``'s:
+    ``"none"`` is the low level alone); the metrics of the module docstring."""
     cal = None if isinstance(model, RobotParams) else model
     ctrl = HybridController.from_pretrained(
-        low, high, config=cfg, compliance="hybrid", calibration=cal
-    )
+        low, high if compliance == "hybrid" else None, config=cfg, compliance=compliance,
+        calibration=cal,
+    )  # fmt: skip
     if isinstance(model, RobotParams):
         config = with_calibrated_observer(ctrl.config, own_observer or {})
         ctrl = HybridController(
@@ -273,6 +277,13 @@ def main() -> None:
         help="ControllerConfig.learned_force: a proprioceptive force estimator (shipped "
         "name, e.g. go1_force_net, or path) in place of the policy head's force",
     )
+    ap.add_argument(
+        "--compliance",
+        default="hybrid",
+        choices=["hybrid", "analytic", "none"],
+        help="the controller: the hybrid (default), the analytic law alone, or the low "
+        "level alone (what the policy survives without any compliance)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -291,7 +302,10 @@ def main() -> None:
             if scen.free:
                 models.append(("own", plant))
             for model, params in models:
-                r = run(plant, params, scen, args.seconds, cfg, args.low, args.high, cal.observer)
+                r = run(
+                    plant, params, scen, args.seconds, cfg, args.low, args.high, cal.observer,
+                    args.compliance,
+                )  # fmt: skip
                 rows.append({"plant": name, "scenario": scen_name, "model": model, **r})
     print(
         "| plant | scenario | observer model | phantom xy RMS (N) | push error (N) | "
