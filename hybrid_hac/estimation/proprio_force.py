@@ -118,6 +118,10 @@ def step_features(
 _SL = feature_slices()
 
 
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0.0, x, np.expm1(np.minimum(x, 0.0)))
+
+
 def memory_rate(k: int, memory_steps: float) -> float:
     """The weight of the ``k``-th step's features (0 first) in the running mean: ``1/(k+1)``
     (the plain mean) until that falls below ``1/memory_steps``, then ``1/memory_steps`` (an
@@ -163,6 +167,11 @@ class ForceNetConfig:
             first half and then an exponential average, took the model card's 3-D error
             from 5.3 to 4.6 N but biased the estimate by 2-3 N on heavily damped Go1s
             walking fast (``docs/model_card_go1_force_net.md``).
+        memory_axes: which outputs read the memory: ``"xyz"`` (the MLP reads it beside
+            the window) or ``"z"`` (the MLP reads the window alone, and the vertical
+            force comes from a small head on the MLP's last hidden layer and the memory:
+            the payload is a vertical matter, and the horizontal force keeps the
+            window-only estimate that holds on plants the training never saw).
     """
 
     history: int = 20
@@ -170,6 +179,7 @@ class ForceNetConfig:
     force_scale: float = 20.0
     policy_dt: float = 0.02
     memory_s: float = 0.0
+    memory_axes: str = "xyz"
 
     @property
     def memory_steps(self) -> float:
@@ -178,8 +188,13 @@ class ForceNetConfig:
 
     @property
     def input_dim(self) -> int:
-        """The MLP's input: the window, and the memory when there is one."""
+        """The standardized input: the window, and the memory when there is one."""
         return (self.history + (1 if self.memory_s > 0 else 0)) * FEATURE_DIM
+
+    @property
+    def z_head(self) -> bool:
+        """Whether the vertical force comes from the memory's own head."""
+        return self.memory_s > 0 and self.memory_axes == "z"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.history, int) and self.history >= 1):
@@ -190,6 +205,10 @@ class ForceNetConfig:
             raise ConfigError("ForceNetConfig.force_scale and policy_dt: expected > 0")
         if not (math.isfinite(self.memory_s) and self.memory_s >= 0):
             raise ConfigError(f"ForceNetConfig.memory_s: expected >= 0 s, got {self.memory_s!r}")
+        if self.memory_axes not in ("xyz", "z"):
+            raise ConfigError(
+                f"ForceNetConfig.memory_axes: expected 'xyz' or 'z', got {self.memory_axes!r}"
+            )
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
 
@@ -203,6 +222,12 @@ class ForceNet(nn.Module):
         n_in = self.config.input_dim
         self.register_buffer("mean", torch.zeros(n_in))
         self.register_buffer("std", torch.ones(n_in))
+        if self.config.z_head:  # the MLP reads the window; the head its last layer + memory
+            n_in = self.config.history * FEATURE_DIM
+            last = self.config.hidden[-1]
+            self.z_head = nn.Sequential(
+                nn.Linear(last + FEATURE_DIM, 64), nn.ELU(), nn.Linear(64, 1)
+            )
         layers: list[nn.Module] = []
         for h in self.config.hidden:
             layers += [nn.Linear(n_in, h), nn.ELU()]
@@ -230,7 +255,14 @@ class ForceNet(nn.Module):
         x = history.reshape(history.shape[0], -1)
         if self.config.memory_s > 0:
             x = torch.cat([x, self._memory_rows(memory, x.shape[0]).to(x.dtype)], dim=1)
-        return self.mlp((x - self.mean) / self.std) * self.config.force_scale
+        x = (x - self.mean) / self.std
+        if not self.config.z_head:
+            return self.mlp(x) * self.config.force_scale
+        nw = self.config.history * FEATURE_DIM
+        h = self.mlp[:-1](x[:, :nw])
+        out = self.mlp[-1](h)
+        z = self.z_head(torch.cat([h, x[:, nw:]], dim=1))
+        return torch.cat([out[:, :2], z], dim=1) * self.config.force_scale
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path, metadata: dict | None = None) -> None:
@@ -255,6 +287,7 @@ class ForceNet(nn.Module):
         cfg = dict(blob["config"])
         cfg["hidden"] = tuple(cfg["hidden"])
         cfg.setdefault("memory_s", 0.0)  # files from before the memory have none
+        cfg.setdefault("memory_axes", "xyz")
         net = cls(ForceNetConfig(**cfg))
         net.load_state_dict(blob["state_dict"])
         return net.eval(), dict(blob.get("metadata", {}))
@@ -296,10 +329,22 @@ class ProprioForceEstimator:
         b = [m.bias.detach().double().numpy() for m in lin]
         mean = net.mean.detach().double().numpy()
         inv_std = 1.0 / net.std.detach().double().numpy()
-        b[0] = b[0] - (mean * inv_std) @ w[0]
-        w[0] = inv_std[:, None] * w[0]
+        nw = w[0].shape[0]  # the first layer's inputs: the window (and the memory)
+        b[0] = b[0] - (mean[:nw] * inv_std[:nw]) @ w[0]
+        w[0] = inv_std[:nw, None] * w[0]
         self._w = [np.ascontiguousarray(x, dtype=np.float32) for x in w]
         self._b = [np.ascontiguousarray(x, dtype=np.float32) for x in b]
+        self._zw: list[np.ndarray] = []
+        self._zb: list[np.ndarray] = []
+        if self.config.z_head:  # the memory's standardization folded into its rows
+            zl = [m for m in net.z_head if isinstance(m, nn.Linear)]
+            zw = [m.weight.detach().double().numpy().T for m in zl]
+            zb = [m.bias.detach().double().numpy() for m in zl]
+            last = zw[0].shape[0] - FEATURE_DIM
+            zb[0] = zb[0] - (mean[nw:] * inv_std[nw:]) @ zw[0][last:]
+            zw[0][last:] = inv_std[nw:, None] * zw[0][last:]
+            self._zw = [np.ascontiguousarray(x, dtype=np.float32) for x in zw]
+            self._zb = [np.ascontiguousarray(x, dtype=np.float32) for x in zb]
         # the window's rows, oldest first, then the memory's when the net has one
         rows = self.config.history + (1 if self.config.memory_s > 0 else 0)
         self._buf = np.zeros((rows, FEATURE_DIM), np.float32)
@@ -348,6 +393,15 @@ class ProprioForceEstimator:
 
     def _forward_flat(self, x: np.ndarray) -> np.ndarray:
         x = x.reshape(-1)
+        if self._zw:
+            nw = self._w[0].shape[0]
+            h = x[:nw]
+            for w, b in zip(self._w[:-1], self._b[:-1], strict=True):
+                h = _elu(h @ w + b)
+            out = h @ self._w[-1] + self._b[-1]
+            z = _elu(np.concatenate([h, x[nw:]]) @ self._zw[0] + self._zb[0])
+            out[2] = (z @ self._zw[1] + self._zb[1])[0]
+            return out.astype(np.float64) * self.config.force_scale
         n = len(self._w)
         for i, (w, b) in enumerate(zip(self._w, self._b, strict=True)):
             x = x @ w + b

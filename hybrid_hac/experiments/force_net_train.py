@@ -12,7 +12,7 @@ true external force on the trunk, trunk frame, during the step the features end 
 
     python -m hybrid_hac.experiments.force_net_train --low go1_low_v2 go1_low --seeds 100 101 102 \
         --num-envs 128 --out runs/force_net [--epochs 30] [--actuator-share 0.5] \
-        [--history 20] [--memory-s S] [--one-sample-share F]
+        [--history 20] [--memory-s S] [--memory-axes xyz|z] [--one-sample-share F]
 
 Scores on the card's own seed (8, never trained on), per low level, the same figures
 as the model card (outside the 0.3 s after each change of the force: ``settled``), and
@@ -467,6 +467,12 @@ def main(argv: list[str] | None = None) -> None:
         default=ForceNetConfig.memory_s,
         help="[s] horizon of the features' running mean the net reads (0: none)",
     )
+    ap.add_argument(
+        "--memory-axes",
+        default=ForceNetConfig.memory_axes,
+        choices=["xyz", "z"],
+        help="the outputs that read the memory (z: the vertical force's own head)",
+    )
     ap.add_argument("--hidden", type=int, nargs="+", default=list(ForceNetConfig.hidden))
     ap.add_argument(
         "--actuator-share",
@@ -557,7 +563,12 @@ def main(argv: list[str] | None = None) -> None:
                 plan[-1]["terrain"] = True
             logger.info("collected %s", plan[-1])
     t_collect = time.perf_counter() - t0
-    cfg = ForceNetConfig(history=args.history, hidden=tuple(args.hidden), memory_s=args.memory_s)
+    cfg = ForceNetConfig(
+        history=args.history,
+        hidden=tuple(args.hidden),
+        memory_s=args.memory_s,
+        memory_axes=args.memory_axes,
+    )
     samples = int(sum(window_index(r["ok"], cfg.history)[0].size for r in runs))
     t0 = time.perf_counter()
     from torch.utils.tensorboard import SummaryWriter

@@ -75,9 +75,10 @@ def test_features_reduce_the_samples_as_documented():
     np.testing.assert_allclose(step_features(**both), np.stack([f, f]))
 
 
-def _net(seed: int = 0, history: int = 3, memory_s: float = 0.0) -> ForceNet:
+def _net(seed: int = 0, history: int = 3, memory_s: float = 0.0, axes: str = "xyz") -> ForceNet:
     torch.manual_seed(seed)
-    net = ForceNet(ForceNetConfig(history=history, hidden=(16, 8), memory_s=memory_s))
+    cfg = ForceNetConfig(history=history, hidden=(16, 8), memory_s=memory_s, memory_axes=axes)
+    net = ForceNet(cfg)
     rng = np.random.default_rng(seed)
     mem = rng.normal(size=(50, FEATURE_DIM)) if memory_s > 0 else None
     net.set_normalization(rng.normal(size=(50, history, FEATURE_DIM)), mem)
@@ -143,8 +144,9 @@ def test_the_estimator_keeps_the_memory_the_training_computes():
         est.forward(window)
 
 
-def test_a_net_with_memory_forward_and_files(tmp_path):
-    net = _net(history=3, memory_s=10.0)
+@pytest.mark.parametrize("axes", ["xyz", "z"])
+def test_a_net_with_memory_forward_and_files(tmp_path, axes):
+    net = _net(history=3, memory_s=10.0, axes=axes)
     rng = np.random.default_rng(2)
     w, m = rng.normal(size=(3, FEATURE_DIM)), rng.normal(size=FEATURE_DIM)
     with torch.no_grad():
@@ -154,6 +156,14 @@ def test_a_net_with_memory_forward_and_files(tmp_path):
             net(w32)
     est = ProprioForceEstimator(net)
     np.testing.assert_allclose(est.forward(w, m), ref, rtol=1e-4, atol=1e-4)
+    if axes == "z":  # the memory moves the vertical force alone
+        with torch.no_grad():
+            other = net(w32, m32 + 1.0)[0].numpy()
+        np.testing.assert_allclose(other[:2], ref[:2], rtol=1e-6)
+        assert abs(other[2] - ref[2]) > 1e-4
+        net.save(tmp_path / "z.pt")
+        again = ProprioForceEstimator.from_pretrained(tmp_path / "z.pt")
+        np.testing.assert_allclose(again.forward(w, m), est.forward(w, m), rtol=1e-6)
     # a file from before the memory (its config has no memory_s) loads without one
     old = _net(history=3)
     old.save(tmp_path / "old.pt")
@@ -164,9 +174,12 @@ def test_a_net_with_memory_forward_and_files(tmp_path):
     assert again.config.memory_s == 0.0
     with pytest.raises(ConfigError, match="memory_s"):
         ForceNetConfig(memory_s=-1.0)
+    with pytest.raises(ConfigError, match="memory_axes"):
+        ForceNetConfig(memory_axes="xy")
 
 
-def test_the_memory_tells_a_payload_from_a_push(one_torch_thread):
+@pytest.mark.parametrize("axes", ["xyz", "z"])
+def test_the_memory_tells_a_payload_from_a_push(one_torch_thread, axes):
     """Each robot carries a constant offset c (a payload's weight) in its accelerometer
     and the label is the rest of the reading (the push): a window alone cannot tell c
     from the push, the running mean of the episode can (to about 1/sqrt(t) of the push's
@@ -186,12 +199,14 @@ def test_the_memory_tells_a_payload_from_a_push(one_torch_thread):
         return {"features": feats, "force": push, "ok": ok}
 
     train, test = run(100), run(30)
+    axis = slice(None) if axes == "xyz" else slice(2, 3)  # the outputs the memory serves
     errs = {}
     for memory_s in (0.0, 100.0):
-        cfg = ForceNetConfig(history=2, hidden=(64,), memory_s=memory_s)
+        cfg = ForceNetConfig(history=2, hidden=(64,), memory_s=memory_s, memory_axes=axes)
         est = predict(fit([train], cfg, epochs=60, batch=256), test)
         good = np.isfinite(est).all(-1)
-        errs[memory_s] = float(np.sqrt(np.mean((est[good] - test["force"][good]) ** 2)))
+        e = est[good][:, axis] - test["force"][good][:, axis]
+        errs[memory_s] = float(np.sqrt(np.mean(e**2)))
     assert errs[100.0] < 0.6 * errs[0.0], errs
 
 
