@@ -5,7 +5,9 @@ Runs the ``model-card-flat`` scenario (flat ground, no disturbances, 1 m/s forwa
 20 s, the training's noise and domain randomization) with ``hac-low`` and prints the
 survival, the steady forward speed (per robot, mean after 5 s, robots that have not
 fallen), the velocity head's bias, the correlation of falls and of speed with each
-randomized parameter (``hybrid_hac.policy.layouts.PRIVILEGED_PARAMS``), and, for
+randomized parameter (``hybrid_hac.policy.layouts.PRIVILEGED_PARAMS``), the steady
+forward-tracking RMSE split into its bias, the spread of the robots' mean speeds and
+the speed's swing about each robot's mean over the stride, and, for
 every robot that fell, its ground friction, when it fell and its speed just before.
 
     python -m hybrid_hac.experiments.flat_diagnosis --low go1_low --num-envs 256 [--command 1.0]
@@ -55,6 +57,30 @@ def _corr(x: np.ndarray, y: np.ndarray) -> float:
     if x.std() < 1e-12 or y.std() < 1e-12:
         return float("nan")
     return float(np.corrcoef(x, y)[0, 1])
+
+
+def _tracking_parts(
+    vx_all: np.ndarray, vx_mean: np.ndarray, steady: np.ndarray, command: float
+) -> dict[str, float]:
+    """The steady forward-tracking error and its three parts [m/s]: ``rmse**2 = bias**2
+    + robot_spread**2 + within_robot**2`` over the steady samples (each robot's samples
+    weighted by their count), ``vx_all`` ``[T, N]``, ``vx_mean`` ``[N]`` each robot's
+    steady mean, ``steady`` ``[T, N]``."""
+    e = np.where(steady, vx_all - command, 0.0)
+    k = steady.sum()
+    if k == 0:
+        return {"rmse": float("nan"), "bias": float("nan"), "robot_spread": float("nan"),
+                "within_robot": float("nan")}  # fmt: skip
+    n_r = steady.sum(axis=0)
+    bias = e.sum() / k
+    robot = np.where(n_r > 0, vx_mean - command - bias, 0.0)
+    within = np.where(steady, vx_all - vx_mean[None], 0.0)
+    return {
+        "rmse": float(np.sqrt((e**2).sum() / k)),
+        "bias": float(bias),
+        "robot_spread": float(np.sqrt((n_r * robot**2).sum() / k)),
+        "within_robot": float(np.sqrt((within**2).sum() / k)),
+    }
 
 
 FRICTION_BANDS = (0.0, 0.3, 0.5, 0.8, float("inf"))
@@ -129,6 +155,7 @@ def main() -> None:
             "p90": float(np.percentile(vx[has], 90)),
         },
         "velocity_head_bias_x": bias,
+        "tracking": _tracking_parts(rec.velocity_body[..., 0], vx, steady, args.command),
         "correlation": {
             name: {
                 "fell": _corr(params[:, j], fell.astype(float)),
@@ -159,6 +186,12 @@ def main() -> None:
     print(
         f"steady forward speed at {args.command} m/s: median {s['median']:.3f} "
         f"(p10 {s['p10']:.3f}, p90 {s['p90']:.3f}); velocity-head bias {bias:+.3f} m/s"
+    )
+    tr = out["tracking"]
+    print(
+        f"forward tracking RMSE after {STEADY_AFTER:.0f} s {tr['rmse']:.3f} m/s = bias "
+        f"{tr['bias']:+.3f}, spread of the robots' mean speeds {tr['robot_spread']:.3f}, "
+        f"speed about each robot's mean (the gait's) {tr['within_robot']:.3f}"
     )
     for name, c in out["correlation"].items():
         print(f"  {name:18s} corr(fell) {c['fell']:+.2f}  corr(vx) {c['vx']:+.2f}")
