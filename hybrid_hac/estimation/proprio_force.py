@@ -17,11 +17,11 @@ e.g. the four 200 Hz samples of a 50 Hz step) and reduces them to one feature ve
 torque over the samples, the last sample's joint angles and speeds, and the gravity
 direction in the trunk frame from the last orientation. ``history`` such vectors,
 oldest first, are standardized and fed to an MLP that outputs the external force on
-the trunk, trunk frame [N]. With ``ForceNetConfig.memory_s > 0`` the MLP also reads
-the features' running mean since the estimator's reset (:func:`running_mean`): the
-episode's memory, from which it can tell a payload (there all along) from a vertical
-push (there since its onset), which a window of a gait cycle cannot (measured, not
-in the shipped estimator: ``docs/model_card_go1_force_net.md``).
+the trunk, trunk frame [N]. With ``ForceNetConfig.memory_s > 0`` (1.2.0 on) the
+vertical force also reads the features' running mean since the estimator's reset
+(:func:`running_mean`): the episode's memory, from which it tells a payload (there all
+along) from a vertical push (there since its onset), which a window of a gait cycle
+cannot.
 
     from hybrid_hac.estimation.proprio_force import ProprioForceEstimator
     est = ProprioForceEstimator.from_pretrained("go1_force_net")
@@ -161,25 +161,25 @@ class ForceNetConfig:
         hidden: hidden layer widths (ELU).
         force_scale: [N] the network outputs force / force_scale (O(1) targets).
         policy_dt: [s] the policy period the features were made at.
-        memory_s: [s] horizon of the running mean of the features that the MLP reads
-            besides the window (:func:`running_mean`); 0 (the default and the shipped
-            estimator): no memory. 10 s, the plain mean over a 20 s training walk's
-            first half and then an exponential average, took the model card's 3-D error
-            from 5.3 to 4.6 N but biased the estimate by 2-3 N on heavily damped Go1s
-            walking fast (``docs/model_card_go1_force_net.md``).
-        memory_axes: which outputs read the memory: ``"xyz"`` (the MLP reads it beside
-            the window) or ``"z"`` (the MLP reads the window alone, and the vertical
-            force comes from a small head on the MLP's last hidden layer and the memory:
-            the payload is a vertical matter, and the horizontal force keeps the
-            window-only estimate that holds on plants the training never saw).
+        memory_s: [s] horizon of the running mean of the features (:func:`running_mean`);
+            0: no memory (files from before 1.2.0). 10 s (1.2.0): the plain mean over a
+            20 s training walk's first half, then an exponential average, so that a
+            deployed estimator's steady state is in the training data.
+        memory_axes: which outputs read the memory: ``"z"`` (1.2.0: the MLP reads the
+            window alone, and the vertical force comes from a small head on the MLP's
+            last hidden layer and the memory: the payload is a vertical matter, and the
+            horizontal force keeps the window-only estimate that holds on plants the
+            training never saw) or ``"xyz"`` (the MLP reads the memory beside the
+            window: measured better on the model card's protocol and 2-3 N off on
+            heavily damped Go1s walking fast, ``docs/model_card_go1_force_net.md``).
     """
 
     history: int = 20
     hidden: tuple[int, ...] = (512, 256, 128)
     force_scale: float = 20.0
     policy_dt: float = 0.02
-    memory_s: float = 0.0
-    memory_axes: str = "xyz"
+    memory_s: float = 10.0
+    memory_axes: str = "z"
 
     @property
     def memory_steps(self) -> float:
