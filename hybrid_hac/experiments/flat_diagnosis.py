@@ -10,7 +10,8 @@ forward-tracking RMSE split into its bias, the spread of the robots' mean speeds
 the speed's swing about each robot's mean over the stride, and, for
 every robot that fell, its ground friction, when it fell and its speed just before.
 
-    python -m hybrid_hac.experiments.flat_diagnosis --low go1_low --num-envs 256 [--command 1.0]
+    python -m hybrid_hac.experiments.flat_diagnosis --low go1_low --num-envs 256 [--command 1.0] \
+        [--scenario model-card-flat-nominal]
 
 ``--friction LO HI`` draws every robot's ground friction uniformly from ``[LO, HI]``
 instead of the training's range (an icy-ground study: all robots in the slippery band
@@ -111,6 +112,12 @@ def main() -> None:
     )
     ap.add_argument("--seed", type=int, default=None, help="scenario seed (default: the card's)")
     ap.add_argument(
+        "--scenario",
+        default="model-card-flat",
+        choices=["model-card-flat", "model-card-flat-nominal"],
+        help="the card's flat scenario, or its nominal robot without noise",
+    )
+    ap.add_argument(
         "--cone",
         choices=tuple(FRICTION_CONES),
         default=None,
@@ -119,7 +126,7 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args()
 
-    sc = load_scenario("model-card-flat")
+    sc = load_scenario(args.scenario)
     cmds = tuple(dataclasses.replace(c, command=(args.command, 0.0, 0.0)) for c in sc.commands)
     sc = dataclasses.replace(
         sc,
