@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hybrid_hac.errors import InputError
 from hybrid_hac.estimation.proprio_force import (
     FEATURE_DIM,
     ForceNet,
@@ -239,12 +240,22 @@ def windows(features: np.ndarray, t: np.ndarray, n: np.ndarray, history: int) ->
 
 
 def memory_of(run: dict, config: ForceNetConfig) -> np.ndarray | None:
-    """``[T, N, FEATURE_DIM]`` the memory input of every step of ``run`` (each robot's
-    running mean from the run's first step, as the estimator keeps it from its reset), or
-    None for a net without a memory."""
+    """``[T, N, FEATURE_DIM]`` the memory input of every step of ``run``, or None for a
+    net without a memory. Row 0 of a collected run is a placeholder (no samples before
+    the first step; never scored): each robot's running mean starts at row 1, the first
+    step's samples, as a deployed estimator's starts at its first update after a reset.
+
+    Raises:
+        InputError: a feature that is not finite (the mean would carry it on).
+    """
     if config.memory_s <= 0:
         return None
-    return running_mean(run["features"], config.memory_steps)
+    f = run["features"]
+    if not np.isfinite(f[1:]).all():
+        raise InputError("features: a run holds NaN or inf; the memory would carry it")
+    out = np.full(f.shape, np.nan, np.float32)
+    out[1:] = running_mean(f[1:], config.memory_steps)
+    return out
 
 
 def fit(

@@ -197,6 +197,7 @@ def drive(
     progress: bool = True,
     postfix: dict[str, str] | None = None,
     metric_log: dict | None = None,
+    resumed: bool = False,
 ) -> Path:
     """Run ``run`` until the budget's samples, a stop signal or its wall-time limit.
 
@@ -209,6 +210,8 @@ def drive(
             (``rew``): ``{label: metric name}``, each shown with 3 decimals (2 for
             names holding "level").
         metric_log: the resumed checkpoint's ``metric_log`` (the log goes on from it).
+        resumed: ``run`` was restored from a checkpoint (one without a ``metric_log``
+            begins its log from the events in ``out_dir/tb``; a fresh run never does).
 
     Returns:
         ``out_dir / "checkpoint.pt"`` (written on every way out, exceptions included).
@@ -231,7 +234,7 @@ def drive(
         dynamic_ncols=True,
     )
     history = MetricLog(metric_log)
-    if metric_log is None and run.samples > 0 and main:  # a checkpoint from before the log
+    if resumed and metric_log is None and main:  # a checkpoint from before the log
         history = MetricLog.from_events(out_dir / "tb", upto=run.samples)
 
     def state() -> dict:

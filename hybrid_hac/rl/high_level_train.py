@@ -613,6 +613,7 @@ def train_high(
         progress=progress,
         postfix={"comp": "train/compliance_reward"},
         metric_log=ckpt.get("metric_log") if ckpt is not None else None,
+        resumed=ckpt is not None,
     )
 
 

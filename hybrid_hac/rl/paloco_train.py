@@ -553,4 +553,7 @@ def train_paloco(
         else {"terrain": "episode/terrain_level"}
     )
     log_state = ckpt.get("metric_log") if ckpt is not None else None
-    return drive(run, cfg, out_dir, progress=progress, postfix=postfix, metric_log=log_state)
+    return drive(
+        run, cfg, out_dir, progress=progress, postfix=postfix, metric_log=log_state,
+        resumed=ckpt is not None,
+    )  # fmt: skip

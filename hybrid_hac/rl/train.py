@@ -438,6 +438,7 @@ def train_low(
         progress=progress,
         postfix={"terrain": "episode/terrain_level", "vx": "episode/max_command_vx"},
         metric_log=ckpt.get("metric_log") if ckpt is not None else None,
+        resumed=ckpt is not None,
     )
 
 

@@ -144,6 +144,23 @@ def test_the_estimator_keeps_the_memory_the_training_computes():
         est.forward(window)
 
 
+def test_the_training_memory_starts_at_the_first_step_s_samples():
+    """A collected run's row 0 is a placeholder (no samples before the first step): the
+    training's memory starts at row 1, as a deployed estimator's starts at its first
+    update; a NaN feature is refused, naming the features."""
+    from hybrid_hac.experiments.force_net_train import memory_of
+
+    f = np.zeros((4, 1, FEATURE_DIM), np.float32)
+    f[1:, 0, 0] = [2.0, 4.0, 6.0]  # row 0 stays the placeholder zero
+    m = memory_of({"features": f}, ForceNetConfig(memory_s=1e9))
+    assert np.isnan(m[0]).all()
+    np.testing.assert_allclose(m[1:, 0, 0], [2.0, 3.0, 4.0])
+    assert memory_of({"features": f}, ForceNetConfig(memory_s=0.0)) is None
+    f[2, 0, 5] = np.nan
+    with pytest.raises(InputError, match="features"):
+        memory_of({"features": f}, ForceNetConfig(memory_s=10.0))
+
+
 @pytest.mark.parametrize("axes", ["xyz", "z"])
 def test_a_net_with_memory_forward_and_files(tmp_path, axes):
     net = _net(history=3, memory_s=10.0, axes=axes)

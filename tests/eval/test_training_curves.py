@@ -38,12 +38,11 @@ def test_stages_are_shifted_by_the_samples_before_them(tmp_path, capsys, tiny_pa
 def test_a_run_resumed_elsewhere_keeps_its_curves_in_the_checkpoint(tmp_path, tiny_paloco):
     """A stage trained to 64 samples, its TensorBoard files lost (another machine), then
     resumed from the checkpoint alone to 128: the curve still has all four iterations,
-    the first two from the checkpoint's metric log equal to what TensorBoard had; a
-    deployable export leaves the log out."""
+    the first two from the checkpoint's metric log equal to what TensorBoard had."""
     import shutil
 
     from hybrid_hac.experiments.training_curves import read_scalars, stage_scalars
-    from hybrid_hac.policy.checkpoint import TRAINING_STATE, load_checkpoint
+    from hybrid_hac.policy.checkpoint import load_checkpoint
 
     tag = ("train/mean_reward_per_s",)
     first = train_paloco(tiny_paloco("teacher", budget=160), tmp_path / "a", progress=False)
@@ -64,7 +63,6 @@ def test_a_run_resumed_elsewhere_keeps_its_curves_in_the_checkpoint(tmp_path, ti
     reward = c.scalars[tag[0]]
     assert reward[:, 0].tolist() == [32, 64, 96, 128]
     np.testing.assert_allclose(reward[:2, 1], before[:, 1], rtol=1e-6)
-    assert "metric_log" in TRAINING_STATE
 
 
 def test_a_checkpoint_from_before_the_log_begins_it_from_its_events(tmp_path, tiny_paloco):

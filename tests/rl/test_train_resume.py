@@ -45,6 +45,17 @@ def test_resume_gives_the_same_next_iteration(tmp_path):
     assert a["metrics"]["loss/surrogate"] == b["metrics"]["loss/surrogate"]
     # and the environment continued from the same state
     torch.testing.assert_close(b["env"]["arrays"]["state"], a["env"]["arrays"]["state"])
+    # the per-iteration metrics went on across the resume, equal to the straight run's
+    for ck in (a, b):
+        assert ck["metric_log"]["samples"].tolist() == [per_iter, 2 * per_iter, 3 * per_iter]
+    torch.testing.assert_close(
+        b["metric_log"]["values"]["loss/surrogate"], a["metric_log"]["values"]["loss/surrogate"]
+    )
+    # a deployable export leaves them out
+    from hybrid_hac.rl.train import policy_checkpoint
+
+    out = load_checkpoint(policy_checkpoint(straight, tmp_path / "deploy.pt"))
+    assert "metric_log" not in out and "model" in out
 
 
 def test_sigkill_mid_checkpoint_leaves_the_previous_one_loadable(tmp_path):
