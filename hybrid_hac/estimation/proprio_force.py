@@ -393,21 +393,15 @@ class ProprioForceEstimator:
 
     def _forward_flat(self, x: np.ndarray) -> np.ndarray:
         x = x.reshape(-1)
-        if self._zw:
-            nw = self._w[0].shape[0]
-            h = x[:nw]
-            for w, b in zip(self._w[:-1], self._b[:-1], strict=True):
-                h = _elu(h @ w + b)
-            out = h @ self._w[-1] + self._b[-1]
+        nw = self._w[0].shape[0]  # what the MLP reads: all of x, or the window alone
+        h = x[:nw]
+        for w, b in zip(self._w[:-1], self._b[:-1], strict=True):
+            h = _elu(h @ w + b)
+        out = h @ self._w[-1] + self._b[-1]
+        if self._zw:  # the vertical head reads the last hidden layer and the memory
             z = _elu(np.concatenate([h, x[nw:]]) @ self._zw[0] + self._zb[0])
             out[2] = (z @ self._zw[1] + self._zb[1])[0]
-            return out.astype(np.float64) * self.config.force_scale
-        n = len(self._w)
-        for i, (w, b) in enumerate(zip(self._w, self._b, strict=True)):
-            x = x @ w + b
-            if i < n - 1:
-                x = np.where(x > 0.0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
-        return x.astype(np.float64) * self.config.force_scale
+        return out.astype(np.float64) * self.config.force_scale
 
     def update(self, samples: Sequence[ProprioSample]) -> ForceEstimate:
         """The estimate after this policy step's samples (oldest first).
