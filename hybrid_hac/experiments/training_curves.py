@@ -50,23 +50,15 @@ def read_scalars(run_dir: str | Path, tags: tuple[str, ...]) -> dict[str, np.nda
     Raises:
         FileNotFoundError: ``run_dir/tb`` holds no event file.
     """
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from hybrid_hac.rl.driver import read_event_scalars
 
     tb = Path(run_dir) / "tb"
     if not tb.is_dir() or not any(tb.glob("events.out.tfevents.*")):
         raise FileNotFoundError(f"{tb}: no TensorBoard event files")
-    acc = EventAccumulator(str(tb), size_guidance={"scalars": 0})
-    acc.Reload()
-    have = set(acc.Tags().get("scalars", []))
     out: dict[str, np.ndarray] = {}
-    for tag in tags:
-        if tag not in have:
-            continue
-        by_step: dict[int, float] = {}
-        for ev in acc.Scalars(tag):  # in file order: a re-logged step keeps the last value
-            by_step[int(ev.step)] = float(ev.value)
-        steps = np.array(sorted(by_step), dtype=np.float64)
-        out[tag] = np.stack([steps, [by_step[int(s)] for s in steps]], axis=1)
+    for tag, by_step in read_event_scalars(tb, tags).items():
+        steps = sorted(by_step)
+        out[tag] = np.array([[s, by_step[s]] for s in steps], dtype=np.float64).reshape(-1, 2)
     return out
 
 

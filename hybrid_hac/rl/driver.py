@@ -36,7 +36,15 @@ from tqdm import tqdm
 from hybrid_hac.policy.checkpoint import save_checkpoint
 from hybrid_hac.rl import distributed
 
-__all__ = ["Budget", "MetricLog", "StopFlag", "TrainingRun", "drive", "episode_metrics"]
+__all__ = [
+    "Budget",
+    "MetricLog",
+    "StopFlag",
+    "TrainingRun",
+    "drive",
+    "episode_metrics",
+    "read_event_scalars",
+]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +66,29 @@ class TrainingRun(Protocol):
     def close(self) -> None:
         """Release the simulator."""
         ...
+
+
+def read_event_scalars(
+    tb_dir: str | Path, tags: tuple[str, ...] | None = None
+) -> dict[str, dict[int, float]]:
+    """``{tag: {step: value}}`` of the scalars in the TensorBoard files of ``tb_dir``
+    (``tags``: only those; None: all). A step logged twice (a resumed run that re-logged
+    it) keeps the value written last. A folder without event files gives ``{}``."""
+    tb_dir = Path(tb_dir)
+    if not tb_dir.is_dir() or not any(tb_dir.glob("events.out.tfevents.*")):
+        return {}
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tb_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    have = acc.Tags().get("scalars", [])
+    out: dict[str, dict[int, float]] = {}
+    for tag in have if tags is None else [t for t in tags if t in have]:
+        by_step: dict[int, float] = {}
+        for ev in acc.Scalars(tag):  # file order: the later of a re-logged step wins
+            by_step[int(ev.step)] = float(ev.value)
+        out[tag] = by_step
+    return out
 
 
 class MetricLog:
@@ -86,19 +117,12 @@ class MetricLog:
     def from_events(cls, tb_dir: str | Path, upto: int) -> MetricLog:
         """A log begun from the TensorBoard files in ``tb_dir`` (steps <= ``upto``): for a
         checkpoint written before the log existed, resumed where its events are."""
-        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
         out = cls()
-        tb_dir = Path(tb_dir)
-        if not tb_dir.is_dir() or not any(tb_dir.glob("events.out.tfevents.*")):
-            return out
-        acc = EventAccumulator(str(tb_dir), size_guidance={"scalars": 0})
-        acc.Reload()
         rows: dict[int, dict[str, float]] = {}
-        for tag in acc.Tags().get("scalars", []):
-            for ev in acc.Scalars(tag):  # file order: a re-logged step keeps the last value
-                if ev.step <= upto:
-                    rows.setdefault(int(ev.step), {})[tag] = float(ev.value)
+        for tag, by_step in read_event_scalars(tb_dir).items():
+            for step, value in by_step.items():
+                if step <= upto:
+                    rows.setdefault(step, {})[tag] = value
         for step in sorted(rows):
             out.append(step, rows[step])
         return out

@@ -84,3 +84,27 @@ def test_a_checkpoint_from_before_the_log_begins_it_from_its_events(tmp_path, ti
     log = torch.load(path, weights_only=True)["metric_log"]
     assert log["samples"].tolist() == [32, 64, 96, 128]
     np.testing.assert_allclose(log["values"][tag][:2].numpy(), before[:, 1], rtol=1e-6)
+
+
+def test_event_reader_keeps_the_last_value_of_a_relogged_step(tmp_path):
+    """Steps 1, 2, 3 logged, then 2 and 3 again (a run resumed from step 1): the reader
+    keeps the second values; the metric log begun from them stops at ``upto``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from hybrid_hac.rl.driver import MetricLog, read_event_scalars
+
+    tb = tmp_path / "tb"
+    for values in ({1: 1.0, 2: 2.0, 3: 3.0}, {2: 20.0, 3: 30.0}):
+        w = SummaryWriter(str(tb))
+        for step, v in values.items():
+            w.add_scalar("a", v, step)
+            w.add_scalar("b", -v, step)
+        w.close()
+    assert read_event_scalars(tb) == {
+        "a": {1: 1.0, 2: 20.0, 3: 30.0},
+        "b": {1: -1.0, 2: -20.0, 3: -30.0},
+    }
+    assert read_event_scalars(tb, ("b", "missing")) == {"b": {1: -1.0, 2: -20.0, 3: -30.0}}
+    assert read_event_scalars(tmp_path / "none") == {}
+    log = MetricLog.from_events(tb, upto=2)
+    assert log.samples == [1, 2] and log.series("a") == [(1, 1.0), (2, 20.0)]
