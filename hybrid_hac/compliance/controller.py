@@ -1032,8 +1032,8 @@ def _inference_functions(low, high, hist_len: int, obs_dim: int, high_dim: int, 
 def _onnx_functions(low_mod, high, hist_len: int, obs_dim: int, high_dim: int):
     """ONNX Runtime sessions of the two policies, one thread each, run through an I/O
     binding: the input is copied into one pre-allocated tensor and the outputs land in
-    pre-allocated arrays, so a call allocates nothing in ONNX Runtime (5-8 us less per
-    call than ``InferenceSession.run`` on one core). What is returned is a copy."""
+    pre-allocated arrays, so a call allocates nothing in ONNX Runtime (less per call than
+    ``InferenceSession.run``, whose outputs are new arrays). What is returned is a copy."""
     import io
 
     import onnxruntime as ort
