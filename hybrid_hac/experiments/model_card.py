@@ -2,7 +2,7 @@
 
     python benchmarks/model_card.py [--low go1_low] [--num-envs 256] [--out runs/model_card]
         [--card docs/model_card_go1_low.md] [--friction-cone elliptic|pyramidal]
-        [--episode-length S]
+        [--episode-length S] [--learned-force go1_force_net]
 
 (``python -m hybrid_hac.experiments.model_card`` is the same.)
 
@@ -18,6 +18,13 @@ force, per axis as RMSE and as mean absolute error (the published estimator's fi
 are MAE). The last line printed is
 ``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``
 (the force figures settled, survival as a share).
+
+With ``--learned-force NAME`` the learned force of the hybrid's cross-check is that
+proprioceptive estimator's (``ControllerConfig(learned_force=NAME)``), not the policy
+head's: it is scored on the same protocol (the force scenario's robots, the checkpoint
+walking; :func:`hybrid_hac.experiments.force_net_train.collect` and ``score``), its
+rows are added to the card beside the head's, and the force figures of the last line
+are its own (the line before it names the estimator: ``model_card_force_source=NAME``).
 """
 
 from __future__ import annotations
@@ -128,11 +135,44 @@ LAST_LINE = (
 """The figures of the printed last line ``model_card force_hrmse=... flat_survival=...``
 (the force ones settled; survival as a share)."""
 
+LEARNED_FORCE = "learned-force"
+"""The results key of ``--learned-force``'s figures (laid out as a scenario's)."""
+
+LEARNED_FORCE_ROWS = [
+    ("{name}: horizontal RMSE, settled (N)", (*_FS, "rmse_xy"), "<=", 3.0),
+    ("{name}: 3-D RMSE, settled (N)", (*_FS, "rmse"), "<=", 5.0),
+    *[
+        (f"{{name}}: MAE {a}, settled (N)", (*_FS, f"mae_{a}"), "<", PUBLISHED_MAE[a])
+        for a in "xyz"
+    ],
+    ("{name}: horizontal RMSE, all steps (N)", (*_F, "rmse_xy"), "", None),
+    ("{name}: 3-D RMSE, all steps (N)", (*_F, "rmse"), "", None),
+]
+"""The card's rows of a ``--learned-force`` estimator: the head's force targets."""
+
+
+def learned_force_results(name: str, low: str, num_envs: int, episode_length=None) -> dict:
+    """The proprioceptive estimator ``name``'s force figures with ``low`` walking the
+    force scenario (its seed and robots): ``{"estimation": {"learned": {"force":
+    all steps, "force_settled": settled}}}`` (:func:`~hybrid_hac.eval.metrics.estimation_rmse`)."""
+    from hybrid_hac.estimation.proprio_force import ForceNet, resolve_force_net
+    from hybrid_hac.eval.scenario import load_scenario
+    from hybrid_hac.experiments.force_net_train import collect, score
+
+    net, _ = ForceNet.load(resolve_force_net(name))
+    sc = "model-card-force"
+    run = collect(low, load_scenario(sc).seed, num_envs, False, None, episode_length, sc)
+    got = score(net, run)
+    return {"estimation": {"learned": {"force": got["all"], "force_settled": got["settled"]}}}
+
 
 def last_line(results: dict) -> str:
-    """``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``."""
+    """``model_card force_hrmse=X force_rmse=Y vel_head_rmse=V vx_rmse=T flat_survival=S``
+    (the force figures ``--learned-force``'s when ``results`` holds them)."""
     parts = []
     for key, sc, path in LAST_LINE:
+        if key.startswith("force_") and LEARNED_FORCE in results:
+            sc = LEARNED_FORCE
         v = _get(results.get(sc), path)
         parts.append(f"{key}={'nan' if v is None else f'{float(v):.3f}'}")
     return "model_card " + " ".join(parts)
@@ -197,6 +237,12 @@ def main(argv: list[str] | None = None) -> None:
         type=float,
         help="[s] every scenario's episode length (default theirs, 20 s; shorter: a smoke run)",
     )
+    ap.add_argument(
+        "--learned-force",
+        metavar="NAME",
+        help="a proprioceptive force estimator (shipped name or path, e.g. go1_force_net): "
+        "scored beside the head, its figures the last line's force figures",
+    )
     args = ap.parse_args(argv)
     path = _resolve(args.low)
     ckpt = load_checkpoint(path)
@@ -221,6 +267,15 @@ def main(argv: list[str] | None = None) -> None:
         if target is not None and v is not None:
             met = "met" if _met(v, cmp, target) else "not met"
         rows.append((label, v, f"{cmp} {target}" if target is not None else "", met))
+    if args.learned_force is not None:
+        results[LEARNED_FORCE] = learned_force_results(
+            args.learned_force, str(path), args.num_envs, args.episode_length
+        )
+        for label, mpath, cmp, target in LEARNED_FORCE_ROWS:
+            v = _get(results[LEARNED_FORCE], mpath)
+            met = "" if target is None else ("met" if _met(v, cmp, target) else "not met")
+            tgt = f"{cmp} {target}" if target is not None else ""
+            rows.append((label.format(name=args.learned_force), v, tgt, met))
     lines = [
         "| figure | value | target | |",
         "| --- | --- | --- | --- |",
@@ -255,6 +310,8 @@ def main(argv: list[str] | None = None) -> None:
         if args.episode_length is not None:
             cmd += f" --episode-length {args.episode_length:g}"
             length = f"{args.episode_length:g} s episodes"
+        if args.learned_force is not None:
+            cmd += f" --learned-force {args.learned_force}"
         text = [
             "## Training",
             "",
@@ -268,11 +325,19 @@ def main(argv: list[str] | None = None) -> None:
             "",
             table,
             "",
+            *source_line(args.learned_force),
             last_line(results),
         ]
         title = f"# Model card: `{path.name}` (Go1 low-level HAC policy)"
         write_card(Path(args.card), title, "\n".join(text) + "\n")
+    for line in source_line(args.learned_force):
+        print(line)
     print(last_line(results))
+
+
+def source_line(learned_force: str | None) -> list[str]:
+    """``["model_card_force_source=NAME"]`` with ``--learned-force``, else ``[]``."""
+    return [] if learned_force is None else [f"model_card_force_source={learned_force}"]
 
 
 if __name__ == "__main__":

@@ -62,3 +62,32 @@ def test_a_card_keeps_its_own_text_around_the_generated_block(tmp_path):
     plain.write_text("# Card\nprose\n")
     write_card(plain, "# unused", "body\n")
     assert plain.read_text().startswith("# Card\nprose\n\n<!-- begin generated: model-card -->")
+
+
+def test_a_learned_force_estimator_gives_the_force_figures_of_the_last_line(tmp_path, capsys):
+    """``--learned-force go1_force_net``: its rows join the head's, and the last line's
+    force figures are the estimator's on the force scenario's robots (those that
+    :func:`force_net_train.evaluate` reports for the card's seed), not the head's."""
+    import numpy as np
+
+    from hybrid_hac.estimation.proprio_force import ForceNet, resolve_force_net
+    from hybrid_hac.experiments.force_net_train import evaluate
+
+    card = tmp_path / "card.md"
+    args = ["--low", "go1_low_v2", "--num-envs", "2", "--episode-length", "1.5"]
+    main([*args, "--out", str(tmp_path / "out"), "--card", str(card),
+          "--learned-force", "go1_force_net"])  # fmt: skip
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-2] == "model_card_force_source=go1_force_net"
+    res = json.loads((tmp_path / "out" / "model_card.json").read_text())["results"]
+    own = res["learned-force"]["estimation"]["learned"]["force_settled"]
+    head = res["model-card-force"]["estimation"]["learned"]["force_settled"]
+    fields = dict(kv.split("=") for kv in lines[-1].split()[1:])
+    assert float(fields["force_hrmse"]) == round(own["rmse_xy"], 3) != round(head["rmse_xy"], 3)
+    assert float(fields["force_rmse"]) == round(own["rmse"], 3)
+    net, _ = ForceNet.load(resolve_force_net("go1_force_net"))
+    card_seed = evaluate(net, ["go1_low_v2"], 2, 1.5)["go1_low_v2"]["settled"]
+    np.testing.assert_allclose(own["rmse_xy"], card_seed["rmse_xy"], rtol=1e-6)
+    text = card.read_text()
+    assert "| go1_force_net: horizontal RMSE, settled (N) |" in text and "<= 3.0" in text
+    assert "--learned-force go1_force_net" in text and lines[-1] in text
