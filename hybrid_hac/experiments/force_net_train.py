@@ -137,6 +137,8 @@ class _FeatureSpy:
         self.rng = np.random.default_rng(seed)
         self.features: list[np.ndarray] = []
         self.force: list[np.ndarray] = []
+        self.velocity: list[np.ndarray] = []  # true, trunk frame, at the step's end
+        self.head_velocity: list[np.ndarray] = []  # the policy head's estimate of it
         self.errors: dict | None = None
 
     def reset(self, env) -> None:
@@ -158,7 +160,13 @@ class _FeatureSpy:
             feat = np.zeros((env.num_envs, FEATURE_DIM), np.float32)
         self.features.append(feat)
         self.force.append(np.asarray(obs["force_body"], dtype=np.float32).copy())
-        return self.inner.act(obs, env)
+        self.velocity.append(np.asarray(obs["base_lin_vel_body"], dtype=np.float32).copy())
+        actions, info = self.inner.act(obs, env)
+        head = info.get("velocity_learned_body")
+        if head is None:
+            head = np.full((env.num_envs, 3), np.nan)
+        self.head_velocity.append(np.asarray(head, dtype=np.float32).copy())
+        return actions, info
 
 
 def collect(
@@ -172,6 +180,7 @@ def collect(
     terrain: bool = False,
     samples_per_step: int | None = None,
     one_sample_share: float = 0.0,
+    require_forces: bool = True,
 ) -> dict[str, np.ndarray]:
     """One run of the force protocol (or another scenario with random forces) with
     ``low`` walking; with ``terrain``, on the training terrain mix instead of its ground
@@ -179,18 +188,22 @@ def collect(
     ``samples_per_step``: the features of only the newest so many physics samples of
     each step (1: a driver at the policy rate), default all of them;
     ``one_sample_share``: the share of the robots whose features read the last sample
-    alone (the rest all of them), so that one estimator serves both kinds of driver.
+    alone (the rest all of them), so that one estimator serves both kinds of driver;
+    ``require_forces=False``: a scenario without random forces is walked as well (every
+    step of a robot alive is scored).
 
     Returns ``features`` [T, N, FEATURE_DIM], ``force`` [T, N, 3] (trunk frame, the
     step the features end with) [N], ``force_world`` [T, N, 3] (for the settled mask),
-    ``ok`` [T, N] (robot alive, disturbances started), ``dt`` (policy period [s]).
+    ``velocity`` [T, N, 3] (the trunk's true linear velocity at the end of that step,
+    trunk frame [m/s]) and ``head_velocity`` (the policy's velocity head's estimate of
+    it), ``ok`` [T, N] (robot alive, disturbances started), ``dt`` (policy period [s]).
     """
     from hybrid_hac.eval.controllers import make_controller
     from hybrid_hac.eval.runner import record_controller
     from hybrid_hac.eval.scenario import load_scenario, scenario_env_config
 
     sc = load_scenario(scenario)
-    if sc.disturbances.random is None:
+    if sc.disturbances.random is None and require_forces:
         raise ValueError(f"scenario {scenario!r}: expected random disturbances (forces)")
     sc = dataclasses.replace(sc, seed=int(seed))
     if terrain:
@@ -214,11 +227,13 @@ def collect(
     )
     rec = record_controller(sc, spy, num_envs, env_config=cfg)
     T = len(rec.time)
-    start = sc.disturbances.random.start
+    start = 0.0 if sc.disturbances.random is None else sc.disturbances.random.start
     ok = rec.valid & ~rec.failures & (rec.time >= start)[:, None]
     return {
         "features": np.stack(spy.features[:T]),
         "force": np.stack(spy.force[:T]),
+        "velocity": np.stack(spy.velocity[:T]),
+        "head_velocity": np.stack(spy.head_velocity[:T]),
         "force_world": np.asarray(rec.force_world, np.float32),
         "ok": ok,
         "dt": float(rec.time[0]),
