@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> None:
     print(table)
     m = ckpt.get("metrics", {})
     training = {
-        "checkpoint": str(path),
+        "checkpoint": args.low,  # as given: a shipped name, or a path
         "samples": ckpt.get("samples"),
         "iterations": ckpt.get("iteration"),
         "wall_time_h": (ckpt.get("wall_time_s") or 0) / 3600,
