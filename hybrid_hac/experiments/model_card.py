@@ -178,6 +178,14 @@ def last_line(results: dict) -> str:
     return "model_card " + " ".join(parts)
 
 
+def _row(label: str, v, cmp: str, target) -> tuple:
+    """One card row ``(label, value, "cmp target", "met" / "not met" / "")``."""
+    met = ""
+    if target is not None and v is not None:
+        met = "met" if _met(v, cmp, target) else "not met"
+    return (label, v, f"{cmp} {target}" if target is not None else "", met)
+
+
 def _met(v: float, cmp: str, target: float) -> bool:
     return {">=": v >= target, "<=": v <= target, "<": v < target}[cmp]
 
@@ -263,19 +271,14 @@ def main(argv: list[str] | None = None) -> None:
         v = _get(results[sc], mpath)
         if v is not None and mpath == ("survival_rate",):
             v = 100.0 * v
-        met = ""
-        if target is not None and v is not None:
-            met = "met" if _met(v, cmp, target) else "not met"
-        rows.append((label, v, f"{cmp} {target}" if target is not None else "", met))
+        rows.append(_row(label, v, cmp, target))
     if args.learned_force is not None:
         results[LEARNED_FORCE] = learned_force_results(
             args.learned_force, str(path), args.num_envs, args.episode_length
         )
         for label, mpath, cmp, target in LEARNED_FORCE_ROWS:
             v = _get(results[LEARNED_FORCE], mpath)
-            met = "" if target is None else ("met" if _met(v, cmp, target) else "not met")
-            tgt = f"{cmp} {target}" if target is not None else ""
-            rows.append((label.format(name=args.learned_force), v, tgt, met))
+            rows.append(_row(label.format(name=args.learned_force), v, cmp, target))
     lines = [
         "| figure | value | target | |",
         "| --- | --- | --- | --- |",

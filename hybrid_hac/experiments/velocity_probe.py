@@ -31,8 +31,6 @@ import numpy as np
 
 from hybrid_hac.estimation.proprio_force import ForceNetConfig, feature_slices
 
-logger = logging.getLogger(__name__)
-
 CHANNELS = {
     "policy": ("gravity", "gyro", "joint_pos", "joint_vel"),
     "all": ("gravity", "gyro", "accel", "joint_pos", "joint_vel", "joint_torque"),
